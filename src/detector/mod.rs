@@ -1,0 +1,82 @@
+//! Detectors: each turns the newest analysis frame (and its own history) into a
+//! one-channel error map, high where the frame is not ordinary sea.
+//!
+//! The interface every detector follows:
+//! 1. the pipeline's ingest writes the new analysis frame into [`Detector::next_frame_mut`];
+//! 2. [`Detector::process`] consumes it and writes the error map, returning `false` while
+//!    the detector is still filling its history (no error map for that frame).
+//!
+//! A detector owns its history (a [`FrameRing`] of past frames, or a background model),
+//! reserved when it is created; nothing is allocated per frame.
+
+mod frame_diff;
+mod gmm;
+mod mean_filter;
+mod ring;
+
+pub use frame_diff::FrameDiff;
+pub use gmm::{Gmm, GmmParams};
+pub use mean_filter::MeanFilter;
+pub use ring::FrameRing;
+
+use crate::config::{Config, DetectorKind, Layout};
+use crate::status::Result;
+
+/// The configured detector (static dispatch; no allocation per frame).
+pub enum Detector {
+    /// Frame differencing.
+    FrameDiff(FrameDiff),
+    /// Mean filter over the last k frames.
+    MeanFilter(MeanFilter),
+    /// Zivkovic's adaptive Gaussian mixture.
+    Gmm(Gmm),
+}
+
+impl Detector {
+    /// Creates the configured detector with all of its history reserved.
+    pub fn new(config: &Config, layout: &Layout) -> Result<Self> {
+        let pixels = layout.analysis_pixels();
+        Ok(match config.detector {
+            DetectorKind::FrameDiff => Detector::FrameDiff(FrameDiff::new(pixels)?),
+            DetectorKind::MeanFilter => {
+                Detector::MeanFilter(MeanFilter::new(pixels, config.history as usize)?)
+            }
+            DetectorKind::Gmm => Detector::Gmm(Gmm::new(
+                pixels,
+                GmmParams {
+                    history: config.gmm_history,
+                    var_threshold: config.gmm_var_threshold,
+                    ..GmmParams::default()
+                },
+            )?),
+        })
+    }
+
+    /// Where the ingest writes the next analysis frame.
+    pub fn next_frame_mut(&mut self) -> &mut [u8] {
+        match self {
+            Detector::FrameDiff(d) => d.next_frame_mut(),
+            Detector::MeanFilter(d) => d.next_frame_mut(),
+            Detector::Gmm(d) => d.next_frame_mut(),
+        }
+    }
+
+    /// Consumes the frame written into [`Detector::next_frame_mut`]; writes `error`
+    /// and returns `true` once the history is full, else returns `false`.
+    pub fn process(&mut self, error: &mut [f32]) -> bool {
+        match self {
+            Detector::FrameDiff(d) => d.process(error),
+            Detector::MeanFilter(d) => d.process(error),
+            Detector::Gmm(d) => d.process(error),
+        }
+    }
+
+    /// The newest analysis frame (after [`Detector::process`]).
+    pub fn newest_frame(&self) -> &[u8] {
+        match self {
+            Detector::FrameDiff(d) => d.newest_frame(),
+            Detector::MeanFilter(d) => d.newest_frame(),
+            Detector::Gmm(d) => d.newest_frame(),
+        }
+    }
+}

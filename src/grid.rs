@@ -1,0 +1,208 @@
+//! Grid and select: the mean error of every cell of an `m1 x m2` grid, and the `k`
+//! best cells for the bandwidth share, never a cell that lies wholly in the sky.
+
+use crate::horizon::SeaMask;
+use crate::status::{try_alloc, Result};
+use core::cmp::Ordering;
+
+/// Cell edges over the analysis frame and over the input frame.
+pub struct Grid {
+    /// Columns (m1).
+    pub cols: usize,
+    /// Rows (m2).
+    pub rows: usize,
+    /// Analysis-pixel column edges, `cols + 1` entries.
+    pub x_edges: Vec<u32>,
+    /// Analysis-pixel row edges, `rows + 1` entries.
+    pub y_edges: Vec<u32>,
+    /// Input-pixel column edges (analysis edges times the downscale; the last is the width).
+    pub input_x_edges: Vec<u32>,
+    /// Input-pixel row edges.
+    pub input_y_edges: Vec<u32>,
+    /// Mean error per cell, row-major.
+    pub scores: Vec<f32>,
+    /// Whether a cell has any sea pixel (cells wholly above the horizon are not).
+    pub eligible: Vec<bool>,
+    /// Cell indices, the selected ones first and best first after [`Grid::select`].
+    order: Vec<u32>,
+    /// How many cells of `order` the last [`Grid::select`] picked.
+    selected_count: usize,
+    /// Per cell column, the error sum of the current analysis row band.
+    band_sums: Vec<f32>,
+}
+
+fn edges(count: usize, analysis: usize) -> impl Iterator<Item = u32> {
+    (0..=count).map(move |i| (i * analysis / count) as u32)
+}
+
+impl Grid {
+    /// Cell edges for a `cols x rows` grid over an analysis frame `downscale` times
+    /// smaller than the `input_width x input_height` frame.
+    pub fn new(
+        cols: usize,
+        rows: usize,
+        analysis_size: (usize, usize),
+        input_size: (u32, u32),
+        downscale: u32,
+    ) -> Result<Self> {
+        let cells = cols * rows;
+        let mut grid = Self {
+            cols,
+            rows,
+            x_edges: try_alloc(cols + 1, "grid edges")?,
+            y_edges: try_alloc(rows + 1, "grid edges")?,
+            input_x_edges: try_alloc(cols + 1, "grid edges")?,
+            input_y_edges: try_alloc(rows + 1, "grid edges")?,
+            scores: try_alloc(cells, "grid scores")?,
+            eligible: try_alloc(cells, "grid eligibility")?,
+            order: try_alloc(cells, "grid order")?,
+            selected_count: 0,
+            band_sums: try_alloc(cols, "grid sums")?,
+        };
+        for (dst, edge) in grid.x_edges.iter_mut().zip(edges(cols, analysis_size.0)) {
+            *dst = edge;
+        }
+        for (dst, edge) in grid.y_edges.iter_mut().zip(edges(rows, analysis_size.1)) {
+            *dst = edge;
+        }
+        for (dst, &edge) in grid.input_x_edges.iter_mut().zip(&grid.x_edges) {
+            *dst = edge * downscale;
+        }
+        for (dst, &edge) in grid.input_y_edges.iter_mut().zip(&grid.y_edges) {
+            *dst = edge * downscale;
+        }
+        grid.input_x_edges[cols] = input_size.0;
+        grid.input_y_edges[rows] = input_size.1;
+        Ok(grid)
+    }
+
+    /// Mean of `map` (analysis resolution, `width` wide) over every cell.
+    pub fn compute_scores(&mut self, map: &[f32], width: usize) {
+        for row in 0..self.rows {
+            self.band_sums.fill(0.0);
+            let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);
+            for line in map[y0 * width..y1 * width].chunks_exact(width) {
+                for (col, sum) in self.band_sums.iter_mut().enumerate() {
+                    let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
+                    *sum += line[x0..x1].iter().sum::<f32>();
+                }
+            }
+            for col in 0..self.cols {
+                let area = (self.x_edges[col + 1] - self.x_edges[col]) as usize * (y1 - y0);
+                self.scores[row * self.cols + col] = self.band_sums[col] / area as f32;
+            }
+        }
+    }
+
+    /// Marks the cells that contain at least one sea pixel of `mask`.
+    pub fn compute_eligibility(&mut self, mask: &SeaMask) {
+        if !mask.active {
+            self.eligible.fill(true);
+            return;
+        }
+        for row in 0..self.rows {
+            let (y0, y1) = (self.y_edges[row], self.y_edges[row + 1]);
+            for col in 0..self.cols {
+                let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
+                self.eligible[row * self.cols + col] = mask.start[x0..x1]
+                    .iter()
+                    .zip(&mask.end[x0..x1])
+                    .any(|(&start, &end)| start < y1 && end > y0 && start < end);
+            }
+        }
+    }
+
+    /// Picks the `k` best eligible cells (fewer if fewer are eligible): their indices,
+    /// best first, ties broken by the lower index, are then [`Grid::selected`].
+    pub fn select(&mut self, k: usize) -> &[u32] {
+        let mut count = 0;
+        for (cell, &eligible) in self.eligible.iter().enumerate() {
+            if eligible {
+                self.order[count] = cell as u32;
+                count += 1;
+            }
+        }
+        let scores = &self.scores;
+        let better = |a: &u32, b: &u32| -> Ordering {
+            scores[*b as usize]
+                .total_cmp(&scores[*a as usize])
+                .then(a.cmp(b))
+        };
+        let candidates = &mut self.order[..count];
+        let k = k.min(count);
+        if k > 0 {
+            if k < count {
+                candidates.select_nth_unstable_by(k - 1, better);
+            }
+            candidates[..k].sort_unstable_by(better);
+        }
+        self.selected_count = k;
+        self.selected()
+    }
+
+    /// The cells picked by the last [`Grid::select`], best first.
+    pub fn selected(&self) -> &[u32] {
+        &self.order[..self.selected_count]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::horizon::{Attitude, Horizon};
+
+    #[test]
+    fn cell_means_and_edges() {
+        // 8x4 analysis map, 4x2 grid, each cell 2x2.
+        let map: Vec<f32> = (0..32).map(|i| i as f32).collect();
+        let mut grid = Grid::new(4, 2, (8, 4), (17, 9), 2).unwrap();
+        grid.compute_scores(&map, 8);
+        // Cell (0,0): 0, 1, 8, 9 -> 4.5.
+        assert_eq!(grid.scores[0], 4.5);
+        assert_eq!(grid.scores[7], (22.0 + 23.0 + 30.0 + 31.0) / 4.0);
+        assert_eq!(grid.input_x_edges, [0, 4, 8, 12, 17]);
+        assert_eq!(grid.input_y_edges, [0, 4, 9]);
+    }
+
+    #[test]
+    fn uneven_cells_cover_every_pixel_once() {
+        let map = vec![1.0f32; 50 * 27];
+        let mut grid = Grid::new(48, 27, (50, 27), (50, 27), 1).unwrap();
+        grid.compute_scores(&map, 50);
+        assert!(grid.scores.iter().all(|&s| (s - 1.0).abs() < 1e-6));
+        assert_eq!(*grid.x_edges.last().unwrap(), 50);
+    }
+
+    #[test]
+    fn selects_the_best_cells_best_first_with_stable_ties() {
+        let mut grid = Grid::new(3, 2, (3, 2), (3, 2), 1).unwrap();
+        grid.scores.copy_from_slice(&[0.5, 0.9, 0.1, 0.9, 0.0, 0.7]);
+        grid.eligible.fill(true);
+        assert_eq!(grid.select(3), &[1, 3, 5]);
+        assert_eq!(grid.select(10), &[1, 3, 5, 0, 2, 4]);
+        grid.eligible[1] = false;
+        assert_eq!(grid.select(2), &[3, 5]);
+    }
+
+    #[test]
+    fn cells_wholly_in_the_sky_are_never_selected() {
+        // Horizon through the middle row of a 40x20 frame; the sky has the largest error.
+        let horizon = Horizon::new(
+            &Attitude { altitude_m: 0.0, pitch_rad: 0.0, roll_rad: 0.0, yaw_rad: 0.0 },
+            30.0,
+            40.0,
+            20.0,
+        )
+        .unwrap();
+        let mut mask = SeaMask::new(40, 20).unwrap();
+        mask.update(Some(&horizon), 40.0, 20.0, 1, 0.0);
+        let mut grid = Grid::new(4, 4, (40, 20), (40, 20), 1).unwrap();
+        grid.compute_eligibility(&mask);
+        let mut map = vec![0.1f32; 800];
+        map[..400].fill(1.0);
+        grid.compute_scores(&map, 40);
+        let selected = grid.select(16).to_vec();
+        assert_eq!(selected.len(), 8);
+        assert!(selected.iter().all(|&cell| cell >= 8), "{selected:?}");
+    }
+}

@@ -1,0 +1,45 @@
+//! # maritime-roi
+//!
+//! Region-of-interest proposals for maritime drone video, after Kiefer & Zell, "Fast
+//! Region of Interest Proposals on Maritime UAVs": for every frame, the few rectangles
+//! that most probably hold something other than water, so that a region-of-interest
+//! encoder can spend a thin radio link on them.
+//!
+//! The crate is a C library first (`libmaritime_roi.so`, see [`ffi`] and
+//! `include/maritime_roi.h`) and a safe Rust API second ([`Pipeline`]). One module per
+//! stage of the data flow:
+//!
+//! | stage | module |
+//! |---|---|
+//! | checks, status codes, panics | [`ffi`], [`status`] |
+//! | configuration | [`config`] |
+//! | frame ingest and downscale | [`ingest`] |
+//! | detectors (error maps) | [`detector`] |
+//! | frame momentum | [`momentum`] |
+//! | horizon cutter | [`horizon`] |
+//! | local noise remover | [`denoise`] |
+//! | grid and select | [`grid`] |
+//! | merge and align | [`merge`] |
+//! | the whole frame | [`pipeline`] |
+//!
+//! Everything a frame needs is reserved when the pipeline is created; pushing frames and
+//! reading rectangles never allocates (see `tests/no_alloc.rs`).
+
+pub mod config;
+pub mod denoise;
+pub mod detector;
+pub mod ffi;
+pub mod grid;
+pub mod horizon;
+pub mod ingest;
+pub mod merge;
+pub mod momentum;
+pub mod pipeline;
+pub mod status;
+
+pub use config::{Config, DetectorKind, Layout, PixelFormat};
+pub use horizon::Attitude;
+pub use ingest::FrameView;
+pub use merge::Rect;
+pub use pipeline::Pipeline;
+pub use status::{Error, Result};

@@ -1,0 +1,355 @@
+//! Merge and align: selected cells become rectangles in input pixels. With merging,
+//! cells that touch (also at corners) become one rectangle, ranked by the mean score of
+//! its cells and trimmed to `max_rois`; rectangles are cut to the sea side of the
+//! horizon and optionally grown to the encoder's block size.
+//!
+//! Merging labels the 8-connected components of the selected cells with a flood fill.
+//! For bounding rectangles this is equivalent to Suzuki & Abe's border following
+//! (OpenCV `findContours` + `boundingRect`): every 8-connected component has exactly one
+//! outer border, whose bounding box is the component's. A component inside a hole of
+//! another would be a separate inner contour there; its rectangle lies within the outer
+//! one, so it is dropped here, as `RETR_EXTERNAL` does.
+
+use crate::grid::Grid;
+use crate::horizon::SeaMask;
+use crate::status::{try_alloc, Result};
+
+/// A proposed region in input pixels; `score` is the mean error of its cells.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Rect {
+    /// Left column.
+    pub x: i32,
+    /// Top row.
+    pub y: i32,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Mean error of the cells it covers (higher = more likely an object).
+    pub score: f32,
+}
+
+impl Rect {
+    /// Area in pixels.
+    pub fn area(&self) -> u64 {
+        self.width as u64 * self.height as u64
+    }
+}
+
+/// A box in grid cells, `[col0, col1) x [row0, row1)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct CellBox {
+    col0: u32,
+    row0: u32,
+    col1: u32,
+    row1: u32,
+    score: f32,
+}
+
+impl CellBox {
+    fn contains(&self, other: &CellBox) -> bool {
+        self.col0 <= other.col0
+            && self.row0 <= other.row0
+            && self.col1 >= other.col1
+            && self.row1 >= other.row1
+    }
+}
+
+/// Settings of the merge and align stages.
+#[derive(Clone, Copy, Debug)]
+pub struct MergeOptions {
+    /// Merge touching cells.
+    pub merge: bool,
+    /// At most this many rectangles (0 = no limit).
+    pub max_rois: usize,
+    /// Block size to grow rectangles to (0 = off).
+    pub align_px: u32,
+    /// Input frame size.
+    pub frame_size: (u32, u32),
+    /// Input pixels per analysis pixel.
+    pub downscale: u32,
+}
+
+/// Reserved buffers of the merge stage.
+pub struct Merger {
+    selected: Vec<bool>,
+    visited: Vec<bool>,
+    stack: Vec<u32>,
+    boxes: Vec<CellBox>,
+}
+
+impl Merger {
+    /// Reserves buffers for a grid of `cells` cells.
+    pub fn new(cells: usize) -> Result<Self> {
+        let mut merger = Self {
+            selected: try_alloc(cells, "merge flags")?,
+            visited: try_alloc(cells, "merge flags")?,
+            stack: Vec::new(),
+            boxes: Vec::new(),
+        };
+        merger
+            .stack
+            .try_reserve_exact(cells)
+            .and_then(|()| merger.boxes.try_reserve_exact(cells))
+            .map_err(|_| crate::error!(crate::status::code::OUT_OF_MEMORY, "cannot reserve merge buffers"))?;
+        Ok(merger)
+    }
+
+    /// Turns the selected cells (best first) into rectangles, best first, in `out`
+    /// (whose capacity must be at least the number of grid cells).
+    pub fn run(
+        &mut self,
+        grid: &Grid,
+        selected: &[u32],
+        mask: &SeaMask,
+        options: &MergeOptions,
+        out: &mut Vec<Rect>,
+    ) {
+        self.boxes.clear();
+        if options.merge {
+            self.merge_components(grid, selected);
+        } else {
+            for &cell in selected {
+                let (col, row) = (cell % grid.cols as u32, cell / grid.cols as u32);
+                self.boxes.push(CellBox {
+                    col0: col,
+                    row0: row,
+                    col1: col + 1,
+                    row1: row + 1,
+                    score: grid.scores[cell as usize],
+                });
+            }
+        }
+        out.clear();
+        let limit = if options.max_rois == 0 { usize::MAX } else { options.max_rois };
+        for cell_box in &self.boxes {
+            if out.len() >= limit {
+                break;
+            }
+            if let Some(rect) = to_rect(cell_box, grid, mask, options) {
+                out.push(rect);
+            }
+        }
+    }
+
+    fn merge_components(&mut self, grid: &Grid, selected: &[u32]) {
+        let (cols, rows) = (grid.cols as i64, grid.rows as i64);
+        self.selected.fill(false);
+        self.visited.fill(false);
+        for &cell in selected {
+            self.selected[cell as usize] = true;
+        }
+        // Seeds in selection order, so equal-score components keep a stable order.
+        for &seed in selected {
+            if self.visited[seed as usize] {
+                continue;
+            }
+            self.visited[seed as usize] = true;
+            self.stack.clear();
+            self.stack.push(seed);
+            let (mut sum, mut count) = (0.0f32, 0u32);
+            let mut bounds = CellBox {
+                col0: u32::MAX,
+                row0: u32::MAX,
+                col1: 0,
+                row1: 0,
+                score: 0.0,
+            };
+            while let Some(cell) = self.stack.pop() {
+                let (col, row) = ((cell as i64) % cols, (cell as i64) / cols);
+                sum += grid.scores[cell as usize];
+                count += 1;
+                bounds.col0 = bounds.col0.min(col as u32);
+                bounds.row0 = bounds.row0.min(row as u32);
+                bounds.col1 = bounds.col1.max(col as u32 + 1);
+                bounds.row1 = bounds.row1.max(row as u32 + 1);
+                for (dc, dr) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                    let (c, r) = (col + dc, row + dr);
+                    if c < 0 || r < 0 || c >= cols || r >= rows {
+                        continue;
+                    }
+                    let next = (r * cols + c) as usize;
+                    if self.selected[next] && !self.visited[next] {
+                        self.visited[next] = true;
+                        self.stack.push(next as u32);
+                    }
+                }
+            }
+            bounds.score = sum / count as f32;
+            self.boxes.push(bounds);
+        }
+        // Drop boxes that lie within another (components in holes of others).
+        let mut kept = 0;
+        for index in 0..self.boxes.len() {
+            let candidate = self.boxes[index];
+            let inside = self
+                .boxes
+                .iter()
+                .enumerate()
+                .any(|(other, b)| other != index && b.contains(&candidate) && (b != &candidate || other < index));
+            if !inside {
+                self.boxes[kept] = candidate;
+                kept += 1;
+            }
+        }
+        self.boxes.truncate(kept);
+        self.boxes.sort_unstable_by(|a, b| {
+            b.score
+                .total_cmp(&a.score)
+                .then(a.row0.cmp(&b.row0))
+                .then(a.col0.cmp(&b.col0))
+        });
+    }
+}
+
+/// A cell box in input pixels, cut to the sea rows of its columns and aligned.
+fn to_rect(cell_box: &CellBox, grid: &Grid, mask: &SeaMask, options: &MergeOptions) -> Option<Rect> {
+    let (width, height) = options.frame_size;
+    let x0 = grid.input_x_edges[cell_box.col0 as usize];
+    let x1 = grid.input_x_edges[cell_box.col1 as usize];
+    let mut y0 = grid.input_y_edges[cell_box.row0 as usize];
+    let mut y1 = grid.input_y_edges[cell_box.row1 as usize];
+    if mask.active {
+        // Sea rows common to every analysis column of the box.
+        let d = options.downscale;
+        let rows = (height / d) as usize;
+        let (a0, a1) = (grid.x_edges[cell_box.col0 as usize], grid.x_edges[cell_box.col1 as usize]);
+        let columns = a0 as usize..a1 as usize;
+        let top = mask.start[columns.clone()].iter().max().copied().unwrap_or(0);
+        let bottom = mask.end[columns].iter().min().copied().unwrap_or(0);
+        let bottom_px = if bottom as usize >= rows { height } else { bottom * d };
+        y0 = y0.max(top * d);
+        y1 = y1.min(bottom_px);
+        if y1 <= y0 {
+            return None;
+        }
+    }
+    let (mut x0, mut x1) = (x0, x1);
+    if options.align_px > 1 {
+        let a = options.align_px;
+        x0 = x0 / a * a;
+        y0 = y0 / a * a;
+        x1 = x1.div_ceil(a).saturating_mul(a).min(width);
+        y1 = y1.div_ceil(a).saturating_mul(a).min(height);
+    }
+    Some(Rect {
+        x: x0 as i32,
+        y: y0 as i32,
+        width: x1 - x0,
+        height: y1 - y0,
+        score: cell_box.score,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid_with_scores(cols: usize, rows: usize, scores: &[f32]) -> Grid {
+        let mut grid = Grid::new(cols, rows, (cols * 10, rows * 10), (cols as u32 * 10, rows as u32 * 10), 1).unwrap();
+        grid.scores.copy_from_slice(scores);
+        grid.eligible.fill(true);
+        grid
+    }
+
+    fn options(merge: bool, max_rois: usize, align_px: u32, size: (u32, u32)) -> MergeOptions {
+        MergeOptions { merge, max_rois, align_px, frame_size: size, downscale: 1 }
+    }
+
+    fn inactive_mask(width: usize, height: usize) -> SeaMask {
+        SeaMask::new(width, height).unwrap()
+    }
+
+    #[test]
+    fn unmerged_cells_become_cell_rectangles_best_first() {
+        let grid = grid_with_scores(3, 2, &[0.1, 0.9, 0.0, 0.5, 0.0, 0.0]);
+        let mut merger = Merger::new(6).unwrap();
+        let mut out = Vec::with_capacity(6);
+        merger.run(&grid, &[1, 3], &inactive_mask(30, 20), &options(false, 0, 0, (30, 20)), &mut out);
+        assert_eq!(
+            out,
+            [
+                Rect { x: 10, y: 0, width: 10, height: 10, score: 0.9 },
+                Rect { x: 0, y: 10, width: 10, height: 10, score: 0.5 },
+            ]
+        );
+    }
+
+    #[test]
+    fn corner_touching_cells_merge_and_rank_by_mean_score() {
+        // 4x3 grid; cells 0 and 5 touch at a corner; cell 3 is alone.
+        #[rustfmt::skip]
+        let scores = [
+            0.8, 0.0, 0.0, 0.9,
+            0.0, 0.2, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0,
+        ];
+        let grid = grid_with_scores(4, 3, &scores);
+        let mut merger = Merger::new(12).unwrap();
+        let mut out = Vec::with_capacity(12);
+        merger.run(&grid, &[3, 0, 5], &inactive_mask(40, 30), &options(true, 0, 0, (40, 30)), &mut out);
+        assert_eq!(out.len(), 2);
+        assert_eq!(out[0], Rect { x: 30, y: 0, width: 10, height: 10, score: 0.9 });
+        assert_eq!((out[1].x, out[1].y, out[1].width, out[1].height), (0, 0, 20, 20));
+        assert!((out[1].score - 0.5).abs() < 1e-6);
+        // Trimmed to max_rois.
+        merger.run(&grid, &[3, 0, 5], &inactive_mask(40, 30), &options(true, 1, 0, (40, 30)), &mut out);
+        assert_eq!(out.len(), 1);
+    }
+
+    #[test]
+    fn components_in_holes_are_dropped() {
+        // A ring of cells around a centre cell: the centre is its own component.
+        let mut scores = [0.0f32; 25];
+        let ring = [6, 7, 8, 11, 13, 16, 17, 18];
+        for &cell in &ring {
+            scores[cell] = 0.5;
+        }
+        scores[12] = 0.0;
+        let grid = grid_with_scores(5, 5, &scores);
+        let mut merger = Merger::new(25).unwrap();
+        let mut out = Vec::with_capacity(25);
+        let mut selected = ring.to_vec();
+        selected.push(12);
+        let selected: Vec<u32> = selected.into_iter().map(|c| c as u32).collect();
+        merger.run(&grid, &selected, &inactive_mask(50, 50), &options(true, 0, 0, (50, 50)), &mut out);
+        // Cell 12 touches the ring (8-connectivity), so it all is one component here;
+        // a gap of one cell separates a true island:
+        assert_eq!(out.len(), 1);
+        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (10, 10, 30, 30));
+
+        let mut scores = [0.0f32; 49];
+        let ring: Vec<u32> = (0..49u32).filter(|&c| {
+            let (x, y) = (c % 7, c / 7);
+            (x == 1 || x == 5 || y == 1 || y == 5) && (1..=5).contains(&x) && (1..=5).contains(&y)
+        }).collect();
+        for &cell in &ring {
+            scores[cell as usize] = 0.5;
+        }
+        scores[24] = 0.9;
+        let grid = grid_with_scores(7, 7, &scores);
+        let mut merger = Merger::new(49).unwrap();
+        let mut out = Vec::with_capacity(49);
+        let mut selected = vec![24u32];
+        selected.extend(&ring);
+        merger.run(&grid, &selected, &inactive_mask(70, 70), &options(true, 0, 0, (70, 70)), &mut out);
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (10, 10, 50, 50));
+    }
+
+    #[test]
+    fn align_grows_outward_and_stays_in_the_frame() {
+        let grid = Grid::new(3, 3, (100, 90), (100, 90), 1).unwrap();
+        let mut grid = grid;
+        grid.scores[4] = 1.0;
+        grid.scores[8] = 0.5;
+        grid.eligible.fill(true);
+        let mut merger = Merger::new(9).unwrap();
+        let mut out = Vec::with_capacity(9);
+        merger.run(&grid, &[4, 8], &inactive_mask(100, 90), &options(false, 0, 16, (100, 90)), &mut out);
+        // Cell 4 spans [33, 66) x [30, 60) -> [32, 80) x [16, 64).
+        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (32, 16, 48, 48));
+        // Cell 8 spans [66, 100) x [60, 90) -> [64, 100) x [48, 90), clamped to the frame.
+        assert_eq!((out[1].x, out[1].y, out[1].width, out[1].height), (64, 48, 36, 42));
+    }
+}

@@ -1,0 +1,86 @@
+//! Frame momentum: the mean of the last `m` error maps, so that wave and glint errors,
+//! which flicker, fade against objects, which persist.
+
+use crate::status::{try_alloc, Result};
+
+/// A ring of the last `m` error maps.
+pub struct Momentum {
+    maps: Vec<f32>,
+    pixels: usize,
+    slots: usize,
+    /// Slot the next error map goes into.
+    next: usize,
+    /// Maps stored, at most `slots`.
+    filled: usize,
+}
+
+impl Momentum {
+    /// Reserves `m` maps of `pixels`.
+    pub fn new(pixels: usize, m: usize) -> Result<Self> {
+        Ok(Self {
+            maps: try_alloc(pixels * m, "momentum maps")?,
+            pixels,
+            slots: m,
+            next: 0,
+            filled: 0,
+        })
+    }
+
+    /// Where the detector writes the next error map.
+    pub fn next_map_mut(&mut self) -> &mut [f32] {
+        let start = self.next * self.pixels;
+        &mut self.maps[start..start + self.pixels]
+    }
+
+    /// Keeps the map written into [`Momentum::next_map_mut`] and writes the mean of the
+    /// stored maps (up to `m`) into `out`.
+    pub fn push_and_average(&mut self, out: &mut [f32]) {
+        self.next = (self.next + 1) % self.slots;
+        self.filled = (self.filled + 1).min(self.slots);
+        let newest = (self.next + self.slots - 1) % self.slots;
+        let map = |slot: usize| &self.maps[slot * self.pixels..(slot + 1) * self.pixels];
+        out.copy_from_slice(map(newest));
+        if self.filled == 1 {
+            return;
+        }
+        for age in 1..self.filled {
+            let slot = (newest + self.slots - age) % self.slots;
+            for (sum, &value) in out.iter_mut().zip(map(slot)) {
+                *sum += value;
+            }
+        }
+        let inv = 1.0 / self.filled as f32;
+        out.iter_mut().for_each(|v| *v *= inv);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn averages_the_last_m_maps() {
+        let mut momentum = Momentum::new(2, 2).unwrap();
+        let mut out = [0.0f32; 2];
+        momentum.next_map_mut().copy_from_slice(&[1.0, 0.0]);
+        momentum.push_and_average(&mut out);
+        assert_eq!(out, [1.0, 0.0]);
+        momentum.next_map_mut().copy_from_slice(&[3.0, 2.0]);
+        momentum.push_and_average(&mut out);
+        assert_eq!(out, [2.0, 1.0]);
+        momentum.next_map_mut().copy_from_slice(&[5.0, 0.0]);
+        momentum.push_and_average(&mut out);
+        assert_eq!(out, [4.0, 1.0]);
+    }
+
+    #[test]
+    fn momentum_of_one_passes_the_map_through() {
+        let mut momentum = Momentum::new(3, 1).unwrap();
+        let mut out = [0.0f32; 3];
+        for value in [1.0f32, 7.0] {
+            momentum.next_map_mut().fill(value);
+            momentum.push_and_average(&mut out);
+            assert_eq!(out, [value; 3]);
+        }
+    }
+}

@@ -1,0 +1,177 @@
+//! The whole per-frame pipeline, owning every buffer it needs (reserved in
+//! [`Pipeline::new`]): ingest -> detector -> momentum -> sky mask -> noise remover ->
+//! grid -> select -> merge / align. This is the safe Rust API; the C API wraps it.
+
+use crate::config::{Config, Layout};
+use crate::detector::Detector;
+use crate::denoise::NoiseRemover;
+use crate::error;
+use crate::grid::Grid;
+use crate::horizon::{Attitude, Horizon, SeaMask};
+use crate::ingest::{FrameView, Ingest};
+use crate::merge::{MergeOptions, Merger, Rect};
+use crate::momentum::Momentum;
+use crate::status::{code, try_alloc, Result};
+
+/// One region-of-interest proposer: feed it frames, read rectangles.
+pub struct Pipeline {
+    config: Config,
+    layout: Layout,
+    ingest: Ingest,
+    detector: Detector,
+    momentum: Momentum,
+    /// The final error map of the last frame (analysis resolution).
+    map: Vec<f32>,
+    noise: NoiseRemover,
+    mask: SeaMask,
+    grid: Grid,
+    merger: Merger,
+    merge_options: MergeOptions,
+    rois: Vec<Rect>,
+    frames_pushed: u64,
+    ready: bool,
+}
+
+impl Pipeline {
+    /// Validates the configuration and reserves every buffer.
+    pub fn new(config: &Config) -> Result<Self> {
+        let layout = config.layout()?;
+        let (w, h) = (layout.analysis_width, layout.analysis_height);
+        let pixels = layout.analysis_pixels();
+        let mut rois = Vec::new();
+        rois.try_reserve_exact(layout.cells)
+            .map_err(|_| error!(code::OUT_OF_MEMORY, "cannot reserve {} rectangles", layout.cells))?;
+        Ok(Self {
+            ingest: Ingest::new(config, &layout)?,
+            detector: Detector::new(config, &layout)?,
+            momentum: Momentum::new(pixels, config.momentum as usize)?,
+            map: try_alloc(pixels, "error map")?,
+            noise: NoiseRemover::new(w, h, config.noise_passes)?,
+            mask: SeaMask::new(w, h)?,
+            grid: Grid::new(
+                config.grid_cols as usize,
+                config.grid_rows as usize,
+                (w, h),
+                (config.width, config.height),
+                layout.downscale,
+            )?,
+            merger: Merger::new(layout.cells)?,
+            merge_options: MergeOptions {
+                merge: config.merge,
+                max_rois: config.max_rois as usize,
+                align_px: config.align_px,
+                frame_size: (config.width, config.height),
+                downscale: layout.downscale,
+            },
+            rois,
+            frames_pushed: 0,
+            ready: false,
+            config: config.clone(),
+            layout,
+        })
+    }
+
+    /// Processes one frame. A rejected frame (wrong size, format, strides, or an
+    /// infinite attitude value) changes nothing. `attitude = None`, or NaN in it, turns
+    /// the horizon cutter off for this frame.
+    pub fn push_frame(&mut self, frame: &FrameView<'_>, attitude: Option<&Attitude>) -> Result<()> {
+        frame.check(&self.config)?;
+        if let Some(a) = attitude {
+            let fields = [a.altitude_m, a.pitch_rad, a.roll_rad, a.yaw_rad];
+            if fields.iter().any(|v| v.is_infinite()) {
+                return Err(error!(
+                    code::INVALID_ARGUMENT,
+                    "attitude holds an infinite value (altitude {}, pitch {}, roll {}, yaw {}); \
+                     use NaN for unknown",
+                    a.altitude_m,
+                    a.pitch_rad,
+                    a.roll_rad,
+                    a.yaw_rad
+                ));
+            }
+        }
+        // Nothing below can fail.
+        let (width, height) = (self.config.width as f64, self.config.height as f64);
+        let horizon = attitude
+            .and_then(|a| Horizon::new(a, self.config.focal_length_px as f64, width, height));
+        self.mask.update(
+            horizon.as_ref(),
+            width,
+            height,
+            self.layout.downscale as usize,
+            self.config.horizon_margin_px as f64,
+        );
+        self.frames_pushed += 1;
+        self.ingest.run(frame, self.detector.next_frame_mut());
+        let error_map = self.momentum.next_map_mut();
+        self.ready = self.detector.process(error_map);
+        self.rois.clear();
+        if !self.ready {
+            return Ok(());
+        }
+        let analysis_width = self.layout.analysis_width;
+        self.mask.apply(self.momentum.next_map_mut(), analysis_width);
+        self.momentum.push_and_average(&mut self.map);
+        self.mask.apply(&mut self.map, analysis_width);
+        self.noise.run(&mut self.map);
+        self.grid.compute_scores(&self.map, analysis_width);
+        self.grid.compute_eligibility(&self.mask);
+        self.grid.select(self.layout.selected_cells);
+        self.merger.run(
+            &self.grid,
+            self.grid.selected(),
+            &self.mask,
+            &self.merge_options,
+            &mut self.rois,
+        );
+        Ok(())
+    }
+
+    /// Rectangles of the last frame, best first, in input pixels (empty while the
+    /// detector fills its history).
+    pub fn rois(&self) -> &[Rect] {
+        &self.rois
+    }
+
+    /// The last frame's horizon, input rows at x = 0 and x = width, if it was known.
+    pub fn horizon_line(&self) -> Option<(f32, f32)> {
+        let (left, right) = self.mask.line;
+        (self.mask.active && left.is_finite() && right.is_finite()).then_some((left, right))
+    }
+
+    /// Whether the last frame produced an error map (the detector's history is full).
+    pub fn is_ready(&self) -> bool {
+        self.ready
+    }
+
+    /// The last frame's final error map (after momentum, sky mask and noise remover),
+    /// analysis resolution, row-major.
+    pub fn error_map(&self) -> &[f32] {
+        &self.map
+    }
+
+    /// The last frame's mean error per grid cell, row-major.
+    pub fn cell_scores(&self) -> &[f32] {
+        &self.grid.scores
+    }
+
+    /// The newest analysis luma frame.
+    pub fn analysis_frame(&self) -> &[u8] {
+        self.detector.newest_frame()
+    }
+
+    /// Frames accepted so far.
+    pub fn frames_pushed(&self) -> u64 {
+        self.frames_pushed
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Sizes derived from the configuration.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+}
