@@ -8,6 +8,8 @@ fn main() {
     if target_os == "linux" || target_os == "android" {
         let major = std::env::var("CARGO_PKG_VERSION_MAJOR").expect("cargo sets the version");
         println!("cargo:rustc-cdylib-link-arg=-Wl,-soname,libmaritime_roi.so.{major}");
-        println!("cargo:rustc-cdylib-link-arg=-Wl,--version-script={manifest_dir}/maritime_roi.map");
+        println!(
+            "cargo:rustc-cdylib-link-arg=-Wl,--version-script={manifest_dir}/maritime_roi.map"
+        );
     }
 }

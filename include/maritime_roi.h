@@ -44,11 +44,6 @@
 #define MROI_CONFIG_RESERVED_WORDS 8
 
 /**
- * Which detector produces the error map.
- */
-typedef struct DetectorKind DetectorKind;
-
-/**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
  * `mroi_destroy`.
  */

@@ -225,15 +225,13 @@ impl Config {
         if !(self.bandwidth > 0.0 && self.bandwidth <= 1.0) {
             return Err(error!(
                 code::INVALID_ARGUMENT,
-                "bandwidth = {} must be in (0, 1]",
-                self.bandwidth
+                "bandwidth = {} must be in (0, 1]", self.bandwidth
             ));
         }
         if !(self.focal_length_px.is_finite() && self.focal_length_px >= 0.0) {
             return Err(error!(
                 code::INVALID_ARGUMENT,
-                "focal_length_px = {} must be finite and >= 0 (0 = unknown)",
-                self.focal_length_px
+                "focal_length_px = {} must be finite and >= 0 (0 = unknown)", self.focal_length_px
             ));
         }
         if !(self.horizon_margin_px.is_finite()
@@ -249,8 +247,7 @@ impl Config {
         if !(self.gmm_var_threshold.is_finite() && self.gmm_var_threshold > 0.0) {
             return Err(error!(
                 code::INVALID_ARGUMENT,
-                "gmm_var_threshold = {} must be finite and > 0",
-                self.gmm_var_threshold
+                "gmm_var_threshold = {} must be finite and > 0", self.gmm_var_threshold
             ));
         }
         let downscale = self.downscale_factor();
@@ -327,22 +324,22 @@ mod tests {
     #[test]
     fn rejects_out_of_range_fields() {
         let base = Config::new(640, 480, PixelFormat::Nv12);
-        let cases: Vec<Box<dyn Fn(&mut Config)>> = vec![
-            Box::new(|c| c.width = 0),
-            Box::new(|c| c.height = MAX_FRAME_SIDE + 1),
-            Box::new(|c| c.width = 641),
-            Box::new(|c| c.bandwidth = 0.0),
-            Box::new(|c| c.bandwidth = f32::NAN),
-            Box::new(|c| c.bandwidth = 1.5),
-            Box::new(|c| c.momentum = 0),
-            Box::new(|c| c.grid_cols = 0),
-            Box::new(|c| c.grid_cols = 700),
-            Box::new(|c| c.focal_length_px = f32::INFINITY),
-            Box::new(|c| c.focal_length_px = -1.0),
-            Box::new(|c| c.horizon_margin_px = f32::NAN),
-            Box::new(|c| c.gmm_var_threshold = 0.0),
-            Box::new(|c| c.downscale = 17),
-            Box::new(|c| c.downscale = 16),
+        let cases: [fn(&mut Config); 15] = [
+            |c| c.width = 0,
+            |c| c.height = MAX_FRAME_SIDE + 1,
+            |c| c.width = 641,
+            |c| c.bandwidth = 0.0,
+            |c| c.bandwidth = f32::NAN,
+            |c| c.bandwidth = 1.5,
+            |c| c.momentum = 0,
+            |c| c.grid_cols = 0,
+            |c| c.grid_cols = 700,
+            |c| c.focal_length_px = f32::INFINITY,
+            |c| c.focal_length_px = -1.0,
+            |c| c.horizon_margin_px = f32::NAN,
+            |c| c.gmm_var_threshold = 0.0,
+            |c| c.downscale = 17,
+            |c| c.downscale = 16,
         ];
         for (index, mutate) in cases.iter().enumerate() {
             let mut config = base.clone();

@@ -107,13 +107,18 @@ mod tests {
     #[test]
     fn matches_plain_products_up_to_one_scale() {
         let (w, h) = (9, 7);
-        let map: Vec<f32> = (0..w * h).map(|i| 0.5 + ((i * 37) % 11) as f32 / 10.0).collect();
+        let map: Vec<f32> = (0..w * h)
+            .map(|i| 0.5 + ((i * 37) % 11) as f32 / 10.0)
+            .collect();
         let reference = plain_passes(&map.iter().map(|&v| v as f64).collect::<Vec<_>>(), w, h, 3);
         let mut fast = map.clone();
         NoiseRemover::new(w, h, 3).unwrap().run(&mut fast);
         let ratio = reference[0] / fast[0] as f64;
         for (r, f) in reference.iter().zip(&fast) {
-            assert!(((r / ratio) - *f as f64).abs() < 1e-5 * (r / ratio).abs().max(1e-30), "{r} {f}");
+            assert!(
+                ((r / ratio) - *f as f64).abs() < 1e-5 * (r / ratio).abs().max(1e-30),
+                "{r} {f}"
+            );
         }
         assert!(fast.iter().all(|&v| v <= 1.0));
     }
@@ -130,7 +135,11 @@ mod tests {
         }
         NoiseRemover::new(w, h, 3).unwrap().run(&mut map);
         let blob = map[11 * w + 11];
-        assert!(blob > 1e3 * map[3 * w + 3], "blob {blob} speck {}", map[3 * w + 3]);
+        assert!(
+            blob > 1e3 * map[3 * w + 3],
+            "blob {blob} speck {}",
+            map[3 * w + 3]
+        );
     }
 
     #[test]

@@ -79,7 +79,8 @@ pub const MROI_VERSION_MINOR: u32 = 1;
 /// Patch version of the library.
 pub const MROI_VERSION_PATCH: u32 = 0;
 /// The version of the header as `0x00MMmmpp`; compare with `mroi_version()`.
-pub const MROI_VERSION: u32 = (MROI_VERSION_MAJOR << 16) | (MROI_VERSION_MINOR << 8) | MROI_VERSION_PATCH;
+pub const MROI_VERSION: u32 =
+    (MROI_VERSION_MAJOR << 16) | (MROI_VERSION_MINOR << 8) | MROI_VERSION_PATCH;
 
 /// Words of reserved space at the end of `mroi_config`.
 pub const MROI_CONFIG_RESERVED_WORDS: usize = 8;
@@ -236,7 +237,10 @@ fn guarded(ctx: *const mroi_context, body: impl FnOnce() -> mroi_status) -> mroi
             // SAFETY: the caller's context pointer is valid, and body's borrows are gone.
             if let Some(ctx) = unsafe { ctx.as_ref() } {
                 ctx.poisoned.set(true);
-                ctx.fail_msg(MROI_ERROR_INTERNAL, format_args!("internal failure (panic); the context is poisoned"))
+                ctx.fail_msg(
+                    MROI_ERROR_INTERNAL,
+                    format_args!("internal failure (panic); the context is poisoned"),
+                )
             } else {
                 set_create_error(&error!(MROI_ERROR_INTERNAL, "internal failure (panic)"))
             }
@@ -273,7 +277,7 @@ impl mroi_config {
     }
 
     /// The Rust configuration, with the C-level checks (enums, flags, reserved words).
-    fn to_config(&self) -> Result<Config, Error> {
+    fn to_config(self) -> Result<Config, Error> {
         let format = pixel_format(self.format)?;
         let detector = match self.detector {
             MROI_DETECTOR_FRAME_DIFF => DetectorKind::FrameDiff,
@@ -288,10 +292,16 @@ impl mroi_config {
             other => return Err(error!(MROI_ERROR_UNSUPPORTED, "unknown detector {other}")),
         };
         if self.merge > 1 {
-            return Err(error!(MROI_ERROR_INVALID_ARGUMENT, "merge = {} must be 0 or 1", self.merge));
+            return Err(error!(
+                MROI_ERROR_INVALID_ARGUMENT,
+                "merge = {} must be 0 or 1", self.merge
+            ));
         }
         if self.reserved.iter().any(|&word| word != 0) {
-            return Err(error!(MROI_ERROR_INVALID_ARGUMENT, "reserved fields of mroi_config must be zero"));
+            return Err(error!(
+                MROI_ERROR_INVALID_ARGUMENT,
+                "reserved fields of mroi_config must be zero"
+            ));
         }
         let mut config = Config::new(self.width, self.height, format);
         config.detector = detector;
@@ -321,7 +331,12 @@ fn pixel_format(value: mroi_pixel_format) -> Result<PixelFormat, Error> {
         MROI_PIXEL_BGR24 => PixelFormat::Bgr24,
         MROI_PIXEL_NV12 => PixelFormat::Nv12,
         MROI_PIXEL_I420 => PixelFormat::I420,
-        other => return Err(error!(MROI_ERROR_UNSUPPORTED, "unknown pixel format {other}")),
+        other => {
+            return Err(error!(
+                MROI_ERROR_UNSUPPORTED,
+                "unknown pixel format {other}"
+            ))
+        }
     })
 }
 
@@ -345,10 +360,15 @@ unsafe fn read_config(cfg: *const mroi_config) -> Result<mroi_config, Error> {
         ));
     }
     if size > MAX_STRUCT_SIZE {
-        return Err(error!(MROI_ERROR_STRUCT_SIZE, "mroi_config.struct_size = {size} is implausibly large"));
+        return Err(error!(
+            MROI_ERROR_STRUCT_SIZE,
+            "mroi_config.struct_size = {size} is implausibly large"
+        ));
     }
     if size > ours {
-        let tail = unsafe { core::slice::from_raw_parts(cfg.cast::<u8>().add(ours as usize), (size - ours) as usize) };
+        let tail = unsafe {
+            core::slice::from_raw_parts(cfg.cast::<u8>().add(ours as usize), (size - ours) as usize)
+        };
         if tail.iter().any(|&b| b != 0) {
             return Err(error!(
                 MROI_ERROR_STRUCT_SIZE,
@@ -388,7 +408,10 @@ unsafe fn frame_view<'a>(frame: &mroi_frame, config: &Config) -> Result<FrameVie
     for plane in 0..format.plane_count() {
         let pointer = frame.planes[plane];
         if pointer.is_null() {
-            return Err(error!(MROI_ERROR_NULL_POINTER, "frame.planes[{plane}] is NULL"));
+            return Err(error!(
+                MROI_ERROR_NULL_POINTER,
+                "frame.planes[{plane}] is NULL"
+            ));
         }
         let stride = frame.strides[plane] as usize;
         let row_bytes = format.row_bytes(plane, frame.width as usize);
@@ -401,7 +424,12 @@ unsafe fn frame_view<'a>(frame: &mroi_frame, config: &Config) -> Result<FrameVie
         let rows = format.plane_rows(plane, frame.height as usize);
         let span = plane_span(stride, rows, row_bytes)
             .filter(|&span| span <= isize::MAX as usize)
-            .ok_or_else(|| error!(MROI_ERROR_BAD_STRIDE, "plane {plane} spans more than the address space"))?;
+            .ok_or_else(|| {
+                error!(
+                    MROI_ERROR_BAD_STRIDE,
+                    "plane {plane} spans more than the address space"
+                )
+            })?;
         view.planes[plane] = unsafe { core::slice::from_raw_parts(pointer, span) };
         view.strides[plane] = stride;
     }
@@ -427,7 +455,10 @@ pub unsafe extern "C" fn mroi_config_default(cfg: *mut mroi_config) {
 /// # Safety
 /// `cfg` points to an `mroi_config` of `cfg->struct_size` bytes; `out` is writable.
 #[no_mangle]
-pub unsafe extern "C" fn mroi_create(cfg: *const mroi_config, out: *mut *mut mroi_context) -> mroi_status {
+pub unsafe extern "C" fn mroi_create(
+    cfg: *const mroi_config,
+    out: *mut *mut mroi_context,
+) -> mroi_status {
     guarded(core::ptr::null(), || {
         if cfg.is_null() || out.is_null() {
             return set_create_error(&error!(
@@ -471,10 +502,16 @@ pub unsafe extern "C" fn mroi_push_frame(
     };
     guarded(ctx, || {
         if context.poisoned.get() {
-            return context.fail_msg(MROI_ERROR_POISONED, format_args!("context is poisoned by an earlier internal failure"));
+            return context.fail_msg(
+                MROI_ERROR_POISONED,
+                format_args!("context is poisoned by an earlier internal failure"),
+            );
         }
         let Some(frame) = (unsafe { frame.as_ref() }) else {
-            return context.fail_msg(MROI_ERROR_NULL_POINTER, format_args!("mroi_push_frame: frame is NULL"));
+            return context.fail_msg(
+                MROI_ERROR_NULL_POINTER,
+                format_args!("mroi_push_frame: frame is NULL"),
+            );
         };
         let attitude = unsafe { attitude.as_ref() }.map(|a| Attitude {
             altitude_m: a.altitude_m,
@@ -510,10 +547,16 @@ pub unsafe extern "C" fn mroi_get_rois(
     };
     guarded(ctx, || {
         if context.poisoned.get() {
-            return context.fail_msg(MROI_ERROR_POISONED, format_args!("context is poisoned by an earlier internal failure"));
+            return context.fail_msg(
+                MROI_ERROR_POISONED,
+                format_args!("context is poisoned by an earlier internal failure"),
+            );
         }
         if count.is_null() {
-            return context.fail_msg(MROI_ERROR_NULL_POINTER, format_args!("mroi_get_rois: count is NULL"));
+            return context.fail_msg(
+                MROI_ERROR_NULL_POINTER,
+                format_args!("mroi_get_rois: count is NULL"),
+            );
         }
         let rois: &[Rect] = context.pipeline.rois();
         let needed = rois.len() as u32;
@@ -521,11 +564,16 @@ pub unsafe extern "C" fn mroi_get_rois(
             unsafe { count.write(needed) };
             return context.fail_msg(
                 MROI_ERROR_CAPACITY,
-                format_args!("mroi_get_rois: capacity {capacity} is smaller than the {needed} rectangles"),
+                format_args!(
+                    "mroi_get_rois: capacity {capacity} is smaller than the {needed} rectangles"
+                ),
             );
         }
         if out.is_null() && needed > 0 {
-            return context.fail_msg(MROI_ERROR_NULL_POINTER, format_args!("mroi_get_rois: out is NULL"));
+            return context.fail_msg(
+                MROI_ERROR_NULL_POINTER,
+                format_args!("mroi_get_rois: out is NULL"),
+            );
         }
         for (index, rect) in rois.iter().enumerate() {
             let c_rect = mroi_rect {
@@ -550,16 +598,26 @@ pub unsafe extern "C" fn mroi_get_rois(
 /// # Safety
 /// `ctx` comes from `mroi_create`; `y_left` and `y_right` are writable.
 #[no_mangle]
-pub unsafe extern "C" fn mroi_get_horizon(ctx: *const mroi_context, y_left: *mut f32, y_right: *mut f32) -> mroi_status {
+pub unsafe extern "C" fn mroi_get_horizon(
+    ctx: *const mroi_context,
+    y_left: *mut f32,
+    y_right: *mut f32,
+) -> mroi_status {
     let Some(context) = (unsafe { ctx.as_ref() }) else {
         return MROI_ERROR_NULL_POINTER;
     };
     guarded(ctx, || {
         if context.poisoned.get() {
-            return context.fail_msg(MROI_ERROR_POISONED, format_args!("context is poisoned by an earlier internal failure"));
+            return context.fail_msg(
+                MROI_ERROR_POISONED,
+                format_args!("context is poisoned by an earlier internal failure"),
+            );
         }
         if y_left.is_null() || y_right.is_null() {
-            return context.fail_msg(MROI_ERROR_NULL_POINTER, format_args!("mroi_get_horizon: output pointer is NULL"));
+            return context.fail_msg(
+                MROI_ERROR_NULL_POINTER,
+                format_args!("mroi_get_horizon: output pointer is NULL"),
+            );
         }
         match context.pipeline.horizon_line() {
             Some((left, right)) => {
@@ -665,8 +723,17 @@ mod tests {
             assert_ne!(text.to_str().unwrap(), "unknown status");
         }
         let version = mroi_version();
-        assert_eq!(version >> 16, env!("CARGO_PKG_VERSION_MAJOR").parse::<u32>().unwrap());
-        assert_eq!((version >> 8) & 0xff, env!("CARGO_PKG_VERSION_MINOR").parse::<u32>().unwrap());
-        assert_eq!(version & 0xff, env!("CARGO_PKG_VERSION_PATCH").parse::<u32>().unwrap());
+        assert_eq!(
+            version >> 16,
+            env!("CARGO_PKG_VERSION_MAJOR").parse::<u32>().unwrap()
+        );
+        assert_eq!(
+            (version >> 8) & 0xff,
+            env!("CARGO_PKG_VERSION_MINOR").parse::<u32>().unwrap()
+        );
+        assert_eq!(
+            version & 0xff,
+            env!("CARGO_PKG_VERSION_PATCH").parse::<u32>().unwrap()
+        );
     }
 }

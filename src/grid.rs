@@ -188,7 +188,12 @@ mod tests {
     fn cells_wholly_in_the_sky_are_never_selected() {
         // Horizon through the middle row of a 40x20 frame; the sky has the largest error.
         let horizon = Horizon::new(
-            &Attitude { altitude_m: 0.0, pitch_rad: 0.0, roll_rad: 0.0, yaw_rad: 0.0 },
+            &Attitude {
+                altitude_m: 0.0,
+                pitch_rad: 0.0,
+                roll_rad: 0.0,
+                yaw_rad: 0.0,
+            },
             30.0,
             40.0,
             20.0,

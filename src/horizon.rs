@@ -43,7 +43,9 @@ impl Attitude {
 /// Angle of the horizon below the horizontal for an eye `altitude_m` above a spherical sea.
 pub fn dip_angle(altitude_m: f64) -> f64 {
     let h = altitude_m.max(0.0);
-    (EARTH_RADIUS_M / (EARTH_RADIUS_M + h)).clamp(-1.0, 1.0).acos()
+    (EARTH_RADIUS_M / (EARTH_RADIUS_M + h))
+        .clamp(-1.0, 1.0)
+        .acos()
 }
 
 /// The horizon for one camera pose: answers, per image column, which rows see sea.
@@ -61,7 +63,7 @@ impl Horizon {
     /// The horizon of a `width x height` pinhole camera with focal length `focal_px`
     /// (principal point at the centre), or `None` if the attitude is unknown.
     pub fn new(attitude: &Attitude, focal_px: f64, width: f64, height: f64) -> Option<Self> {
-        if !attitude.is_known() || !(focal_px > 0.0) {
+        if !attitude.is_known() || focal_px.is_nan() || focal_px <= 0.0 {
             return None;
         }
         // Level camera: right = -y, down = -z, forward = x (columns of the matrix).
@@ -163,7 +165,11 @@ impl Horizon {
             }
             // Edges that are horizon crossings (not the image border) get the margin.
             let top = if segment > 0 { top + margin } else { top };
-            let bottom = if segment + 1 < count { bottom - margin } else { bottom };
+            let bottom = if segment + 1 < count {
+                bottom - margin
+            } else {
+                bottom
+            };
             start = start.min(top);
             end = end.max(bottom);
         }
@@ -290,7 +296,10 @@ mod tests {
         for pitch in [-5.0f32, -16.0, -40.0] {
             let row = centre_row(&attitude(0.0, pitch, 0.0));
             let expected = H / 2.0 - F * (-(pitch as f64)).to_radians().tan();
-            assert!((row - expected).abs() < 1e-3, "{pitch}: {row} vs {expected}");
+            assert!(
+                (row - expected).abs() < 1e-3,
+                "{pitch}: {row} vs {expected}"
+            );
         }
     }
 
@@ -300,7 +309,11 @@ mod tests {
         let dip = dip_angle(130.0);
         assert!((row - (H / 2.0 + F * dip.tan())).abs() < 1e-6);
         // About 0.37 degrees at 130 m.
-        assert!((dip.to_degrees() - 0.366).abs() < 0.01, "{}", dip.to_degrees());
+        assert!(
+            (dip.to_degrees() - 0.366).abs() < 0.01,
+            "{}",
+            dip.to_degrees()
+        );
     }
 
     #[test]
@@ -336,7 +349,9 @@ mod tests {
     fn crossings_match_brute_force_on_synthetic_cameras() {
         let mut seed = 7u64;
         let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
         for _ in 0..200 {

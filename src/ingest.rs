@@ -64,9 +64,7 @@ impl<'a> FrameView<'a> {
         if self.format != config.format {
             return Err(error!(
                 code::FRAME_MISMATCH,
-                "frame format {:?} differs from the configured {:?}",
-                self.format,
-                config.format
+                "frame format {:?} differs from the configured {:?}", self.format, config.format
             ));
         }
         if self.width != config.width || self.height != config.height {
@@ -90,10 +88,16 @@ impl<'a> FrameView<'a> {
                 ));
             }
             let span = plane_span(stride, rows, row_bytes).ok_or_else(|| {
-                error!(code::BAD_STRIDE, "plane {plane} with stride {stride} overflows memory")
+                error!(
+                    code::BAD_STRIDE,
+                    "plane {plane} with stride {stride} overflows memory"
+                )
             })?;
             if span > isize::MAX as usize {
-                return Err(error!(code::BAD_STRIDE, "plane {plane} spans more than isize::MAX"));
+                return Err(error!(
+                    code::BAD_STRIDE,
+                    "plane {plane} spans more than isize::MAX"
+                ));
             }
             if self.planes[plane].len() < span {
                 return Err(error!(
@@ -290,11 +294,16 @@ mod tests {
     fn downscale_averages_blocks_and_drops_remainder() {
         // 9x6 frame, downscale 2 -> 4x3; column 8 is a remainder and is ignored.
         let (w, h) = (9usize, 6usize);
-        let data: Vec<u8> = (0..w * h).map(|i| if i % w == 8 { 255 } else { (i % w) as u8 * 10 }).collect();
+        let data: Vec<u8> = (0..w * h)
+            .map(|i| if i % w == 8 { 255 } else { (i % w) as u8 * 10 })
+            .collect();
         let mut cfg = config(9, 6, PixelFormat::Gray8, 2);
         cfg.grid_cols = 4;
         cfg.grid_rows = 3;
-        let out = ingest(&cfg, &FrameView::packed(PixelFormat::Gray8, 9, 6, &data).unwrap());
+        let out = ingest(
+            &cfg,
+            &FrameView::packed(PixelFormat::Gray8, 9, 6, &data).unwrap(),
+        );
         assert_eq!(out.len(), 12);
         // Block (0,0) holds 0,10 twice -> 5; block 3 holds 60,70 -> 65.
         assert_eq!(&out[..4], &[5, 25, 45, 65]);
@@ -304,7 +313,10 @@ mod tests {
             let mut cfg = config(size, size, PixelFormat::Gray8, d);
             cfg.grid_cols = 4;
             cfg.grid_rows = 4;
-            let out = ingest(&cfg, &FrameView::packed(PixelFormat::Gray8, size, size, &data).unwrap());
+            let out = ingest(
+                &cfg,
+                &FrameView::packed(PixelFormat::Gray8, size, size, &data).unwrap(),
+            );
             assert!(out.iter().all(|&v| v == 77), "d={d}");
         }
     }

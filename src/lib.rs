@@ -25,6 +25,10 @@
 //! Everything a frame needs is reserved when the pipeline is created; pushing frames and
 //! reading rectangles never allocates (see `tests/no_alloc.rs`).
 
+// Errors carry their message in a fixed buffer so that failing never allocates; the
+// large `Err` variant is the price, paid only on the error path.
+#![allow(clippy::result_large_err)]
+
 pub mod config;
 pub mod denoise;
 pub mod detector;

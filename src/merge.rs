@@ -91,7 +91,12 @@ impl Merger {
             .stack
             .try_reserve_exact(cells)
             .and_then(|()| merger.boxes.try_reserve_exact(cells))
-            .map_err(|_| crate::error!(crate::status::code::OUT_OF_MEMORY, "cannot reserve merge buffers"))?;
+            .map_err(|_| {
+                crate::error!(
+                    crate::status::code::OUT_OF_MEMORY,
+                    "cannot reserve merge buffers"
+                )
+            })?;
         Ok(merger)
     }
 
@@ -121,7 +126,11 @@ impl Merger {
             }
         }
         out.clear();
-        let limit = if options.max_rois == 0 { usize::MAX } else { options.max_rois };
+        let limit = if options.max_rois == 0 {
+            usize::MAX
+        } else {
+            options.max_rois
+        };
         for cell_box in &self.boxes {
             if out.len() >= limit {
                 break;
@@ -163,7 +172,16 @@ impl Merger {
                 bounds.row0 = bounds.row0.min(row as u32);
                 bounds.col1 = bounds.col1.max(col as u32 + 1);
                 bounds.row1 = bounds.row1.max(row as u32 + 1);
-                for (dc, dr) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                for (dc, dr) in [
+                    (-1, -1),
+                    (0, -1),
+                    (1, -1),
+                    (-1, 0),
+                    (1, 0),
+                    (-1, 1),
+                    (0, 1),
+                    (1, 1),
+                ] {
                     let (c, r) = (col + dc, row + dr);
                     if c < 0 || r < 0 || c >= cols || r >= rows {
                         continue;
@@ -182,11 +200,9 @@ impl Merger {
         let mut kept = 0;
         for index in 0..self.boxes.len() {
             let candidate = self.boxes[index];
-            let inside = self
-                .boxes
-                .iter()
-                .enumerate()
-                .any(|(other, b)| other != index && b.contains(&candidate) && (b != &candidate || other < index));
+            let inside = self.boxes.iter().enumerate().any(|(other, b)| {
+                other != index && b.contains(&candidate) && (b != &candidate || other < index)
+            });
             if !inside {
                 self.boxes[kept] = candidate;
                 kept += 1;
@@ -203,7 +219,12 @@ impl Merger {
 }
 
 /// A cell box in input pixels, cut to the sea rows of its columns and aligned.
-fn to_rect(cell_box: &CellBox, grid: &Grid, mask: &SeaMask, options: &MergeOptions) -> Option<Rect> {
+fn to_rect(
+    cell_box: &CellBox,
+    grid: &Grid,
+    mask: &SeaMask,
+    options: &MergeOptions,
+) -> Option<Rect> {
     let (width, height) = options.frame_size;
     let x0 = grid.input_x_edges[cell_box.col0 as usize];
     let x1 = grid.input_x_edges[cell_box.col1 as usize];
@@ -213,11 +234,22 @@ fn to_rect(cell_box: &CellBox, grid: &Grid, mask: &SeaMask, options: &MergeOptio
         // Sea rows common to every analysis column of the box.
         let d = options.downscale;
         let rows = (height / d) as usize;
-        let (a0, a1) = (grid.x_edges[cell_box.col0 as usize], grid.x_edges[cell_box.col1 as usize]);
+        let (a0, a1) = (
+            grid.x_edges[cell_box.col0 as usize],
+            grid.x_edges[cell_box.col1 as usize],
+        );
         let columns = a0 as usize..a1 as usize;
-        let top = mask.start[columns.clone()].iter().max().copied().unwrap_or(0);
+        let top = mask.start[columns.clone()]
+            .iter()
+            .max()
+            .copied()
+            .unwrap_or(0);
         let bottom = mask.end[columns].iter().min().copied().unwrap_or(0);
-        let bottom_px = if bottom as usize >= rows { height } else { bottom * d };
+        let bottom_px = if bottom as usize >= rows {
+            height
+        } else {
+            bottom * d
+        };
         y0 = y0.max(top * d);
         y1 = y1.min(bottom_px);
         if y1 <= y0 {
@@ -246,14 +278,27 @@ mod tests {
     use super::*;
 
     fn grid_with_scores(cols: usize, rows: usize, scores: &[f32]) -> Grid {
-        let mut grid = Grid::new(cols, rows, (cols * 10, rows * 10), (cols as u32 * 10, rows as u32 * 10), 1).unwrap();
+        let mut grid = Grid::new(
+            cols,
+            rows,
+            (cols * 10, rows * 10),
+            (cols as u32 * 10, rows as u32 * 10),
+            1,
+        )
+        .unwrap();
         grid.scores.copy_from_slice(scores);
         grid.eligible.fill(true);
         grid
     }
 
     fn options(merge: bool, max_rois: usize, align_px: u32, size: (u32, u32)) -> MergeOptions {
-        MergeOptions { merge, max_rois, align_px, frame_size: size, downscale: 1 }
+        MergeOptions {
+            merge,
+            max_rois,
+            align_px,
+            frame_size: size,
+            downscale: 1,
+        }
     }
 
     fn inactive_mask(width: usize, height: usize) -> SeaMask {
@@ -265,12 +310,30 @@ mod tests {
         let grid = grid_with_scores(3, 2, &[0.1, 0.9, 0.0, 0.5, 0.0, 0.0]);
         let mut merger = Merger::new(6).unwrap();
         let mut out = Vec::with_capacity(6);
-        merger.run(&grid, &[1, 3], &inactive_mask(30, 20), &options(false, 0, 0, (30, 20)), &mut out);
+        merger.run(
+            &grid,
+            &[1, 3],
+            &inactive_mask(30, 20),
+            &options(false, 0, 0, (30, 20)),
+            &mut out,
+        );
         assert_eq!(
             out,
             [
-                Rect { x: 10, y: 0, width: 10, height: 10, score: 0.9 },
-                Rect { x: 0, y: 10, width: 10, height: 10, score: 0.5 },
+                Rect {
+                    x: 10,
+                    y: 0,
+                    width: 10,
+                    height: 10,
+                    score: 0.9
+                },
+                Rect {
+                    x: 0,
+                    y: 10,
+                    width: 10,
+                    height: 10,
+                    score: 0.5
+                },
             ]
         );
     }
@@ -287,13 +350,37 @@ mod tests {
         let grid = grid_with_scores(4, 3, &scores);
         let mut merger = Merger::new(12).unwrap();
         let mut out = Vec::with_capacity(12);
-        merger.run(&grid, &[3, 0, 5], &inactive_mask(40, 30), &options(true, 0, 0, (40, 30)), &mut out);
+        merger.run(
+            &grid,
+            &[3, 0, 5],
+            &inactive_mask(40, 30),
+            &options(true, 0, 0, (40, 30)),
+            &mut out,
+        );
         assert_eq!(out.len(), 2);
-        assert_eq!(out[0], Rect { x: 30, y: 0, width: 10, height: 10, score: 0.9 });
-        assert_eq!((out[1].x, out[1].y, out[1].width, out[1].height), (0, 0, 20, 20));
+        assert_eq!(
+            out[0],
+            Rect {
+                x: 30,
+                y: 0,
+                width: 10,
+                height: 10,
+                score: 0.9
+            }
+        );
+        assert_eq!(
+            (out[1].x, out[1].y, out[1].width, out[1].height),
+            (0, 0, 20, 20)
+        );
         assert!((out[1].score - 0.5).abs() < 1e-6);
         // Trimmed to max_rois.
-        merger.run(&grid, &[3, 0, 5], &inactive_mask(40, 30), &options(true, 1, 0, (40, 30)), &mut out);
+        merger.run(
+            &grid,
+            &[3, 0, 5],
+            &inactive_mask(40, 30),
+            &options(true, 1, 0, (40, 30)),
+            &mut out,
+        );
         assert_eq!(out.len(), 1);
     }
 
@@ -312,17 +399,30 @@ mod tests {
         let mut selected = ring.to_vec();
         selected.push(12);
         let selected: Vec<u32> = selected.into_iter().map(|c| c as u32).collect();
-        merger.run(&grid, &selected, &inactive_mask(50, 50), &options(true, 0, 0, (50, 50)), &mut out);
+        merger.run(
+            &grid,
+            &selected,
+            &inactive_mask(50, 50),
+            &options(true, 0, 0, (50, 50)),
+            &mut out,
+        );
         // Cell 12 touches the ring (8-connectivity), so it all is one component here;
         // a gap of one cell separates a true island:
         assert_eq!(out.len(), 1);
-        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (10, 10, 30, 30));
+        assert_eq!(
+            (out[0].x, out[0].y, out[0].width, out[0].height),
+            (10, 10, 30, 30)
+        );
 
         let mut scores = [0.0f32; 49];
-        let ring: Vec<u32> = (0..49u32).filter(|&c| {
-            let (x, y) = (c % 7, c / 7);
-            (x == 1 || x == 5 || y == 1 || y == 5) && (1..=5).contains(&x) && (1..=5).contains(&y)
-        }).collect();
+        let ring: Vec<u32> = (0..49u32)
+            .filter(|&c| {
+                let (x, y) = (c % 7, c / 7);
+                (x == 1 || x == 5 || y == 1 || y == 5)
+                    && (1..=5).contains(&x)
+                    && (1..=5).contains(&y)
+            })
+            .collect();
         for &cell in &ring {
             scores[cell as usize] = 0.5;
         }
@@ -332,9 +432,18 @@ mod tests {
         let mut out = Vec::with_capacity(49);
         let mut selected = vec![24u32];
         selected.extend(&ring);
-        merger.run(&grid, &selected, &inactive_mask(70, 70), &options(true, 0, 0, (70, 70)), &mut out);
+        merger.run(
+            &grid,
+            &selected,
+            &inactive_mask(70, 70),
+            &options(true, 0, 0, (70, 70)),
+            &mut out,
+        );
         assert_eq!(out.len(), 1, "{out:?}");
-        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (10, 10, 50, 50));
+        assert_eq!(
+            (out[0].x, out[0].y, out[0].width, out[0].height),
+            (10, 10, 50, 50)
+        );
     }
 
     #[test]
@@ -346,10 +455,22 @@ mod tests {
         grid.eligible.fill(true);
         let mut merger = Merger::new(9).unwrap();
         let mut out = Vec::with_capacity(9);
-        merger.run(&grid, &[4, 8], &inactive_mask(100, 90), &options(false, 0, 16, (100, 90)), &mut out);
+        merger.run(
+            &grid,
+            &[4, 8],
+            &inactive_mask(100, 90),
+            &options(false, 0, 16, (100, 90)),
+            &mut out,
+        );
         // Cell 4 spans [33, 66) x [30, 60) -> [32, 80) x [16, 64).
-        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (32, 16, 48, 48));
+        assert_eq!(
+            (out[0].x, out[0].y, out[0].width, out[0].height),
+            (32, 16, 48, 48)
+        );
         // Cell 8 spans [66, 100) x [60, 90) -> [64, 100) x [48, 90), clamped to the frame.
-        assert_eq!((out[1].x, out[1].y, out[1].width, out[1].height), (64, 48, 36, 42));
+        assert_eq!(
+            (out[1].x, out[1].y, out[1].width, out[1].height),
+            (64, 48, 36, 42)
+        );
     }
 }

@@ -3,8 +3,8 @@
 //! grid -> select -> merge / align. This is the safe Rust API; the C API wraps it.
 
 use crate::config::{Config, Layout};
-use crate::detector::Detector;
 use crate::denoise::NoiseRemover;
+use crate::detector::Detector;
 use crate::error;
 use crate::grid::Grid;
 use crate::horizon::{Attitude, Horizon, SeaMask};
@@ -39,8 +39,12 @@ impl Pipeline {
         let (w, h) = (layout.analysis_width, layout.analysis_height);
         let pixels = layout.analysis_pixels();
         let mut rois = Vec::new();
-        rois.try_reserve_exact(layout.cells)
-            .map_err(|_| error!(code::OUT_OF_MEMORY, "cannot reserve {} rectangles", layout.cells))?;
+        rois.try_reserve_exact(layout.cells).map_err(|_| {
+            error!(
+                code::OUT_OF_MEMORY,
+                "cannot reserve {} rectangles", layout.cells
+            )
+        })?;
         Ok(Self {
             ingest: Ingest::new(config, &layout)?,
             detector: Detector::new(config, &layout)?,
@@ -110,7 +114,8 @@ impl Pipeline {
             return Ok(());
         }
         let analysis_width = self.layout.analysis_width;
-        self.mask.apply(self.momentum.next_map_mut(), analysis_width);
+        self.mask
+            .apply(self.momentum.next_map_mut(), analysis_width);
         self.momentum.push_and_average(&mut self.map);
         self.mask.apply(&mut self.map, analysis_width);
         self.noise.run(&mut self.map);

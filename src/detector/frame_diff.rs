@@ -58,7 +58,13 @@ mod tests {
         detector.next_frame_mut().copy_from_slice(&[10, 100, 255]);
         assert!(detector.process(&mut error));
         let expected = [0.0, 100.0 / 255.0, 1.0];
-        assert!(error.iter().zip(expected).all(|(e, x)| (e - x).abs() < 1e-6), "{error:?}");
+        assert!(
+            error
+                .iter()
+                .zip(expected)
+                .all(|(e, x)| (e - x).abs() < 1e-6),
+            "{error:?}"
+        );
         detector.next_frame_mut().copy_from_slice(&[20, 100, 255]);
         assert!(detector.process(&mut error));
         assert!((error[0] - 10.0 / 255.0).abs() < 1e-6 && error[1] == 0.0 && error[2] == 0.0);

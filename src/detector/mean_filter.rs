@@ -45,7 +45,9 @@ impl MeanFilter {
             let oldest = self.frames.frame(self.k);
             let inv_k = 1.0 / self.k as f32;
             const SCALE: f32 = 1.0 / 255.0;
-            for (((e, sum), &new), &old) in error.iter_mut().zip(&mut self.sums).zip(newest).zip(oldest) {
+            for (((e, sum), &new), &old) in
+                error.iter_mut().zip(&mut self.sums).zip(newest).zip(oldest)
+            {
                 let mean = *sum as f32 * inv_k;
                 *e = (new as f32 - mean).abs() * SCALE;
                 *sum = *sum + new as u16 - old as u16;
@@ -75,12 +77,18 @@ mod tests {
         }
         assert!(results[..3].iter().all(Option::is_none));
         let close = |got: [f32; 2], want: [f32; 2]| {
-            got.iter().zip(want).all(|(g, w)| (g - w / 255.0).abs() < 1e-6)
+            got.iter()
+                .zip(want)
+                .all(|(g, w)| (g - w / 255.0).abs() < 1e-6)
         };
         // Frame 3: mean of 0, 30, 60 = 30 -> |90 - 30| = 60; |0 - 30| = 30.
         assert!(close(results[3].unwrap(), [60.0, 30.0]), "{:?}", results[3]);
         // Frame 4: mean of 30, 60, 90 = 60 -> 60; mean of 30, 30, 0 = 20 -> 235.
-        assert!(close(results[4].unwrap(), [60.0, 235.0]), "{:?}", results[4]);
+        assert!(
+            close(results[4].unwrap(), [60.0, 235.0]),
+            "{:?}",
+            results[4]
+        );
         // Frame 5: mean of 60, 90, 120 = 90; mean of 30, 0, 255 = 95.
         assert!(close(results[5].unwrap(), [90.0, 95.0]), "{:?}", results[5]);
     }

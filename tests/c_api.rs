@@ -1,0 +1,608 @@
+//! The C API's behaviour as a C caller sees it: defaults, rectangles, bad input, and
+//! that every rejected call leaves the context as if it had never happened.
+
+mod common;
+
+use common::*;
+use core::ptr::{null, null_mut};
+use maritime_roi::ffi::*;
+
+const W: u32 = 320;
+const H: u32 = 180;
+
+#[test]
+fn config_default_fills_every_documented_default() {
+    let mut cfg = unsafe { core::mem::zeroed::<mroi_config>() };
+    unsafe { mroi_config_default(&mut cfg) };
+    assert_eq!(
+        cfg.struct_size as usize,
+        core::mem::size_of::<mroi_config>()
+    );
+    assert_eq!(
+        (cfg.width, cfg.height, cfg.format, cfg.detector),
+        (1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_FRAME_DIFF)
+    );
+    assert_eq!(
+        (
+            cfg.grid_cols,
+            cfg.grid_rows,
+            cfg.momentum,
+            cfg.noise_passes,
+            cfg.history
+        ),
+        (48, 27, 2, 3, 4)
+    );
+    assert_eq!(
+        (
+            cfg.bandwidth,
+            cfg.max_rois,
+            cfg.merge,
+            cfg.downscale,
+            cfg.align_px
+        ),
+        (0.05, 0, 0, 0, 0)
+    );
+    assert_eq!((cfg.focal_length_px, cfg.horizon_margin_px), (0.0, 0.0));
+    assert_eq!((cfg.gmm_history, cfg.gmm_var_threshold), (500, 16.0));
+    unsafe { mroi_config_default(null_mut()) };
+}
+
+#[test]
+fn every_detector_and_format_gives_round_p_cells_best_first_inside_the_frame() {
+    for detector in DETECTORS {
+        for format in FORMATS {
+            let cfg = config(W, H, format, detector);
+            let mut ctx = create(&cfg);
+            for t in 0..8 {
+                let (luma, _) = sea_luma(W, H, t);
+                push(ctx, &pack(format, W, H, &luma), None);
+            }
+            let rects = rois(ctx);
+            assert_eq!(rects.len(), 65, "detector {detector} format {format}");
+            for pair in rects.windows(2) {
+                assert!(pair[0].score >= pair[1].score);
+            }
+            for r in &rects {
+                assert!(r.x >= 0 && r.y >= 0 && r.width > 0 && r.height > 0);
+                assert!(r.x as u32 + r.width <= W && r.y as u32 + r.height <= H);
+            }
+            unsafe { mroi_destroy(&mut ctx) };
+            assert!(ctx.is_null());
+        }
+    }
+}
+
+#[test]
+fn frame_differencing_puts_the_moving_square_first() {
+    let cfg = config(W, H, MROI_PIXEL_NV12, MROI_DETECTOR_FRAME_DIFF);
+    let mut ctx = create(&cfg);
+    let mut square = (0, 0, 0);
+    for t in 0..6 {
+        let (luma, b) = sea_luma(W, H, t);
+        square = b;
+        push(ctx, &pack(MROI_PIXEL_NV12, W, H, &luma), None);
+    }
+    let rects = rois(ctx);
+    let (bx, by, size) = square;
+    // The square is found: the proposals cover at least half of it ...
+    let mut covered = 0;
+    for y in by..by + size {
+        for x in bx..bx + size {
+            let inside = |r: &mroi_rect| {
+                x >= r.x as u32
+                    && x < r.x as u32 + r.width
+                    && y >= r.y as u32
+                    && y < r.y as u32 + r.height
+            };
+            covered += rects.iter().any(inside) as u32;
+        }
+    }
+    assert!(
+        covered * 2 >= size * size,
+        "covered {covered} of {}",
+        size * size
+    );
+    // ... and the best rectangle lies on it or on its trail (frame differencing and
+    // momentum also light up where the square was).
+    let best = rects[0];
+    let near = (best.x as u32) < bx + 2 * size
+        && bx < best.x as u32 + best.width + size
+        && (best.y as u32) < by + 2 * size
+        && by < best.y as u32 + best.height + size;
+    assert!(near, "best {best:?}, square {square:?}");
+    unsafe { mroi_destroy(&mut ctx) };
+}
+
+#[test]
+fn warm_up_frames_give_no_rectangles() {
+    for (detector, warm_up) in [
+        (MROI_DETECTOR_FRAME_DIFF, 1),
+        (MROI_DETECTOR_MEAN_FILTER, 4),
+        (MROI_DETECTOR_GMM, 1),
+    ] {
+        let mut ctx = create(&config(W, H, MROI_PIXEL_GRAY8, detector));
+        for t in 0..warm_up {
+            push(
+                ctx,
+                &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, t).0),
+                None,
+            );
+            assert!(rois(ctx).is_empty(), "detector {detector} frame {t}");
+        }
+        push(
+            ctx,
+            &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, warm_up).0),
+            None,
+        );
+        assert_eq!(rois(ctx).len(), 65);
+        unsafe { mroi_destroy(&mut ctx) };
+    }
+}
+
+#[test]
+fn merging_and_max_rois_give_fewer_rectangles() {
+    let mut cfg = config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF);
+    cfg.merge = 1;
+    cfg.max_rois = 8;
+    cfg.align_px = 16;
+    let mut ctx = create(&cfg);
+    for t in 0..4 {
+        push(
+            ctx,
+            &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, t).0),
+            None,
+        );
+    }
+    let rects = rois(ctx);
+    assert!(!rects.is_empty() && rects.len() <= 8, "{}", rects.len());
+    for r in &rects {
+        assert_eq!(r.x % 16, 0);
+        assert_eq!(r.y % 16, 0);
+        assert!(r.x as u32 + r.width <= W && r.y as u32 + r.height <= H);
+        assert!((r.x as u32 + r.width) % 16 == 0 || r.x as u32 + r.width == W);
+    }
+    unsafe { mroi_destroy(&mut ctx) };
+}
+
+#[test]
+fn horizon_is_reported_and_rectangles_stay_below_it() {
+    let mut cfg = config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF);
+    cfg.focal_length_px = 300.0;
+    let mut ctx = create(&cfg);
+    // Level camera rolled 5 degrees: sky above a line through the centre.
+    let attitude = mroi_attitude {
+        altitude_m: 0.0,
+        pitch_rad: 0.0,
+        roll_rad: 5f32.to_radians(),
+        yaw_rad: f32::NAN,
+    };
+    for t in 0..4 {
+        // Sky with strong changing error everywhere above the line.
+        let (mut luma, _) = sea_luma(W, H, t);
+        for y in 0..H / 2 - 20 {
+            for x in 0..W {
+                luma[(y * W + x) as usize] = (hash(x, y, t) * 255.0) as u8;
+            }
+        }
+        push(ctx, &pack(MROI_PIXEL_GRAY8, W, H, &luma), Some(&attitude));
+    }
+    let (mut left, mut right) = (0.0f32, 0.0f32);
+    assert_eq!(
+        unsafe { mroi_get_horizon(ctx, &mut left, &mut right) },
+        MROI_OK
+    );
+    let tilt = 5f32.to_radians().tan() * W as f32 / 2.0;
+    assert!((left - (H as f32 / 2.0 + tilt)).abs() < 0.01, "{left}");
+    assert!((right - (H as f32 / 2.0 - tilt)).abs() < 0.01, "{right}");
+    let line = |x: f32| left + (right - left) * x / W as f32;
+    for r in rois(ctx) {
+        let top_left = line(r.x as f32);
+        let top_right = line((r.x as u32 + r.width) as f32);
+        assert!(
+            r.y as f32 >= top_left.max(top_right) - 0.01,
+            "{r:?} above the horizon"
+        );
+    }
+    // Without attitude the cutter is off and the horizon unknown.
+    push(
+        ctx,
+        &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, 9).0),
+        None,
+    );
+    assert_eq!(
+        unsafe { mroi_get_horizon(ctx, &mut left, &mut right) },
+        MROI_ERROR_NO_HORIZON
+    );
+    let nan = mroi_attitude {
+        altitude_m: f32::NAN,
+        pitch_rad: 0.0,
+        roll_rad: 0.0,
+        yaw_rad: 0.0,
+    };
+    push(
+        ctx,
+        &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, 10).0),
+        Some(&nan),
+    );
+    assert_eq!(
+        unsafe { mroi_get_horizon(ctx, &mut left, &mut right) },
+        MROI_ERROR_NO_HORIZON
+    );
+    assert!(!last_error(ctx).is_empty());
+    unsafe { mroi_destroy(&mut ctx) };
+}
+
+fn create_status(cfg: &mroi_config) -> mroi_status {
+    let mut ctx = null_mut();
+    let status = unsafe { mroi_create(cfg, &mut ctx) };
+    if status == MROI_OK {
+        unsafe { mroi_destroy(&mut ctx) };
+    } else {
+        assert!(ctx.is_null(), "out written on failure");
+        assert!(
+            !last_error(null()).is_empty(),
+            "no message for status {status}"
+        );
+    }
+    status
+}
+
+#[test]
+fn bad_configurations_are_rejected_with_a_message() {
+    let good = config(W, H, MROI_PIXEL_NV12, MROI_DETECTOR_FRAME_DIFF);
+    let mut out = null_mut();
+    assert_eq!(
+        unsafe { mroi_create(null(), &mut out) },
+        MROI_ERROR_NULL_POINTER
+    );
+    assert_eq!(
+        unsafe { mroi_create(&good, null_mut()) },
+        MROI_ERROR_NULL_POINTER
+    );
+    type Case = (&'static str, fn(&mut mroi_config), mroi_status);
+    let cases: &[Case] = &[
+        (
+            "struct_size 0",
+            |c| c.struct_size = 0,
+            MROI_ERROR_STRUCT_SIZE,
+        ),
+        (
+            "struct_size too small",
+            |c| c.struct_size -= 4,
+            MROI_ERROR_STRUCT_SIZE,
+        ),
+        (
+            "struct_size huge",
+            |c| c.struct_size = 1 << 30,
+            MROI_ERROR_STRUCT_SIZE,
+        ),
+        ("width 0", |c| c.width = 0, MROI_ERROR_INVALID_ARGUMENT),
+        ("height 0", |c| c.height = 0, MROI_ERROR_INVALID_ARGUMENT),
+        (
+            "odd NV12 width",
+            |c| c.width = 321,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "huge width",
+            |c| c.width = 100_000,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "format out of range",
+            |c| c.format = 99,
+            MROI_ERROR_UNSUPPORTED,
+        ),
+        (
+            "detector out of range",
+            |c| c.detector = 77,
+            MROI_ERROR_UNSUPPORTED,
+        ),
+        (
+            "autoencoder reserved",
+            |c| c.detector = MROI_DETECTOR_AUTOENCODER,
+            MROI_ERROR_UNSUPPORTED,
+        ),
+        (
+            "bandwidth NaN",
+            |c| c.bandwidth = f32::NAN,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "bandwidth 0",
+            |c| c.bandwidth = 0.0,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "bandwidth > 1",
+            |c| c.bandwidth = 1.01,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "grid larger than analysis",
+            |c| c.grid_cols = 400,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        ("grid 0", |c| c.grid_rows = 0, MROI_ERROR_INVALID_ARGUMENT),
+        (
+            "momentum 0",
+            |c| c.momentum = 0,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "noise passes 9",
+            |c| c.noise_passes = 9,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        ("history 0", |c| c.history = 0, MROI_ERROR_INVALID_ARGUMENT),
+        ("merge 2", |c| c.merge = 2, MROI_ERROR_INVALID_ARGUMENT),
+        (
+            "focal inf",
+            |c| c.focal_length_px = f32::INFINITY,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "focal negative",
+            |c| c.focal_length_px = -3.0,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "margin NaN",
+            |c| c.horizon_margin_px = f32::NAN,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "align too big",
+            |c| c.align_px = 1024,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "reserved set",
+            |c| c.reserved[3] = 1,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "downscale 17",
+            |c| c.downscale = 17,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "gmm threshold NaN",
+            |c| c.gmm_var_threshold = f32::NAN,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+    ];
+    for (name, mutate, expected) in cases {
+        let mut cfg = good;
+        mutate(&mut cfg);
+        assert_eq!(
+            create_status(&cfg),
+            *expected,
+            "{name}: {}",
+            last_error(null())
+        );
+    }
+    assert_eq!(create_status(&good), MROI_OK);
+}
+
+#[test]
+fn a_larger_config_from_a_newer_header_is_accepted_when_its_tail_is_zero() {
+    #[repr(C)]
+    struct Newer {
+        cfg: mroi_config,
+        extra: [u64; 4],
+    }
+    let mut newer = Newer {
+        cfg: config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_GMM),
+        extra: [0; 4],
+    };
+    newer.cfg.struct_size = core::mem::size_of::<Newer>() as u32;
+    assert_eq!(create_status(&newer.cfg), MROI_OK);
+    newer.extra[2] = 5;
+    assert_eq!(create_status(&newer.cfg), MROI_ERROR_STRUCT_SIZE);
+}
+
+/// Pushes the same clip into a reference context and into a context that also receives
+/// a bad call after every good frame: both must give identical rectangles. The bad call
+/// must be rejected on every frame once the detector is warm (frame 4 on), and on every
+/// frame when `always_rejected`.
+fn check_rejected(
+    name: &str,
+    always_rejected: bool,
+    bad: impl Fn(*mut mroi_context, &TestFrame) -> mroi_status,
+) {
+    let format = MROI_PIXEL_I420;
+    let mut cfg = config(W, H, format, MROI_DETECTOR_MEAN_FILTER);
+    cfg.focal_length_px = 250.0;
+    let attitude = mroi_attitude {
+        altitude_m: 40.0,
+        pitch_rad: -0.2,
+        roll_rad: 0.05,
+        yaw_rad: 0.0,
+    };
+    let mut reference = create(&cfg);
+    let mut tested = create(&cfg);
+    for t in 0..8 {
+        let frame = pack(format, W, H, &sea_luma(W, H, t).0);
+        push(reference, &frame, Some(&attitude));
+        push(tested, &frame, Some(&attitude));
+        let status = bad(tested, &frame);
+        if always_rejected || t >= 4 {
+            assert!(status < 0, "{name}: bad call accepted at frame {t}");
+            assert!(!last_error(tested).is_empty(), "{name}: no message");
+        }
+        assert_eq!(rois(reference), rois(tested), "{name}: frame {t}");
+        let (mut a, mut b, mut c, mut d) = (0.0, 0.0, 0.0, 0.0);
+        unsafe {
+            assert_eq!(mroi_get_horizon(reference, &mut a, &mut b), MROI_OK);
+            assert_eq!(mroi_get_horizon(tested, &mut c, &mut d), MROI_OK);
+        }
+        assert_eq!((a, b), (c, d), "{name}: horizon at frame {t}");
+    }
+    unsafe {
+        mroi_destroy(&mut reference);
+        mroi_destroy(&mut tested);
+    }
+}
+
+#[test]
+fn rejected_frames_leave_the_context_unchanged() {
+    let push_with = |ctx: *mut mroi_context, frame: mroi_frame, attitude: Option<mroi_attitude>| unsafe {
+        mroi_push_frame(
+            ctx,
+            &frame,
+            attitude.as_ref().map_or(null(), |a| a as *const _),
+        )
+    };
+    check_rejected("NULL frame", true, |ctx, _| unsafe {
+        mroi_push_frame(ctx, null(), null())
+    });
+    check_rejected("NULL plane", true, |ctx, f| {
+        let mut d = f.descriptor();
+        d.planes[2] = null();
+        push_with(ctx, d, None)
+    });
+    check_rejected("stride below row", true, |ctx, f| {
+        let mut d = f.descriptor();
+        d.strides[0] = W - 1;
+        push_with(ctx, d, None)
+    });
+    check_rejected("chroma stride below row", true, |ctx, f| {
+        let mut d = f.descriptor();
+        d.strides[1] = W / 2 - 1;
+        push_with(ctx, d, None)
+    });
+    check_rejected("other size", true, |ctx, f| {
+        let mut d = f.descriptor();
+        d.width = W / 2;
+        push_with(ctx, d, None)
+    });
+    check_rejected("other format", true, |ctx, f| {
+        let mut d = f.descriptor();
+        d.format = MROI_PIXEL_NV12;
+        push_with(ctx, d, None)
+    });
+    check_rejected("format out of range", true, |ctx, f| {
+        let mut d = f.descriptor();
+        d.format = 1234;
+        push_with(ctx, d, None)
+    });
+    for (name, attitude) in [
+        (
+            "altitude inf",
+            mroi_attitude {
+                altitude_m: f32::INFINITY,
+                pitch_rad: 0.0,
+                roll_rad: 0.0,
+                yaw_rad: 0.0,
+            },
+        ),
+        (
+            "pitch -inf",
+            mroi_attitude {
+                altitude_m: 10.0,
+                pitch_rad: f32::NEG_INFINITY,
+                roll_rad: 0.0,
+                yaw_rad: 0.0,
+            },
+        ),
+        (
+            "roll inf",
+            mroi_attitude {
+                altitude_m: 10.0,
+                pitch_rad: 0.0,
+                roll_rad: f32::INFINITY,
+                yaw_rad: 0.0,
+            },
+        ),
+        (
+            "yaw inf",
+            mroi_attitude {
+                altitude_m: 10.0,
+                pitch_rad: 0.0,
+                roll_rad: 0.0,
+                yaw_rad: f32::INFINITY,
+            },
+        ),
+    ] {
+        check_rejected(name, true, move |ctx, f| {
+            push_with(ctx, f.descriptor(), Some(attitude))
+        });
+    }
+    check_rejected("get_rois capacity 0", false, |ctx, _| {
+        let mut count = 0;
+        unsafe { mroi_get_rois(ctx, null_mut(), 0, &mut count) }
+    });
+    check_rejected("get_rois NULL count", true, |ctx, _| {
+        let mut out = [mroi_rect::default(); 100];
+        unsafe { mroi_get_rois(ctx, out.as_mut_ptr(), 100, null_mut()) }
+    });
+    check_rejected("get_horizon NULL", true, |ctx, _| unsafe {
+        mroi_get_horizon(ctx, null_mut(), null_mut())
+    });
+}
+
+#[test]
+fn small_capacity_reports_the_needed_count_and_writes_nothing() {
+    let mut ctx = create(&config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF));
+    for t in 0..3 {
+        push(
+            ctx,
+            &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, t).0),
+            None,
+        );
+    }
+    let sentinel = mroi_rect {
+        x: -7,
+        y: -7,
+        width: 7,
+        height: 7,
+        score: -7.0,
+    };
+    let mut out = [sentinel; 10];
+    let mut count = 0;
+    assert_eq!(
+        unsafe { mroi_get_rois(ctx, out.as_mut_ptr(), 10, &mut count) },
+        MROI_ERROR_CAPACITY
+    );
+    assert_eq!(count, 65);
+    assert!(out.iter().all(|r| *r == sentinel));
+    let mut count = 99;
+    assert_eq!(
+        unsafe { mroi_get_rois(ctx, null_mut(), 65, &mut count) },
+        MROI_ERROR_NULL_POINTER
+    );
+    assert_eq!(count, 99);
+    unsafe { mroi_destroy(&mut ctx) };
+}
+
+#[test]
+fn null_contexts_and_double_destroy_are_safe() {
+    let frame = pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, 0).0).descriptor();
+    let mut count = 0;
+    let (mut a, mut b) = (0.0, 0.0);
+    unsafe {
+        assert_eq!(
+            mroi_push_frame(null_mut(), &frame, null()),
+            MROI_ERROR_NULL_POINTER
+        );
+        assert_eq!(
+            mroi_get_rois(null(), null_mut(), 0, &mut count),
+            MROI_ERROR_NULL_POINTER
+        );
+        assert_eq!(
+            mroi_get_horizon(null(), &mut a, &mut b),
+            MROI_ERROR_NULL_POINTER
+        );
+        let mut ctx = create(&config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_GMM));
+        mroi_destroy(&mut ctx);
+        mroi_destroy(&mut ctx);
+        mroi_destroy(null_mut());
+        assert!(ctx.is_null());
+        // Status strings are static and never NULL, also for unknown codes.
+        for status in -20..5 {
+            assert!(!mroi_status_str(status).is_null());
+        }
+        assert_eq!(mroi_version(), MROI_VERSION);
+    }
+}

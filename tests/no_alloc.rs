@@ -1,0 +1,207 @@
+//! Proof of "no allocation after init": a counting global allocator (all threads) sees
+//! exactly zero allocations, reallocations and frees between the end of warm-up and the
+//! end of thousands of `mroi_push_frame` / `mroi_get_rois` / `mroi_get_horizon` calls
+//! with every detector, every pixel format, merging and alignment, the horizon cutter,
+//! and every error path.
+//!
+//! Runs without the test harness (`harness = false`) so that no other thread allocates.
+
+mod common;
+
+use common::*;
+use core::ptr::{null, null_mut};
+use maritime_roi::ffi::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static EVENTS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::SeqCst) {
+            EVENTS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        if COUNTING.load(Ordering::SeqCst) {
+            EVENTS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::SeqCst) {
+            EVENTS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::SeqCst) {
+            EVENTS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+struct Case {
+    ctx: *mut mroi_context,
+    frames: Vec<mroi_frame>,
+    width: u32,
+    height: u32,
+}
+
+fn main() {
+    let (w, h) = (192u32, 108u32);
+    let mut buffers = Vec::new();
+    let mut cases = Vec::new();
+    for (index, detector) in DETECTORS.into_iter().enumerate() {
+        for format in FORMATS {
+            let mut cfg = config(w, h, format, detector);
+            cfg.focal_length_px = 150.0;
+            cfg.merge = (index % 2) as u32;
+            cfg.align_px = if format == MROI_PIXEL_NV12 { 16 } else { 0 };
+            cfg.max_rois = if cfg.merge == 1 { 8 } else { 0 };
+            let ctx = create(&cfg);
+            let frames: Vec<TestFrame> = (0..6)
+                .map(|t| pack(format, w, h, &sea_luma(w, h, t).0))
+                .collect();
+            let descriptors = frames.iter().map(TestFrame::descriptor).collect();
+            buffers.push(frames);
+            cases.push(Case {
+                ctx,
+                frames: descriptors,
+                width: w,
+                height: h,
+            });
+        }
+    }
+    // One full-HD context too, with a downscale.
+    let big = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 0).0);
+    let big2 = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 1).0);
+    cases.push(Case {
+        ctx: create(&config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_GMM)),
+        frames: vec![big.descriptor(), big2.descriptor()],
+        width: 1920,
+        height: 1080,
+    });
+
+    let attitudes = [
+        mroi_attitude {
+            altitude_m: 50.0,
+            pitch_rad: -0.3,
+            roll_rad: 0.1,
+            yaw_rad: 0.0,
+        },
+        mroi_attitude {
+            altitude_m: f32::NAN,
+            pitch_rad: 0.0,
+            roll_rad: 0.0,
+            yaw_rad: 0.0,
+        },
+        mroi_attitude {
+            altitude_m: 5.0,
+            pitch_rad: -1.5,
+            roll_rad: -0.2,
+            yaw_rad: f32::NAN,
+        },
+    ];
+    let mut out = vec![mroi_rect::default(); 2048];
+    let mut count = 0u32;
+    let (mut left, mut right) = (0.0f32, 0.0f32);
+
+    // Warm up: every context past its history, every code path once.
+    for case in &cases {
+        for frame in case.frames.iter().cycle().take(8) {
+            unsafe { mroi_push_frame(case.ctx, frame, &attitudes[0]) };
+        }
+    }
+
+    COUNTING.store(true, Ordering::SeqCst);
+    let mut pushes = 0usize;
+    let mut rejected = 0usize;
+    for round in 0..40 {
+        for case in &cases {
+            for (t, frame) in case.frames.iter().enumerate() {
+                let attitude = &attitudes[(round + t) % attitudes.len()];
+                let attitude_ptr = if t % 4 == 3 {
+                    null()
+                } else {
+                    attitude as *const _
+                };
+                let status = unsafe { mroi_push_frame(case.ctx, frame, attitude_ptr) };
+                assert_eq!(status, MROI_OK);
+                pushes += 1;
+                let status = unsafe {
+                    mroi_get_rois(case.ctx, out.as_mut_ptr(), out.len() as u32, &mut count)
+                };
+                assert_eq!(status, MROI_OK);
+                assert!(count > 0);
+                for r in &out[..count as usize] {
+                    assert!(
+                        r.x as u32 + r.width <= case.width && r.y as u32 + r.height <= case.height
+                    );
+                }
+                unsafe { mroi_get_horizon(case.ctx, &mut left, &mut right) };
+                unsafe { mroi_last_error(case.ctx) };
+
+                // Error paths: each must be rejected without touching the heap.
+                let mut bad = *frame;
+                bad.width += 2;
+                let mut bad_stride = *frame;
+                bad_stride.strides[0] = 1;
+                let mut bad_format = *frame;
+                bad_format.format = 42;
+                let mut null_plane = *frame;
+                null_plane.planes[0] = null();
+                let infinite = mroi_attitude {
+                    altitude_m: f32::INFINITY,
+                    pitch_rad: 0.0,
+                    roll_rad: 0.0,
+                    yaw_rad: 0.0,
+                };
+                let statuses = unsafe {
+                    [
+                        mroi_push_frame(case.ctx, &bad, null()),
+                        mroi_push_frame(case.ctx, &bad_stride, null()),
+                        mroi_push_frame(case.ctx, &bad_format, null()),
+                        mroi_push_frame(case.ctx, &null_plane, null()),
+                        mroi_push_frame(case.ctx, frame, &infinite),
+                        mroi_push_frame(case.ctx, null(), null()),
+                        mroi_push_frame(null_mut(), frame, null()),
+                        mroi_get_rois(case.ctx, out.as_mut_ptr(), 0, &mut count),
+                        mroi_get_rois(case.ctx, out.as_mut_ptr(), 4, null_mut()),
+                        mroi_get_rois(null(), out.as_mut_ptr(), 4, &mut count),
+                        mroi_get_horizon(case.ctx, null_mut(), &mut right),
+                    ]
+                };
+                for status in statuses {
+                    assert!(status < 0);
+                    mroi_status_str(status);
+                    rejected += 1;
+                }
+                unsafe { mroi_last_error(case.ctx) };
+            }
+        }
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    let events = EVENTS.load(Ordering::SeqCst);
+
+    for case in &mut cases {
+        unsafe { mroi_destroy(&mut case.ctx) };
+    }
+    drop(buffers);
+    if events != 0 {
+        eprintln!(
+            "no_alloc: {events} heap events during {pushes} pushes and {rejected} rejected calls"
+        );
+        std::process::exit(1);
+    }
+    println!("no_alloc: 0 heap events during {pushes} pushes and {rejected} rejected calls");
+    println!("test result: ok. 1 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out");
+}
