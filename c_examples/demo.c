@@ -1,0 +1,223 @@
+/*
+ * demo.c - runs libmaritime_roi on a Y4M video and prints one JSON line of
+ * rectangles per frame; optionally writes a Y4M with the rectangles drawn.
+ *
+ *   demo INPUT.y4m [options]
+ *     --attitude FILE.csv   one line per frame: altitude_m,pitch_rad,roll_rad,yaw_rad
+ *                           (a header line and empty or "nan" fields are allowed)
+ *     --detector NAME       frame_diff (default), mean_filter or gmm
+ *     --focal PX            focal length in pixels (turns the horizon cutter on)
+ *     --bandwidth P         share of the frame to propose (default 0.05)
+ *     --merge               merge touching cells; --max-rois N; --align PX
+ *     --out FILE.jsonl      rectangles (default: standard output)
+ *     --overlay FILE.y4m    the input with the rectangles drawn into the luma
+ *
+ * Input: 8-bit 4:2:0 (C420, C420jpeg, C420mpeg2, C420paldv) or mono (Cmono) Y4M.
+ */
+#include <maritime_roi.h>
+
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    unsigned width, height;
+    int mono;
+    char header[512];
+} y4m_info;
+
+static int fail(const char *what, const char *detail) {
+    fprintf(stderr, "demo: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
+    return 1;
+}
+
+/* Reads the stream header line; returns 0 on success. */
+static int y4m_read_header(FILE *in, y4m_info *info) {
+    if (!fgets(info->header, sizeof info->header, in)) return -1;
+    if (strncmp(info->header, "YUV4MPEG2 ", 10) != 0) return -1;
+    if (!strchr(info->header, '\n')) return -1;
+    info->width = info->height = 0;
+    info->mono = 0;
+    char copy[512];
+    memcpy(copy, info->header, sizeof copy);
+    for (char *tok = strtok(copy + 10, " \n"); tok; tok = strtok(NULL, " \n")) {
+        if (tok[0] == 'W') info->width = (unsigned)strtoul(tok + 1, NULL, 10);
+        else if (tok[0] == 'H') info->height = (unsigned)strtoul(tok + 1, NULL, 10);
+        else if (tok[0] == 'C') {
+            if (strncmp(tok, "Cmono", 5) == 0) info->mono = 1;
+            else if (strncmp(tok, "C420", 4) != 0) return -2;
+        }
+    }
+    if (info->width == 0 || info->height == 0 || info->width > 16384 || info->height > 16384) return -1;
+    if (!info->mono && (info->width % 2 || info->height % 2)) return -1;
+    return 0;
+}
+
+/* Reads one frame into buf; returns 1 on a frame, 0 at the end, -1 on a bad file. */
+static int y4m_read_frame(FILE *in, unsigned char *buf, size_t size) {
+    char line[256];
+    if (!fgets(line, sizeof line, in)) return 0;
+    if (strncmp(line, "FRAME", 5) != 0 || !strchr(line, '\n')) return -1;
+    return fread(buf, 1, size, in) == size ? 1 : -1;
+}
+
+/* Parses one CSV line of four numbers; empty or unparsable fields become NaN. */
+static int parse_attitude(const char *line, mroi_attitude *att) {
+    float values[4];
+    const char *p = line;
+    int digits = 0;
+    for (int i = 0; i < 4; i++) {
+        char *end = NULL;
+        errno = 0;
+        float v = strtof(p, &end);
+        if (end == p || errno) v = NAN;
+        else digits = 1;
+        values[i] = v;
+        p = strchr(end ? end : p, ',');
+        if (!p) {
+            for (int j = i + 1; j < 4; j++) values[j] = NAN;
+            break;
+        }
+        p++;
+    }
+    att->altitude_m = values[0];
+    att->pitch_rad = values[1];
+    att->roll_rad = values[2];
+    att->yaw_rad = values[3];
+    return digits;
+}
+
+static void draw_rect(unsigned char *luma, unsigned width, unsigned height, const mroi_rect *r) {
+    unsigned x0 = (unsigned)r->x, y0 = (unsigned)r->y;
+    unsigned x1 = x0 + r->width - 1, y1 = y0 + r->height - 1;
+    for (unsigned x = x0; x <= x1 && x < width; x++) {
+        luma[(size_t)y0 * width + x] = 255;
+        luma[(size_t)y1 * width + x] = 255;
+    }
+    for (unsigned y = y0; y <= y1 && y < height; y++) {
+        luma[(size_t)y * width + x0] = 255;
+        luma[(size_t)y * width + x1] = 255;
+    }
+}
+
+int main(int argc, char **argv) {
+    const char *input = NULL, *attitude_path = NULL, *out_path = NULL, *overlay_path = NULL;
+    mroi_config cfg;
+    mroi_config_default(&cfg);
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i];
+        const char *value = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(arg, "--merge")) { cfg.merge = 1; continue; }
+        if (arg[0] != '-') { input = arg; continue; }
+        if (!value) return fail("missing value for", arg);
+        i++;
+        if (!strcmp(arg, "--attitude")) attitude_path = value;
+        else if (!strcmp(arg, "--out")) out_path = value;
+        else if (!strcmp(arg, "--overlay")) overlay_path = value;
+        else if (!strcmp(arg, "--focal")) cfg.focal_length_px = strtof(value, NULL);
+        else if (!strcmp(arg, "--bandwidth")) cfg.bandwidth = strtof(value, NULL);
+        else if (!strcmp(arg, "--max-rois")) cfg.max_rois = (uint32_t)strtoul(value, NULL, 10);
+        else if (!strcmp(arg, "--align")) cfg.align_px = (uint32_t)strtoul(value, NULL, 10);
+        else if (!strcmp(arg, "--detector")) {
+            if (!strcmp(value, "frame_diff")) cfg.detector = MROI_DETECTOR_FRAME_DIFF;
+            else if (!strcmp(value, "mean_filter")) cfg.detector = MROI_DETECTOR_MEAN_FILTER;
+            else if (!strcmp(value, "gmm")) cfg.detector = MROI_DETECTOR_GMM;
+            else return fail("unknown detector", value);
+        } else return fail("unknown option", arg);
+    }
+    if (!input) {
+        fprintf(stderr, "usage: demo INPUT.y4m [--attitude CSV] [--detector NAME] [--focal PX]\n"
+                        "            [--bandwidth P] [--merge] [--max-rois N] [--align PX]\n"
+                        "            [--out ROIS.jsonl] [--overlay OUT.y4m]\n");
+        return 2;
+    }
+
+    FILE *in = fopen(input, "rb");
+    if (!in) return fail("cannot open", input);
+    y4m_info info;
+    int header = y4m_read_header(in, &info);
+    if (header == -2) return fail("only 4:2:0 and mono Y4M are supported", input);
+    if (header != 0) return fail("not a valid Y4M file", input);
+    FILE *att_file = NULL;
+    if (attitude_path && !(att_file = fopen(attitude_path, "r"))) return fail("cannot open", attitude_path);
+    FILE *out = stdout;
+    if (out_path && !(out = fopen(out_path, "w"))) return fail("cannot create", out_path);
+    FILE *overlay = NULL;
+    if (overlay_path) {
+        if (!(overlay = fopen(overlay_path, "wb"))) return fail("cannot create", overlay_path);
+        fputs(info.header, overlay);
+    }
+
+    cfg.width = info.width;
+    cfg.height = info.height;
+    cfg.format = info.mono ? MROI_PIXEL_GRAY8 : MROI_PIXEL_I420;
+    mroi_context *ctx = NULL;
+    if (mroi_create(&cfg, &ctx) != MROI_OK) return fail("mroi_create", mroi_last_error(NULL));
+
+    size_t luma_size = (size_t)info.width * info.height;
+    size_t chroma_size = info.mono ? 0 : luma_size / 4;
+    size_t frame_size = luma_size + 2 * chroma_size;
+    unsigned char *buf = malloc(frame_size);
+    uint32_t capacity = cfg.grid_cols * cfg.grid_rows;
+    mroi_rect *rects = malloc(capacity * sizeof *rects);
+    if (!buf || !rects) return fail("out of memory", NULL);
+
+    mroi_frame frame;
+    memset(&frame, 0, sizeof frame);
+    frame.format = cfg.format;
+    frame.width = info.width;
+    frame.height = info.height;
+    frame.planes[0] = buf;
+    frame.strides[0] = info.width;
+    if (!info.mono) {
+        frame.planes[1] = buf + luma_size;
+        frame.planes[2] = buf + luma_size + chroma_size;
+        frame.strides[1] = frame.strides[2] = info.width / 2;
+    }
+
+    int status = 0;
+    long index = 0;
+    char line[512];
+    for (;; index++) {
+        int got = y4m_read_frame(in, buf, frame_size);
+        if (got == 0) break;
+        if (got < 0) { status = fail("truncated or malformed frame in", input); break; }
+        mroi_attitude att;
+        const mroi_attitude *att_ptr = NULL;
+        while (att_file && fgets(line, sizeof line, att_file)) {
+            if (parse_attitude(line, &att) || line[0] == ',') { att_ptr = &att; break; }
+            /* a header or blank line: read the next one */
+        }
+        frame.timestamp_us = index * 33333;
+        mroi_status s = mroi_push_frame(ctx, &frame, att_ptr);
+        if (s != MROI_OK) { status = fail("mroi_push_frame", mroi_last_error(ctx)); break; }
+        uint32_t count = 0;
+        s = mroi_get_rois(ctx, rects, capacity, &count);
+        if (s != MROI_OK) { status = fail("mroi_get_rois", mroi_last_error(ctx)); break; }
+        fprintf(out, "{\"frame\":%ld,\"rois\":[", index);
+        for (uint32_t i = 0; i < count; i++) {
+            const mroi_rect *r = &rects[i];
+            fprintf(out, "%s[%d,%d,%u,%u,%.6g]", i ? "," : "", r->x, r->y, r->width, r->height, r->score);
+        }
+        float yl, yr;
+        if (mroi_get_horizon(ctx, &yl, &yr) == MROI_OK) fprintf(out, "],\"horizon\":[%.2f,%.2f]}\n", yl, yr);
+        else fputs("]}\n", out);
+        if (overlay) {
+            for (uint32_t i = 0; i < count; i++) draw_rect(buf, info.width, info.height, &rects[i]);
+            fputs("FRAME\n", overlay);
+            fwrite(buf, 1, frame_size, overlay);
+        }
+    }
+    mroi_destroy(&ctx);
+    free(buf);
+    free(rects);
+    fclose(in);
+    if (att_file) fclose(att_file);
+    if (overlay) fclose(overlay);
+    if (out != stdout) fclose(out);
+    if (!status) fprintf(stderr, "demo: %ld frames, rectangles to %s%s%s\n", index, out_path ? out_path : "stdout",
+                         overlay_path ? ", overlay to " : "", overlay_path ? overlay_path : "");
+    return status;
+}
