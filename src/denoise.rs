@@ -2,21 +2,27 @@
 //! (paper: 3 passes); isolated specks of error vanish, blobs are amplified. Pixels at
 //! the border use themselves for their missing neighbours.
 //!
-//! Products of small values underflow: five factors below 1 per pass, three passes,
-//! give powers of 125. Each pass therefore first divides the map by its maximum (the
-//! product is homogeneous of degree 5, so this multiplies the output by one constant and
-//! keeps every ratio and ranking) and sets values below [`FLOOR`] of the maximum to 0:
-//! five factors of at least `FLOOR` stay above `f32::MIN_POSITIVE`, so no denormal ever
-//! arises, and what is cut would be below f32's resolution relative to the maximum anyway.
-//! The output is relative: its maximum is at most 1.
+//! The products cannot be formed in floating point: three passes raise the errors to
+//! the 125th power, so an error range of 100:1 becomes 1e250:1, beyond f32 (1e38) and
+//! even f64; multiplying directly underflows to zero everywhere but at the strongest
+//! blob (measured on the synthetic clip: after the third pass the whole map was 0), and
+//! rescaling between passes cannot help. So the remover works on `log2` of the error,
+//! where a product is a sum of the five neighbours' logarithms: exact, no underflow,
+//! no denormals, the same ranking of pixels. The grid then averages the products per
+//! cell through a log-sum-exp ([`crate::grid`]), so cell scores equal the paper's
+//! means of products without ever forming them.
+//!
+//! A single exact zero vetoes every pixel within three steps of it, and detectors on
+//! 8-bit frames give exact zeros wherever two frames agree to the grey level. So the
+//! remover starts from `log2(error + floor)`, with the detector's floor (for frame
+//! differencing half a grey level, the quantisation step's uncertainty): "no measurable
+//! difference" weighs like a small one instead of erasing its neighbourhood.
 
 use crate::status::{try_alloc, Result};
 
-/// Relative floor under which a value counts as 0 (`FLOOR^5 > f32::MIN_POSITIVE`).
-pub const FLOOR: f32 = 1e-7;
-
-/// The noise remover with its scratch map.
+/// The noise remover with its log-domain maps.
 pub struct NoiseRemover {
+    log: Vec<f32>,
     scratch: Vec<f32>,
     width: usize,
     height: usize,
@@ -24,9 +30,10 @@ pub struct NoiseRemover {
 }
 
 impl NoiseRemover {
-    /// Reserves a scratch map of `width x height`.
+    /// Reserves the log-domain maps for `width x height`.
     pub fn new(width: usize, height: usize, passes: u32) -> Result<Self> {
         Ok(Self {
+            log: try_alloc(width * height, "noise remover")?,
             scratch: try_alloc(if passes > 0 { width * height } else { 0 }, "noise remover")?,
             width,
             height,
@@ -34,30 +41,32 @@ impl NoiseRemover {
         })
     }
 
-    /// Runs the passes on `map` in place (the buffers are swapped, never reallocated).
-    pub fn run(&mut self, map: &mut Vec<f32>) {
+    /// Writes `log2(map + floor)` and runs the passes on it; the result is
+    /// [`NoiseRemover::log_map`] (log2 of the products).
+    pub fn run(&mut self, map: &[f32], floor: f32) {
+        for (dst, &v) in self.log.iter_mut().zip(map) {
+            *dst = fast_log2(v + floor);
+        }
         for _ in 0..self.passes {
-            let max = map.iter().fold(0.0f32, |m, &v| m.max(v));
-            if max <= 0.0 {
-                return;
-            }
-            normalise(map, 1.0 / max);
-            product_pass(map, &mut self.scratch, self.width, self.height);
-            core::mem::swap(map, &mut self.scratch);
+            sum_pass(&self.log, &mut self.scratch, self.width, self.height);
+            core::mem::swap(&mut self.log, &mut self.scratch);
         }
     }
-}
 
-/// Scales `map` by `scale` and zeroes values that end below [`FLOOR`].
-fn normalise(map: &mut [f32], scale: f32) {
-    for v in map.iter_mut() {
-        let scaled = *v * scale;
-        *v = if scaled < FLOOR { 0.0 } else { scaled };
+    /// `log2` of the noise-removed error of the last [`NoiseRemover::run`], row-major;
+    /// pixels may later be set to `-inf` (no error at all) by the sky mask.
+    pub fn log_map(&self) -> &[f32] {
+        &self.log
+    }
+
+    /// Mutable access for the sky mask.
+    pub fn log_map_mut(&mut self) -> &mut [f32] {
+        &mut self.log
     }
 }
 
-/// `dst = src * left * right * up * down`, borders replicated.
-fn product_pass(src: &[f32], dst: &mut [f32], width: usize, height: usize) {
+/// `dst = src + left + right + up + down` (the log of the five-point product), borders replicated.
+fn sum_pass(src: &[f32], dst: &mut [f32], width: usize, height: usize) {
     for y in 0..height {
         let row = |r: usize| &src[r * width..(r + 1) * width];
         let up = row(y.saturating_sub(1));
@@ -65,19 +74,55 @@ fn product_pass(src: &[f32], dst: &mut [f32], width: usize, height: usize) {
         let down = row((y + 1).min(height - 1));
         let out = &mut dst[y * width..(y + 1) * width];
         if width == 1 {
-            out[0] = cur[0] * cur[0] * cur[0] * up[0] * down[0];
+            out[0] = 3.0 * cur[0] + up[0] + down[0];
             continue;
         }
-        out[0] = cur[0] * cur[0] * cur[1] * up[0] * down[0];
         let last = width - 1;
-        out[last] = cur[last] * cur[last - 1] * cur[last] * up[last] * down[last];
+        out[0] = (cur[0] + cur[0] + cur[1]) + (up[0] + down[0]);
+        out[last] = (cur[last] + cur[last - 1] + cur[last]) + (up[last] + down[last]);
         let inner = width - 2;
         let (left, centre, right) = (&cur[..inner], &cur[1..=inner], &cur[2..]);
         let (up, down) = (&up[1..=inner], &down[1..=inner]);
         let out = &mut out[1..=inner];
         for i in 0..inner {
-            out[i] = centre[i] * left[i] * right[i] * up[i] * down[i];
+            out[i] = (centre[i] + left[i] + right[i]) + (up[i] + down[i]);
         }
+    }
+}
+
+/// `log2(x)` for normal positive `x`, accurate to about 1e-7 (branch-free, vectorises).
+#[inline]
+pub fn fast_log2(x: f32) -> f32 {
+    const SQRT2: f32 = core::f32::consts::SQRT_2;
+    let bits = x.to_bits();
+    let mut exponent = ((bits >> 23) & 0xff) as i32 - 127;
+    let mut mantissa = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    // Bring the mantissa into [sqrt(1/2), sqrt(2)).
+    let high = mantissa >= SQRT2;
+    mantissa = if high { mantissa * 0.5 } else { mantissa };
+    exponent += high as i32;
+    // ln(m) = 2 atanh(t), t = (m - 1) / (m + 1), |t| < 0.172.
+    let t = (mantissa - 1.0) / (mantissa + 1.0);
+    let t2 = t * t;
+    let series = t * (2.0 + t2 * (2.0 / 3.0 + t2 * (2.0 / 5.0 + t2 * (2.0 / 7.0))));
+    exponent as f32 + series * core::f32::consts::LOG2_E
+}
+
+/// `2^x`, accurate to about 2e-7 relative; 0 below -126 (branch-free, vectorises).
+#[inline]
+pub fn fast_exp2(x: f32) -> f32 {
+    let clamped = x.clamp(-126.0, 127.0);
+    let whole = clamped.round();
+    let y = (clamped - whole) * core::f32::consts::LN_2;
+    let poly = 1.0
+        + y * (1.0
+            + y * (0.5
+                + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (1.0 / 720.0))))));
+    let scale = f32::from_bits(((whole as i32 + 127) as u32) << 23);
+    if x < -126.0 {
+        0.0
+    } else {
+        poly * scale
     }
 }
 
@@ -105,22 +150,38 @@ mod tests {
     }
 
     #[test]
-    fn matches_plain_products_up_to_one_scale() {
-        let (w, h) = (9, 7);
-        let map: Vec<f32> = (0..w * h)
-            .map(|i| 0.5 + ((i * 37) % 11) as f32 / 10.0)
-            .collect();
-        let reference = plain_passes(&map.iter().map(|&v| v as f64).collect::<Vec<_>>(), w, h, 3);
-        let mut fast = map.clone();
-        NoiseRemover::new(w, h, 3).unwrap().run(&mut fast);
-        let ratio = reference[0] / fast[0] as f64;
-        for (r, f) in reference.iter().zip(&fast) {
+    fn fast_log2_and_exp2_are_accurate() {
+        for i in 1..2000 {
+            let x = i as f32 * 0.37e-3 * (i as f32).powi(2);
             assert!(
-                ((r / ratio) - *f as f64).abs() < 1e-5 * (r / ratio).abs().max(1e-30),
-                "{r} {f}"
+                (fast_log2(x) - x.log2()).abs() < 3e-6 * x.log2().abs().max(1.0),
+                "log2 {x}"
             );
         }
-        assert!(fast.iter().all(|&v| v <= 1.0));
+        for i in -1200..1200 {
+            let x = i as f32 * 0.1;
+            let exact = 2f64.powf(x as f64);
+            assert!(
+                ((fast_exp2(x) as f64 - exact) / exact).abs() < 1e-6,
+                "exp2 {x}"
+            );
+        }
+        assert_eq!(fast_exp2(-200.0), 0.0);
+        assert_eq!(fast_exp2(f32::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
+    fn matches_plain_products_in_the_log_domain() {
+        let (w, h) = (9, 7);
+        let map: Vec<f32> = (0..w * h)
+            .map(|i| 0.05 + ((i * 37) % 11) as f32 / 10.0)
+            .collect();
+        let reference = plain_passes(&map.iter().map(|&v| v as f64).collect::<Vec<_>>(), w, h, 3);
+        let mut remover = NoiseRemover::new(w, h, 3).unwrap();
+        remover.run(&map, 0.0);
+        for (r, l) in reference.iter().zip(remover.log_map()) {
+            assert!((r.log2() - *l as f64).abs() < 1e-3, "{} vs {l}", r.log2());
+        }
     }
 
     #[test]
@@ -133,21 +194,36 @@ mod tests {
                 map[y * w + x] = 0.5; // an object
             }
         }
-        NoiseRemover::new(w, h, 3).unwrap().run(&mut map);
-        let blob = map[11 * w + 11];
-        assert!(
-            blob > 1e3 * map[3 * w + 3],
-            "blob {blob} speck {}",
-            map[3 * w + 3]
-        );
+        let mut remover = NoiseRemover::new(w, h, 3).unwrap();
+        remover.run(&map, 0.0);
+        let log = remover.log_map();
+        // 2^10 times stronger at the object's centre than at the glint.
+        assert!(log[11 * w + 11] > log[3 * w + 3] + 10.0);
     }
 
     #[test]
-    fn tiny_values_never_become_denormal() {
-        let (w, h) = (16, 16);
-        let mut map: Vec<f32> = (0..w * h).map(|i| (i % 5) as f32 * 1e-3).collect();
-        map[100] = 1.0;
-        NoiseRemover::new(w, h, 3).unwrap().run(&mut map);
-        assert!(map.iter().all(|v| *v == 0.0 || v.is_normal()));
+    fn a_floor_keeps_exact_zeros_from_erasing_an_object() {
+        // An object whose error has exact zeros inside (two frames agreeing there).
+        let (w, h) = (24, 24);
+        let mut map = vec![0.0f32; w * h];
+        for y in 8..16 {
+            for x in 8..16 {
+                map[y * w + x] = if (x + y) % 3 == 0 { 0.0 } else { 0.4 };
+            }
+        }
+        let mut remover = NoiseRemover::new(w, h, 3).unwrap();
+        remover.run(&map, 0.5 / 255.0);
+        let log = remover.log_map();
+        assert!(log.iter().all(|v| v.is_finite()));
+        assert!(log[12 * w + 12] > log[2 * w + 2] + 20.0);
+    }
+
+    #[test]
+    fn no_passes_is_the_plain_log() {
+        let map = [0.25f32, 1.0, 4.0];
+        let mut remover = NoiseRemover::new(3, 1, 0).unwrap();
+        remover.run(&map, 0.0);
+        let log = remover.log_map();
+        assert!((log[0] + 2.0).abs() < 1e-6 && log[1].abs() < 1e-6 && (log[2] - 2.0).abs() < 1e-6);
     }
 }

@@ -188,9 +188,11 @@ pub struct mroi_rect {
     pub width: u32,
     /// Height in pixels (> 0).
     pub height: u32,
-    /// Mean error of the grid cells it covers; higher is more likely an object.
-    /// Comparable within a frame (relative to the frame's strongest error when the noise
-    /// remover is on).
+    /// How anomalous the region is, higher = more likely an object; rectangles come
+    /// sorted by it. A typical error level of its cells in the detector's units (for
+    /// frame differencing and the mean filter a share of full scale, 0..1; for the
+    /// mixture, standard deviations): the `5^noise_passes`-th root of the cells' mean
+    /// noise-removed error. Merged rectangles get the mean of their cells.
     pub score: f32,
 }
 

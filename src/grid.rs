@@ -1,6 +1,8 @@
 //! Grid and select: the mean error of every cell of an `m1 x m2` grid, and the `k`
 //! best cells for the bandwidth share, never a cell that lies wholly in the sky.
 
+use crate::denoise::fast_exp2;
+use crate::denoise::fast_log2;
 use crate::horizon::SeaMask;
 use crate::status::{try_alloc, Result};
 use core::cmp::Ordering;
@@ -19,16 +21,19 @@ pub struct Grid {
     pub input_x_edges: Vec<u32>,
     /// Input-pixel row edges.
     pub input_y_edges: Vec<u32>,
-    /// Mean error per cell, row-major.
+    /// Mean error per cell relative to the best cell (in [0, 1]), row-major.
     pub scores: Vec<f32>,
+    /// `log2` of the mean error per cell, row-major; selection ranks by these.
+    pub log_scores: Vec<f32>,
     /// Whether a cell has any sea pixel (cells wholly above the horizon are not).
     pub eligible: Vec<bool>,
     /// Cell indices, the selected ones first and best first after [`Grid::select`].
     order: Vec<u32>,
     /// How many cells of `order` the last [`Grid::select`] picked.
     selected_count: usize,
-    /// Per cell column, the error sum of the current analysis row band.
+    /// Per cell column of the current row band: the sum of `2^(v - max)` and the max.
     band_sums: Vec<f32>,
+    band_max: Vec<f32>,
 }
 
 fn edges(count: usize, analysis: usize) -> impl Iterator<Item = u32> {
@@ -54,10 +59,12 @@ impl Grid {
             input_x_edges: try_alloc(cols + 1, "grid edges")?,
             input_y_edges: try_alloc(rows + 1, "grid edges")?,
             scores: try_alloc(cells, "grid scores")?,
+            log_scores: try_alloc(cells, "grid scores")?,
             eligible: try_alloc(cells, "grid eligibility")?,
             order: try_alloc(cells, "grid order")?,
             selected_count: 0,
             band_sums: try_alloc(cols, "grid sums")?,
+            band_max: try_alloc(cols, "grid sums")?,
         };
         for (dst, edge) in grid.x_edges.iter_mut().zip(edges(cols, analysis_size.0)) {
             *dst = edge;
@@ -76,21 +83,52 @@ impl Grid {
         Ok(grid)
     }
 
-    /// Mean of `map` (analysis resolution, `width` wide) over every cell.
-    pub fn compute_scores(&mut self, map: &[f32], width: usize) {
+    /// Scores every cell from the noise remover's `log2` map (analysis resolution,
+    /// `width` wide; `-inf` = no error): the cell's mean of `2^log`, computed as a
+    /// log-sum-exp so that it never under- or overflows; [`Grid::log_scores`] get the
+    /// `log2` of the means. The map holds products of `degree` factors of `error + floor`
+    /// (`degree = 5^passes`), so [`Grid::scores`] get each mean's `degree`-th root less
+    /// `floor`: a typical error level of the cell in the detector's own units, ranked
+    /// like the means.
+    pub fn compute_scores(&mut self, log_map: &[f32], width: usize, degree: f32, floor: f32) {
         for row in 0..self.rows {
-            self.band_sums.fill(0.0);
             let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);
-            for line in map[y0 * width..y1 * width].chunks_exact(width) {
+            let band = &log_map[y0 * width..y1 * width];
+            // Pass 1: the largest value of every cell, pass 2: the sum of 2^(v - max).
+            self.band_max.fill(f32::NEG_INFINITY);
+            for line in band.chunks_exact(width) {
+                for (col, max) in self.band_max.iter_mut().enumerate() {
+                    let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
+                    *max = line[x0..x1].iter().fold(*max, |m, &v| m.max(v));
+                }
+            }
+            self.band_sums.fill(0.0);
+            for line in band.chunks_exact(width) {
                 for (col, sum) in self.band_sums.iter_mut().enumerate() {
                     let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
-                    *sum += line[x0..x1].iter().sum::<f32>();
+                    let max = self.band_max[col];
+                    if max == f32::NEG_INFINITY {
+                        continue;
+                    }
+                    *sum += line[x0..x1]
+                        .iter()
+                        .map(|&v| fast_exp2(v - max))
+                        .sum::<f32>();
                 }
             }
             for col in 0..self.cols {
                 let area = (self.x_edges[col + 1] - self.x_edges[col]) as usize * (y1 - y0);
-                self.scores[row * self.cols + col] = self.band_sums[col] / area as f32;
+                let max = self.band_max[col];
+                self.log_scores[row * self.cols + col] = if max == f32::NEG_INFINITY {
+                    f32::NEG_INFINITY
+                } else {
+                    max + fast_log2(self.band_sums[col]) - fast_log2(area as f32)
+                };
             }
+        }
+        let inv_degree = 1.0 / degree;
+        for (score, &log_score) in self.scores.iter_mut().zip(&self.log_scores) {
+            *score = (fast_exp2(log_score * inv_degree) - floor).max(0.0);
         }
     }
 
@@ -122,7 +160,7 @@ impl Grid {
                 count += 1;
             }
         }
-        let scores = &self.scores;
+        let scores = &self.log_scores;
         let better = |a: &u32, b: &u32| -> Ordering {
             scores[*b as usize]
                 .total_cmp(&scores[*a as usize])
@@ -151,32 +189,56 @@ mod tests {
     use super::*;
     use crate::horizon::{Attitude, Horizon};
 
+    fn log2_map(values: &[f32]) -> Vec<f32> {
+        values.iter().map(|v| v.log2()).collect()
+    }
+
     #[test]
     fn cell_means_and_edges() {
         // 8x4 analysis map, 4x2 grid, each cell 2x2.
-        let map: Vec<f32> = (0..32).map(|i| i as f32).collect();
+        let map: Vec<f32> = (1..=32).map(|i| i as f32).collect();
         let mut grid = Grid::new(4, 2, (8, 4), (17, 9), 2).unwrap();
-        grid.compute_scores(&map, 8);
-        // Cell (0,0): 0, 1, 8, 9 -> 4.5.
-        assert_eq!(grid.scores[0], 4.5);
-        assert_eq!(grid.scores[7], (22.0 + 23.0 + 30.0 + 31.0) / 4.0);
+        grid.compute_scores(&log2_map(&map), 8, 1.0, 0.0);
+        // Cell (0,0): 1, 2, 9, 10 -> 5.5; cell 7: 23, 24, 31, 32 -> 27.5.
+        assert!((grid.log_scores[0] - 5.5f32.log2()).abs() < 1e-5);
+        assert!((grid.log_scores[7] - 27.5f32.log2()).abs() < 1e-5);
+        assert!((grid.scores[0] - 5.5).abs() < 1e-4);
+        assert!((grid.scores[7] - 27.5).abs() < 1e-4);
+        // As products of 25 factors with a floor of 0.5: the 25th root less the floor.
+        grid.compute_scores(&log2_map(&map), 8, 25.0, 0.5);
+        assert!((grid.scores[0] - (5.5f32.powf(1.0 / 25.0) - 0.5)).abs() < 1e-5);
         assert_eq!(grid.input_x_edges, [0, 4, 8, 12, 17]);
         assert_eq!(grid.input_y_edges, [0, 4, 9]);
     }
 
     #[test]
     fn uneven_cells_cover_every_pixel_once() {
-        let map = vec![1.0f32; 50 * 27];
+        let map = vec![0.0f32; 50 * 27];
         let mut grid = Grid::new(48, 27, (50, 27), (50, 27), 1).unwrap();
-        grid.compute_scores(&map, 50);
-        assert!(grid.scores.iter().all(|&s| (s - 1.0).abs() < 1e-6));
+        grid.compute_scores(&map, 50, 1.0, 0.0);
+        assert!(grid.log_scores.iter().all(|&s| s.abs() < 1e-6));
         assert_eq!(*grid.x_edges.last().unwrap(), 50);
+    }
+
+    #[test]
+    fn means_far_beyond_f32_range_still_rank() {
+        // log2 values of -400 and -300: 2^-400 is not an f32, yet the cells order.
+        let mut map = vec![-400.0f32; 4];
+        map[2] = -300.0;
+        map[3] = f32::NEG_INFINITY;
+        let mut grid = Grid::new(4, 1, (4, 1), (4, 1), 1).unwrap();
+        grid.compute_scores(&map, 4, 125.0, 0.0);
+        assert_eq!(grid.log_scores[..3], [-400.0, -400.0, -300.0]);
+        assert_eq!(grid.log_scores[3], f32::NEG_INFINITY);
+        grid.eligible.fill(true);
+        assert_eq!(grid.select(4), &[2, 0, 1, 3]);
     }
 
     #[test]
     fn selects_the_best_cells_best_first_with_stable_ties() {
         let mut grid = Grid::new(3, 2, (3, 2), (3, 2), 1).unwrap();
-        grid.scores.copy_from_slice(&[0.5, 0.9, 0.1, 0.9, 0.0, 0.7]);
+        grid.log_scores
+            .copy_from_slice(&[0.5, 0.9, 0.1, 0.9, 0.0, 0.7]);
         grid.eligible.fill(true);
         assert_eq!(grid.select(3), &[1, 3, 5]);
         assert_eq!(grid.select(10), &[1, 3, 5, 0, 2, 4]);
@@ -205,7 +267,7 @@ mod tests {
         grid.compute_eligibility(&mask);
         let mut map = vec![0.1f32; 800];
         map[..400].fill(1.0);
-        grid.compute_scores(&map, 40);
+        grid.compute_scores(&log2_map(&map), 40, 1.0, 0.0);
         let selected = grid.select(16).to_vec();
         assert_eq!(selected.len(), 8);
         assert!(selected.iter().all(|&cell| cell >= 8), "{selected:?}");

@@ -247,13 +247,77 @@ impl SeaMask {
 
     /// Zeroes every pixel of `map` (analysis resolution, row-major) outside the sea rows.
     pub fn apply(&self, map: &mut [f32], analysis_width: usize) {
+        self.fill_sky(map, analysis_width, 0.0);
+    }
+
+    /// Sets every pixel of `map` outside the sea rows to `value`.
+    pub fn fill_sky(&self, map: &mut [f32], analysis_width: usize, value: f32) {
         if !self.active {
             return;
         }
         let rows = map.len() / analysis_width;
         for (x, (&start, &end)) in self.start.iter().zip(&self.end).enumerate() {
             for y in (0..start as usize).chain(end as usize..rows) {
-                map[y * analysis_width + x] = 0.0;
+                map[y * analysis_width + x] = value;
+            }
+        }
+    }
+}
+
+/// The sea masks of the last few frames. A detector compares the newest frame with
+/// earlier ones, so where the horizon moved, sea that an earlier frame saw as sky
+/// differs from it by the full sky-sea contrast. The detector's error map is therefore
+/// masked with the union of the skies of every frame it compared.
+pub struct SkyHistory {
+    starts: Vec<u32>,
+    ends: Vec<u32>,
+    width: usize,
+    depth: usize,
+    filled: usize,
+    next: usize,
+}
+
+impl SkyHistory {
+    /// Reserves the masks of `depth` frames of `analysis_width` columns.
+    pub fn new(analysis_width: usize, depth: usize) -> crate::status::Result<Self> {
+        let depth = depth.max(1);
+        Ok(Self {
+            starts: crate::status::try_alloc(analysis_width * depth, "sky history")?,
+            ends: crate::status::try_alloc(analysis_width * depth, "sky history")?,
+            width: analysis_width,
+            depth,
+            filled: 0,
+            next: 0,
+        })
+    }
+
+    /// Records the newest frame's mask (an inactive mask counts as all sea).
+    pub fn push(&mut self, mask: &SeaMask, analysis_height: usize) {
+        let range = self.next * self.width..(self.next + 1) * self.width;
+        if mask.active {
+            self.starts[range.clone()].copy_from_slice(&mask.start);
+            self.ends[range].copy_from_slice(&mask.end);
+        } else {
+            self.starts[range.clone()].fill(0);
+            self.ends[range].fill(analysis_height as u32);
+        }
+        self.next = (self.next + 1) % self.depth;
+        self.filled = (self.filled + 1).min(self.depth);
+    }
+
+    /// Zeroes every pixel of `map` that any recorded frame saw as sky.
+    pub fn apply_union(&self, map: &mut [f32]) {
+        let rows = map.len() / self.width;
+        for x in 0..self.width {
+            let mut start = 0u32;
+            let mut end = rows as u32;
+            for slot in 0..self.filled {
+                start = start.max(self.starts[slot * self.width + x]);
+                end = end.min(self.ends[slot * self.width + x]);
+            }
+            let end = end.max(start);
+            for y in (0..start as usize).chain(end as usize..rows) {
+                map[y * self.width + x] = 0.0;
             }
         }
     }
@@ -413,5 +477,38 @@ mod tests {
         assert_eq!(mask.line, (10.0, 10.0));
         mask.update(None, 40.0, 20.0, 2, 0.0);
         assert!(!mask.active && mask.start.iter().all(|&s| s == 0));
+    }
+
+    #[test]
+    fn sky_history_masks_the_union_of_recent_skies() {
+        let level = |pitch_deg: f32| {
+            Horizon::new(&attitude(0.0, pitch_deg, 0.0), 30.0, 40.0, 20.0).unwrap()
+        };
+        let mut mask = SeaMask::new(40, 20).unwrap();
+        let mut history = SkyHistory::new(40, 2).unwrap();
+        // Horizon at row 10, then lower (camera pitched up) at about row 13.
+        mask.update(Some(&level(0.0)), 40.0, 20.0, 1, 0.0);
+        history.push(&mask, 20);
+        mask.update(Some(&level(5.7)), 40.0, 20.0, 1, 0.0);
+        history.push(&mask, 20);
+        let mut map = vec![1.0f32; 800];
+        history.apply_union(&mut map);
+        let first_sea_row = (0..20).find(|&y| map[y * 40] == 1.0).unwrap();
+        assert_eq!(first_sea_row, mask.start[0] as usize);
+        // The older, higher horizon drops out of a history of two.
+        mask.update(Some(&level(0.0)), 40.0, 20.0, 1, 0.0);
+        history.push(&mask, 20);
+        mask.update(Some(&level(0.0)), 40.0, 20.0, 1, 0.0);
+        history.push(&mask, 20);
+        let mut map = vec![1.0f32; 800];
+        history.apply_union(&mut map);
+        assert_eq!((0..20).find(|&y| map[y * 40] == 1.0).unwrap(), 10);
+        // Frames without attitude add no sky.
+        mask.update(None, 40.0, 20.0, 1, 0.0);
+        history.push(&mask, 20);
+        history.push(&mask, 20);
+        let mut map = vec![1.0f32; 800];
+        history.apply_union(&mut map);
+        assert!(map.iter().all(|&v| v == 1.0));
     }
 }

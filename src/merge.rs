@@ -226,37 +226,53 @@ fn to_rect(
     options: &MergeOptions,
 ) -> Option<Rect> {
     let (width, height) = options.frame_size;
-    let x0 = grid.input_x_edges[cell_box.col0 as usize];
-    let x1 = grid.input_x_edges[cell_box.col1 as usize];
+    let mut x0 = grid.input_x_edges[cell_box.col0 as usize];
+    let mut x1 = grid.input_x_edges[cell_box.col1 as usize];
     let mut y0 = grid.input_y_edges[cell_box.row0 as usize];
     let mut y1 = grid.input_y_edges[cell_box.row1 as usize];
     if mask.active {
-        // Sea rows common to every analysis column of the box.
+        // Cut the box to the sea rows common to its analysis columns. Where the horizon
+        // crosses the box so steeply that no row is sea in every column, keep only the
+        // columns that see sea inside the box.
         let d = options.downscale;
-        let rows = (height / d) as usize;
+        let rows = height / d;
         let (a0, a1) = (
             grid.x_edges[cell_box.col0 as usize],
             grid.x_edges[cell_box.col1 as usize],
         );
-        let columns = a0 as usize..a1 as usize;
-        let top = mask.start[columns.clone()]
-            .iter()
-            .max()
-            .copied()
-            .unwrap_or(0);
-        let bottom = mask.end[columns].iter().min().copied().unwrap_or(0);
-        let bottom_px = if bottom as usize >= rows {
-            height
-        } else {
-            bottom * d
+        let (box_top, box_bottom) = (
+            grid.y_edges[cell_box.row0 as usize],
+            grid.y_edges[cell_box.row1 as usize],
+        );
+        let sea_rows = |x: u32| {
+            (
+                mask.start[x as usize].max(box_top),
+                mask.end[x as usize].min(box_bottom),
+            )
         };
-        y0 = y0.max(top * d);
-        y1 = y1.min(bottom_px);
-        if y1 <= y0 {
-            return None;
+        let common = |from: u32, to: u32| {
+            (from..to).fold((box_top, box_bottom), |(top, bottom), x| {
+                let (start, end) = sea_rows(x);
+                (top.max(start), bottom.min(end))
+            })
+        };
+        let (mut c0, mut c1) = (a0, a1);
+        let (mut top, mut bottom) = common(c0, c1);
+        if top >= bottom {
+            let mut with_sea = (a0..a1).filter(|&x| sea_rows(x).0 < sea_rows(x).1);
+            let first = with_sea.next()?;
+            let last = with_sea.next_back().unwrap_or(first);
+            (c0, c1) = (first, last + 1);
+            (top, bottom) = common(c0, c1);
+            if top >= bottom {
+                return None;
+            }
+            x0 = if c0 == a0 { x0 } else { c0 * d };
+            x1 = if c1 == a1 { x1 } else { c1 * d };
         }
+        y0 = y0.max(top * d);
+        y1 = y1.min(if bottom >= rows { height } else { bottom * d });
     }
-    let (mut x0, mut x1) = (x0, x1);
     if options.align_px > 1 {
         let a = options.align_px;
         x0 = x0 / a * a;

@@ -7,7 +7,7 @@ use crate::denoise::NoiseRemover;
 use crate::detector::Detector;
 use crate::error;
 use crate::grid::Grid;
-use crate::horizon::{Attitude, Horizon, SeaMask};
+use crate::horizon::{Attitude, Horizon, SeaMask, SkyHistory};
 use crate::ingest::{FrameView, Ingest};
 use crate::merge::{MergeOptions, Merger, Rect};
 use crate::momentum::Momentum;
@@ -24,6 +24,7 @@ pub struct Pipeline {
     map: Vec<f32>,
     noise: NoiseRemover,
     mask: SeaMask,
+    skies: SkyHistory,
     grid: Grid,
     merger: Merger,
     merge_options: MergeOptions,
@@ -38,6 +39,8 @@ impl Pipeline {
         let layout = config.layout()?;
         let (w, h) = (layout.analysis_width, layout.analysis_height);
         let pixels = layout.analysis_pixels();
+        let detector = Detector::new(config, &layout)?;
+        let skies = SkyHistory::new(w, detector.frames_compared())?;
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells).map_err(|_| {
             error!(
@@ -47,11 +50,12 @@ impl Pipeline {
         })?;
         Ok(Self {
             ingest: Ingest::new(config, &layout)?,
-            detector: Detector::new(config, &layout)?,
+            detector,
             momentum: Momentum::new(pixels, config.momentum as usize)?,
             map: try_alloc(pixels, "error map")?,
             noise: NoiseRemover::new(w, h, config.noise_passes)?,
             mask: SeaMask::new(w, h)?,
+            skies,
             grid: Grid::new(
                 config.grid_cols as usize,
                 config.grid_rows as usize,
@@ -105,6 +109,7 @@ impl Pipeline {
             self.layout.downscale as usize,
             self.config.horizon_margin_px as f64,
         );
+        self.skies.push(&self.mask, self.layout.analysis_height);
         self.frames_pushed += 1;
         self.ingest.run(frame, self.detector.next_frame_mut());
         let error_map = self.momentum.next_map_mut();
@@ -118,8 +123,13 @@ impl Pipeline {
             .apply(self.momentum.next_map_mut(), analysis_width);
         self.momentum.push_and_average(&mut self.map);
         self.mask.apply(&mut self.map, analysis_width);
-        self.noise.run(&mut self.map);
-        self.grid.compute_scores(&self.map, analysis_width);
+        let floor = self.detector.error_floor();
+        self.noise.run(&self.map, floor);
+        self.mask
+            .fill_sky(self.noise.log_map_mut(), analysis_width, f32::NEG_INFINITY);
+        let degree = 5f32.powi(self.config.noise_passes as i32);
+        self.grid
+            .compute_scores(self.noise.log_map(), analysis_width, degree, floor);
         self.grid.compute_eligibility(&self.mask);
         self.grid.select(self.layout.selected_cells);
         self.merger.run(
@@ -149,10 +159,16 @@ impl Pipeline {
         self.ready
     }
 
-    /// The last frame's final error map (after momentum, sky mask and noise remover),
-    /// analysis resolution, row-major.
+    /// The last frame's error map after momentum and the sky mask, before the noise
+    /// remover (the detector's units), analysis resolution, row-major.
     pub fn error_map(&self) -> &[f32] {
         &self.map
+    }
+
+    /// The last frame's noise-removed error as `log2` of the products (`-inf` in the
+    /// sky), analysis resolution, row-major: what the grid scores.
+    pub fn noise_removed_log2(&self) -> &[f32] {
+        self.noise.log_map()
     }
 
     /// The last frame's mean error per grid cell, row-major.

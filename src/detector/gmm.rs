@@ -85,6 +85,11 @@ impl Gmm {
         })
     }
 
+    /// The largest standard deviation a mode can have, grey levels.
+    pub fn max_std_dev(&self) -> f32 {
+        self.params.var_max.sqrt()
+    }
+
     /// Where the next frame goes.
     pub fn next_frame_mut(&mut self) -> &mut [u8] {
         self.frame.next_mut()

@@ -23,6 +23,11 @@ impl MeanFilter {
         })
     }
 
+    /// Frames averaged (k).
+    pub fn history(&self) -> usize {
+        self.k
+    }
+
     /// Where the next frame goes.
     pub fn next_frame_mut(&mut self) -> &mut [u8] {
         self.frames.next_mut()

@@ -71,6 +71,26 @@ impl Detector {
         }
     }
 
+    /// Frames whose pixels one error map depends on directly (the newest and those it is
+    /// compared with); the sky of each of them is masked out of the error map.
+    pub fn frames_compared(&self) -> usize {
+        match self {
+            Detector::FrameDiff(_) => 2,
+            Detector::MeanFilter(d) => d.history() + 1,
+            Detector::Gmm(_) => 2,
+        }
+    }
+
+    /// The smallest error that the detector can resolve, added before the noise remover
+    /// multiplies neighbours: half a grey level for the intensity detectors; for the
+    /// mixture, half a grey level over the largest standard deviation.
+    pub fn error_floor(&self) -> f32 {
+        match self {
+            Detector::FrameDiff(_) | Detector::MeanFilter(_) => 0.5 / 255.0,
+            Detector::Gmm(d) => 0.5 / d.max_std_dev(),
+        }
+    }
+
     /// The newest analysis frame (after [`Detector::process`]).
     pub fn newest_frame(&self) -> &[u8] {
         match self {

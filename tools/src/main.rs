@@ -1,1 +1,174 @@
-fn main() {}
+//! `mroi`: command-line tools around libmaritime_roi.
+//!
+//! ```text
+//! mroi synth --out DIR [--width W] [--height H] [--frames N] [--seed S]
+//!            [--altitude M] [--pitch-deg D] [--roll-deg R] [--focal PX]
+//!            [--swimmers N] [--boats N]
+//! ```
+
+use mroi_tools::synth::{Params, Synth};
+use mroi_tools::{attitude_csv, y4m};
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--frames N] [--seed S]
+                  [--altitude M] [--pitch-deg D] [--roll-deg R] [--focal PX]
+                  [--swimmers N] [--boats N]
+  Writes DIR/clip.y4m (I420), DIR/attitude.csv (one line per frame, SI units),
+  DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).";
+
+/// `--key value` options after the subcommand.
+struct Options {
+    values: HashMap<String, String>,
+}
+
+impl Options {
+    fn parse(args: &[String], known: &[&str]) -> Result<Self, String> {
+        let mut values = HashMap::new();
+        let mut iter = args.iter();
+        while let Some(arg) = iter.next() {
+            let key = arg
+                .strip_prefix("--")
+                .ok_or_else(|| format!("unexpected argument {arg:?}"))?;
+            if !known.contains(&key) {
+                return Err(format!("unknown option --{key}"));
+            }
+            let value = iter
+                .next()
+                .ok_or_else(|| format!("--{key} needs a value"))?;
+            values.insert(key.to_string(), value.clone());
+        }
+        Ok(Self { values })
+    }
+
+    fn get<T: std::str::FromStr>(&self, key: &str, default: T) -> Result<T, String> {
+        match self.values.get(key) {
+            None => Ok(default),
+            Some(text) => text
+                .parse()
+                .map_err(|_| format!("--{key}: {text:?} is not a valid value")),
+        }
+    }
+}
+
+fn synth(args: &[String]) -> Result<(), String> {
+    let known = [
+        "out",
+        "width",
+        "height",
+        "frames",
+        "seed",
+        "altitude",
+        "pitch-deg",
+        "roll-deg",
+        "focal",
+        "swimmers",
+        "boats",
+    ];
+    let options = Options::parse(args, &known)?;
+    let out: PathBuf = options
+        .values
+        .get("out")
+        .ok_or("synth needs --out DIR")?
+        .into();
+    let defaults = Params::default();
+    let params = Params {
+        width: options.get("width", defaults.width)?,
+        height: options.get("height", defaults.height)?,
+        frames: options.get("frames", defaults.frames)?,
+        seed: options.get("seed", defaults.seed)?,
+        altitude_m: options.get("altitude", defaults.altitude_m)?,
+        pitch_deg: options.get("pitch-deg", defaults.pitch_deg)?,
+        roll_amplitude_deg: options.get("roll-deg", defaults.roll_amplitude_deg)?,
+        focal_length_px: options.get("focal", defaults.focal_length_px)?,
+        swimmers: options.get("swimmers", defaults.swimmers)?,
+        boats: options.get("boats", defaults.boats)?,
+        drift_px: defaults.drift_px,
+    };
+    if params.width < 16 || params.height < 16 || params.width % 2 != 0 || params.height % 2 != 0 {
+        return Err("--width and --height must be even and at least 16".into());
+    }
+    if params.width > 8192 || params.height > 8192 || params.frames == 0 {
+        return Err("--width/--height at most 8192, --frames at least 1".into());
+    }
+    std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let synth = Synth::new(params.clone());
+    let header = y4m::Header {
+        width: params.width,
+        height: params.height,
+        chroma: y4m::Chroma::Yuv420,
+        fps: (30, 1),
+    };
+    let clip_path = out.join("clip.y4m");
+    let file = std::fs::File::create(&clip_path)
+        .map_err(|e| format!("cannot create {}: {e}", clip_path.display()))?;
+    let mut writer =
+        y4m::Writer::new(std::io::BufWriter::new(file), &header).map_err(|e| e.to_string())?;
+    let mut attitudes = Vec::new();
+    let mut truth = String::new();
+    let mut objects = 0;
+    for t in 0..params.frames {
+        let frame = synth.frame(t);
+        writer.write_frame(&frame.yuv).map_err(|e| e.to_string())?;
+        attitudes.push(frame.attitude);
+        let boxes: Vec<String> = frame
+            .truth
+            .iter()
+            .map(|b| {
+                format!(
+                    "{{\"x\":{},\"y\":{},\"w\":{},\"h\":{},\"category\":{}}}",
+                    b.x, b.y, b.w, b.h, b.category
+                )
+            })
+            .collect();
+        objects += boxes.len();
+        let _ = writeln!(truth, "{{\"frame\":{t},\"boxes\":[{}]}}", boxes.join(","));
+    }
+    writer.finish().map_err(|e| e.to_string())?;
+    let write = |name: &str, text: &str| {
+        std::fs::write(out.join(name), text).map_err(|e| format!("cannot write {name}: {e}"))
+    };
+    write("attitude.csv", &attitude_csv::write(&attitudes))?;
+    write("truth.jsonl", &truth)?;
+    write(
+        "clip.json",
+        &format!(
+            "{{\"width\":{},\"height\":{},\"frames\":{},\"fps\":30,\"focal_length_px\":{},\"seed\":{}}}\n",
+            params.width,
+            params.height,
+            params.frames,
+            params.focal(),
+            params.seed
+        ),
+    )?;
+    println!(
+        "synth: {} frames of {}x{} with {objects} object boxes, focal length {} px -> {}",
+        params.frames,
+        params.width,
+        params.height,
+        params.focal(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let result = match args.first().map(String::as_str) {
+        Some("synth") => synth(&args[1..]),
+        Some("-h" | "--help") | None => {
+            println!("{USAGE}");
+            return ExitCode::SUCCESS;
+        }
+        Some(other) => Err(format!("unknown command {other:?}\n{USAGE}")),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("mroi: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,7 @@
+//! Tools around maritime-roi: a synthetic clip generator, Y4M and attitude-CSV I/O, and
+//! the paper's metric. The `mroi` binary puts them on the command line.
+
+pub mod attitude_csv;
+pub mod metric;
+pub mod synth;
+pub mod y4m;

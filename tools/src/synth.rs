@@ -1,0 +1,389 @@
+//! A deterministic synthetic maritime clip: a moving sea texture with waves, sensor noise
+//! and flickering sun glints, a drifting camera, a sky above the horizon that the
+//! library's own horizon model computes for each frame's attitude, and swimmers and
+//! boats with ground-truth boxes. Same parameters, same pixels, on every machine.
+
+use maritime_roi::horizon::Horizon;
+use maritime_roi::Attitude;
+
+/// Category of a ground-truth object (SeaDronesSee's numbering).
+pub const SWIMMER: u32 = 1;
+/// Category of a boat.
+pub const BOAT: u32 = 2;
+
+/// What to render.
+#[derive(Clone, Debug)]
+pub struct Params {
+    /// Frame width in pixels (even).
+    pub width: u32,
+    /// Frame height in pixels (even).
+    pub height: u32,
+    /// Frames to render.
+    pub frames: u32,
+    /// Seed of every random choice.
+    pub seed: u32,
+    /// Camera altitude above the water, metres.
+    pub altitude_m: f32,
+    /// Mean elevation of the optical axis, degrees (negative = below the horizon).
+    pub pitch_deg: f32,
+    /// Amplitude of the roll oscillation, degrees.
+    pub roll_amplitude_deg: f32,
+    /// Focal length in pixels; 0 = 0.55 x width (a field of view of about 85 degrees).
+    pub focal_length_px: f32,
+    /// Swimmers in the scene.
+    pub swimmers: u32,
+    /// Boats in the scene.
+    pub boats: u32,
+    /// Camera drift over the sea, pixels per frame.
+    pub drift_px: (f32, f32),
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            width: 1280,
+            height: 720,
+            frames: 60,
+            seed: 1,
+            altitude_m: 60.0,
+            pitch_deg: -12.0,
+            roll_amplitude_deg: 2.0,
+            focal_length_px: 0.0,
+            swimmers: 4,
+            boats: 1,
+            drift_px: (0.8, 0.4),
+        }
+    }
+}
+
+impl Params {
+    /// The focal length in force.
+    pub fn focal(&self) -> f32 {
+        if self.focal_length_px > 0.0 {
+            self.focal_length_px
+        } else {
+            0.55 * self.width as f32
+        }
+    }
+}
+
+/// A ground-truth box in pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Truth {
+    /// Left column.
+    pub x: f32,
+    /// Top row.
+    pub y: f32,
+    /// Width.
+    pub w: f32,
+    /// Height.
+    pub h: f32,
+    /// [`SWIMMER`] or [`BOAT`].
+    pub category: u32,
+}
+
+/// One rendered frame.
+pub struct Frame {
+    /// I420 pixels: Y, then U and V at half resolution.
+    pub yuv: Vec<u8>,
+    /// The attitude the frame was rendered with.
+    pub attitude: Attitude,
+    /// Objects visible in the frame (at least half inside it, below the horizon).
+    pub truth: Vec<Truth>,
+    /// Per column, the first row that shows sea (rows above are sky).
+    pub sea_start: Vec<u32>,
+}
+
+fn hash(x: i32, y: i32, z: u32) -> f32 {
+    let mut h = (x as u32).wrapping_mul(0x27d4_eb2d)
+        ^ (y as u32).wrapping_mul(0x1656_67b1)
+        ^ z.wrapping_mul(0x9e37_79b9);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x85eb_ca6b);
+    h ^= h >> 13;
+    h = h.wrapping_mul(0xc2b2_ae35);
+    h ^= h >> 16;
+    (h & 0xff_ffff) as f32 / 16_777_216.0
+}
+
+/// Smooth value noise in [0, 1) with features about `scale` pixels wide.
+fn value_noise(x: f32, y: f32, scale: f32, seed: u32) -> f32 {
+    let (fx, fy) = (x / scale, y / scale);
+    let (x0, y0) = (fx.floor(), fy.floor());
+    let (tx, ty) = (fx - x0, fy - y0);
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let (ix, iy) = (x0 as i32, y0 as i32);
+    let a = hash(ix, iy, seed);
+    let b = hash(ix + 1, iy, seed);
+    let c = hash(ix, iy + 1, seed);
+    let d = hash(ix + 1, iy + 1, seed);
+    let top = a + (b - a) * sx;
+    let bottom = c + (d - c) * sx;
+    top + (bottom - top) * sy
+}
+
+struct Object {
+    category: u32,
+    /// Position in sea coordinates at frame 0, pixels.
+    x: f32,
+    y: f32,
+    /// Own motion per frame.
+    vx: f32,
+    vy: f32,
+    /// Half sizes.
+    rx: f32,
+    ry: f32,
+    shade: f32,
+}
+
+/// The clip generator.
+pub struct Synth {
+    params: Params,
+    objects: Vec<Object>,
+}
+
+impl Synth {
+    /// Places the objects for the parameters.
+    pub fn new(params: Params) -> Self {
+        let (w, h) = (params.width as f32, params.height as f32);
+        let scale = w / 1280.0;
+        let mut objects = Vec::new();
+        let mut draw = 0u32;
+        let mut next = |seed: u32| {
+            draw += 1;
+            hash(draw as i32, 17, seed)
+        };
+        let sky_rows = Synth::sky_rows_for(&params, 0);
+        for i in 0..params.swimmers + params.boats {
+            let boat = i >= params.swimmers;
+            let top = (sky_rows + 0.08 * h).min(0.8 * h);
+            let (x, y) = (
+                0.08 * w + next(params.seed) * 0.84 * w,
+                top + next(params.seed) * (0.92 * h - top),
+            );
+            let angle = next(params.seed) * std::f32::consts::TAU;
+            let speed = if boat { 1.2 } else { 0.25 } * scale;
+            objects.push(Object {
+                category: if boat { BOAT } else { SWIMMER },
+                x,
+                y,
+                vx: speed * angle.cos(),
+                vy: speed * angle.sin() * 0.4,
+                rx: if boat {
+                    26.0
+                } else {
+                    6.0 + 3.0 * next(params.seed)
+                } * scale,
+                ry: if boat {
+                    9.0
+                } else {
+                    5.0 + 2.0 * next(params.seed)
+                } * scale,
+                shade: if boat {
+                    225.0
+                } else {
+                    175.0 + 40.0 * next(params.seed)
+                },
+            });
+        }
+        Self { params, objects }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// The attitude of frame `t`: pitch and roll oscillate slowly around the mean.
+    pub fn attitude(params: &Params, t: u32) -> Attitude {
+        let phase = t as f32;
+        Attitude {
+            altitude_m: params.altitude_m,
+            pitch_rad: (params.pitch_deg + 0.6 * (phase * std::f32::consts::TAU / 90.0).sin())
+                .to_radians(),
+            roll_rad: (params.roll_amplitude_deg * (phase * std::f32::consts::TAU / 70.0).sin())
+                .to_radians(),
+            yaw_rad: 0.0,
+        }
+    }
+
+    fn sky_rows_for(params: &Params, t: u32) -> f32 {
+        let attitude = Synth::attitude(params, t);
+        let (w, h) = (params.width as f64, params.height as f64);
+        Horizon::new(&attitude, params.focal() as f64, w, h)
+            .map(|horizon| horizon.sea_rows(w / 2.0, h, 0.0).0 as f32)
+            .unwrap_or(0.0)
+    }
+
+    /// Renders frame `t`.
+    #[allow(clippy::needless_range_loop)] // pixel loops read clearer with coordinates
+    pub fn frame(&self, t: u32) -> Frame {
+        let p = &self.params;
+        let (w, h) = (p.width as usize, p.height as usize);
+        let attitude = Synth::attitude(p, t);
+        let horizon = Horizon::new(&attitude, p.focal() as f64, w as f64, h as f64);
+        let sea_start: Vec<u32> = (0..w)
+            .map(|x| {
+                horizon.as_ref().map_or(0, |horizon| {
+                    // Sky wherever any part of the pixel column's pixel sees sky.
+                    let (start, _) = horizon.sea_rows(x as f64 + 0.5, h as f64, 0.0);
+                    start.ceil() as u32
+                })
+            })
+            .collect();
+        let (dx, dy) = (p.drift_px.0 * t as f32, p.drift_px.1 * t as f32);
+        let time = t as f32;
+        let mut y_plane = vec![0u8; w * h];
+        let mut u_full = vec![0f32; w * h];
+        let mut v_full = vec![0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (sx, sy) = (x as f32 + dx, y as f32 + dy);
+                let index = y * w + x;
+                let (luma, u, v) = if (y as u32) < sea_start[x] {
+                    let above = (sea_start[x] as f32 - y as f32) / h as f32;
+                    let cloud = value_noise(x as f32 + 2.0 * time, y as f32, 45.0, p.seed ^ 0xc10d);
+                    (185.0 + 40.0 * above + 35.0 * (cloud - 0.5), 135.0, 122.0)
+                } else {
+                    let waves = 7.0 * (sx * 0.11 + sy * 0.05 - time * 0.35).sin()
+                        + 5.0 * (sx * -0.04 + sy * 0.13 - time * 0.22).sin()
+                        + 3.0 * (sx * 0.21 - sy * 0.17 - time * 0.5).sin();
+                    let texture = 14.0 * (value_noise(sx, sy, 6.0, p.seed) - 0.5);
+                    let grain = 6.0 * (hash(x as i32, y as i32, t ^ p.seed.wrapping_mul(31)) - 0.5);
+                    // Sun glints: a 2x2 speck at a few random sites of a 9 px lattice,
+                    // each lit for two frames.
+                    let site = ((sx / 9.0).floor() as i32, (sy / 9.0).floor() as i32);
+                    let in_speck =
+                        (sx - site.0 as f32 * 9.0) < 2.0 && (sy - site.1 as f32 * 9.0) < 2.0;
+                    let lit = hash(site.0, site.1, (t / 2).wrapping_add(p.seed * 977)) > 0.99;
+                    let glint = if in_speck && lit { 120.0 } else { 0.0 };
+                    (78.0 + waves + texture + grain + glint, 142.0, 112.0)
+                };
+                y_plane[index] = luma.clamp(0.0, 255.0) as u8;
+                u_full[index] = u;
+                v_full[index] = v;
+            }
+        }
+        let mut truth = Vec::new();
+        for object in &self.objects {
+            let cx = object.x + object.vx * time - dx;
+            let cy = object.y + object.vy * time - dy;
+            let (x0, x1) = ((cx - object.rx).floor(), (cx + object.rx).ceil());
+            let (y0, y1) = ((cy - object.ry).floor(), (cy + object.ry).ceil());
+            let mut drawn = 0usize;
+            let total = ((x1 - x0) * (y1 - y0)).max(1.0) as usize;
+            for y in y0.max(0.0) as usize..(y1.max(0.0) as usize).min(h) {
+                for x in x0.max(0.0) as usize..(x1.max(0.0) as usize).min(w) {
+                    if (y as u32) < sea_start[x] {
+                        continue;
+                    }
+                    let (nx, ny) = (
+                        (x as f32 + 0.5 - cx) / object.rx,
+                        (y as f32 + 0.5 - cy) / object.ry,
+                    );
+                    let r2 = nx * nx + ny * ny;
+                    if r2 > 1.0 {
+                        continue;
+                    }
+                    drawn += 1;
+                    let index = y * w + x;
+                    let detail = 20.0
+                        * (hash(
+                            ((x as f32 - cx) * 0.5) as i32,
+                            ((y as f32 - cy) * 0.5) as i32,
+                            5,
+                        ) - 0.5);
+                    let (luma, u, v) = if object.category == SWIMMER {
+                        if r2 < 0.2 {
+                            (60.0 + detail, 120.0, 140.0) // head
+                        } else {
+                            (object.shade + detail, 90.0, 190.0) // orange life vest
+                        }
+                    } else if nx > 0.2 && nx < 0.6 && ny.abs() < 0.5 {
+                        (70.0 + detail, 128.0, 128.0) // cabin
+                    } else {
+                        (object.shade + detail, 126.0, 130.0) // hull
+                    };
+                    y_plane[index] = luma.clamp(0.0, 255.0) as u8;
+                    u_full[index] = u;
+                    v_full[index] = v;
+                }
+            }
+            // Keep objects of which at least half is rendered (the ellipse fills pi/4 of its box).
+            if drawn * 2 >= total * 3 / 4 {
+                let bx0 = x0.max(0.0);
+                let by0 = y0.max(0.0);
+                truth.push(Truth {
+                    x: bx0,
+                    y: by0,
+                    w: x1.min(w as f32) - bx0,
+                    h: y1.min(h as f32) - by0,
+                    category: object.category,
+                });
+            }
+        }
+        let mut yuv = y_plane;
+        for plane in [&u_full, &v_full] {
+            for cy in 0..h / 2 {
+                for cx in 0..w / 2 {
+                    let at = |x: usize, y: usize| plane[y * w + x];
+                    let sum = at(2 * cx, 2 * cy)
+                        + at(2 * cx + 1, 2 * cy)
+                        + at(2 * cx, 2 * cy + 1)
+                        + at(2 * cx + 1, 2 * cy + 1);
+                    yuv.push((sum / 4.0).round().clamp(0.0, 255.0) as u8);
+                }
+            }
+        }
+        Frame {
+            yuv,
+            attitude,
+            truth,
+            sea_start,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> Params {
+        Params {
+            width: 320,
+            height: 180,
+            frames: 4,
+            ..Params::default()
+        }
+    }
+
+    #[test]
+    fn rendering_is_deterministic() {
+        let a = Synth::new(small()).frame(3);
+        let b = Synth::new(small()).frame(3);
+        assert_eq!(a.yuv, b.yuv);
+        assert_eq!(a.truth, b.truth);
+        assert_eq!(a.yuv.len(), 320 * 180 * 3 / 2);
+    }
+
+    #[test]
+    fn the_sky_lies_above_the_library_horizon_and_objects_below_it() {
+        let synth = Synth::new(small());
+        let frame = synth.frame(0);
+        assert!(
+            frame.sea_start.iter().all(|&s| s > 0 && s < 180),
+            "{:?}",
+            &frame.sea_start[..4]
+        );
+        for t in &frame.truth {
+            let column = (t.x + t.w / 2.0) as usize;
+            assert!(t.y + t.h > frame.sea_start[column] as f32);
+        }
+        assert!(!frame.truth.is_empty());
+        // Sky is brighter than the sea on average.
+        let column = 160;
+        let sky = frame.yuv[column] as f32;
+        let sea = frame.yuv[179 * 320 + column] as f32;
+        assert!(sky > sea + 40.0, "sky {sky} sea {sea}");
+    }
+}
