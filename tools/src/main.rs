@@ -87,7 +87,11 @@ fn synth(args: &[String]) -> Result<(), String> {
         boats: options.get("boats", defaults.boats)?,
         drift_px: defaults.drift_px,
     };
-    if params.width < 16 || params.height < 16 || params.width % 2 != 0 || params.height % 2 != 0 {
+    if params.width < 16
+        || params.height < 16
+        || !params.width.is_multiple_of(2)
+        || !params.height.is_multiple_of(2)
+    {
         return Err("--width and --height must be even and at least 16".into());
     }
     if params.width > 8192 || params.height > 8192 || params.frames == 0 {
