@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# The project's whole test command: formatting, lints, and every test of the workspace
+# (Rust unit and integration tests, the header check, the C demo and the C++ example
+# built with -Werror and run, the no-allocation proof, the synthetic end-to-end test).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets --locked -- -D warnings
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+cargo test --workspace --locked 2>&1 | tee "$log"
+passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
+failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
+echo "all tests: ${passed} passed, ${failed} failed"
