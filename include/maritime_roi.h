@@ -142,11 +142,6 @@ typedef struct mroi_config {
    */
   uint32_t gmm_history;
   /**
-   * Gaussian mixture: squared Mahalanobis distance of the background (MOG2's
-   * varThreshold). Default: 16.
-   */
-  float gmm_var_threshold;
-  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
   uint64_t reserved[MROI_CONFIG_RESERVED_WORDS];
@@ -351,6 +346,8 @@ typedef struct mroi_rect {
  * Future-frame-prediction autoencoder (reserved: not in this version; rejected).
  */
 #define MROI_DETECTOR_AUTOENCODER 3
+
+
 
 #ifdef __cplusplus
 extern "C" {

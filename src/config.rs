@@ -144,8 +144,6 @@ pub struct Config {
     pub align_px: u32,
     /// Gaussian mixture: frames of history (learning rate 1/history).
     pub gmm_history: u32,
-    /// Gaussian mixture: squared Mahalanobis distance that separates background.
-    pub gmm_var_threshold: f32,
 }
 
 impl Config {
@@ -169,7 +167,6 @@ impl Config {
             horizon_margin_px: 0.0,
             align_px: 0,
             gmm_history: 500,
-            gmm_var_threshold: 16.0,
         }
     }
 
@@ -242,12 +239,6 @@ impl Config {
                 "horizon_margin_px = {} must be finite and within +-{}",
                 self.horizon_margin_px,
                 MAX_FRAME_SIDE
-            ));
-        }
-        if !(self.gmm_var_threshold.is_finite() && self.gmm_var_threshold > 0.0) {
-            return Err(error!(
-                code::INVALID_ARGUMENT,
-                "gmm_var_threshold = {} must be finite and > 0", self.gmm_var_threshold
             ));
         }
         let downscale = self.downscale_factor();
@@ -337,7 +328,7 @@ mod tests {
             |c| c.focal_length_px = f32::INFINITY,
             |c| c.focal_length_px = -1.0,
             |c| c.horizon_margin_px = f32::NAN,
-            |c| c.gmm_var_threshold = 0.0,
+            |c| c.gmm_history = 0,
             |c| c.downscale = 17,
             |c| c.downscale = 16,
         ];

@@ -108,17 +108,22 @@ pub fn fast_log2(x: f32) -> f32 {
     exponent as f32 + series * core::f32::consts::LOG2_E
 }
 
-/// `2^x`, accurate to about 2e-7 relative; 0 below -126 (branch-free, vectorises).
+/// `2^x`, accurate to about 2e-7 relative; 0 below -126 (branch-free; only SSE2-level
+/// operations, so it vectorises on every x86-64 and aarch64).
 #[inline]
 pub fn fast_exp2(x: f32) -> f32 {
+    // Adding 1.5 * 2^23 rounds to the nearest integer, which then sits in the low bits.
+    const MAGIC: f32 = 12_582_912.0;
     let clamped = x.clamp(-126.0, 127.0);
-    let whole = clamped.round();
+    let shifted = clamped + MAGIC;
+    let whole = shifted - MAGIC;
+    let exponent = (shifted.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
     let y = (clamped - whole) * core::f32::consts::LN_2;
     let poly = 1.0
         + y * (1.0
             + y * (0.5
                 + y * (1.0 / 6.0 + y * (1.0 / 24.0 + y * (1.0 / 120.0 + y * (1.0 / 720.0))))));
-    let scale = f32::from_bits(((whole as i32 + 127) as u32) << 23);
+    let scale = f32::from_bits(((exponent + 127) as u32) << 23);
     if x < -126.0 {
         0.0
     } else {

@@ -131,9 +131,6 @@ pub struct mroi_config {
     pub align_px: u32,
     /// Gaussian mixture: frames of history (learning rate 1/history). Default: 500.
     pub gmm_history: u32,
-    /// Gaussian mixture: squared Mahalanobis distance of the background (MOG2's
-    /// varThreshold). Default: 16.
-    pub gmm_var_threshold: f32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u64; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -273,7 +270,6 @@ impl mroi_config {
             horizon_margin_px: rust.horizon_margin_px,
             align_px: rust.align_px,
             gmm_history: rust.gmm_history,
-            gmm_var_threshold: rust.gmm_var_threshold,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -320,7 +316,6 @@ impl mroi_config {
         config.horizon_margin_px = self.horizon_margin_px;
         config.align_px = self.align_px;
         config.gmm_history = self.gmm_history;
-        config.gmm_var_threshold = self.gmm_var_threshold;
         config.layout()?;
         Ok(config)
     }

@@ -31,9 +31,13 @@ pub struct Grid {
     order: Vec<u32>,
     /// How many cells of `order` the last [`Grid::select`] picked.
     selected_count: usize,
-    /// Per cell column of the current row band: the sum of `2^(v - max)` and the max.
-    band_sums: Vec<f32>,
+    /// Per cell column of the current row band, the largest value.
     band_max: Vec<f32>,
+    /// Per analysis column of the current row band: the largest value, its cell's
+    /// largest value, and the sum of `2^(v - cell max)`.
+    column_max: Vec<f32>,
+    column_reference: Vec<f32>,
+    column_sum: Vec<f32>,
 }
 
 fn edges(count: usize, analysis: usize) -> impl Iterator<Item = u32> {
@@ -63,8 +67,10 @@ impl Grid {
             eligible: try_alloc(cells, "grid eligibility")?,
             order: try_alloc(cells, "grid order")?,
             selected_count: 0,
-            band_sums: try_alloc(cols, "grid sums")?,
             band_max: try_alloc(cols, "grid sums")?,
+            column_max: try_alloc(analysis_size.0, "grid sums")?,
+            column_reference: try_alloc(analysis_size.0, "grid sums")?,
+            column_sum: try_alloc(analysis_size.0, "grid sums")?,
         };
         for (dst, edge) in grid.x_edges.iter_mut().zip(edges(cols, analysis_size.0)) {
             *dst = edge;
@@ -94,35 +100,49 @@ impl Grid {
         for row in 0..self.rows {
             let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);
             let band = &log_map[y0 * width..y1 * width];
-            // Pass 1: the largest value of every cell, pass 2: the sum of 2^(v - max).
-            self.band_max.fill(f32::NEG_INFINITY);
+            // Pass 1: the largest value of every cell (column maxima over the band first,
+            // so that the inner loops run over whole rows and vectorise).
+            self.column_max.fill(f32::NEG_INFINITY);
             for line in band.chunks_exact(width) {
-                for (col, max) in self.band_max.iter_mut().enumerate() {
-                    let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
-                    *max = line[x0..x1].iter().fold(*max, |m, &v| m.max(v));
-                }
-            }
-            self.band_sums.fill(0.0);
-            for line in band.chunks_exact(width) {
-                for (col, sum) in self.band_sums.iter_mut().enumerate() {
-                    let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
-                    let max = self.band_max[col];
-                    if max == f32::NEG_INFINITY {
-                        continue;
-                    }
-                    *sum += line[x0..x1]
-                        .iter()
-                        .map(|&v| fast_exp2(v - max))
-                        .sum::<f32>();
+                for (max, &v) in self.column_max.iter_mut().zip(line) {
+                    *max = max.max(v);
                 }
             }
             for col in 0..self.cols {
-                let area = (self.x_edges[col + 1] - self.x_edges[col]) as usize * (y1 - y0);
+                let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
+                let cell_max = self.column_max[x0..x1]
+                    .iter()
+                    .fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+                self.band_max[col] = cell_max;
+                // Cells without any value are skipped below by a reference of +inf.
+                let reference = if cell_max == f32::NEG_INFINITY {
+                    f32::INFINITY
+                } else {
+                    cell_max
+                };
+                self.column_reference[x0..x1].fill(reference);
+            }
+            // Pass 2: the sum of 2^(v - cell max) per column, then per cell.
+            self.column_sum.fill(0.0);
+            for line in band.chunks_exact(width) {
+                for ((sum, &v), &reference) in self
+                    .column_sum
+                    .iter_mut()
+                    .zip(line)
+                    .zip(&self.column_reference)
+                {
+                    *sum += fast_exp2(v - reference);
+                }
+            }
+            for col in 0..self.cols {
+                let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
+                let area = (x1 - x0) * (y1 - y0);
                 let max = self.band_max[col];
+                let sum: f32 = self.column_sum[x0..x1].iter().sum();
                 self.log_scores[row * self.cols + col] = if max == f32::NEG_INFINITY {
                     f32::NEG_INFINITY
                 } else {
-                    max + fast_log2(self.band_sums[col]) - fast_log2(area as f32)
+                    max + fast_log2(sum) - fast_log2(area as f32)
                 };
             }
         }

@@ -116,8 +116,8 @@ pub struct Ingest {
     downscale: usize,
     analysis_width: usize,
     analysis_height: usize,
-    /// Block sums of one analysis row.
-    row_sums: Vec<u32>,
+    /// Column sums of the `downscale` input rows of one analysis row (max 16 x 255).
+    column_sums: Vec<u16>,
     /// One input row converted to luma (packed RGB/BGR formats only).
     luma_row: Vec<u8>,
 }
@@ -126,11 +126,12 @@ impl Ingest {
     /// Reserves the scratch rows for the configuration.
     pub fn new(config: &Config, layout: &Layout) -> Result<Self> {
         let packed_rgb = matches!(config.format, PixelFormat::Rgb24 | PixelFormat::Bgr24);
+        let used_width = layout.analysis_width * layout.downscale as usize;
         Ok(Self {
             downscale: layout.downscale as usize,
             analysis_width: layout.analysis_width,
             analysis_height: layout.analysis_height,
-            row_sums: try_alloc(layout.analysis_width, "ingest row sums")?,
+            column_sums: try_alloc(used_width, "ingest column sums")?,
             luma_row: try_alloc(
                 if packed_rgb { config.width as usize } else { 0 },
                 "ingest luma row",
@@ -142,38 +143,72 @@ impl Ingest {
     /// The frame must have passed [`FrameView::check`].
     pub fn run(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
         let (width, d) = (self.analysis_width, self.downscale);
-        let used_input_width = width * d;
+        let used = width * d;
         let stride = frame.strides[0];
         let plane = frame.planes[0];
-        let scale = 1.0 / (d * d) as f32;
+        let packed_rgb = matches!(frame.format, PixelFormat::Rgb24 | PixelFormat::Bgr24);
         for (out_y, out_row) in out
             .chunks_exact_mut(width)
             .take(self.analysis_height)
             .enumerate()
         {
-            if d == 1 && !matches!(frame.format, PixelFormat::Rgb24 | PixelFormat::Bgr24) {
+            if d == 1 && !packed_rgb {
                 let start = out_y * stride;
                 out_row.copy_from_slice(&plane[start..start + width]);
                 continue;
             }
-            self.row_sums.fill(0);
+            // Vertical sums of the d input rows (whole rows: vectorises), then block sums.
             for dy in 0..d {
                 let start = (out_y * d + dy) * stride;
                 let luma: &[u8] = match frame.format {
                     PixelFormat::Rgb24 => {
                         rgb_to_luma(&plane[start..], &mut self.luma_row, [0, 1, 2]);
-                        &self.luma_row
+                        &self.luma_row[..used]
                     }
                     PixelFormat::Bgr24 => {
                         rgb_to_luma(&plane[start..], &mut self.luma_row, [2, 1, 0]);
-                        &self.luma_row
+                        &self.luma_row[..used]
                     }
-                    _ => &plane[start..start + frame.width as usize],
+                    _ => &plane[start..start + used],
                 };
-                add_block_sums(&luma[..used_input_width], d, &mut self.row_sums);
+                if dy == 0 {
+                    for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
+                        *sum = v as u16;
+                    }
+                } else {
+                    for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
+                        *sum += v as u16;
+                    }
+                }
             }
-            for (dst, &sum) in out_row.iter_mut().zip(&self.row_sums) {
-                *dst = (sum as f32 * scale + 0.5) as u8;
+            block_means(&self.column_sums, d, out_row);
+        }
+    }
+}
+
+/// `out[x]` = rounded mean of the `d x d` block whose column sums are
+/// `column_sums[x d .. x d + d]`.
+fn block_means(column_sums: &[u16], d: usize, out: &mut [u8]) {
+    fn fixed<const D: usize>(column_sums: &[u16], out: &mut [u8]) {
+        let area = (D * D) as u32;
+        for (dst, block) in out.iter_mut().zip(column_sums.chunks_exact(D)) {
+            let sum: u32 = block.iter().map(|&v| v as u32).sum();
+            *dst = ((sum + area / 2) / area) as u8;
+        }
+    }
+    match d {
+        1 => out
+            .iter_mut()
+            .zip(column_sums)
+            .for_each(|(dst, &v)| *dst = v as u8),
+        2 => fixed::<2>(column_sums, out),
+        3 => fixed::<3>(column_sums, out),
+        4 => fixed::<4>(column_sums, out),
+        _ => {
+            let area = (d * d) as u32;
+            for (dst, block) in out.iter_mut().zip(column_sums.chunks_exact(d)) {
+                let sum: u32 = block.iter().map(|&v| v as u32).sum();
+                *dst = ((sum + area / 2) / area) as u8;
             }
         }
     }
@@ -185,26 +220,6 @@ fn rgb_to_luma(packed: &[u8], luma: &mut [u8], order: [usize; 3]) {
     for (dst, px) in luma.iter_mut().zip(packed.chunks_exact(3)) {
         let value = 77 * px[r] as u32 + 150 * px[g] as u32 + 29 * px[b] as u32 + 128;
         *dst = (value >> 8) as u8;
-    }
-}
-
-/// Adds the sums of consecutive blocks of `d` pixels of `row` to `sums`.
-fn add_block_sums(row: &[u8], d: usize, sums: &mut [u32]) {
-    fn fixed<const D: usize>(row: &[u8], sums: &mut [u32]) {
-        for (sum, block) in sums.iter_mut().zip(row.chunks_exact(D)) {
-            *sum += block.iter().map(|&v| v as u32).sum::<u32>();
-        }
-    }
-    match d {
-        1 => sums.iter_mut().zip(row).for_each(|(s, &v)| *s += v as u32),
-        2 => fixed::<2>(row, sums),
-        3 => fixed::<3>(row, sums),
-        4 => fixed::<4>(row, sums),
-        _ => {
-            for (sum, block) in sums.iter_mut().zip(row.chunks_exact(d)) {
-                *sum += block.iter().map(|&v| v as u32).sum::<u32>();
-            }
-        }
     }
 }
 

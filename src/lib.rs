@@ -39,6 +39,7 @@ pub mod ingest;
 pub mod merge;
 pub mod momentum;
 pub mod pipeline;
+pub mod simd;
 pub mod status;
 
 pub use config::{Config, DetectorKind, Layout, PixelFormat};

@@ -83,6 +83,14 @@ impl Pipeline {
     /// infinite attitude value) changes nothing. `attitude = None`, or NaN in it, turns
     /// the horizon cutter off for this frame.
     pub fn push_frame(&mut self, frame: &FrameView<'_>, attitude: Option<&Attitude>) -> Result<()> {
+        self.check(frame, attitude)?;
+        // Nothing below can fail.
+        self.run_stages(frame, attitude, &mut NoTimer);
+        Ok(())
+    }
+
+    /// Every check of a pushed frame; nothing is changed before they all pass.
+    fn check(&self, frame: &FrameView<'_>, attitude: Option<&Attitude>) -> Result<()> {
         frame.check(&self.config)?;
         if let Some(a) = attitude {
             let fields = [a.altitude_m, a.pitch_rad, a.roll_rad, a.yaw_rad];
@@ -98,7 +106,29 @@ impl Pipeline {
                 ));
             }
         }
-        // Nothing below can fail.
+        Ok(())
+    }
+
+    /// [`Pipeline::push_frame`], also recording how long each stage took (for benchmarks).
+    pub fn push_frame_timed(
+        &mut self,
+        frame: &FrameView<'_>,
+        attitude: Option<&Attitude>,
+        times: &mut StageTimes,
+    ) -> Result<()> {
+        self.check(frame, attitude)?;
+        times.seconds = [0.0; 7];
+        times.last = std::time::Instant::now();
+        self.run_stages(frame, attitude, times);
+        Ok(())
+    }
+
+    fn run_stages(
+        &mut self,
+        frame: &FrameView<'_>,
+        attitude: Option<&Attitude>,
+        timer: &mut impl StageTimer,
+    ) {
         let (width, height) = (self.config.width as f64, self.config.height as f64);
         let horizon = attitude
             .and_then(|a| Horizon::new(a, self.config.focal_length_px as f64, width, height));
@@ -110,28 +140,33 @@ impl Pipeline {
             self.config.horizon_margin_px as f64,
         );
         self.skies.push(&self.mask, self.layout.analysis_height);
+        timer.lap(Stage::Horizon);
         self.frames_pushed += 1;
         self.ingest.run(frame, self.detector.next_frame_mut());
+        timer.lap(Stage::Ingest);
         let error_map = self.momentum.next_map_mut();
         self.ready = self.detector.process(error_map);
         self.rois.clear();
+        timer.lap(Stage::Detector);
         if !self.ready {
-            return Ok(());
+            return;
         }
         let analysis_width = self.layout.analysis_width;
-        self.mask
-            .apply(self.momentum.next_map_mut(), analysis_width);
+        self.skies.apply_union(self.momentum.next_map_mut());
         self.momentum.push_and_average(&mut self.map);
         self.mask.apply(&mut self.map, analysis_width);
+        timer.lap(Stage::Momentum);
         let floor = self.detector.error_floor();
         self.noise.run(&self.map, floor);
         self.mask
             .fill_sky(self.noise.log_map_mut(), analysis_width, f32::NEG_INFINITY);
+        timer.lap(Stage::NoiseRemover);
         let degree = 5f32.powi(self.config.noise_passes as i32);
         self.grid
             .compute_scores(self.noise.log_map(), analysis_width, degree, floor);
         self.grid.compute_eligibility(&self.mask);
         self.grid.select(self.layout.selected_cells);
+        timer.lap(Stage::Grid);
         self.merger.run(
             &self.grid,
             self.grid.selected(),
@@ -139,7 +174,7 @@ impl Pipeline {
             &self.merge_options,
             &mut self.rois,
         );
-        Ok(())
+        timer.lap(Stage::Merge);
     }
 
     /// Rectangles of the last frame, best first, in input pixels (empty while the
@@ -194,5 +229,93 @@ impl Pipeline {
     /// Sizes derived from the configuration.
     pub fn layout(&self) -> &Layout {
         &self.layout
+    }
+}
+
+/// A stage of the per-frame pipeline, for [`StageTimes`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Horizon line and sky masks.
+    Horizon,
+    /// Frame ingest and downscale.
+    Ingest,
+    /// The detector's error map.
+    Detector,
+    /// Frame momentum and sky masking.
+    Momentum,
+    /// Local noise remover.
+    NoiseRemover,
+    /// Grid scores and selection.
+    Grid,
+    /// Merge, horizon cut and align.
+    Merge,
+}
+
+impl Stage {
+    /// Every stage in pipeline order.
+    pub const ALL: [Stage; 7] = [
+        Stage::Horizon,
+        Stage::Ingest,
+        Stage::Detector,
+        Stage::Momentum,
+        Stage::NoiseRemover,
+        Stage::Grid,
+        Stage::Merge,
+    ];
+
+    /// A short name for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Horizon => "horizon",
+            Stage::Ingest => "ingest",
+            Stage::Detector => "detector",
+            Stage::Momentum => "momentum",
+            Stage::NoiseRemover => "noise remover",
+            Stage::Grid => "grid + select",
+            Stage::Merge => "merge + align",
+        }
+    }
+}
+
+/// Seconds spent in each stage by the last [`Pipeline::push_frame_timed`].
+#[derive(Clone, Copy, Debug)]
+pub struct StageTimes {
+    /// Seconds per stage, indexed like [`Stage::ALL`].
+    pub seconds: [f64; 7],
+    last: std::time::Instant,
+}
+
+impl Default for StageTimes {
+    fn default() -> Self {
+        Self {
+            seconds: [0.0; 7],
+            last: std::time::Instant::now(),
+        }
+    }
+}
+
+impl StageTimes {
+    /// Seconds spent in `stage`.
+    pub fn get(&self, stage: Stage) -> f64 {
+        self.seconds[stage as usize]
+    }
+}
+
+trait StageTimer {
+    fn lap(&mut self, stage: Stage);
+}
+
+struct NoTimer;
+
+impl StageTimer for NoTimer {
+    #[inline(always)]
+    fn lap(&mut self, _stage: Stage) {}
+}
+
+impl StageTimer for StageTimes {
+    fn lap(&mut self, stage: Stage) {
+        let now = std::time::Instant::now();
+        self.seconds[stage as usize] = now.duration_since(self.last).as_secs_f64();
+        self.last = now;
     }
 }

@@ -43,7 +43,7 @@ fn config_default_fills_every_documented_default() {
         (0.05, 0, 0, 0, 0)
     );
     assert_eq!((cfg.focal_length_px, cfg.horizon_margin_px), (0.0, 0.0));
-    assert_eq!((cfg.gmm_history, cfg.gmm_var_threshold), (500, 16.0));
+    assert_eq!(cfg.gmm_history, 500);
     unsafe { mroi_config_default(null_mut()) };
 }
 
@@ -367,8 +367,8 @@ fn bad_configurations_are_rejected_with_a_message() {
             MROI_ERROR_INVALID_ARGUMENT,
         ),
         (
-            "gmm threshold NaN",
-            |c| c.gmm_var_threshold = f32::NAN,
+            "gmm history 0",
+            |c| c.gmm_history = 0,
             MROI_ERROR_INVALID_ARGUMENT,
         ),
     ];

@@ -3,13 +3,21 @@
 //! update rules and defaults of OpenCV's `BackgroundSubtractorMOG2` (nmixtures = 3,
 //! no shadow detection).
 //!
+//! The model is stored as structure-of-arrays and updated without branches (selects
+//! only), so the per-pixel loop vectorises; modes are kept sorted by weight with a
+//! three-element sorting network. One deliberate difference from OpenCV's loop: a mode
+//! whose weight falls below the pruning threshold is removed outright (OpenCV can leave
+//! it in place with weight 0 when it is not the last mode).
+//!
 //! Instead of MOG2's binary mask, the error map is the distance of the pixel to the
 //! background model before the update: the smallest Mahalanobis distance (in standard
 //! deviations) to a background mode, i.e. to one of the heaviest modes whose weights
 //! sum to `background_ratio`. MOG2's mask is this distance compared with
-//! `sqrt(var_threshold)` (up to modes that are matched but not background).
+//! `sqrt(varThreshold)` (4 by default; up to modes that are matched but not
+//! background), so that threshold has no role here.
 
 use super::FrameRing;
+use crate::simd::{F4, M4};
 use crate::status::{try_alloc, Result};
 
 /// Gaussians per pixel.
@@ -20,8 +28,6 @@ pub const MODES: usize = 3;
 pub struct GmmParams {
     /// Frames of history: the learning rate is `1 / min(2 * frames seen, history)`.
     pub history: u32,
-    /// Squared Mahalanobis distance under which a pixel is background (Tb, 16).
-    pub var_threshold: f32,
     /// Squared distance under which a pixel updates an existing mode (Tg, 9).
     pub var_threshold_gen: f32,
     /// Share of the weight that the background modes hold (TB, 0.9).
@@ -40,7 +46,6 @@ impl Default for GmmParams {
     fn default() -> Self {
         Self {
             history: 500,
-            var_threshold: 16.0,
             var_threshold_gen: 9.0,
             background_ratio: 0.9,
             var_init: 15.0,
@@ -51,25 +56,18 @@ impl Default for GmmParams {
     }
 }
 
-/// One Gaussian of a pixel's mixture.
-#[derive(Clone, Copy, Debug, Default)]
-struct Mode {
-    weight: f32,
-    mean: f32,
-    variance: f32,
-}
-
-/// A pixel's mixture: modes sorted by weight, heaviest first.
-#[derive(Clone, Copy, Debug, Default)]
-struct Mixture {
-    modes: [Mode; MODES],
-    used: u8,
+/// Per-pixel mixtures as structure-of-arrays: weight, mean and variance of each mode,
+/// sorted by weight (heaviest first); a weight of 0 marks an unused mode.
+struct Mixtures {
+    weight: [Vec<f32>; MODES],
+    mean: [Vec<f32>; MODES],
+    variance: [Vec<f32>; MODES],
 }
 
 /// The Gaussian mixture detector.
 pub struct Gmm {
     frame: FrameRing,
-    mixtures: Vec<Mixture>,
+    mixtures: Mixtures,
     params: GmmParams,
     frames_seen: u64,
 }
@@ -77,9 +75,18 @@ pub struct Gmm {
 impl Gmm {
     /// Reserves one mixture per analysis pixel.
     pub fn new(pixels: usize, params: GmmParams) -> Result<Self> {
+        let plane = || try_alloc::<f32>(pixels, "gaussian mixtures");
+        let mut mixtures = Mixtures {
+            weight: [plane()?, plane()?, plane()?],
+            mean: [plane()?, plane()?, plane()?],
+            variance: [plane()?, plane()?, plane()?],
+        };
+        for variance in &mut mixtures.variance {
+            variance.fill(params.var_init);
+        }
         Ok(Self {
             frame: FrameRing::new(pixels, 1)?,
-            mixtures: try_alloc(pixels, "gaussian mixtures")?,
+            mixtures,
             params,
             frames_seen: 0,
         })
@@ -105,104 +112,197 @@ impl Gmm {
     pub fn process(&mut self, error: &mut [f32]) -> bool {
         self.frame.advance();
         self.frames_seen += 1;
-        let learning_rate = 1.0 / (2 * self.frames_seen).min(self.params.history as u64) as f32;
-        let params = &self.params;
+        let alpha = 1.0 / (2 * self.frames_seen).min(self.params.history as u64) as f32;
+        let step = Step::new(&self.params, alpha);
         let frame = self.frame.frame(0);
-        for ((e, mixture), &value) in error.iter_mut().zip(&mut self.mixtures).zip(frame) {
-            let distance2 = background_distance2(mixture, value as f32, params);
-            *e = distance2.sqrt();
-            update(mixture, value as f32, learning_rate, params);
+        let n = frame.len();
+        let Mixtures {
+            weight,
+            mean,
+            variance,
+        } = &mut self.mixtures;
+        let [w0, w1, w2] = weight;
+        let [m0, m1, m2] = mean;
+        let [v0, v1, v2] = variance;
+        let mut planes = [
+            &mut w0[..n],
+            &mut w1[..n],
+            &mut w2[..n],
+            &mut m0[..n],
+            &mut m1[..n],
+            &mut m2[..n],
+            &mut v0[..n],
+            &mut v1[..n],
+            &mut v2[..n],
+        ];
+        let error = &mut error[..n];
+        // Four pixels at a time through the SIMD kernel; the last few through the same
+        // kernel on a padded copy, so every pixel gets bit-identical arithmetic.
+        let body = n - n % 4;
+        for start in (0..body).step_by(4) {
+            step.four_pixels(
+                &frame[start..start + 4],
+                &mut planes,
+                start,
+                &mut error[start..start + 4],
+            );
+        }
+        let rest = n - body;
+        if rest > 0 {
+            let mut values = [0u8; 4];
+            values[..rest].copy_from_slice(&frame[body..]);
+            let mut padded = [[0.0f32; 4]; 9];
+            for (lanes, plane) in padded.iter_mut().zip(planes.iter()) {
+                lanes[..rest].copy_from_slice(&plane[body..]);
+            }
+            let [a, b, c, d, e, f, g, h, i] = &mut padded;
+            let mut lanes: [&mut [f32]; 9] = [a, b, c, d, e, f, g, h, i];
+            let mut out = [0.0f32; 4];
+            step.four_pixels(&values, &mut lanes, 0, &mut out);
+            for (plane, lanes) in planes.iter_mut().zip(&padded) {
+                plane[body..].copy_from_slice(&lanes[..rest]);
+            }
+            error[body..].copy_from_slice(&out[..rest]);
         }
         self.frames_seen > 1
     }
 }
 
-/// Smallest squared Mahalanobis distance to a background mode (0 for an empty model).
-fn background_distance2(mixture: &Mixture, value: f32, params: &GmmParams) -> f32 {
-    let mut total_weight = 0.0;
-    let mut best = f32::INFINITY;
-    for mode in &mixture.modes[..mixture.used as usize] {
-        if total_weight >= params.background_ratio {
-            break;
-        }
-        let d = value - mode.mean;
-        best = best.min(d * d / mode.variance);
-        total_weight += mode.weight;
-    }
-    if best.is_finite() {
-        best
-    } else {
-        0.0
-    }
+/// The constants of one frame's update.
+struct Step {
+    alpha: f32,
+    keep: f32,
+    prune: f32,
+    tg: f32,
+    ratio: f32,
+    var_init: f32,
+    var_min: f32,
+    var_max: f32,
 }
 
-/// MOG2's per-pixel update with learning rate `alpha`.
-fn update(mixture: &mut Mixture, value: f32, alpha: f32, params: &GmmParams) {
-    let keep = 1.0 - alpha;
-    let prune = -alpha * params.complexity_reduction;
-    let mut used = mixture.used as usize;
-    let mut fits = false;
-    let mut total_weight = 0.0;
-    let mut mode = 0;
-    while mode < used {
-        let mut weight = keep * mixture.modes[mode].weight + prune;
-        let mut slot = mode;
-        if !fits {
-            let m = &mut mixture.modes[mode];
-            let d = value - m.mean;
-            let distance2 = d * d;
-            if distance2 < params.var_threshold_gen * m.variance {
-                fits = true;
-                weight += alpha;
-                let k = alpha / weight;
-                m.mean += k * d;
-                m.variance = (m.variance + k * (distance2 - m.variance))
-                    .clamp(params.var_min, params.var_max);
-                // Keep the modes sorted by weight: move this one up.
-                while slot > 0 && weight >= mixture.modes[slot - 1].weight {
-                    mixture.modes.swap(slot, slot - 1);
-                    slot -= 1;
-                }
+impl Step {
+    fn new(params: &GmmParams, alpha: f32) -> Self {
+        Self {
+            alpha,
+            keep: 1.0 - alpha,
+            prune: -alpha * params.complexity_reduction,
+            tg: params.var_threshold_gen,
+            ratio: params.background_ratio,
+            var_init: params.var_init,
+            var_min: params.var_min,
+            var_max: params.var_max,
+        }
+    }
+
+    /// Updates the mixtures of the four pixels from `start` (planes: weights, means and
+    /// variances of modes 0..3) with `values`, and writes each pixel's distance to the
+    /// background before the update. Branch-free: every decision is a lane mask.
+    #[inline(always)]
+    fn four_pixels(
+        &self,
+        values: &[u8],
+        planes: &mut [&mut [f32]; 9],
+        start: usize,
+        error: &mut [f32],
+    ) {
+        let load = |k: usize| F4::load(&planes[k][start..]);
+        let mut w = [load(0), load(1), load(2)];
+        let mut mean = [load(3), load(4), load(5)];
+        let mut var = [load(6), load(7), load(8)];
+        let x = F4::from_bytes(values);
+        let (zero, one) = (F4::splat(0.0), F4::splat(1.0));
+        let (alpha, keep) = (F4::splat(self.alpha), F4::splat(self.keep));
+
+        // Distance to the background: the heaviest modes whose weights before them sum
+        // to less than the background ratio. The smallest distance2 / variance is kept as
+        // a fraction (cross-multiplied comparisons) to need one division, not three.
+        let ratio = F4::splat(self.ratio);
+        let mut before = zero;
+        let (mut best_num, mut best_den) = (one, zero);
+        let mut delta = [zero; MODES];
+        let mut distance2 = [zero; MODES];
+        for k in 0..MODES {
+            delta[k] = x - mean[k];
+            distance2[k] = delta[k] * delta[k];
+            let background = w[k].gt(zero).and(before.lt(ratio));
+            let closer = background.and((distance2[k] * best_den).lt(best_num * var[k]));
+            best_num = closer.select(distance2[k], best_num);
+            best_den = closer.select(var[k], best_den);
+            before = before + w[k];
+        }
+        let known = best_den.gt(zero);
+        known
+            .select(best_num / known.select(best_den, one), zero)
+            .sqrt()
+            .store(error);
+
+        // The first mode within Tg standard deviations learns the value; all decay;
+        // modes that fall below the pruning threshold are removed.
+        let (prune, tg) = (F4::splat(self.prune), F4::splat(self.tg));
+        let (var_min, var_max) = (F4::splat(self.var_min), F4::splat(self.var_max));
+        let mut fitted = M4::none();
+        let mut fits = [M4::none(); MODES];
+        let mut weight = [zero; MODES];
+        let mut fitted_weight = alpha;
+        for k in 0..MODES {
+            let used = w[k].gt(zero);
+            fits[k] = used.and(distance2[k].lt(tg * var[k])).and_not(fitted);
+            fitted = fitted.or(fits[k]);
+            weight[k] = keep * w[k] + prune + fits[k].select(alpha, zero);
+            fitted_weight = fits[k].select(weight[k], fitted_weight);
+            w[k] = used.and(weight[k].ge(zero - prune)).select(weight[k], zero);
+        }
+        // Only the fitted mode learns, at rate alpha / its new weight: one division.
+        let rate = alpha / fitted_weight.max(alpha);
+        let mut total = zero;
+        for k in 0..MODES {
+            mean[k] = fits[k].select(mean[k] + rate * delta[k], mean[k]);
+            let learned = (var[k] + rate * (distance2[k] - var[k]))
+                .max(var_min)
+                .min(var_max);
+            var[k] = fits[k].select(learned, var[k]);
+            total = total + w[k];
+        }
+        let inv = total
+            .gt(zero)
+            .select(one / total.gt(zero).select(total, one), zero);
+        for weight in &mut w {
+            *weight = *weight * inv;
+        }
+
+        // No mode fits: a new one takes the first free slot, or replaces the weakest.
+        let free0 = w[0].eq(zero);
+        let free1 = w[1].eq(zero);
+        let slot = [
+            free0,
+            free1.and_not(free0),
+            M4::all().and_not(free0).and_not(free1),
+        ];
+        let new_weight = free0.select(one, alpha);
+        let var_init = F4::splat(self.var_init);
+        for k in 0..MODES {
+            let replace = slot[k].and_not(fitted);
+            let decayed = fitted.select(w[k], w[k] * keep);
+            w[k] = replace.select(new_weight, decayed);
+            mean[k] = replace.select(x, mean[k]);
+            var[k] = replace.select(var_init, var[k]);
+        }
+
+        // Sort the three modes by weight, heaviest first (a sorting network).
+        for (a, b) in [(0, 1), (1, 2), (0, 1)] {
+            let swap = w[b].gt(w[a]);
+            for quantity in [&mut w, &mut mean, &mut var] {
+                let (p, q) = (quantity[a], quantity[b]);
+                quantity[a] = swap.select(q, p);
+                quantity[b] = swap.select(p, q);
             }
         }
-        if weight < -prune {
-            weight = 0.0;
-            used -= 1;
-        }
-        mixture.modes[slot].weight = weight;
-        total_weight += weight;
-        mode += 1;
-    }
-    if total_weight > 0.0 {
-        let inv = 1.0 / total_weight;
-        for m in &mut mixture.modes[..used] {
-            m.weight *= inv;
+        for k in 0..MODES {
+            w[k].store(&mut planes[k][start..]);
+            mean[k].store(&mut planes[3 + k][start..]);
+            var[k].store(&mut planes[6 + k][start..]);
         }
     }
-    if !fits {
-        // Replace the weakest mode (or add one) with a new mode at this value.
-        let slot = if used == MODES { MODES - 1 } else { used };
-        if used < MODES {
-            used += 1;
-        }
-        if used == 1 {
-            mixture.modes[slot].weight = 1.0;
-        } else {
-            // The new mode is always the last one in use; the others make room for it.
-            mixture.modes[slot].weight = alpha;
-            for m in &mut mixture.modes[..used - 1] {
-                m.weight *= keep;
-            }
-        }
-        mixture.modes[slot].mean = value;
-        mixture.modes[slot].variance = params.var_init;
-        let mut slot = slot;
-        while slot > 0 && alpha >= mixture.modes[slot - 1].weight {
-            mixture.modes.swap(slot, slot - 1);
-            slot -= 1;
-        }
-    }
-    mixture.used = used as u8;
 }
 
 #[cfg(test)]
@@ -237,18 +337,20 @@ mod tests {
             state = state.wrapping_mul(1_103_515_245).wrapping_add(12345);
             let value = [20u8, 120, 220][(state >> 16) as usize % 3] + (state >> 28) as u8;
             run(&mut detector, value, &mut error);
-            let mixture = &detector.mixtures[0];
-            let used = mixture.used as usize;
+            let m = &detector.mixtures;
+            let weights: Vec<f32> = (0..MODES).map(|k| m.weight[k][0]).collect();
+            let variances: Vec<f32> = (0..MODES).map(|k| m.variance[k][0]).collect();
+            let used = weights.iter().filter(|&&w| w > 0.0).count();
             assert!((1..=MODES).contains(&used));
-            let total: f32 = mixture.modes[..used].iter().map(|m| m.weight).sum();
+            let total: f32 = weights.iter().sum();
             // As in MOG2, replacing the weakest mode drops its weight until the next
             // normalisation, so the sum may fall a little below 1.
             assert!(total > 0.5 && total < 1.0 + 1e-4, "total {total}");
-            for pair in mixture.modes[..used].windows(2) {
-                assert!(pair[0].weight >= pair[1].weight);
+            for pair in weights.windows(2) {
+                assert!(pair[0] >= pair[1]);
             }
-            for m in &mixture.modes[..used] {
-                assert!(m.variance >= 4.0 && m.variance <= 75.0);
+            for variance in &variances[..used] {
+                assert!((4.0..=75.0).contains(variance));
             }
         }
     }

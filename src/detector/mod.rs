@@ -22,7 +22,9 @@ pub use ring::FrameRing;
 use crate::config::{Config, DetectorKind, Layout};
 use crate::status::Result;
 
-/// The configured detector (static dispatch; no allocation per frame).
+/// The configured detector (static dispatch; no allocation per frame). It lives once
+/// per context, so the variants' different sizes cost nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 pub enum Detector {
     /// Frame differencing.
     FrameDiff(FrameDiff),
@@ -45,7 +47,6 @@ impl Detector {
                 pixels,
                 GmmParams {
                     history: config.gmm_history,
-                    var_threshold: config.gmm_var_threshold,
                     ..GmmParams::default()
                 },
             )?),

@@ -2,6 +2,7 @@
 //! the paper's metric. The `mroi` binary puts them on the command line.
 
 pub mod attitude_csv;
+pub mod bench;
 pub mod metric;
 pub mod synth;
 pub mod y4m;

@@ -6,6 +6,7 @@
 //!            [--swimmers N] [--boats N]
 //! ```
 
+use maritime_roi::DetectorKind;
 use mroi_tools::synth::{Params, Synth};
 use mroi_tools::{attitude_csv, y4m};
 use std::collections::HashMap;
@@ -17,7 +18,10 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                   [--altitude M] [--pitch-deg D] [--roll-deg R] [--focal PX]
                   [--swimmers N] [--boats N]
   Writes DIR/clip.y4m (I420), DIR/attitude.csv (one line per frame, SI units),
-  DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).";
+  DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).
+       mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
+                  [--downscales 0] [--runs 100]
+  Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.";
 
 /// `--key value` options after the subcommand.
 struct Options {
@@ -158,10 +162,42 @@ fn synth(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn bench(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["sizes", "detectors", "downscales", "runs"])?;
+    let sizes: Vec<(u32, u32)> = options
+        .get("sizes", "1920x1080,3840x2160".to_string())?
+        .split(',')
+        .map(|s| {
+            let (w, h) = s.split_once('x').ok_or(format!("size {s:?} is not WxH"))?;
+            Ok((
+                w.parse().map_err(|_| format!("bad width in {s:?}"))?,
+                h.parse().map_err(|_| format!("bad height in {s:?}"))?,
+            ))
+        })
+        .collect::<Result<_, String>>()?;
+    let detectors: Vec<DetectorKind> = options
+        .get("detectors", "frame_diff,mean_filter,gmm".to_string())?
+        .split(',')
+        .map(|name| DetectorKind::from_name(name).ok_or(format!("unknown detector {name:?}")))
+        .collect::<Result<_, String>>()?;
+    let downscales: Vec<u32> = options
+        .get("downscales", "0".to_string())?
+        .split(',')
+        .map(|d| d.parse().map_err(|_| format!("bad downscale {d:?}")))
+        .collect::<Result<_, String>>()?;
+    let runs = options.get("runs", 100usize)?;
+    println!(
+        "{}",
+        mroi_tools::bench::table(&sizes, &detectors, &downscales, runs)?
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("synth") => synth(&args[1..]),
+        Some("bench") => bench(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

@@ -1,0 +1,137 @@
+//! `mroi bench`: per-frame time of each detector's whole pipeline and of each stage,
+//! median over many frames after warm-up, next to one `memcpy` of the same frame.
+
+use crate::synth::{Params, Synth};
+use maritime_roi::pipeline::{Stage, StageTimes};
+use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
+use std::time::Instant;
+
+/// One measured configuration.
+pub struct Row {
+    /// What ran.
+    pub label: String,
+    /// Median milliseconds of the whole push.
+    pub total_ms: f64,
+    /// Median milliseconds per stage, in [`Stage::ALL`] order.
+    pub stage_ms: [f64; 7],
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Synthetic frames (I420) of the given size, rendered once.
+pub fn frames(width: u32, height: u32, count: u32) -> Vec<Vec<u8>> {
+    let synth = Synth::new(Params {
+        width,
+        height,
+        frames: count,
+        ..Params::default()
+    });
+    (0..count).map(|t| synth.frame(t).yuv).collect()
+}
+
+/// Median milliseconds of one copy of a frame of `bytes`.
+pub fn memcpy_ms(frames: &[Vec<u8>], runs: usize) -> f64 {
+    let mut dst = vec![0u8; frames[0].len()];
+    let mut samples: Vec<f64> = (0..runs)
+        .map(|i| {
+            let src = &frames[i % frames.len()];
+            let start = Instant::now();
+            dst.copy_from_slice(src);
+            std::hint::black_box(&mut dst);
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    median(&mut samples)
+}
+
+/// Times `runs` pushes (after `warmup`) of `frames` through a pipeline for `config`.
+pub fn run(config: &Config, frames: &[Vec<u8>], warmup: usize, runs: usize) -> Result<Row, String> {
+    let mut pipeline = Pipeline::new(config).map_err(|e| e.to_string())?;
+    let views: Vec<FrameView<'_>> = frames
+        .iter()
+        .map(|f| {
+            FrameView::packed(PixelFormat::I420, config.width, config.height, f)
+                .expect("frame size")
+        })
+        .collect();
+    let mut totals = Vec::with_capacity(runs);
+    let mut stages: Vec<Vec<f64>> = (0..7).map(|_| Vec::with_capacity(runs)).collect();
+    let mut times = StageTimes::default();
+    for i in 0..warmup + runs {
+        let view = &views[i % views.len()];
+        let start = Instant::now();
+        pipeline
+            .push_frame_timed(view, None, &mut times)
+            .map_err(|e| e.to_string())?;
+        let elapsed = start.elapsed().as_secs_f64() * 1e3;
+        if i >= warmup {
+            totals.push(elapsed);
+            for stage in Stage::ALL {
+                stages[stage as usize].push(times.get(stage) * 1e3);
+            }
+        }
+    }
+    let mut stage_ms = [0.0; 7];
+    for (ms, samples) in stage_ms.iter_mut().zip(&mut stages) {
+        *ms = median(samples);
+    }
+    let layout = pipeline.layout();
+    Ok(Row {
+        label: format!(
+            "{} {}x{} (analysis {}x{})",
+            config.detector.name(),
+            config.width,
+            config.height,
+            layout.analysis_width,
+            layout.analysis_height
+        ),
+        total_ms: median(&mut totals),
+        stage_ms,
+    })
+}
+
+/// Runs every detector at each size; returns a Markdown table.
+pub fn table(
+    sizes: &[(u32, u32)],
+    detectors: &[DetectorKind],
+    downscales: &[u32],
+    runs: usize,
+) -> Result<String, String> {
+    let mut out = String::from("| configuration | total ms | x memcpy |");
+    for stage in Stage::ALL {
+        out += &format!(" {} |", stage.name());
+    }
+    out += "\n|---|---:|---:|";
+    out += &"---:|".repeat(Stage::ALL.len());
+    out += "\n";
+    for &(width, height) in sizes {
+        let frames = frames(width, height, 12);
+        let copy = memcpy_ms(&frames, runs.max(50));
+        out += &format!(
+            "| memcpy of one {width}x{height} 4:2:0 frame | {copy:.3} | 1.0 |{}\n",
+            " |".repeat(7)
+        );
+        for &detector in detectors {
+            for &downscale in downscales {
+                let mut config = Config::new(width, height, PixelFormat::I420);
+                config.detector = detector;
+                config.downscale = downscale;
+                let row = run(&config, &frames, 10, runs)?;
+                out += &format!(
+                    "| {} | {:.2} | {:.1} |",
+                    row.label,
+                    row.total_ms,
+                    row.total_ms / copy
+                );
+                for ms in row.stage_ms {
+                    out += &format!(" {ms:.2} |");
+                }
+                out += "\n";
+            }
+        }
+    }
+    Ok(out)
+}
