@@ -720,6 +720,7 @@ mod tests {
             assert_ne!(text.to_str().unwrap(), "unknown status");
         }
         let version = mroi_version();
+        assert_eq!(version, MROI_VERSION);
         assert_eq!(
             version >> 16,
             env!("CARGO_PKG_VERSION_MAJOR").parse::<u32>().unwrap()
@@ -732,5 +733,57 @@ mod tests {
             version & 0xff,
             env!("CARGO_PKG_VERSION_PATCH").parse::<u32>().unwrap()
         );
+    }
+
+    #[test]
+    fn a_caught_panic_poisons_the_context_and_the_firmware_goes_on() {
+        let mut cfg = mroi_config::defaults();
+        cfg.width = 96;
+        cfg.height = 54;
+        cfg.format = MROI_PIXEL_GRAY8;
+        let mut ctx = core::ptr::null_mut();
+        assert_eq!(unsafe { mroi_create(&cfg, &mut ctx) }, MROI_OK);
+        // What every entry point does around its body, with a body that panics.
+        let hook = std::panic::take_hook();
+        std::panic::set_hook(Box::new(|_| {}));
+        let status = guarded(ctx, || panic!("injected"));
+        std::panic::set_hook(hook);
+        assert_eq!(status, MROI_ERROR_INTERNAL);
+        let message = unsafe { core::ffi::CStr::from_ptr(mroi_last_error(ctx)) };
+        assert!(message.to_str().unwrap().contains("poisoned"));
+        let pixels = vec![0u8; 96 * 54];
+        let frame = mroi_frame {
+            format: MROI_PIXEL_GRAY8,
+            width: 96,
+            height: 54,
+            planes: [pixels.as_ptr(), core::ptr::null(), core::ptr::null()],
+            strides: [96, 0, 0],
+            timestamp_us: 0,
+        };
+        let mut count = 0;
+        let (mut left, mut right) = (0.0, 0.0);
+        unsafe {
+            assert_eq!(
+                mroi_push_frame(ctx, &frame, core::ptr::null()),
+                MROI_ERROR_POISONED
+            );
+            assert_eq!(
+                mroi_get_rois(ctx, core::ptr::null_mut(), 0, &mut count),
+                MROI_ERROR_POISONED
+            );
+            assert_eq!(
+                mroi_get_horizon(ctx, &mut left, &mut right),
+                MROI_ERROR_POISONED
+            );
+            mroi_destroy(&mut ctx);
+        }
+        assert!(ctx.is_null());
+        // A panic without a context is reported through mroi_last_error(NULL).
+        std::panic::set_hook(Box::new(|_| {}));
+        let status = guarded(core::ptr::null(), || panic!("injected"));
+        let _ = std::panic::take_hook();
+        assert_eq!(status, MROI_ERROR_INTERNAL);
+        let message = unsafe { core::ffi::CStr::from_ptr(mroi_last_error(core::ptr::null())) };
+        assert!(message.to_str().unwrap().contains("internal failure"));
     }
 }

@@ -152,3 +152,24 @@ fn c_demo_and_cpp_example_build_and_run() {
     assert!(String::from_utf8_lossy(&output.stderr).contains("not a valid Y4M"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
+    let dir = std::env::temp_dir().join(format!("mroi-no-malloc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let lib = library_dir();
+    let exe = dir.join("no_malloc");
+    run(Command::new("cc")
+        .args(["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"])
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("tests/c/no_malloc.c"))
+        .arg("-o")
+        .arg(&exe)
+        .arg(format!("-L{}", lib.display()))
+        .arg("-lmaritime_roi")
+        .arg(format!("-Wl,-rpath,{}", lib.display())));
+    let out = run(&mut Command::new(&exe));
+    assert_eq!(out.lines().count(), 9, "{out}");
+    std::fs::remove_dir_all(&dir).ok();
+}
