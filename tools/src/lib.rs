@@ -3,6 +3,9 @@
 
 pub mod attitude_csv;
 pub mod bench;
+pub mod dataset;
+pub mod eval;
 pub mod metric;
+pub mod plot;
 pub mod synth;
 pub mod y4m;

@@ -21,7 +21,13 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
                   [--downscales 0] [--runs 100]
-  Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.";
+  Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
+       mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
+                 [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR]
+                 [--focal-length-px F] [--progress true|false]
+  The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
+  through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
+  folder from mroi synth. The plot defaults to the JSON path with .svg.";
 
 /// `--key value` options after the subcommand.
 struct Options {
@@ -193,11 +199,109 @@ fn bench(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn eval(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(
+        args,
+        &[
+            "dataset",
+            "detectors",
+            "json",
+            "plot",
+            "dump-rois",
+            "pictures",
+            "focal-length-px",
+            "progress",
+        ],
+    )?;
+    let root: PathBuf = options
+        .values
+        .get("dataset")
+        .ok_or("eval needs --dataset DIR")?
+        .into();
+    let detectors: Vec<DetectorKind> = options
+        .get("detectors", "frame_diff,mean_filter,gmm".to_string())?
+        .split(',')
+        .map(|name| {
+            DetectorKind::from_name(name).ok_or(format!(
+                "unknown detector {name:?} (frame_diff, mean_filter, gmm)"
+            ))
+        })
+        .collect::<Result<_, String>>()?;
+    let focal = options
+        .values
+        .get("focal-length-px")
+        .map(|f| f.parse::<f32>())
+        .transpose()
+        .map_err(|_| "--focal-length-px: not a number")?;
+    let pictures_dir = options.values.get("pictures").map(PathBuf::from);
+    let dataset = mroi_tools::dataset::Dataset::load(&root)?;
+    let eval_options = mroi_tools::eval::Options {
+        detectors,
+        focal_length_px: focal,
+        progress: options.get(
+            "progress",
+            std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        )?,
+        pictures: if pictures_dir.is_some() { 3 } else { 0 },
+    };
+    let report = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
+    let name = root.display().to_string();
+    println!(
+        "{} frames in {} sequences of {name}\n",
+        dataset.frame_count(),
+        dataset.sequences.len()
+    );
+    println!("{}", report.table());
+    let json_path = options.values.get("json").map(PathBuf::from);
+    if let Some(path) = &json_path {
+        let text = serde_json::to_string_pretty(&report.json(&name)).map_err(|e| e.to_string())?;
+        std::fs::write(path, text + "\n")
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        println!("results: {}", path.display());
+    }
+    let plot_path = options
+        .values
+        .get("plot")
+        .map(PathBuf::from)
+        .or_else(|| json_path.as_ref().map(|p| p.with_extension("svg")));
+    if let Some(path) = plot_path {
+        let svg = mroi_tools::plot::area_recall_svg(
+            &report,
+            &format!(
+                "Area recall on {}",
+                root.file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or(name.clone())
+            ),
+        );
+        std::fs::write(&path, svg).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        println!("plot: {}", path.display());
+    }
+    if let Some(path) = options.values.get("dump-rois").map(PathBuf::from) {
+        std::fs::write(&path, report.dump_lines())
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        println!("rectangles at p = 5%: {}", path.display());
+    }
+    if let Some(dir) = pictures_dir {
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        for result in &report.results {
+            for picture in &result.pictures {
+                let path = dir.join(format!("{}-{}.png", result.detector.name(), picture.id));
+                mroi_tools::plot::write_picture(&path, picture)?;
+            }
+        }
+        println!("pictures: {}", dir.display());
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("synth") => synth(&args[1..]),
         Some("bench") => bench(&args[1..]),
+        Some("eval") => eval(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

@@ -1,0 +1,427 @@
+//! `mroi eval`: the paper's metrics through the library's own pipeline. For every
+//! detector and every bandwidth share p = 5%, 15%, ..., 95%, one pipeline sees every
+//! frame; an object is found when the union of the proposed rectangles covers at least
+//! half of its box (ignored boxes, category 0, are not counted). Frames that only fill
+//! a detector's history are skipped and counted.
+
+use crate::dataset::{Dataset, GroundTruth, IGNORED};
+use crate::metric::{is_found, BoxF};
+use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, Rect};
+use std::fmt::Write as _;
+use std::io::Write as _;
+
+/// The bandwidth shares of R@p.
+pub const SHARES: [f32; 10] = [0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95];
+
+/// What to evaluate and how.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Detectors, in report order.
+    pub detectors: Vec<DetectorKind>,
+    /// Focal length in pixels for the horizon cutter (overrides the dataset's).
+    pub focal_length_px: Option<f32>,
+    /// Show a progress bar on standard error.
+    pub progress: bool,
+    /// Frames to keep for pictures (per detector).
+    pub pictures: usize,
+}
+
+/// A frame kept for a picture: analysis luma, error map, rectangles and boxes.
+pub struct Picture {
+    /// Image id.
+    pub id: u64,
+    /// Analysis width and height.
+    pub size: (usize, usize),
+    /// Input pixels per analysis pixel.
+    pub downscale: u32,
+    /// Analysis luma.
+    pub luma: Vec<u8>,
+    /// The error map the grid saw (before the noise remover, detector units).
+    pub error: Vec<f32>,
+    /// Proposed rectangles at p = 5%, input pixels.
+    pub rects: Vec<Rect>,
+    /// Ground-truth boxes, input pixels.
+    pub boxes: Vec<GroundTruth>,
+}
+
+/// One detector's results.
+pub struct DetectorResult {
+    /// Which detector.
+    pub detector: DetectorKind,
+    /// Objects found at each share of [`SHARES`].
+    pub found: [usize; SHARES.len()],
+    /// Objects counted (in evaluated frames, not ignored).
+    pub objects: usize,
+    /// Frames evaluated.
+    pub frames: usize,
+    /// Frames skipped while the detector filled its history.
+    pub skipped: usize,
+    /// Rectangles at p = 5% without merging, summed over frames.
+    pub boxes_unmerged: usize,
+    /// Rectangles at p = 5% with merging, summed over frames.
+    pub boxes_merged: usize,
+    /// Error inside ground-truth boxes and elsewhere: sums and pixel counts.
+    error_in: (f64, u64),
+    error_out: (f64, u64),
+    /// Recall at p = 5% with merging.
+    pub found_merged: usize,
+    /// Frames kept for pictures.
+    pub pictures: Vec<Picture>,
+}
+
+impl DetectorResult {
+    fn new(detector: DetectorKind) -> Self {
+        Self {
+            detector,
+            found: [0; SHARES.len()],
+            objects: 0,
+            frames: 0,
+            skipped: 0,
+            boxes_unmerged: 0,
+            boxes_merged: 0,
+            error_in: (0.0, 0),
+            error_out: (0.0, 0),
+            found_merged: 0,
+            pictures: Vec::new(),
+        }
+    }
+
+    /// Recall at share index `i`.
+    pub fn recall(&self, i: usize) -> f64 {
+        if self.objects == 0 {
+            0.0
+        } else {
+            self.found[i] as f64 / self.objects as f64
+        }
+    }
+
+    /// Mean recall over the shares (the paper's AR).
+    pub fn average_recall(&self) -> f64 {
+        (0..SHARES.len()).map(|i| self.recall(i)).sum::<f64>() / SHARES.len() as f64
+    }
+
+    /// Recall at 5% with merging.
+    pub fn recall_merged(&self) -> f64 {
+        if self.objects == 0 {
+            0.0
+        } else {
+            self.found_merged as f64 / self.objects as f64
+        }
+    }
+
+    /// Mean error inside boxes (err_b), elsewhere (err_r); grey levels for frame
+    /// differencing and the mean filter, standard deviations for the mixture.
+    pub fn errors(&self) -> (f64, f64) {
+        let mean = |(sum, count): (f64, u64)| if count == 0 { 0.0 } else { sum / count as f64 };
+        (mean(self.error_in), mean(self.error_out))
+    }
+
+    fn per_frame(&self, total: usize) -> f64 {
+        if self.frames == 0 {
+            0.0
+        } else {
+            total as f64 / self.frames as f64
+        }
+    }
+
+    /// Mean rectangles per frame at 5%: (without merging, with merging).
+    pub fn mean_boxes(&self) -> (f64, f64) {
+        (
+            self.per_frame(self.boxes_unmerged),
+            self.per_frame(self.boxes_merged),
+        )
+    }
+}
+
+/// Every detector's results on a dataset, and the rectangles behind R@5.
+pub struct Report {
+    /// Per detector.
+    pub results: Vec<DetectorResult>,
+    /// Frames in the dataset.
+    pub frames: usize,
+    /// For `--dump-rois`: (image id, detector, rectangles at 5%), evaluated frames only.
+    pub dumped: Vec<(u64, DetectorKind, Vec<Rect>)>,
+}
+
+fn to_boxes(rects: &[Rect]) -> Vec<BoxF> {
+    rects
+        .iter()
+        .map(|r| BoxF::new(r.x as f64, r.y as f64, r.width as f64, r.height as f64))
+        .collect()
+}
+
+/// Pipelines of one detector for one sequence: one per share, and a merging one at 5%.
+struct Runs {
+    by_share: Vec<Pipeline>,
+    merged: Pipeline,
+}
+
+fn config(
+    detector: DetectorKind,
+    width: u32,
+    height: u32,
+    format: maritime_roi::PixelFormat,
+    focal: f32,
+) -> Config {
+    let mut config = Config::new(width, height, format);
+    config.detector = detector;
+    config.focal_length_px = focal;
+    config
+}
+
+/// Runs the evaluation.
+pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> {
+    let mut results: Vec<DetectorResult> = options
+        .detectors
+        .iter()
+        .map(|&d| DetectorResult::new(d))
+        .collect();
+    let mut dumped = Vec::new();
+    let total = dataset.frame_count();
+    let focal = options
+        .focal_length_px
+        .or(dataset.focal_length_px)
+        .unwrap_or(0.0);
+    let mut done = 0;
+    for sequence in &dataset.sequences {
+        let Some(first) = sequence.samples.first() else {
+            continue;
+        };
+        let mut runs: Vec<Option<Runs>> = (0..options.detectors.len()).map(|_| None).collect();
+        for sample in &sequence.samples {
+            if (sample.width, sample.height) != (first.width, first.height) {
+                return Err(format!(
+                    "image {} is {}x{}, but its sequence {} is {}x{}",
+                    sample.id,
+                    sample.width,
+                    sample.height,
+                    sequence.name,
+                    first.width,
+                    first.height
+                ));
+            }
+            let (format, pixels) = dataset.pixels(sample)?;
+            let view = FrameView::packed(format, sample.width, sample.height, &pixels).ok_or_else(
+                || {
+                    format!(
+                        "image {}: too few pixels for {}x{}",
+                        sample.id, sample.width, sample.height
+                    )
+                },
+            )?;
+            for (index, &detector) in options.detectors.iter().enumerate() {
+                let run = match &mut runs[index] {
+                    Some(run) => run,
+                    slot => {
+                        let make = |share: f32, merge: bool| {
+                            let mut c =
+                                config(detector, sample.width, sample.height, format, focal);
+                            c.bandwidth = share;
+                            c.merge = merge;
+                            Pipeline::new(&c).map_err(|e| format!("{}: {e}", sequence.name))
+                        };
+                        let by_share = SHARES
+                            .iter()
+                            .map(|&p| make(p, false))
+                            .collect::<Result<_, _>>()?;
+                        slot.insert(Runs {
+                            by_share,
+                            merged: make(SHARES[0], true)?,
+                        })
+                    }
+                };
+                for pipeline in run
+                    .by_share
+                    .iter_mut()
+                    .chain(std::iter::once(&mut run.merged))
+                {
+                    pipeline
+                        .push_frame(&view, sample.attitude.as_ref())
+                        .map_err(|e| format!("image {}: {e}", sample.id))?;
+                }
+                score_frame(&mut results[index], run, sample, options.pictures);
+                if run.by_share[0].is_ready() {
+                    dumped.push((sample.id, detector, run.by_share[0].rois().to_vec()));
+                }
+            }
+            done += 1;
+            if options.progress {
+                progress(done, total);
+            }
+        }
+    }
+    if options.progress {
+        eprintln!();
+    }
+    Ok(Report {
+        results,
+        frames: total,
+        dumped,
+    })
+}
+
+fn score_frame(
+    result: &mut DetectorResult,
+    run: &Runs,
+    sample: &crate::dataset::Sample,
+    pictures: usize,
+) {
+    let headline = &run.by_share[0];
+    if !headline.is_ready() {
+        result.skipped += 1;
+        return;
+    }
+    result.frames += 1;
+    let objects: Vec<BoxF> = sample
+        .boxes
+        .iter()
+        .filter(|b| b.category != IGNORED)
+        .map(|b| BoxF::new(b.x, b.y, b.w, b.h))
+        .collect();
+    result.objects += objects.len();
+    for (i, pipeline) in run.by_share.iter().enumerate() {
+        let proposals = to_boxes(pipeline.rois());
+        result.found[i] += objects.iter().filter(|o| is_found(o, &proposals)).count();
+    }
+    let merged = to_boxes(run.merged.rois());
+    result.found_merged += objects.iter().filter(|o| is_found(o, &merged)).count();
+    result.boxes_unmerged += headline.rois().len();
+    result.boxes_merged += run.merged.rois().len();
+
+    // err_b / err_r on the error map the grid saw, in grey levels or sigmas.
+    let layout = headline.layout();
+    let (width, d) = (layout.analysis_width, layout.downscale as f64);
+    let scale = if result.detector == DetectorKind::Gmm {
+        1.0
+    } else {
+        255.0
+    };
+    let mut inside = vec![false; layout.analysis_pixels()];
+    for o in &objects {
+        let (x0, x1) = (
+            (o.x / d).floor() as usize,
+            (((o.x + o.w) / d).ceil() as usize).min(width),
+        );
+        let (y0, y1) = (
+            (o.y / d).floor() as usize,
+            (((o.y + o.h) / d).ceil() as usize).min(layout.analysis_height),
+        );
+        for y in y0..y1 {
+            inside[y * width + x0.min(x1)..y * width + x1].fill(true);
+        }
+    }
+    for (&e, &is_in) in headline.error_map().iter().zip(&inside) {
+        let target = if is_in {
+            &mut result.error_in
+        } else {
+            &mut result.error_out
+        };
+        target.0 += (e * scale) as f64;
+        target.1 += 1;
+    }
+    if result.pictures.len() < pictures && result.frames % 7 == 1 {
+        result.pictures.push(Picture {
+            id: sample.id,
+            size: (layout.analysis_width, layout.analysis_height),
+            downscale: layout.downscale,
+            luma: headline.analysis_frame().to_vec(),
+            error: headline.error_map().to_vec(),
+            rects: headline.rois().to_vec(),
+            boxes: sample.boxes.clone(),
+        });
+    }
+}
+
+fn progress(done: usize, total: usize) {
+    let width = 40;
+    let filled = done * width / total.max(1);
+    eprint!(
+        "\r[{}{}] {done}/{total} frames",
+        "#".repeat(filled),
+        ".".repeat(width - filled)
+    );
+    let _ = std::io::stderr().flush();
+}
+
+impl Report {
+    /// The table of the paper's metrics, Markdown.
+    pub fn table(&self) -> String {
+        let mut out = String::from("| detector |");
+        for p in SHARES {
+            let _ = write!(out, " R@{} |", (p * 100.0).round());
+        }
+        out += " AR | #B | R@5 merged | #B merged | err_b | err_r | delta | frames | skipped | objects |\n|---|";
+        out += &"---:|".repeat(SHARES.len() + 10);
+        out += "\n";
+        for r in &self.results {
+            let _ = write!(out, "| {} |", r.detector.name());
+            for i in 0..SHARES.len() {
+                let _ = write!(out, " {:.1} |", 100.0 * r.recall(i));
+            }
+            let (unmerged, merged) = r.mean_boxes();
+            let (err_b, err_r) = r.errors();
+            let _ = writeln!(
+                out,
+                " {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {} | {} | {} |",
+                100.0 * r.average_recall(),
+                unmerged,
+                100.0 * r.recall_merged(),
+                merged,
+                err_b,
+                err_r,
+                err_b - err_r,
+                r.frames,
+                r.skipped,
+                r.objects
+            );
+        }
+        out
+    }
+
+    /// The machine-readable result: per detector `R@5` ... `R@95` and `AR` as fractions,
+    /// box counts, errors and frame counts.
+    pub fn json(&self, dataset: &str) -> serde_json::Value {
+        let mut detectors = serde_json::Map::new();
+        for r in &self.results {
+            let mut entry = serde_json::Map::new();
+            for (i, p) in SHARES.iter().enumerate() {
+                entry.insert(format!("R@{}", (p * 100.0).round()), r.recall(i).into());
+            }
+            let (unmerged, merged) = r.mean_boxes();
+            let (err_b, err_r) = r.errors();
+            entry.insert("AR".into(), r.average_recall().into());
+            entry.insert("R@5_merged".into(), r.recall_merged().into());
+            entry.insert("boxes_per_frame".into(), unmerged.into());
+            entry.insert("boxes_per_frame_merged".into(), merged.into());
+            entry.insert("err_b".into(), err_b.into());
+            entry.insert("err_r".into(), err_r.into());
+            entry.insert("delta".into(), (err_b - err_r).into());
+            entry.insert("objects".into(), r.objects.into());
+            entry.insert("frames_evaluated".into(), r.frames.into());
+            entry.insert("frames_skipped".into(), r.skipped.into());
+            detectors.insert(r.detector.name().into(), entry.into());
+        }
+        serde_json::json!({
+            "dataset": dataset,
+            "frames": self.frames,
+            "shares": SHARES.iter().map(|&p| p as f64).collect::<Vec<_>>(),
+            "metric": "an object is found when the union of the rectangles covers >= 50% of its box; category 0 ignored",
+            "detectors": detectors,
+        })
+    }
+
+    /// `--dump-rois`: one JSON line per evaluated frame and detector, the rectangles at 5%.
+    pub fn dump_lines(&self) -> String {
+        let mut out = String::new();
+        for (id, detector, rects) in &self.dumped {
+            let list: Vec<serde_json::Value> = rects
+                .iter()
+                .map(|r| serde_json::json!([r.x, r.y, r.width, r.height, r.score]))
+                .collect();
+            let line = serde_json::json!({"image_id": id, "detector": detector.name(), "bandwidth": 0.05, "rois": list});
+            out += &line.to_string();
+            out.push('\n');
+        }
+        out
+    }
+}
