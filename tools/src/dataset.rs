@@ -449,6 +449,14 @@ mod tests {
             .err()
             .unwrap()
             .contains("cannot open"));
+        let jpeg = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/gray-16x8.jpg");
+        std::fs::copy(&jpeg, dir.join("images/a.jpg")).unwrap();
+        let err = dataset.pixels(sample).err().unwrap();
+        assert!(err.contains("is 16x8, the annotations say 8x8"), "{err}");
+        let mut right = sample.clone();
+        right.width = 16;
+        let (format, pixels) = dataset.pixels(&right).unwrap();
+        assert_eq!((format, pixels.len()), (PixelFormat::Rgb24, 16 * 8 * 3));
         std::fs::remove_dir_all(&dir).ok();
     }
 }
