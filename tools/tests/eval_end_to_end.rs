@@ -53,6 +53,19 @@ fn eval_on_a_synthetic_clip_writes_results_that_an_independent_metric_confirms()
         "synth", "--out", clip_s, "--width", "480", "--height", "270", "--frames", "16", "--seed",
         "3",
     ]);
+    // An ignored area (category 0) in every frame must not count as an object.
+    let truth_path = clip.join("truth.jsonl");
+    let with_ignored: String = std::fs::read_to_string(&truth_path)
+        .unwrap()
+        .lines()
+        .map(|line| {
+            line.replace(
+                "\"boxes\":[",
+                "\"boxes\":[{\"x\":0,\"y\":200,\"w\":60,\"h\":60,\"category\":0},",
+            ) + "\n"
+        })
+        .collect();
+    std::fs::write(&truth_path, with_ignored.replace("},]", "}]")).unwrap();
     let json = dir.join("out.json");
     let dump = dir.join("rois.jsonl");
     let pictures = dir.join("pictures");
@@ -119,6 +132,9 @@ fn eval_on_a_synthetic_clip_writes_results_that_an_independent_metric_confirms()
             })
             .collect();
         for b in truth[frame]["boxes"].as_array().unwrap() {
+            if b["category"] == 0 {
+                continue;
+            }
             let b = (
                 b["x"].as_f64().unwrap(),
                 b["y"].as_f64().unwrap(),
