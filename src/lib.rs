@@ -37,6 +37,7 @@ pub mod grid;
 pub mod horizon;
 pub mod ingest;
 pub mod merge;
+pub mod model;
 pub mod momentum;
 pub mod pipeline;
 pub mod simd;

@@ -144,6 +144,11 @@ pub mod code {
     pub const INTERNAL: i32 = -10;
     /// Memory for the context could not be reserved.
     pub const OUT_OF_MEMORY: i32 = -11;
+    /// The model is missing, unreadable, outside the supported family, or does not
+    /// match the configuration.
+    pub const MODEL: i32 = -12;
+    /// The GPU backend hook failed or broke its contract.
+    pub const BACKEND: i32 = -13;
 }
 
 /// Reserves a zero-filled vector of `len` elements, reporting failure instead of aborting.

@@ -1,0 +1,249 @@
+//! Writes ONNX files of the paper's architecture with deterministic random weights:
+//! for tests, benchmarks and as a template for trainers (`models/README.md`). The
+//! encoder is 3x3 stride-2 convolutions, the decoder mirrors it with 3x3 stride-2
+//! transposed convolutions whose `output_padding` restores each encoder size exactly
+//! (so any analysis resolution works), LeakyReLU between layers, sigmoid at the end.
+
+use super::network::Activation;
+use prost::Message;
+use tract_onnx::pb;
+
+/// The architecture to write.
+#[derive(Clone, Debug)]
+pub struct Architecture {
+    /// Frames of history n.
+    pub history: usize,
+    /// Channels per frame (1 = luma).
+    pub channels: usize,
+    /// Input width.
+    pub width: usize,
+    /// Input height.
+    pub height: usize,
+    /// Output channels of the encoder's convolutions (the decoder mirrors them).
+    pub encoder: Vec<usize>,
+    /// Activation between layers.
+    pub hidden: Activation,
+    /// Activation of the output.
+    pub output: Activation,
+    /// Seed of the weights.
+    pub seed: u64,
+}
+
+impl Architecture {
+    /// The paper's base model on luma: 6 stride-2 convolutions 16-16-8-8-4-4 and back.
+    pub fn base(width: usize, height: usize) -> Self {
+        Self {
+            history: 4,
+            channels: 1,
+            width,
+            height,
+            encoder: vec![16, 16, 8, 8, 4, 4],
+            hidden: Activation::LeakyRelu(0.1),
+            output: Activation::Sigmoid,
+            seed: 1,
+        }
+    }
+}
+
+fn attr_ints(name: &str, values: &[i64]) -> pb::AttributeProto {
+    pb::AttributeProto {
+        name: name.into(),
+        r#type: pb::attribute_proto::AttributeType::Ints as i32,
+        ints: values.to_vec(),
+        ..Default::default()
+    }
+}
+
+fn tensor(name: &str, dims: &[usize], values: Vec<f32>) -> pb::TensorProto {
+    pb::TensorProto {
+        name: name.into(),
+        dims: dims.iter().map(|&d| d as i64).collect(),
+        data_type: pb::tensor_proto::DataType::Float as i32,
+        raw_data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        ..Default::default()
+    }
+}
+
+fn value_info(name: &str, dims: &[usize]) -> pb::ValueInfoProto {
+    use pb::tensor_shape_proto::{dimension::Value, Dimension};
+    pb::ValueInfoProto {
+        name: name.into(),
+        r#type: Some(pb::TypeProto {
+            value: Some(pb::type_proto::Value::TensorType(pb::type_proto::Tensor {
+                elem_type: pb::tensor_proto::DataType::Float as i32,
+                shape: Some(pb::TensorShapeProto {
+                    dim: dims
+                        .iter()
+                        .map(|&d| Dimension {
+                            value: Some(Value::DimValue(d as i64)),
+                            ..Default::default()
+                        })
+                        .collect(),
+                }),
+            })),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+/// Deterministic uniform values in [-1, 1).
+struct Random(u64);
+
+impl Random {
+    fn next(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+}
+
+fn activation_node(activation: Activation, input: &str, output: &str) -> Option<pb::NodeProto> {
+    let (op, alpha) = match activation {
+        Activation::Identity => return None,
+        Activation::Relu => ("Relu", None),
+        Activation::LeakyRelu(alpha) => ("LeakyRelu", Some(alpha)),
+        Activation::Sigmoid => ("Sigmoid", None),
+    };
+    Some(pb::NodeProto {
+        input: vec![input.into()],
+        output: vec![output.into()],
+        name: format!("{op}_{output}"),
+        op_type: op.into(),
+        attribute: alpha
+            .map(|a| {
+                vec![pb::AttributeProto {
+                    name: "alpha".into(),
+                    r#type: pb::attribute_proto::AttributeType::Float as i32,
+                    f: a,
+                    ..Default::default()
+                }]
+            })
+            .unwrap_or_default(),
+        ..Default::default()
+    })
+}
+
+/// The ONNX bytes of the architecture (opset 17, one self-contained file).
+pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
+    let mut random = Random(arch.seed ^ 0x9e37_79b9_7f4a_7c15);
+    let mut nodes = Vec::new();
+    let mut initializers = Vec::new();
+    // Encoder sizes, so the decoder can restore them.
+    let mut sizes = vec![(arch.height, arch.width)];
+    for _ in &arch.encoder {
+        let (h, w) = *sizes.last().unwrap();
+        sizes.push(((h + 1) / 2, (w + 1) / 2));
+    }
+    let input_channels = arch.history * arch.channels;
+    let mut plan: Vec<(bool, usize, usize)> = Vec::new(); // (transposed, in, out)
+    let mut channels = input_channels;
+    for &c in &arch.encoder {
+        plan.push((false, channels, c));
+        channels = c;
+    }
+    let mut decoder: Vec<usize> = arch.encoder.iter().rev().skip(1).copied().collect();
+    decoder.push(arch.channels);
+    for c in decoder {
+        plan.push((true, channels, c));
+        channels = c;
+    }
+    let depth = arch.encoder.len();
+    let mut current = "frames".to_string();
+    for (index, &(transposed, cin, cout)) in plan.iter().enumerate() {
+        let last = index + 1 == plan.len();
+        let weight_dims = if transposed {
+            [cin, cout, 3, 3]
+        } else {
+            [cout, cin, 3, 3]
+        };
+        let fan_in = (cin * 9) as f32;
+        let scale = (6.0 / fan_in).sqrt();
+        let weights: Vec<f32> = (0..cin * cout * 9).map(|_| random.next() * scale).collect();
+        let bias: Vec<f32> = (0..cout).map(|_| random.next() * 0.1).collect();
+        let (w_name, b_name) = (format!("w{index}"), format!("b{index}"));
+        initializers.push(tensor(&w_name, &weight_dims, weights));
+        initializers.push(tensor(&b_name, &[cout], bias));
+        let mut attributes = vec![
+            attr_ints("kernel_shape", &[3, 3]),
+            attr_ints("strides", &[2, 2]),
+            attr_ints("pads", &[1, 1, 1, 1]),
+        ];
+        if transposed {
+            // Decoder layer k restores encoder size depth - 1 - k.
+            let level = depth - 1 - (index - depth);
+            let (ih, iw) = sizes[level + 1];
+            let (th, tw) = sizes[level];
+            let pad = |input: usize, target: usize| (target + 1 - 2 * input) as i64;
+            attributes.push(attr_ints("output_padding", &[pad(ih, th), pad(iw, tw)]));
+        }
+        let conv_out = if last && arch.output == Activation::Identity {
+            "prediction".to_string()
+        } else {
+            format!("conv{index}")
+        };
+        nodes.push(pb::NodeProto {
+            input: vec![current.clone(), w_name, b_name],
+            output: vec![conv_out.clone()],
+            name: format!("layer{index}"),
+            op_type: if transposed { "ConvTranspose" } else { "Conv" }.into(),
+            attribute: attributes,
+            ..Default::default()
+        });
+        let activation = if last { arch.output } else { arch.hidden };
+        let activated = if last {
+            "prediction".to_string()
+        } else {
+            format!("act{index}")
+        };
+        current = match activation_node(activation, &conv_out, &activated) {
+            Some(node) => {
+                nodes.push(node);
+                activated
+            }
+            None => conv_out,
+        };
+    }
+    let graph = pb::GraphProto {
+        node: nodes,
+        name: "maritime_roi_autoencoder".into(),
+        initializer: initializers,
+        input: vec![value_info(
+            "frames",
+            &[1, input_channels, arch.height, arch.width],
+        )],
+        output: vec![value_info(
+            "prediction",
+            &[1, arch.channels, arch.height, arch.width],
+        )],
+        ..Default::default()
+    };
+    let entry = |key: &str, value: String| pb::StringStringEntryProto {
+        key: key.into(),
+        value,
+    };
+    let model = pb::ModelProto {
+        ir_version: 8,
+        opset_import: vec![pb::OperatorSetIdProto {
+            domain: String::new(),
+            version: 17,
+        }],
+        producer_name: "maritime-roi".into(),
+        producer_version: env!("CARGO_PKG_VERSION").into(),
+        graph: Some(graph),
+        metadata_props: vec![
+            entry("mroi.history", arch.history.to_string()),
+            entry("mroi.channels", arch.channels.to_string()),
+            entry(
+                "mroi.color",
+                if arch.channels == 1 { "luma" } else { "rgb" }.into(),
+            ),
+            entry("mroi.width", arch.width.to_string()),
+            entry("mroi.height", arch.height.to_string()),
+        ],
+        ..Default::default()
+    };
+    model.encode_to_vec()
+}

@@ -1,0 +1,104 @@
+//! The autoencoder executor against tract on the same ONNX files: random weights,
+//! random inputs, several resolutions and architectures (relative L2 < 1e-5 in f32).
+
+use maritime_roi::model::export::{onnx_bytes, Architecture};
+use maritime_roi::model::network::{decode, tract_plan, Activation};
+use maritime_roi::model::{Executor, Input, Network, Output};
+use tract_onnx::prelude::*;
+
+fn random_input(len: usize, seed: u64) -> Vec<f32> {
+    let mut state = seed;
+    (0..len)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect()
+}
+
+fn relative_l2(a: &[f32], b: &[f32]) -> f64 {
+    let diff: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
+    let norm: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
+    (diff / norm.max(1e-30)).sqrt()
+}
+
+fn compare(arch: &Architecture) {
+    let bytes = onnx_bytes(arch);
+    let proto = decode(&bytes).unwrap();
+    let network = Network::parse(&proto).unwrap();
+    let (plan, shape) = tract_plan(&proto, &network.info).unwrap();
+    assert_eq!(shape, [1, arch.channels, arch.height, arch.width]);
+    let n = arch.history * arch.channels;
+    let input = random_input(n * arch.height * arch.width, arch.seed + 11);
+    let tensor =
+        tract_ndarray::Array4::from_shape_vec((1, n, arch.height, arch.width), input.clone())
+            .unwrap();
+    let reference = plan.run(tvec!(Tensor::from(tensor).into_tvalue())).unwrap();
+    let reference = reference[0].to_plain_array_view::<f32>().unwrap();
+    let reference: Vec<f32> = reference.iter().copied().collect();
+
+    let mut executor = Executor::new(network).unwrap();
+    let mut ours = vec![0.0f32; arch.channels * arch.height * arch.width];
+    executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));
+    let error = relative_l2(&ours, &reference);
+    eprintln!("{}x{} relative L2 {error:e}", arch.width, arch.height);
+    assert!(error < 1e-5, "{arch:?}: relative L2 {error}");
+}
+
+#[test]
+fn base_model_matches_tract_at_odd_and_even_sizes() {
+    compare(&Architecture::base(96, 54));
+    compare(&Architecture::base(131, 77));
+}
+
+#[test]
+fn other_activations_and_widths_match_tract() {
+    let mut arch = Architecture::base(64, 40);
+    arch.encoder = vec![8, 4, 4];
+    arch.hidden = Activation::Relu;
+    arch.output = Activation::Identity;
+    arch.history = 3;
+    arch.seed = 5;
+    compare(&arch);
+    arch.hidden = Activation::LeakyRelu(0.2);
+    arch.output = Activation::Sigmoid;
+    arch.channels = 3;
+    compare(&arch);
+}
+
+#[test]
+fn frames_input_and_error_output_equal_the_tensor_path() {
+    let arch = Architecture::base(80, 48);
+    let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
+    let mut executor = Executor::new(network).unwrap();
+    let pixels = arch.width * arch.height;
+    let frames: Vec<Vec<u8>> = (0..5)
+        .map(|f| {
+            (0..pixels)
+                .map(|i| ((i * 7 + f * 31) % 251) as u8)
+                .collect()
+        })
+        .collect();
+    let tensor: Vec<f32> = frames[..4]
+        .iter()
+        .flatten()
+        .map(|&v| v as f32 / 255.0)
+        .collect();
+    let mut prediction = vec![0.0f32; pixels];
+    executor.run(Input::Tensor(&tensor), Output::Tensor(&mut prediction));
+    let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+    let mut error = vec![0.0f32; pixels];
+    executor.run(
+        Input::Frames(&refs),
+        Output::Error {
+            target: &frames[4],
+            error: &mut error,
+        },
+    );
+    for i in 0..pixels {
+        let expected = (frames[4][i] as f32 / 255.0 - prediction[i]).abs();
+        assert!((error[i] - expected).abs() < 1e-6);
+    }
+}
