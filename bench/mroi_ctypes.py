@@ -6,7 +6,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 MROI_OK = 0
 PIXEL = {"gray8": 0, "rgb24": 1, "bgr24": 2, "nv12": 3, "i420": 4}
-DETECTOR = {"frame_diff": 0, "mean_filter": 1, "gmm": 2}
+DETECTOR = {"frame_diff": 0, "mean_filter": 1, "gmm": 2, "autoencoder": 3}
 
 
 class Config(ctypes.Structure):

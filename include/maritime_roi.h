@@ -41,7 +41,7 @@
 /**
  * Words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 8
+#define MROI_CONFIG_RESERVED_WORDS 5
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -142,6 +142,20 @@ typedef struct mroi_config {
    */
   uint32_t gmm_history;
   /**
+   * Autoencoder: path of the ONNX model (NUL-terminated); NULL = use `model_data`, or
+   * with both NULL the built-in default model. Read during `mroi_create`. Default: NULL.
+   */
+  const char *model_path;
+  /**
+   * Autoencoder: the ONNX model's bytes, for firmware without a file system (copied
+   * during `mroi_create`; used when `model_path` is NULL). Default: NULL.
+   */
+  const uint8_t *model_data;
+  /**
+   * Size of `model_data` in bytes. Default: 0.
+   */
+  size_t model_size;
+  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
   uint64_t reserved[MROI_CONFIG_RESERVED_WORDS];
@@ -240,8 +254,6 @@ typedef struct mroi_rect {
   float score;
 } mroi_rect;
 
-
-
 /**
  * Success.
  */
@@ -303,6 +315,17 @@ typedef struct mroi_rect {
 #define MROI_ERROR_OUT_OF_MEMORY -11
 
 /**
+ * The model is missing, unreadable, outside the supported family of graphs, or does not
+ * match the configuration (history, channels, analysis resolution).
+ */
+#define MROI_ERROR_MODEL -12
+
+/**
+ * The GPU backend hook failed or broke its contract.
+ */
+#define MROI_ERROR_BACKEND -13
+
+/**
  * One 8-bit luma plane: `planes[0]`, `strides[0] >= width`.
  */
 #define MROI_PIXEL_GRAY8 0
@@ -343,11 +366,10 @@ typedef struct mroi_rect {
 #define MROI_DETECTOR_GMM 2
 
 /**
- * Future-frame-prediction autoencoder (reserved: not in this version; rejected).
+ * Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
+ * model of `model_path` or `model_data` (see `models/README.md` for the contract).
  */
 #define MROI_DETECTOR_AUTOENCODER 3
-
-
 
 #ifdef __cplusplus
 extern "C" {

@@ -82,14 +82,23 @@ pub enum DetectorKind {
     MeanFilter,
     /// Zivkovic's adaptive Gaussian mixture (MOG2); distance to the background model.
     Gmm,
+    /// `|F_t - autoencoder(F_t-n .. F_t-1)|` with an ONNX model.
+    Autoencoder,
 }
 
 impl DetectorKind {
     /// Every classical detector, in a fixed order.
-    pub const ALL: [DetectorKind; 3] = [
+    pub const CLASSICAL: [DetectorKind; 3] = [
         DetectorKind::FrameDiff,
         DetectorKind::MeanFilter,
         DetectorKind::Gmm,
+    ];
+    /// Every detector.
+    pub const ALL: [DetectorKind; 4] = [
+        DetectorKind::FrameDiff,
+        DetectorKind::MeanFilter,
+        DetectorKind::Gmm,
+        DetectorKind::Autoencoder,
     ];
 
     /// The short name used by the tools (`frame_diff`, `mean_filter`, `gmm`).
@@ -98,6 +107,7 @@ impl DetectorKind {
             DetectorKind::FrameDiff => "frame_diff",
             DetectorKind::MeanFilter => "mean_filter",
             DetectorKind::Gmm => "gmm",
+            DetectorKind::Autoencoder => "autoencoder",
         }
     }
 
@@ -144,6 +154,17 @@ pub struct Config {
     pub align_px: u32,
     /// Gaussian mixture: frames of history (learning rate 1/history).
     pub gmm_history: u32,
+    /// Autoencoder: the ONNX model (`None` = the built-in default model).
+    pub model: Option<ModelSource>,
+}
+
+/// Where the autoencoder's ONNX model comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelSource {
+    /// A file.
+    Path(std::path::PathBuf),
+    /// The file's bytes (firmware without a file system).
+    Bytes(Vec<u8>),
 }
 
 impl Config {
@@ -167,6 +188,7 @@ impl Config {
             horizon_margin_px: 0.0,
             align_px: 0,
             gmm_history: 500,
+            model: None,
         }
     }
 
@@ -202,7 +224,8 @@ impl Config {
         };
         in_range("width", self.width, 1, MAX_FRAME_SIDE)?;
         in_range("height", self.height, 1, MAX_FRAME_SIDE)?;
-        if self.format.is_420() && (self.width % 2 != 0 || self.height % 2 != 0) {
+        if self.format.is_420() && (!self.width.is_multiple_of(2) || !self.height.is_multiple_of(2))
+        {
             return Err(error!(
                 code::INVALID_ARGUMENT,
                 "{:?} needs an even width and height, got {}x{}",

@@ -13,7 +13,7 @@ use core::ffi::c_char;
 use core::panic::AssertUnwindSafe;
 use std::panic::catch_unwind;
 
-use crate::config::{Config, DetectorKind, PixelFormat};
+use crate::config::{Config, DetectorKind, ModelSource, PixelFormat};
 use crate::horizon::Attitude;
 use crate::ingest::{plane_span, FrameView};
 use crate::pipeline::Pipeline;
@@ -47,6 +47,11 @@ pub const MROI_ERROR_POISONED: mroi_status = -9;
 pub const MROI_ERROR_INTERNAL: mroi_status = -10;
 /// Memory for the context could not be reserved.
 pub const MROI_ERROR_OUT_OF_MEMORY: mroi_status = -11;
+/// The model is missing, unreadable, outside the supported family of graphs, or does not
+/// match the configuration (history, channels, analysis resolution).
+pub const MROI_ERROR_MODEL: mroi_status = -12;
+/// The GPU backend hook failed or broke its contract.
+pub const MROI_ERROR_BACKEND: mroi_status = -13;
 
 /// Pixel format of input frames (one of the `MROI_PIXEL_*` values).
 pub type mroi_pixel_format = u32;
@@ -69,7 +74,8 @@ pub const MROI_DETECTOR_FRAME_DIFF: mroi_detector = 0;
 pub const MROI_DETECTOR_MEAN_FILTER: mroi_detector = 1;
 /// Zivkovic's adaptive Gaussian mixture (MOG2, 3 Gaussians): distance to the background.
 pub const MROI_DETECTOR_GMM: mroi_detector = 2;
-/// Future-frame-prediction autoencoder (reserved: not in this version; rejected).
+/// Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
+/// model of `model_path` or `model_data` (see `models/README.md` for the contract).
 pub const MROI_DETECTOR_AUTOENCODER: mroi_detector = 3;
 
 /// Major version of the library (the soname is `libmaritime_roi.so.MAJOR`).
@@ -83,7 +89,7 @@ pub const MROI_VERSION: u32 =
     (MROI_VERSION_MAJOR << 16) | (MROI_VERSION_MINOR << 8) | MROI_VERSION_PATCH;
 
 /// Words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 8;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 5;
 
 /// Settings of a context. Fill it with `mroi_config_default`, then change fields.
 #[repr(C)]
@@ -131,6 +137,14 @@ pub struct mroi_config {
     pub align_px: u32,
     /// Gaussian mixture: frames of history (learning rate 1/history). Default: 500.
     pub gmm_history: u32,
+    /// Autoencoder: path of the ONNX model (NUL-terminated); NULL = use `model_data`, or
+    /// with both NULL the built-in default model. Read during `mroi_create`. Default: NULL.
+    pub model_path: *const c_char,
+    /// Autoencoder: the ONNX model's bytes, for firmware without a file system (copied
+    /// during `mroi_create`; used when `model_path` is NULL). Default: NULL.
+    pub model_data: *const u8,
+    /// Size of `model_data` in bytes. Default: 0.
+    pub model_size: usize,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u64; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -270,6 +284,9 @@ impl mroi_config {
             horizon_margin_px: rust.horizon_margin_px,
             align_px: rust.align_px,
             gmm_history: rust.gmm_history,
+            model_path: core::ptr::null(),
+            model_data: core::ptr::null(),
+            model_size: 0,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -281,12 +298,7 @@ impl mroi_config {
             MROI_DETECTOR_FRAME_DIFF => DetectorKind::FrameDiff,
             MROI_DETECTOR_MEAN_FILTER => DetectorKind::MeanFilter,
             MROI_DETECTOR_GMM => DetectorKind::Gmm,
-            MROI_DETECTOR_AUTOENCODER => {
-                return Err(error!(
-                    MROI_ERROR_UNSUPPORTED,
-                    "detector MROI_DETECTOR_AUTOENCODER is reserved and not in this version"
-                ))
-            }
+            MROI_DETECTOR_AUTOENCODER => DetectorKind::Autoencoder,
             other => return Err(error!(MROI_ERROR_UNSUPPORTED, "unknown detector {other}")),
         };
         if self.merge > 1 {
@@ -316,8 +328,47 @@ impl mroi_config {
         config.horizon_margin_px = self.horizon_margin_px;
         config.align_px = self.align_px;
         config.gmm_history = self.gmm_history;
+        if detector == DetectorKind::Autoencoder {
+            config.model = unsafe { self.model_source() }?;
+        }
         config.layout()?;
         Ok(config)
+    }
+}
+
+impl mroi_config {
+    /// The model named by `model_path` or `model_data` (`None`: the built-in default).
+    ///
+    /// # Safety
+    /// `model_path` is NULL or NUL-terminated; `model_data` is NULL or `model_size` bytes.
+    unsafe fn model_source(&self) -> Result<Option<ModelSource>, Error> {
+        if !self.model_path.is_null() {
+            let path = unsafe { core::ffi::CStr::from_ptr(self.model_path) };
+            #[cfg(unix)]
+            let path = std::path::PathBuf::from(
+                <std::ffi::OsStr as std::os::unix::ffi::OsStrExt>::from_bytes(path.to_bytes()),
+            );
+            #[cfg(not(unix))]
+            let path = std::path::PathBuf::from(path.to_string_lossy().into_owned());
+            return Ok(Some(ModelSource::Path(path)));
+        }
+        if !self.model_data.is_null() {
+            if self.model_size == 0 || self.model_size > 1 << 30 {
+                return Err(error!(
+                    MROI_ERROR_INVALID_ARGUMENT,
+                    "model_size = {} must be in 1..2^30", self.model_size
+                ));
+            }
+            let bytes = unsafe { core::slice::from_raw_parts(self.model_data, self.model_size) };
+            return Ok(Some(ModelSource::Bytes(bytes.to_vec())));
+        }
+        if self.model_size != 0 {
+            return Err(error!(
+                MROI_ERROR_NULL_POINTER,
+                "model_size is {} but model_data is NULL", self.model_size
+            ));
+        }
+        Ok(None)
     }
 }
 
@@ -648,6 +699,10 @@ pub extern "C" fn mroi_status_str(status: mroi_status) -> *const c_char {
         MROI_ERROR_POISONED => c"context poisoned by an earlier internal failure",
         MROI_ERROR_INTERNAL => c"internal failure",
         MROI_ERROR_OUT_OF_MEMORY => c"out of memory",
+        MROI_ERROR_MODEL => {
+            c"model missing, unreadable, unsupported or not matching the configuration"
+        }
+        MROI_ERROR_BACKEND => c"the GPU backend hook failed",
         _ => c"unknown status",
     };
     text.as_ptr()
@@ -712,6 +767,8 @@ mod tests {
             (MROI_ERROR_POISONED, code::POISONED),
             (MROI_ERROR_INTERNAL, code::INTERNAL),
             (MROI_ERROR_OUT_OF_MEMORY, code::OUT_OF_MEMORY),
+            (MROI_ERROR_MODEL, code::MODEL),
+            (MROI_ERROR_BACKEND, code::BACKEND),
         ];
         for (c, core) in pairs {
             assert_eq!(c, core);

@@ -29,18 +29,30 @@
 // large `Err` variant is the price, paid only on the error path.
 #![allow(clippy::result_large_err)]
 
+/// cbindgen:ignore
 pub mod config;
+/// cbindgen:ignore
 pub mod denoise;
+/// cbindgen:ignore
 pub mod detector;
 pub mod ffi;
+/// cbindgen:ignore
 pub mod grid;
+/// cbindgen:ignore
 pub mod horizon;
+/// cbindgen:ignore
 pub mod ingest;
+/// cbindgen:ignore
 pub mod merge;
+/// cbindgen:ignore
 pub mod model;
+/// cbindgen:ignore
 pub mod momentum;
+/// cbindgen:ignore
 pub mod pipeline;
+/// cbindgen:ignore
 pub mod simd;
+/// cbindgen:ignore
 pub mod status;
 
 pub use config::{Config, DetectorKind, Layout, PixelFormat};

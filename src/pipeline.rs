@@ -39,7 +39,11 @@ impl Pipeline {
         let layout = config.layout()?;
         let (w, h) = (layout.analysis_width, layout.analysis_height);
         let pixels = layout.analysis_pixels();
-        let detector = Detector::new(config, &layout)?;
+        let network = match config.detector {
+            crate::config::DetectorKind::Autoencoder => Some(crate::model::load(config, &layout)?),
+            _ => None,
+        };
+        let detector = Detector::new(config, &layout, network)?;
         let skies = SkyHistory::new(w, detector.frames_compared())?;
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells).map_err(|_| {

@@ -1,6 +1,8 @@
 //! The autoencoder executor against tract on the same ONNX files: random weights,
 //! random inputs, several resolutions and architectures (relative L2 < 1e-5 in f32).
 
+mod common;
+
 use maritime_roi::model::export::{onnx_bytes, Architecture};
 use maritime_roi::model::network::{decode, tract_plan, Activation};
 use maritime_roi::model::{Executor, Input, Network, Output};
@@ -100,5 +102,106 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
     for i in 0..pixels {
         let expected = (frames[4][i] as f32 / 255.0 - prediction[i]).abs();
         assert!((error[i] - expected).abs() < 1e-6);
+    }
+}
+
+mod c_api {
+    use maritime_roi::ffi::*;
+    use maritime_roi::model::export::{onnx_bytes, Architecture};
+    use std::ffi::CString;
+    use std::ptr::null_mut;
+
+    use super::common::*;
+
+    fn create_with(cfg: &mroi_config) -> (mroi_status, *mut mroi_context) {
+        let mut ctx = null_mut();
+        let status = unsafe { mroi_create(cfg, &mut ctx) };
+        (status, ctx)
+    }
+
+    #[test]
+    fn autoencoder_runs_through_the_c_api_on_full_hd_from_a_file_and_from_memory() {
+        let bytes = onnx_bytes(&Architecture::base(960, 540));
+        let path = std::env::temp_dir().join(format!("mroi-ae-{}.onnx", std::process::id()));
+        std::fs::write(&path, &bytes).unwrap();
+        let c_path = CString::new(path.to_str().unwrap()).unwrap();
+        let mut from_file = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+        from_file.model_path = c_path.as_ptr();
+        let mut from_memory = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+        from_memory.model_data = bytes.as_ptr();
+        from_memory.model_size = bytes.len();
+        let mut a = create(&from_file);
+        let mut b = create(&from_memory);
+        for t in 0..6 {
+            let frame = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, t).0);
+            push(a, &frame, None);
+            push(b, &frame, None);
+            let (ra, rb) = (rois(a), rois(b));
+            assert_eq!(ra, rb);
+            assert_eq!(ra.len(), if t < 4 { 0 } else { 65 }, "frame {t}");
+            for r in &ra {
+                assert!(r.x as u32 + r.width <= 1920 && r.y as u32 + r.height <= 1080);
+            }
+        }
+        unsafe {
+            mroi_destroy(&mut a);
+            mroi_destroy(&mut b);
+        }
+        std::fs::remove_file(&path).ok();
+    }
+
+    #[test]
+    fn bad_models_are_refused_with_a_message() {
+        let good = onnx_bytes(&Architecture::base(960, 540));
+        let cases: Vec<(&str, Vec<u8>, mroi_status)> = vec![
+            (
+                "corrupt bytes",
+                b"definitely not onnx".to_vec(),
+                MROI_ERROR_MODEL,
+            ),
+            (
+                "truncated",
+                good[..good.len() / 2].to_vec(),
+                MROI_ERROR_MODEL,
+            ),
+            (
+                "wrong resolution",
+                onnx_bytes(&Architecture::base(640, 360)),
+                MROI_ERROR_MODEL,
+            ),
+            (
+                "wrong history",
+                onnx_bytes(&Architecture {
+                    history: 3,
+                    ..Architecture::base(960, 540)
+                }),
+                MROI_ERROR_MODEL,
+            ),
+            (
+                "rgb model",
+                onnx_bytes(&Architecture {
+                    channels: 3,
+                    ..Architecture::base(960, 540)
+                }),
+                MROI_ERROR_MODEL,
+            ),
+        ];
+        for (name, bytes, expected) in cases {
+            let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+            cfg.model_data = bytes.as_ptr();
+            cfg.model_size = bytes.len();
+            let (status, ctx) = create_with(&cfg);
+            assert_eq!(status, expected, "{name}: {}", last_error(std::ptr::null()));
+            assert!(ctx.is_null());
+            assert!(!last_error(std::ptr::null()).is_empty());
+        }
+        let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+        let missing = CString::new("/nonexistent/model.onnx").unwrap();
+        cfg.model_path = missing.as_ptr();
+        assert_eq!(create_with(&cfg).0, MROI_ERROR_MODEL);
+        assert!(last_error(std::ptr::null()).contains("cannot read model"));
+        let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+        cfg.model_size = 10;
+        assert_eq!(create_with(&cfg).0, MROI_ERROR_NULL_POINTER);
     }
 }

@@ -159,7 +159,7 @@ fn merging_and_max_rois_give_fewer_rectangles() {
         assert_eq!(r.x % 16, 0);
         assert_eq!(r.y % 16, 0);
         assert!(r.x as u32 + r.width <= W && r.y as u32 + r.height <= H);
-        assert!((r.x as u32 + r.width) % 16 == 0 || r.x as u32 + r.width == W);
+        assert!((r.x as u32 + r.width).is_multiple_of(16) || r.x as u32 + r.width == W);
     }
     unsafe { mroi_destroy(&mut ctx) };
 }
@@ -299,9 +299,9 @@ fn bad_configurations_are_rejected_with_a_message() {
             MROI_ERROR_UNSUPPORTED,
         ),
         (
-            "autoencoder reserved",
+            "autoencoder without a model",
             |c| c.detector = MROI_DETECTOR_AUTOENCODER,
-            MROI_ERROR_UNSUPPORTED,
+            MROI_ERROR_MODEL,
         ),
         (
             "bandwidth NaN",

@@ -1,7 +1,8 @@
 //! Proof of "no allocation after init": a counting global allocator (all threads) sees
 //! exactly zero allocations, reallocations and frees between the end of warm-up and the
 //! end of thousands of `mroi_push_frame` / `mroi_get_rois` / `mroi_get_horizon` calls
-//! with every detector, every pixel format, merging and alignment, the horizon cutter,
+//! with every detector (the autoencoder included), every pixel format, merging and
+//! alignment, the horizon cutter,
 //! and every error path.
 //!
 //! Runs without the test harness (`harness = false`) so that no other thread allocates.
@@ -80,6 +81,28 @@ fn main() {
                 height: h,
             });
         }
+    }
+    // The autoencoder detector, with a model from memory.
+    let model = maritime_roi::model::export::onnx_bytes(
+        &maritime_roi::model::export::Architecture::base(w as usize, h as usize),
+    );
+    for format in [MROI_PIXEL_NV12, MROI_PIXEL_RGB24] {
+        let mut cfg = config(w, h, format, MROI_DETECTOR_AUTOENCODER);
+        cfg.model_data = model.as_ptr();
+        cfg.model_size = model.len();
+        cfg.merge = 1;
+        let ctx = create(&cfg);
+        let frames: Vec<TestFrame> = (0..6)
+            .map(|t| pack(format, w, h, &sea_luma(w, h, t).0))
+            .collect();
+        let descriptors = frames.iter().map(TestFrame::descriptor).collect();
+        buffers.push(frames);
+        cases.push(Case {
+            ctx,
+            frames: descriptors,
+            width: w,
+            height: h,
+        });
     }
     // One full-HD context too, with a downscale.
     let big = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 0).0);

@@ -37,7 +37,7 @@ impl Bytes<'_> {
     }
 }
 
-const STATUSES: [mroi_status; 12] = [
+const STATUSES: [mroi_status; 14] = [
     MROI_OK,
     MROI_ERROR_NULL_POINTER,
     MROI_ERROR_INVALID_ARGUMENT,
@@ -50,6 +50,8 @@ const STATUSES: [mroi_status; 12] = [
     MROI_ERROR_POISONED,
     MROI_ERROR_INTERNAL,
     MROI_ERROR_OUT_OF_MEMORY,
+    MROI_ERROR_MODEL,
+    MROI_ERROR_BACKEND,
 ];
 
 fuzz_target!(|data: &[u8]| {

@@ -9,17 +9,20 @@
 //! A detector owns its history (a [`FrameRing`] of past frames, or a background model),
 //! reserved when it is created; nothing is allocated per frame.
 
+mod autoencoder;
 mod frame_diff;
 mod gmm;
 mod mean_filter;
 mod ring;
 
+pub use autoencoder::Autoencoder;
 pub use frame_diff::FrameDiff;
 pub use gmm::{Gmm, GmmParams};
 pub use mean_filter::MeanFilter;
 pub use ring::FrameRing;
 
 use crate::config::{Config, DetectorKind, Layout};
+use crate::model::Network;
 use crate::status::Result;
 
 /// The configured detector (static dispatch; no allocation per frame). It lives once
@@ -32,11 +35,14 @@ pub enum Detector {
     MeanFilter(MeanFilter),
     /// Zivkovic's adaptive Gaussian mixture.
     Gmm(Gmm),
+    /// Future-frame prediction by an autoencoder.
+    Autoencoder(Autoencoder),
 }
 
 impl Detector {
-    /// Creates the configured detector with all of its history reserved.
-    pub fn new(config: &Config, layout: &Layout) -> Result<Self> {
+    /// Creates the configured detector with all of its history reserved; `network` is
+    /// the loaded model of the autoencoder detector.
+    pub fn new(config: &Config, layout: &Layout, network: Option<Network>) -> Result<Self> {
         let pixels = layout.analysis_pixels();
         Ok(match config.detector {
             DetectorKind::FrameDiff => Detector::FrameDiff(FrameDiff::new(pixels)?),
@@ -50,6 +56,15 @@ impl Detector {
                     ..GmmParams::default()
                 },
             )?),
+            DetectorKind::Autoencoder => {
+                let network = network.ok_or_else(|| {
+                    crate::error!(
+                        crate::status::code::MODEL,
+                        "the autoencoder detector needs a model"
+                    )
+                })?;
+                Detector::Autoencoder(Autoencoder::new(pixels, network)?)
+            }
         })
     }
 
@@ -59,6 +74,7 @@ impl Detector {
             Detector::FrameDiff(d) => d.next_frame_mut(),
             Detector::MeanFilter(d) => d.next_frame_mut(),
             Detector::Gmm(d) => d.next_frame_mut(),
+            Detector::Autoencoder(d) => d.next_frame_mut(),
         }
     }
 
@@ -69,6 +85,7 @@ impl Detector {
             Detector::FrameDiff(d) => d.process(error),
             Detector::MeanFilter(d) => d.process(error),
             Detector::Gmm(d) => d.process(error),
+            Detector::Autoencoder(d) => d.process(error),
         }
     }
 
@@ -79,6 +96,7 @@ impl Detector {
             Detector::FrameDiff(_) => 2,
             Detector::MeanFilter(d) => d.history() + 1,
             Detector::Gmm(_) => 2,
+            Detector::Autoencoder(d) => d.history() + 1,
         }
     }
 
@@ -87,7 +105,9 @@ impl Detector {
     /// mixture, half a grey level over the largest standard deviation.
     pub fn error_floor(&self) -> f32 {
         match self {
-            Detector::FrameDiff(_) | Detector::MeanFilter(_) => 0.5 / 255.0,
+            Detector::FrameDiff(_) | Detector::MeanFilter(_) | Detector::Autoencoder(_) => {
+                0.5 / 255.0
+            }
             Detector::Gmm(d) => 0.5 / d.max_std_dev(),
         }
     }
@@ -98,6 +118,7 @@ impl Detector {
             Detector::FrameDiff(d) => d.newest_frame(),
             Detector::MeanFilter(d) => d.newest_frame(),
             Detector::Gmm(d) => d.newest_frame(),
+            Detector::Autoencoder(d) => d.newest_frame(),
         }
     }
 }

@@ -135,7 +135,7 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
     let mut sizes = vec![(arch.height, arch.width)];
     for _ in &arch.encoder {
         let (h, w) = *sizes.last().unwrap();
-        sizes.push(((h + 1) / 2, (w + 1) / 2));
+        sizes.push((h.div_ceil(2), w.div_ceil(2)));
     }
     let input_channels = arch.history * arch.channels;
     let mut plan: Vec<(bool, usize, usize)> = Vec::new(); // (transposed, in, out)

@@ -8,3 +8,65 @@ pub mod network;
 
 pub use executor::{Executor, Input, Output};
 pub use network::{ModelInfo, Network};
+
+use crate::config::{Config, Layout, ModelSource};
+use crate::error;
+use crate::status::{code, Result};
+
+/// Reads, parses and checks the configured model: tract must load, type-check and
+/// optimise it for the contract's input shape and agree on the output shape, and its
+/// metadata must match the configuration (history, luma, analysis resolution).
+pub fn load(config: &Config, layout: &Layout) -> Result<Network> {
+    let bytes: std::borrow::Cow<'_, [u8]> = match &config.model {
+        Some(ModelSource::Bytes(bytes)) => bytes.as_slice().into(),
+        Some(ModelSource::Path(path)) => std::fs::read(path)
+            .map_err(|e| error!(code::MODEL, "cannot read model {}: {e}", path.display()))?
+            .into(),
+        None => {
+            return Err(error!(
+                code::MODEL,
+                "no built-in default model in this version: set model_path or model_data"
+            ))
+        }
+    };
+    let proto = network::decode(&bytes)?;
+    let network = Network::parse(&proto)?;
+    let info = &network.info;
+    if info.channels != 1 {
+        return Err(error!(
+            code::MODEL,
+            "the model predicts {} channels ({}); this version feeds luma models (mroi.channels = 1)",
+            info.channels,
+            info.color
+        ));
+    }
+    if info.history != config.history as usize {
+        return Err(error!(
+            code::MODEL,
+            "the model was trained on {} frames of history, the config's history is {}",
+            info.history,
+            config.history
+        ));
+    }
+    if (info.width, info.height) != (layout.analysis_width, layout.analysis_height) {
+        return Err(error!(
+            code::MODEL,
+            "the model takes {}x{} frames, the analysis resolution is {}x{} ({}x{} / downscale {})",
+            info.width,
+            info.height,
+            layout.analysis_width,
+            layout.analysis_height,
+            config.width,
+            config.height,
+            layout.downscale
+        ));
+    }
+    let (_, shape) = network::tract_plan(&proto, info)?;
+    if shape != [1, info.channels, info.height, info.width] {
+        return Err(error!(
+            code::MODEL,
+            "tract infers an output of {shape:?}, the contract needs [1, C, H, W]"
+        ));
+    }
+    Ok(network)
+}

@@ -3,7 +3,8 @@
  * make it: this executable defines malloc, calloc, realloc and free itself (so they
  * interpose libc's for libmaritime_roi.so too), counts the calls between the first and
  * the last mroi_push_frame, and fails on any. Runs every classical detector on
- * 1920x1080 RGB24 and NV12 and on 3840x2160 NV12, and checks the rectangles.
+ * 1920x1080 RGB24 and NV12 and on 3840x2160 NV12, and checks the rectangles; with a
+ * model path as the first argument, also the autoencoder on 1920x1080 NV12.
  */
 #include <maritime_roi.h>
 
@@ -24,6 +25,8 @@ void *calloc(size_t a, size_t b) { if (counting) calls++; return __libc_calloc(a
 void *realloc(void *p, size_t n) { if (counting) calls++; return __libc_realloc(p, n); }
 void free(void *p) { if (counting && p) calls++; __libc_free(p); }
 
+static const char *model_path = NULL;
+
 static int run(uint32_t width, uint32_t height, mroi_pixel_format format, mroi_detector detector) {
     size_t bpp = format == MROI_PIXEL_RGB24 ? 3 : 1;
     size_t luma = (size_t)width * height * bpp;
@@ -37,6 +40,7 @@ static int run(uint32_t width, uint32_t height, mroi_pixel_format format, mroi_d
     cfg.height = height;
     cfg.format = format;
     cfg.detector = detector;
+    cfg.model_path = model_path;
     mroi_context *ctx = NULL;
     if (mroi_create(&cfg, &ctx) != MROI_OK) {
         fprintf(stderr, "create: %s\n", mroi_last_error(NULL));
@@ -88,7 +92,7 @@ static int run(uint32_t width, uint32_t height, mroi_pixel_format format, mroi_d
     return failures;
 }
 
-int main(void) {
+int main(int argc, char **argv) {
     const struct { uint32_t w, h; mroi_pixel_format f; } sizes[] = {
         {1920, 1080, MROI_PIXEL_RGB24}, {1920, 1080, MROI_PIXEL_NV12}, {3840, 2160, MROI_PIXEL_NV12}};
     const mroi_detector detectors[] = {MROI_DETECTOR_FRAME_DIFF, MROI_DETECTOR_MEAN_FILTER, MROI_DETECTOR_GMM};
@@ -101,6 +105,14 @@ int main(void) {
                    sizes[s].w, sizes[s].h, sizes[s].f, detectors[d], calls - before, f);
             failures += f;
         }
+    if (argc > 1) {
+        model_path = argv[1];
+        long before = calls;
+        int f = run(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+        printf("1920x1080 format 3 detector 3 (autoencoder): %ld allocator calls between first and last push, %d failures\n",
+               calls - before, f);
+        failures += f;
+    }
     if (calls != 0 || failures != 0) return 1;
     return 0;
 }
