@@ -6,6 +6,7 @@ pub mod bench;
 pub mod dataset;
 pub mod eval;
 pub mod metric;
+pub mod model_bench;
 pub mod plot;
 pub mod synth;
 pub mod y4m;

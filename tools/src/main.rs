@@ -27,7 +27,11 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                  [--focal-length-px F] [--progress true|false]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
-  folder from mroi synth. The plot defaults to the JSON path with .svg.";
+  folder from mroi synth. The plot defaults to the JSON path with .svg.
+       mroi model-bench [--sizes 960x544,1920x1088] [--runs 10]
+  The autoencoder's time in the library's executor and in tract's plan.
+       mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4]
+  The paper's base architecture (luma) with random weights, per the model contract.";
 
 /// `--key value` options after the subcommand.
 struct Options {
@@ -296,12 +300,46 @@ fn eval(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn parse_sizes(text: &str) -> Result<Vec<(u32, u32)>, String> {
+    text.split(',')
+        .map(|s| {
+            let (w, h) = s.split_once('x').ok_or(format!("size {s:?} is not WxH"))?;
+            Ok((w.parse().map_err(|_| format!("bad width in {s:?}"))?, h.parse().map_err(|_| format!("bad height in {s:?}"))?))
+        })
+        .collect()
+}
+
+fn model_bench(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["sizes", "runs"])?;
+    let sizes = parse_sizes(&options.get("sizes", "960x544,1920x1088".to_string())?)?;
+    let runs = options.get("runs", 10usize)?;
+    println!("| size | MACs | maritime-roi executor ms | tract plan ms |\n|---|---:|---:|---:|");
+    for (w, h) in sizes {
+        let (ours, tract, macs) = mroi_tools::model_bench::time(w as usize, h as usize, runs)?;
+        println!("| {w}x{h} | {:.0} M | {ours:.2} | {tract:.2} |", macs as f64 / 1e6);
+    }
+    Ok(())
+}
+
+fn export_model(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["width", "height", "out", "seed", "history"])?;
+    let mut arch = maritime_roi::model::export::Architecture::base(options.get("width", 960usize)?, options.get("height", 540usize)?);
+    arch.seed = options.get("seed", 1u64)?;
+    arch.history = options.get("history", 4usize)?;
+    let out: PathBuf = options.values.get("out").ok_or("export-model needs --out FILE.onnx")?.into();
+    std::fs::write(&out, maritime_roi::model::export::onnx_bytes(&arch)).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    println!("{}x{} base model (random weights, seed {}) -> {}", arch.width, arch.height, arch.seed, out.display());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("synth") => synth(&args[1..]),
         Some("bench") => bench(&args[1..]),
         Some("eval") => eval(&args[1..]),
+        Some("model-bench") => model_bench(&args[1..]),
+        Some("export-model") => export_model(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

@@ -1,0 +1,51 @@
+//! `mroi model-bench`: the autoencoder's run time at given sizes for the library's
+//! executor (frames in, error map out) and for tract's own plan (`run` on a float
+//! tensor) on the same ONNX file, medians after warm-up; and `mroi export-model`, which
+//! writes the base architecture with random weights for other runtimes to time.
+
+use maritime_roi::model::export::{onnx_bytes, Architecture};
+use maritime_roi::model::network::{decode, tract_plan};
+use maritime_roi::model::{Executor, Input, Network, Output};
+use std::time::Instant;
+use tract_onnx::prelude::*;
+
+fn median(mut samples: Vec<f64>) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    samples[samples.len() / 2]
+}
+
+/// Milliseconds per run: (ours, tract's plan), and the multiply-adds.
+pub fn time(width: usize, height: usize, runs: usize) -> Result<(f64, f64, usize), String> {
+    let arch = Architecture::base(width, height);
+    let proto = decode(&onnx_bytes(&arch)).map_err(|e| e.to_string())?;
+    let network = Network::parse(&proto).map_err(|e| e.to_string())?;
+    let macs = network.macs();
+    let (plan, _) = tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
+    let mut executor = Executor::new(network).map_err(|e| e.to_string())?;
+    let pixels = width * height;
+    let frames: Vec<Vec<u8>> = (0..5).map(|f| (0..pixels).map(|i| ((i * 13 + f * 7) % 256) as u8).collect()).collect();
+    let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+    let mut error = vec![0.0f32; pixels];
+    let mut ours = Vec::new();
+    for i in 0..runs + 2 {
+        let start = Instant::now();
+        executor.run(Input::Frames(&refs), Output::Error { target: &frames[4], error: &mut error });
+        if i >= 2 {
+            ours.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let input: Vec<f32> = frames[..4].iter().flatten().map(|&v| v as f32 / 255.0).collect();
+    let tensor = Tensor::from(
+        tract_ndarray::Array4::from_shape_vec((1, 4, height, width), input).map_err(|e| e.to_string())?,
+    );
+    let mut theirs = Vec::new();
+    for i in 0..runs + 2 {
+        let start = Instant::now();
+        let out = plan.run(tvec!(tensor.clone().into_tvalue())).map_err(|e| e.to_string())?;
+        std::hint::black_box(out);
+        if i >= 2 {
+            theirs.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok((median(ours), median(theirs), macs))
+}
