@@ -41,7 +41,7 @@
 /**
  * Words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 5
+#define MROI_CONFIG_RESERVED_WORDS 4
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -58,6 +58,74 @@ typedef uint32_t mroi_pixel_format;
  * Detector that produces the error map (one of the `MROI_DETECTOR_*` values).
  */
 typedef uint32_t mroi_detector;
+
+/**
+ * Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
+ */
+typedef uint32_t mroi_element_type;
+
+/**
+ * Result of a call: `MROI_OK` (0) on success, a negative `MROI_ERROR_*` code otherwise.
+ */
+typedef int32_t mroi_status;
+
+/**
+ * Shape and element type of a backend tensor: dense, NCHW, row-major.
+ */
+typedef struct mroi_tensor_desc {
+  /**
+   * `MROI_TENSOR_F32` or `MROI_TENSOR_F16`.
+   */
+  mroi_element_type element_type;
+  /**
+   * Number of dimensions: 4.
+   */
+  uint32_t rank;
+  /**
+   * N, C, H, W. Input: `[1, n*C, H, W]` (oldest frame first); output: `[1, C, H, W]`.
+   */
+  uint32_t shape[4];
+} mroi_tensor_desc;
+
+/**
+ * A GPU backend for the autoencoder (TensorRT on the Xavier): function pointers plus
+ * `user_data`, all called on the thread that calls the library. The library owns both
+ * tensors (reserved at `mroi_create`, values in [0, 1]) and never frees user memory.
+ */
+typedef struct mroi_backend {
+  /**
+   * `sizeof(mroi_backend)`.
+   */
+  uint32_t struct_size;
+  /**
+   * Element type of both tensors, `MROI_TENSOR_F32` or `MROI_TENSOR_F16`.
+   */
+  mroi_element_type element_type;
+  /**
+   * Passed back to every call.
+   */
+  void *user_data;
+  /**
+   * Called once in `mroi_create` with both tensor descriptions and the ONNX model's
+   * bytes (valid during the call); may allocate; returns `MROI_OK` or a negative
+   * status, which fails `mroi_create` with `MROI_ERROR_BACKEND`.
+   */
+  mroi_status (*init)(void *user_data,
+                      const struct mroi_tensor_desc *input,
+                      const struct mroi_tensor_desc *output,
+                      const uint8_t *model_data,
+                      size_t model_size);
+  /**
+   * Called per frame: read `input`, write the prediction to `output`; returns
+   * `MROI_OK` or a negative status, which `mroi_push_frame` returns as
+   * `MROI_ERROR_BACKEND` with the frame not taken (the context stays usable).
+   */
+  mroi_status (*infer)(void *user_data, const void *input, void *output);
+  /**
+   * Called once by `mroi_destroy` after a successful `init` (may be NULL).
+   */
+  void (*destroy)(void *user_data);
+} mroi_backend;
 
 /**
  * Settings of a context. Fill it with `mroi_config_default`, then change fields.
@@ -156,15 +224,15 @@ typedef struct mroi_config {
    */
   size_t model_size;
   /**
+   * Autoencoder: a GPU backend that runs the model instead of the built-in CPU
+   * executor (copied during `mroi_create`); NULL = CPU. Default: NULL.
+   */
+  const struct mroi_backend *backend;
+  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
   uint64_t reserved[MROI_CONFIG_RESERVED_WORDS];
 } mroi_config;
-
-/**
- * Result of a call: `MROI_OK` (0) on success, a negative `MROI_ERROR_*` code otherwise.
- */
-typedef int32_t mroi_status;
 
 /**
  * One input frame. The planes must stay valid for the duration of `mroi_push_frame`.
@@ -370,6 +438,16 @@ typedef struct mroi_rect {
  * model of `model_path` or `model_data` (see `models/README.md` for the contract).
  */
 #define MROI_DETECTOR_AUTOENCODER 3
+
+/**
+ * 32-bit IEEE floats.
+ */
+#define MROI_TENSOR_F32 0
+
+/**
+ * 16-bit IEEE floats (binary16).
+ */
+#define MROI_TENSOR_F16 1
 
 #ifdef __cplusplus
 extern "C" {

@@ -118,7 +118,7 @@ impl DetectorKind {
 }
 
 /// Every setting of the pipeline. [`Config::new`] gives the paper's defaults.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Config {
     /// Input frame width in pixels.
     pub width: u32,
@@ -156,6 +156,8 @@ pub struct Config {
     pub gmm_history: u32,
     /// Autoencoder: the ONNX model (`None` = the built-in default model).
     pub model: Option<ModelSource>,
+    /// Autoencoder: a GPU backend hook instead of the CPU executor.
+    pub backend: Option<crate::backend::Hook>,
 }
 
 /// Where the autoencoder's ONNX model comes from.
@@ -189,6 +191,7 @@ impl Config {
             align_px: 0,
             gmm_history: 500,
             model: None,
+            backend: None,
         }
     }
 

@@ -9,7 +9,7 @@
 #![allow(non_camel_case_types)]
 
 use core::cell::{Cell, UnsafeCell};
-use core::ffi::c_char;
+use core::ffi::{c_char, c_void};
 use core::panic::AssertUnwindSafe;
 use std::panic::catch_unwind;
 
@@ -89,7 +89,64 @@ pub const MROI_VERSION: u32 =
     (MROI_VERSION_MAJOR << 16) | (MROI_VERSION_MINOR << 8) | MROI_VERSION_PATCH;
 
 /// Words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 5;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 4;
+
+/// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
+pub type mroi_element_type = u32;
+/// 32-bit IEEE floats.
+pub const MROI_TENSOR_F32: mroi_element_type = 0;
+/// 16-bit IEEE floats (binary16).
+pub const MROI_TENSOR_F16: mroi_element_type = 1;
+
+/// Shape and element type of a backend tensor: dense, NCHW, row-major.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct mroi_tensor_desc {
+    /// `MROI_TENSOR_F32` or `MROI_TENSOR_F16`.
+    pub element_type: mroi_element_type,
+    /// Number of dimensions: 4.
+    pub rank: u32,
+    /// N, C, H, W. Input: `[1, n*C, H, W]` (oldest frame first); output: `[1, C, H, W]`.
+    pub shape: [u32; 4],
+}
+
+/// A GPU backend for the autoencoder (TensorRT on the Xavier): function pointers plus
+/// `user_data`, all called on the thread that calls the library. The library owns both
+/// tensors (reserved at `mroi_create`, values in [0, 1]) and never frees user memory.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct mroi_backend {
+    /// `sizeof(mroi_backend)`.
+    pub struct_size: u32,
+    /// Element type of both tensors, `MROI_TENSOR_F32` or `MROI_TENSOR_F16`.
+    pub element_type: mroi_element_type,
+    /// Passed back to every call.
+    pub user_data: *mut c_void,
+    /// Called once in `mroi_create` with both tensor descriptions and the ONNX model's
+    /// bytes (valid during the call); may allocate; returns `MROI_OK` or a negative
+    /// status, which fails `mroi_create` with `MROI_ERROR_BACKEND`.
+    pub init: Option<
+        unsafe extern "C" fn(
+            user_data: *mut c_void,
+            input: *const mroi_tensor_desc,
+            output: *const mroi_tensor_desc,
+            model_data: *const u8,
+            model_size: usize,
+        ) -> mroi_status,
+    >,
+    /// Called per frame: read `input`, write the prediction to `output`; returns
+    /// `MROI_OK` or a negative status, which `mroi_push_frame` returns as
+    /// `MROI_ERROR_BACKEND` with the frame not taken (the context stays usable).
+    pub infer: Option<
+        unsafe extern "C" fn(
+            user_data: *mut c_void,
+            input: *const c_void,
+            output: *mut c_void,
+        ) -> mroi_status,
+    >,
+    /// Called once by `mroi_destroy` after a successful `init` (may be NULL).
+    pub destroy: Option<unsafe extern "C" fn(user_data: *mut c_void)>,
+}
 
 /// Settings of a context. Fill it with `mroi_config_default`, then change fields.
 #[repr(C)]
@@ -145,6 +202,9 @@ pub struct mroi_config {
     pub model_data: *const u8,
     /// Size of `model_data` in bytes. Default: 0.
     pub model_size: usize,
+    /// Autoencoder: a GPU backend that runs the model instead of the built-in CPU
+    /// executor (copied during `mroi_create`); NULL = CPU. Default: NULL.
+    pub backend: *const mroi_backend,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u64; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -287,6 +347,7 @@ impl mroi_config {
             model_path: core::ptr::null(),
             model_data: core::ptr::null(),
             model_size: 0,
+            backend: core::ptr::null(),
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -330,6 +391,7 @@ impl mroi_config {
         config.gmm_history = self.gmm_history;
         if detector == DetectorKind::Autoencoder {
             config.model = unsafe { self.model_source() }?;
+            config.backend = unsafe { self.backend_hook() }?;
         }
         config.layout()?;
         Ok(config)
@@ -337,6 +399,47 @@ impl mroi_config {
 }
 
 impl mroi_config {
+    /// The backend hook, checked.
+    ///
+    /// # Safety
+    /// `backend` is NULL or points to a readable `mroi_backend`.
+    unsafe fn backend_hook(&self) -> Result<Option<crate::backend::Hook>, Error> {
+        let Some(backend) = (unsafe { self.backend.as_ref() }) else {
+            return Ok(None);
+        };
+        if (backend.struct_size as usize) < core::mem::size_of::<mroi_backend>() {
+            return Err(error!(
+                MROI_ERROR_STRUCT_SIZE,
+                "mroi_backend.struct_size = {} is smaller than {}",
+                backend.struct_size,
+                core::mem::size_of::<mroi_backend>()
+            ));
+        }
+        let element_type = match backend.element_type {
+            MROI_TENSOR_F32 => crate::backend::ElementType::F32,
+            MROI_TENSOR_F16 => crate::backend::ElementType::F16,
+            other => {
+                return Err(error!(
+                    MROI_ERROR_UNSUPPORTED,
+                    "unknown backend element type {other}"
+                ))
+            }
+        };
+        let (Some(init), Some(infer)) = (backend.init, backend.infer) else {
+            return Err(error!(
+                MROI_ERROR_NULL_POINTER,
+                "mroi_backend.init and .infer must be set"
+            ));
+        };
+        Ok(Some(crate::backend::Hook {
+            element_type,
+            user_data: backend.user_data,
+            init,
+            infer,
+            destroy: backend.destroy,
+        }))
+    }
+
     /// The model named by `model_path` or `model_data` (`None`: the built-in default).
     ///
     /// # Safety

@@ -30,6 +30,8 @@
 #![allow(clippy::result_large_err)]
 
 /// cbindgen:ignore
+pub mod backend;
+/// cbindgen:ignore
 pub mod config;
 /// cbindgen:ignore
 pub mod denoise;

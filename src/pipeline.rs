@@ -39,11 +39,11 @@ impl Pipeline {
         let layout = config.layout()?;
         let (w, h) = (layout.analysis_width, layout.analysis_height);
         let pixels = layout.analysis_pixels();
-        let network = match config.detector {
+        let model = match config.detector {
             crate::config::DetectorKind::Autoencoder => Some(crate::model::load(config, &layout)?),
             _ => None,
         };
-        let detector = Detector::new(config, &layout, network)?;
+        let detector = Detector::new(config, &layout, model)?;
         let skies = SkyHistory::new(w, detector.frames_compared())?;
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells).map_err(|_| {
@@ -83,14 +83,12 @@ impl Pipeline {
         })
     }
 
-    /// Processes one frame. A rejected frame (wrong size, format, strides, or an
-    /// infinite attitude value) changes nothing. `attitude = None`, or NaN in it, turns
+    /// Processes one frame. A rejected frame (wrong size, format, strides, an infinite
+    /// attitude value, or a failing backend hook) changes nothing. `attitude = None`, or NaN in it, turns
     /// the horizon cutter off for this frame.
     pub fn push_frame(&mut self, frame: &FrameView<'_>, attitude: Option<&Attitude>) -> Result<()> {
         self.check(frame, attitude)?;
-        // Nothing below can fail.
-        self.run_stages(frame, attitude, &mut NoTimer);
-        Ok(())
+        self.run_stages(frame, attitude, &mut NoTimer)
     }
 
     /// Every check of a pushed frame; nothing is changed before they all pass.
@@ -123,16 +121,25 @@ impl Pipeline {
         self.check(frame, attitude)?;
         times.seconds = [0.0; 7];
         times.last = std::time::Instant::now();
-        self.run_stages(frame, attitude, times);
-        Ok(())
+        self.run_stages(frame, attitude, times)
     }
 
+    /// Runs every stage. Only the detector can fail (a backend hook's error); it then
+    /// restores its own history, and nothing else has changed yet.
     fn run_stages(
         &mut self,
         frame: &FrameView<'_>,
         attitude: Option<&Attitude>,
         timer: &mut impl StageTimer,
-    ) {
+    ) -> Result<()> {
+        self.ingest.run(frame, self.detector.next_frame_mut());
+        timer.lap(Stage::Ingest);
+        let error_map = self.momentum.next_map_mut();
+        let ready = self.detector.process(error_map)?;
+        timer.lap(Stage::Detector);
+        self.frames_pushed += 1;
+        self.ready = ready;
+        self.rois.clear();
         let (width, height) = (self.config.width as f64, self.config.height as f64);
         let horizon = attitude
             .and_then(|a| Horizon::new(a, self.config.focal_length_px as f64, width, height));
@@ -145,15 +152,8 @@ impl Pipeline {
         );
         self.skies.push(&self.mask, self.layout.analysis_height);
         timer.lap(Stage::Horizon);
-        self.frames_pushed += 1;
-        self.ingest.run(frame, self.detector.next_frame_mut());
-        timer.lap(Stage::Ingest);
-        let error_map = self.momentum.next_map_mut();
-        self.ready = self.detector.process(error_map);
-        self.rois.clear();
-        timer.lap(Stage::Detector);
         if !self.ready {
-            return;
+            return Ok(());
         }
         let analysis_width = self.layout.analysis_width;
         self.skies.apply_union(self.momentum.next_map_mut());
@@ -179,6 +179,7 @@ impl Pipeline {
             &mut self.rois,
         );
         timer.lap(Stage::Merge);
+        Ok(())
     }
 
     /// Rectangles of the last frame, best first, in input pixels (empty while the

@@ -1,27 +1,35 @@
 //! The paper's main method: a shallow autoencoder predicts the newest frame from the
 //! n frames before it; the error map is `|F_t - prediction|`. The model runs in the
 //! allocation-free [`Executor`], which reads this detector's ring of frames directly and
-//! writes the error map directly.
+//! writes the error map directly, or in a vendor's GPU backend hook.
 
 use super::FrameRing;
-use crate::model::{Executor, Input, Network, Output};
+use crate::backend::HookEngine;
+use crate::model::{Executor, Input, Output};
 use crate::status::Result;
+
+/// What runs the model.
+pub enum Engine {
+    /// The built-in CPU executor.
+    Cpu(Executor),
+    /// A vendor's backend hook.
+    Hook(HookEngine),
+}
 
 /// The autoencoder detector.
 pub struct Autoencoder {
     /// F_t and the n frames before it.
     frames: FrameRing,
-    executor: Executor,
+    engine: Engine,
     history: usize,
 }
 
 impl Autoencoder {
-    /// Reserves n + 1 frames and the executor's buffers for `network`.
-    pub fn new(pixels: usize, network: Network) -> Result<Self> {
-        let history = network.info.history;
+    /// Reserves n + 1 frames for a model of `history` frames run by `engine`.
+    pub fn new(pixels: usize, history: usize, engine: Engine) -> Result<Self> {
         Ok(Self {
             frames: FrameRing::new(pixels, history + 1)?,
-            executor: Executor::new(network)?,
+            engine,
             history,
         })
     }
@@ -42,10 +50,11 @@ impl Autoencoder {
     }
 
     /// Writes `|F_t - model(F_t-n .. F_t-1)|`; `false` until n frames precede the newest.
-    pub fn process(&mut self, error: &mut [f32]) -> bool {
-        self.frames.advance();
+    /// When the backend fails, the frame is dropped from the history again.
+    pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
+        let grew = self.frames.advance();
         if self.frames.filled() <= self.history {
-            return false;
+            return Ok(false);
         }
         // Oldest first: ages n, n-1, ..., 1 (at most 64 frames, on the stack).
         let mut inputs: [&[u8]; crate::config::MAX_HISTORY as usize] =
@@ -53,13 +62,21 @@ impl Autoencoder {
         for (slot, age) in inputs.iter_mut().zip((1..=self.history).rev()) {
             *slot = self.frames.frame(age);
         }
-        self.executor.run(
-            Input::Frames(&inputs[..self.history]),
-            Output::Error {
-                target: self.frames.frame(0),
-                error,
-            },
-        );
-        true
+        let target = self.frames.frame(0);
+        let result = match &mut self.engine {
+            Engine::Cpu(executor) => {
+                executor.run(
+                    Input::Frames(&inputs[..self.history]),
+                    Output::Error { target, error },
+                );
+                Ok(())
+            }
+            Engine::Hook(hook) => hook.run(&inputs[..self.history], target, error),
+        };
+        if let Err(err) = result {
+            self.frames.retreat(grew);
+            return Err(err);
+        }
+        Ok(true)
     }
 }

@@ -15,14 +15,14 @@ mod gmm;
 mod mean_filter;
 mod ring;
 
-pub use autoencoder::Autoencoder;
+pub use autoencoder::{Autoencoder, Engine};
 pub use frame_diff::FrameDiff;
 pub use gmm::{Gmm, GmmParams};
 pub use mean_filter::MeanFilter;
 pub use ring::FrameRing;
 
 use crate::config::{Config, DetectorKind, Layout};
-use crate::model::Network;
+use crate::model::LoadedModel;
 use crate::status::Result;
 
 /// The configured detector (static dispatch; no allocation per frame). It lives once
@@ -40,9 +40,9 @@ pub enum Detector {
 }
 
 impl Detector {
-    /// Creates the configured detector with all of its history reserved; `network` is
+    /// Creates the configured detector with all of its history reserved; `model` is
     /// the loaded model of the autoencoder detector.
-    pub fn new(config: &Config, layout: &Layout, network: Option<Network>) -> Result<Self> {
+    pub fn new(config: &Config, layout: &Layout, model: Option<LoadedModel>) -> Result<Self> {
         let pixels = layout.analysis_pixels();
         Ok(match config.detector {
             DetectorKind::FrameDiff => Detector::FrameDiff(FrameDiff::new(pixels)?),
@@ -57,13 +57,37 @@ impl Detector {
                 },
             )?),
             DetectorKind::Autoencoder => {
-                let network = network.ok_or_else(|| {
+                let model = model.ok_or_else(|| {
                     crate::error!(
                         crate::status::code::MODEL,
                         "the autoencoder detector needs a model"
                     )
                 })?;
-                Detector::Autoencoder(Autoencoder::new(pixels, network)?)
+                let history = model.info.history;
+                let engine = match (config.backend, model.network) {
+                    (Some(hook), _) => {
+                        let (h, w) = (model.info.height as u32, model.info.width as u32);
+                        let n = (model.info.history * model.info.channels) as u32;
+                        let desc = |channels: u32| crate::backend::TensorDesc {
+                            element_type: hook.element_type,
+                            shape: [1, channels, h, w],
+                        };
+                        Engine::Hook(crate::backend::HookEngine::new(
+                            hook,
+                            desc(n),
+                            desc(model.info.channels as u32),
+                            &model.bytes,
+                        )?)
+                    }
+                    (None, Some(network)) => Engine::Cpu(crate::model::Executor::new(network)?),
+                    (None, None) => {
+                        return Err(crate::error!(
+                            crate::status::code::MODEL,
+                            "the model has no CPU plan"
+                        ));
+                    }
+                };
+                Detector::Autoencoder(Autoencoder::new(pixels, history, engine)?)
             }
         })
     }
@@ -79,14 +103,15 @@ impl Detector {
     }
 
     /// Consumes the frame written into [`Detector::next_frame_mut`]; writes `error`
-    /// and returns `true` once the history is full, else returns `false`.
-    pub fn process(&mut self, error: &mut [f32]) -> bool {
-        match self {
+    /// and returns `true` once the history is full, else returns `false`. Only a backend
+    /// hook can fail; the detector's history is then as before the call.
+    pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
+        Ok(match self {
             Detector::FrameDiff(d) => d.process(error),
             Detector::MeanFilter(d) => d.process(error),
             Detector::Gmm(d) => d.process(error),
-            Detector::Autoencoder(d) => d.process(error),
-        }
+            Detector::Autoencoder(d) => return d.process(error),
+        })
     }
 
     /// Frames whose pixels one error map depends on directly (the newest and those it is

@@ -36,10 +36,22 @@ impl FrameRing {
         &mut self.pixels[range]
     }
 
-    /// Makes the frame written into [`FrameRing::next_mut`] the newest.
-    pub fn advance(&mut self) {
+    /// Makes the frame written into [`FrameRing::next_mut`] the newest; returns whether
+    /// the ring grew (for [`FrameRing::retreat`]).
+    pub fn advance(&mut self) -> bool {
         self.newest = (self.newest + 1) % self.slots;
+        let grew = self.filled < self.slots;
         self.filled = (self.filled + 1).min(self.slots);
+        grew
+    }
+
+    /// Undoes the last [`FrameRing::advance`]: the frame before becomes the newest again.
+    /// The slot it wrote held only the oldest frame, which no later frame needs.
+    pub fn retreat(&mut self, grew: bool) {
+        self.newest = (self.newest + self.slots - 1) % self.slots;
+        if grew {
+            self.filled -= 1;
+        }
     }
 
     /// Frame `age` steps back (0 = newest); `age` must be below [`FrameRing::filled`].

@@ -13,10 +13,22 @@ use crate::config::{Config, Layout, ModelSource};
 use crate::error;
 use crate::status::{code, Result};
 
-/// Reads, parses and checks the configured model: tract must load, type-check and
-/// optimise it for the contract's input shape and agree on the output shape, and its
-/// metadata must match the configuration (history, luma, analysis resolution).
-pub fn load(config: &Config, layout: &Layout) -> Result<Network> {
+/// A model read and checked at create.
+pub struct LoadedModel {
+    /// What its metadata declares.
+    pub info: ModelInfo,
+    /// The layers for the CPU executor (`None` with a backend hook, which may run graphs
+    /// outside the executor's family).
+    pub network: Option<Network>,
+    /// The file's bytes (for the backend's `init`).
+    pub bytes: Vec<u8>,
+}
+
+/// Reads, parses and checks the configured model: its metadata must match the
+/// configuration (history, luma, analysis resolution); for the CPU executor, tract must
+/// also load, type-check and optimise it for the contract's input shape and agree on
+/// the output shape.
+pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
     let bytes: std::borrow::Cow<'_, [u8]> = match &config.model {
         Some(ModelSource::Bytes(bytes)) => bytes.as_slice().into(),
         Some(ModelSource::Path(path)) => std::fs::read(path)
@@ -30,8 +42,7 @@ pub fn load(config: &Config, layout: &Layout) -> Result<Network> {
         }
     };
     let proto = network::decode(&bytes)?;
-    let network = Network::parse(&proto)?;
-    let info = &network.info;
+    let info = &network::metadata(&proto)?;
     if info.channels != 1 {
         return Err(error!(
             code::MODEL,
@@ -61,6 +72,14 @@ pub fn load(config: &Config, layout: &Layout) -> Result<Network> {
             layout.downscale
         ));
     }
+    if config.backend.is_some() {
+        return Ok(LoadedModel {
+            info: info.clone(),
+            network: None,
+            bytes: bytes.into_owned(),
+        });
+    }
+    let network = Network::parse(&proto)?;
     let (_, shape) = network::tract_plan(&proto, info)?;
     if shape != [1, info.channels, info.height, info.width] {
         return Err(error!(
@@ -68,5 +87,9 @@ pub fn load(config: &Config, layout: &Layout) -> Result<Network> {
             "tract infers an output of {shape:?}, the contract needs [1, C, H, W]"
         ));
     }
-    Ok(network)
+    Ok(LoadedModel {
+        info: info.clone(),
+        network: Some(network),
+        bytes: bytes.into_owned(),
+    })
 }

@@ -207,7 +207,8 @@ fn is_signed(t: &pb::TensorProto) -> bool {
     t.data_type == pb::tensor_proto::DataType::Int8 as i32
 }
 
-fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
+/// Reads the contract's `metadata_props`.
+pub fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
     let get = |key: &str| {
         model
             .metadata_props

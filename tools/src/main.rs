@@ -304,7 +304,10 @@ fn parse_sizes(text: &str) -> Result<Vec<(u32, u32)>, String> {
     text.split(',')
         .map(|s| {
             let (w, h) = s.split_once('x').ok_or(format!("size {s:?} is not WxH"))?;
-            Ok((w.parse().map_err(|_| format!("bad width in {s:?}"))?, h.parse().map_err(|_| format!("bad height in {s:?}"))?))
+            Ok((
+                w.parse().map_err(|_| format!("bad width in {s:?}"))?,
+                h.parse().map_err(|_| format!("bad height in {s:?}"))?,
+            ))
         })
         .collect()
 }
@@ -316,19 +319,36 @@ fn model_bench(args: &[String]) -> Result<(), String> {
     println!("| size | MACs | maritime-roi executor ms | tract plan ms |\n|---|---:|---:|---:|");
     for (w, h) in sizes {
         let (ours, tract, macs) = mroi_tools::model_bench::time(w as usize, h as usize, runs)?;
-        println!("| {w}x{h} | {:.0} M | {ours:.2} | {tract:.2} |", macs as f64 / 1e6);
+        println!(
+            "| {w}x{h} | {:.0} M | {ours:.2} | {tract:.2} |",
+            macs as f64 / 1e6
+        );
     }
     Ok(())
 }
 
 fn export_model(args: &[String]) -> Result<(), String> {
     let options = Options::parse(args, &["width", "height", "out", "seed", "history"])?;
-    let mut arch = maritime_roi::model::export::Architecture::base(options.get("width", 960usize)?, options.get("height", 540usize)?);
+    let mut arch = maritime_roi::model::export::Architecture::base(
+        options.get("width", 960usize)?,
+        options.get("height", 540usize)?,
+    );
     arch.seed = options.get("seed", 1u64)?;
     arch.history = options.get("history", 4usize)?;
-    let out: PathBuf = options.values.get("out").ok_or("export-model needs --out FILE.onnx")?.into();
-    std::fs::write(&out, maritime_roi::model::export::onnx_bytes(&arch)).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
-    println!("{}x{} base model (random weights, seed {}) -> {}", arch.width, arch.height, arch.seed, out.display());
+    let out: PathBuf = options
+        .values
+        .get("out")
+        .ok_or("export-model needs --out FILE.onnx")?
+        .into();
+    std::fs::write(&out, maritime_roi::model::export::onnx_bytes(&arch))
+        .map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    println!(
+        "{}x{} base model (random weights, seed {}) -> {}",
+        arch.width,
+        arch.height,
+        arch.seed,
+        out.display()
+    );
     Ok(())
 }
 

@@ -23,25 +23,44 @@ pub fn time(width: usize, height: usize, runs: usize) -> Result<(f64, f64, usize
     let (plan, _) = tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
     let mut executor = Executor::new(network).map_err(|e| e.to_string())?;
     let pixels = width * height;
-    let frames: Vec<Vec<u8>> = (0..5).map(|f| (0..pixels).map(|i| ((i * 13 + f * 7) % 256) as u8).collect()).collect();
+    let frames: Vec<Vec<u8>> = (0..5)
+        .map(|f| {
+            (0..pixels)
+                .map(|i| ((i * 13 + f * 7) % 256) as u8)
+                .collect()
+        })
+        .collect();
     let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
     let mut error = vec![0.0f32; pixels];
     let mut ours = Vec::new();
     for i in 0..runs + 2 {
         let start = Instant::now();
-        executor.run(Input::Frames(&refs), Output::Error { target: &frames[4], error: &mut error });
+        executor.run(
+            Input::Frames(&refs),
+            Output::Error {
+                target: &frames[4],
+                error: &mut error,
+            },
+        );
         if i >= 2 {
             ours.push(start.elapsed().as_secs_f64() * 1e3);
         }
     }
-    let input: Vec<f32> = frames[..4].iter().flatten().map(|&v| v as f32 / 255.0).collect();
+    let input: Vec<f32> = frames[..4]
+        .iter()
+        .flatten()
+        .map(|&v| v as f32 / 255.0)
+        .collect();
     let tensor = Tensor::from(
-        tract_ndarray::Array4::from_shape_vec((1, 4, height, width), input).map_err(|e| e.to_string())?,
+        tract_ndarray::Array4::from_shape_vec((1, 4, height, width), input)
+            .map_err(|e| e.to_string())?,
     );
     let mut theirs = Vec::new();
     for i in 0..runs + 2 {
         let start = Instant::now();
-        let out = plan.run(tvec!(tensor.clone().into_tvalue())).map_err(|e| e.to_string())?;
+        let out = plan
+            .run(tvec!(tensor.clone().into_tvalue()))
+            .map_err(|e| e.to_string())?;
         std::hint::black_box(out);
         if i >= 2 {
             theirs.push(start.elapsed().as_secs_f64() * 1e3);

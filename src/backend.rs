@@ -1,0 +1,208 @@
+//! The GPU backend hook: vendors run the autoencoder with their own engine (TensorRT on
+//! the Xavier) through three C function pointers. The library owns and reserves both
+//! tensors, fills the input from its ring of frames, calls the hook on the caller's
+//! thread, and turns the output into the error map; it never frees the vendor's memory.
+
+use crate::error;
+use crate::status::{code, try_alloc, Result};
+use half::f16;
+
+/// Element type of the hook's tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ElementType {
+    /// 32-bit IEEE floats.
+    F32,
+    /// 16-bit IEEE floats.
+    F16,
+}
+
+/// Shape and element type of one tensor, NCHW.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TensorDesc {
+    /// Element type.
+    pub element_type: ElementType,
+    /// N, C, H, W.
+    pub shape: [u32; 4],
+}
+
+impl TensorDesc {
+    /// Elements in the tensor.
+    pub fn len(&self) -> usize {
+        self.shape.iter().map(|&d| d as usize).product()
+    }
+
+    /// Whether the tensor has no elements.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// `init(user_data, input, output, model, model_size)`: prepare the engine; may allocate.
+pub type InitFn = unsafe extern "C" fn(
+    *mut core::ffi::c_void,
+    *const TensorDescC,
+    *const TensorDescC,
+    *const u8,
+    usize,
+) -> i32;
+/// `infer(user_data, input, output)`: read the input tensor, write the output tensor.
+pub type InferFn = unsafe extern "C" fn(
+    *mut core::ffi::c_void,
+    *const core::ffi::c_void,
+    *mut core::ffi::c_void,
+) -> i32;
+/// `destroy(user_data)`: release the engine.
+pub type DestroyFn = unsafe extern "C" fn(*mut core::ffi::c_void);
+
+/// The C layout of a tensor description.
+pub use crate::ffi::mroi_tensor_desc as TensorDescC;
+
+impl From<TensorDesc> for TensorDescC {
+    fn from(desc: TensorDesc) -> Self {
+        Self {
+            element_type: match desc.element_type {
+                ElementType::F32 => crate::ffi::MROI_TENSOR_F32,
+                ElementType::F16 => crate::ffi::MROI_TENSOR_F16,
+            },
+            rank: 4,
+            shape: desc.shape,
+        }
+    }
+}
+
+/// The vendor's hook as the library holds it.
+#[derive(Clone, Copy, Debug)]
+pub struct Hook {
+    /// Element type of both tensors.
+    pub element_type: ElementType,
+    /// Passed back to every call.
+    pub user_data: *mut core::ffi::c_void,
+    /// Prepares the engine.
+    pub init: InitFn,
+    /// Runs the engine.
+    pub infer: InferFn,
+    /// Releases the engine (may be absent).
+    pub destroy: Option<DestroyFn>,
+}
+
+/// Reserved tensors of one element type.
+enum Tensors {
+    F32 { input: Vec<f32>, output: Vec<f32> },
+    F16 { input: Vec<f16>, output: Vec<f16> },
+}
+
+/// A hook after a successful `init`, with its tensors; `destroy` runs on drop.
+pub struct HookEngine {
+    hook: Hook,
+    tensors: Tensors,
+}
+
+impl HookEngine {
+    /// Reserves the tensors and calls the hook's `init` with their descriptions and the
+    /// model's bytes.
+    pub fn new(hook: Hook, input: TensorDesc, output: TensorDesc, model: &[u8]) -> Result<Self> {
+        let tensors = match hook.element_type {
+            ElementType::F32 => Tensors::F32 {
+                input: try_alloc(input.len(), "backend input tensor")?,
+                output: try_alloc(output.len(), "backend output tensor")?,
+            },
+            ElementType::F16 => Tensors::F16 {
+                input: try_alloc(input.len(), "backend input tensor")?,
+                output: try_alloc(output.len(), "backend output tensor")?,
+            },
+        };
+        let (input_c, output_c) = (TensorDescC::from(input), TensorDescC::from(output));
+        // SAFETY: the vendor's function; the descriptions and model outlive the call.
+        let status = unsafe {
+            (hook.init)(
+                hook.user_data,
+                &input_c,
+                &output_c,
+                model.as_ptr(),
+                model.len(),
+            )
+        };
+        if status != 0 {
+            return Err(error!(code::BACKEND, "backend init returned {status}"));
+        }
+        Ok(Self { hook, tensors })
+    }
+
+    /// Packs `frames` (8-bit luma, oldest first) into the input tensor, runs `infer`, and
+    /// writes `|target / 255 - prediction|` into `error`.
+    pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
+        const SCALE: f32 = 1.0 / 255.0;
+        let pixels = target.len();
+        let status = match &mut self.tensors {
+            Tensors::F32 { input, output } => {
+                for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
+                    for (d, &v) in plane.iter_mut().zip(*frame) {
+                        *d = v as f32 * SCALE;
+                    }
+                }
+                // SAFETY: both tensors have the sizes given to init.
+                unsafe {
+                    (self.hook.infer)(
+                        self.hook.user_data,
+                        input.as_ptr().cast(),
+                        output.as_mut_ptr().cast(),
+                    )
+                }
+            }
+            Tensors::F16 { input, output } => {
+                for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
+                    for (d, &v) in plane.iter_mut().zip(*frame) {
+                        *d = f16::from_f32(v as f32 * SCALE);
+                    }
+                }
+                // SAFETY: as above.
+                unsafe {
+                    (self.hook.infer)(
+                        self.hook.user_data,
+                        input.as_ptr().cast(),
+                        output.as_mut_ptr().cast(),
+                    )
+                }
+            }
+        };
+        if status != 0 {
+            return Err(error!(
+                code::BACKEND,
+                "backend infer returned {status}; the frame was not taken"
+            ));
+        }
+        let finite = |p: f32| if p.is_finite() { p } else { f32::NAN };
+        let mut bad = false;
+        match &self.tensors {
+            Tensors::F32 { output, .. } => {
+                for ((e, &t), &p) in error.iter_mut().zip(target).zip(&output[..pixels]) {
+                    bad |= !p.is_finite();
+                    *e = (t as f32 * SCALE - finite(p)).abs();
+                }
+            }
+            Tensors::F16 { output, .. } => {
+                for ((e, &t), &p) in error.iter_mut().zip(target).zip(&output[..pixels]) {
+                    let p = p.to_f32();
+                    bad |= !p.is_finite();
+                    *e = (t as f32 * SCALE - finite(p)).abs();
+                }
+            }
+        }
+        if bad {
+            return Err(error!(
+                code::BACKEND,
+                "backend infer wrote a non-finite prediction; the frame was not taken"
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Drop for HookEngine {
+    fn drop(&mut self) {
+        if let Some(destroy) = self.hook.destroy {
+            // SAFETY: called once, after a successful init.
+            unsafe { destroy(self.hook.user_data) };
+        }
+    }
+}
