@@ -29,8 +29,11 @@ class Config(ctypes.Structure):
         ("horizon_margin_px", ctypes.c_float),
         ("align_px", ctypes.c_uint32),
         ("gmm_history", ctypes.c_uint32),
-
-        ("reserved", ctypes.c_uint64 * 8),
+        ("model_path", ctypes.c_char_p),
+        ("model_data", ctypes.c_void_p),
+        ("model_size", ctypes.c_size_t),
+        ("backend", ctypes.c_void_p),
+        ("reserved", ctypes.c_uint64 * 4),
     ]
 
 
@@ -61,6 +64,7 @@ class Rect(ctypes.Structure):
 
 def load(path=None):
     lib = ctypes.CDLL(path or os.path.join(ROOT, "target", "release", "libmaritime_roi.so"))
+    lib.mroi_config_default.restype = None
     lib.mroi_config_default.argtypes = [ctypes.POINTER(Config)]
     lib.mroi_create.argtypes = [ctypes.POINTER(Config), ctypes.POINTER(ctypes.c_void_p)]
     lib.mroi_push_frame.argtypes = [ctypes.c_void_p, ctypes.POINTER(Frame), ctypes.POINTER(Attitude)]
@@ -78,6 +82,8 @@ class Context:
         self.lib = lib
         cfg = Config()
         lib.mroi_config_default(ctypes.byref(cfg))
+        if cfg.struct_size != ctypes.sizeof(Config):
+            raise RuntimeError(f"mroi_ctypes.Config is {ctypes.sizeof(Config)} bytes, the library's {cfg.struct_size}")
         cfg.width, cfg.height = width, height
         cfg.format = PIXEL[fmt]
         cfg.detector = DETECTOR[detector]

@@ -9,7 +9,7 @@
 //! multiply-add over the row that the compiler vectorises; a transposed convolution
 //! accumulates into the s phases of its output row and interleaves them at the end.
 
-use super::network::{Layer, LayerKind, Network, Quantization};
+use super::network::{Activation, Layer, LayerKind, Network, Quantization};
 use crate::status::{try_alloc, Result};
 
 /// Where the first layer's input comes from.
@@ -121,7 +121,24 @@ impl Executor {
     }
 
     /// Runs the network once.
-    pub fn run(&mut self, input: Input<'_>, mut output: Output<'_>) {
+    pub fn run(&mut self, input: Input<'_>, output: Output<'_>) {
+        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2. The same code, compiled for 8-lane vectors; no
+            // FMA, so every value is bit-identical to the baseline build.
+            return unsafe { self.run_avx2(input, output) };
+        }
+        self.run_portable(input, output)
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&mut self, input: Input<'_>, output: Output<'_>) {
+        self.run_portable(input, output)
+    }
+
+    #[inline(always)]
+    fn run_portable(&mut self, input: Input<'_>, mut output: Output<'_>) {
         let count = self.network.layers.len();
         for index in 0..count {
             let (done, rest) = self.activations.split_at_mut(index.min(count - 1));
@@ -203,6 +220,7 @@ impl RowsOut<'_> {
 }
 
 /// Computes output row `oy` of every channel of `layer`, with its activation.
+#[inline(always)]
 fn compute_row(
     layer: &Layer,
     source: &Source<'_>,
@@ -309,8 +327,13 @@ fn compute_row(
     }
     for oc in 0..layer.out_channels {
         let dst = out.row(layer, oc, oy);
-        let activation = layer.activation;
-        dst.iter_mut().for_each(|v| *v = activation.apply(*v));
+        // One loop per activation, so each vectorises.
+        match layer.activation {
+            Activation::Identity => {}
+            Activation::Relu => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::LeakyRelu(alpha) => dst.iter_mut().for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
+            Activation::Sigmoid => dst.iter_mut().for_each(|v| *v = Activation::Sigmoid.apply(*v)),
+        }
         if let Some(q) = layer.quantize_output {
             dst.iter_mut().for_each(|v| *v = q.apply(*v));
         }

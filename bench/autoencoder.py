@@ -1,0 +1,96 @@
+"""The autoencoder's time per frame at 960x544 and 1920x1088, side by side in one run:
+the library's executor and tract's plain `run` (through `mroi model-bench`), onnxruntime
+with 2 threads on the same ONNX file, and the library's whole pipeline with the
+autoencoder detector through the C API (ctypes).
+
+    cargo build --release --workspace
+    pip install -r bench/requirements.txt
+    python3 bench/autoencoder.py [--runs 10]
+
+The model is the paper's base architecture on luma (`mroi export-model`, random weights:
+the time does not depend on the weights).
+"""
+import argparse
+import ctypes
+import os
+import statistics
+import subprocess
+import tempfile
+import time
+
+import numpy as np
+import onnxruntime as ort
+
+import mroi_ctypes as mroi
+
+MROI = os.path.join(mroi.ROOT, "target", "release", "mroi")
+
+
+def median_ms(call, runs, warmup=2):
+    samples = []
+    for i in range(warmup + runs):
+        start = time.perf_counter()
+        call()
+        if i >= warmup:
+            samples.append(time.perf_counter() - start)
+    return statistics.median(samples) * 1e3
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--sizes", default="960x544,1920x1088")
+    args = parser.parse_args()
+    lib = mroi.load()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for size in args.sizes.split(","):
+            w, h = map(int, size.split("x"))
+            path = os.path.join(tmp, f"base-{w}x{h}.onnx")
+            subprocess.run([MROI, "export-model", "--width", str(w), "--height", str(h), "--out", path], check=True, capture_output=True)
+            # The library's executor and tract, in the mroi binary.
+            out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs)], check=True, capture_output=True, text=True).stdout
+            cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
+            ours, tract = float(cells[2]), float(cells[3])
+            # onnxruntime, 2 threads.
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = 2
+            options.inter_op_num_threads = 1
+            session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+            frames = np.random.default_rng(1).random((1, 4, h, w), dtype=np.float32)
+            onnx_ms = median_ms(lambda: session.run(None, {"frames": frames}), args.runs)
+            # The whole pipeline through the C API (analysis = input size).
+            model = open(path, "rb").read()
+            buffer = ctypes.create_string_buffer(model, len(model))
+            ctx = mroi.Context(lib, w, h, "gray8", "autoencoder", downscale=1,
+                               model_data=ctypes.addressof(buffer), model_size=len(model))
+            luma = [np.ascontiguousarray((frames[0, i % 4] * 255).astype(np.uint8)) for i in range(8)]
+            descriptors = []
+            for plane in luma:
+                frame = mroi.Frame()
+                frame.format = mroi.PIXEL["gray8"]
+                frame.width, frame.height = w, h
+                frame.planes[0] = plane.ctypes.data
+                frame.strides[0] = w
+                descriptors.append(frame)
+            state = {"i": 0}
+
+            def push():
+                ctx.push(descriptors[state["i"] % len(descriptors)])
+                state["i"] += 1
+
+            for _ in range(5):
+                push()  # fill the history
+            pipeline_ms = median_ms(push, args.runs)
+            ctx.close()
+            rows.append((size, ours, tract, onnx_ms, pipeline_ms))
+    print(f"onnxruntime {ort.__version__} (2 threads), {os.cpu_count()} cores; median of {args.runs} runs")
+    print()
+    print("| size | maritime-roi executor ms (1 thread) | tract run ms | onnxruntime ms (2 threads) | whole pipeline ms (C API, 1 thread) |")
+    print("|---|---:|---:|---:|---:|")
+    for size, ours, tract, onnx_ms, pipeline_ms in rows:
+        print(f"| {size} | {ours:.1f} | {tract:.1f} | {onnx_ms:.1f} | {pipeline_ms:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
