@@ -95,6 +95,9 @@ enum Tensors {
 pub struct HookEngine {
     hook: Hook,
     tensors: Tensors,
+    /// `v / 255` for every byte value, as f32 and as f16 (packing is a table look-up).
+    to_f32: [f32; 256],
+    to_f16: [f16; 256],
 }
 
 impl HookEngine {
@@ -125,7 +128,14 @@ impl HookEngine {
         if status != 0 {
             return Err(error!(code::BACKEND, "backend init returned {status}"));
         }
-        Ok(Self { hook, tensors })
+        let to_f32: [f32; 256] = core::array::from_fn(|v| v as f32 * (1.0 / 255.0));
+        let to_f16 = to_f32.map(f16::from_f32);
+        Ok(Self {
+            hook,
+            tensors,
+            to_f32,
+            to_f16,
+        })
     }
 
     /// Packs `frames` (8-bit luma, oldest first) into the input tensor, runs `infer`, and
@@ -137,7 +147,7 @@ impl HookEngine {
             Tensors::F32 { input, output } => {
                 for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
                     for (d, &v) in plane.iter_mut().zip(*frame) {
-                        *d = v as f32 * SCALE;
+                        *d = self.to_f32[v as usize];
                     }
                 }
                 // SAFETY: both tensors have the sizes given to init.
@@ -152,7 +162,7 @@ impl HookEngine {
             Tensors::F16 { input, output } => {
                 for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
                     for (d, &v) in plane.iter_mut().zip(*frame) {
-                        *d = f16::from_f32(v as f32 * SCALE);
+                        *d = self.to_f16[v as usize];
                     }
                 }
                 // SAFETY: as above.

@@ -331,8 +331,12 @@ fn compute_row(
         match layer.activation {
             Activation::Identity => {}
             Activation::Relu => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Activation::LeakyRelu(alpha) => dst.iter_mut().for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
-            Activation::Sigmoid => dst.iter_mut().for_each(|v| *v = Activation::Sigmoid.apply(*v)),
+            Activation::LeakyRelu(alpha) => dst
+                .iter_mut()
+                .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
+            Activation::Sigmoid => dst
+                .iter_mut()
+                .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
         }
         if let Some(q) = layer.quantize_output {
             dst.iter_mut().for_each(|v| *v = q.apply(*v));

@@ -30,6 +30,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   folder from mroi synth. The plot defaults to the JSON path with .svg.
        mroi model-bench [--sizes 960x544,1920x1088] [--runs 10]
   The autoencoder's time in the library's executor and in tract's plan.
+       mroi hook-bench [--runs 50]
+  The GPU backend path's own work per 4K frame, with a hook whose infer does nothing.
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4]
   The paper's base architecture (luma) with random weights, per the model contract.";
 
@@ -327,6 +329,22 @@ fn model_bench(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn hook_bench(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["runs"])?;
+    let runs = options.get("runs", 50usize)?;
+    println!(
+        "| input frame | backend tensors | hook path's own work, ms per frame |\n|---|---|---:|"
+    );
+    for element in [
+        maritime_roi::backend::ElementType::F32,
+        maritime_roi::backend::ElementType::F16,
+    ] {
+        let ms = mroi_tools::model_bench::hook_overhead(3840, 2160, element, runs)?;
+        println!("| 3840x2160 I420 (analysis 960x540) | {element:?} | {ms:.2} |");
+    }
+    Ok(())
+}
+
 fn export_model(args: &[String]) -> Result<(), String> {
     let options = Options::parse(args, &["width", "height", "out", "seed", "history"])?;
     let mut arch = maritime_roi::model::export::Architecture::base(
@@ -360,6 +378,7 @@ fn main() -> ExitCode {
         Some("eval") => eval(&args[1..]),
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
+        Some("hook-bench") => hook_bench(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

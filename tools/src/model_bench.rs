@@ -68,3 +68,60 @@ pub fn time(width: usize, height: usize, runs: usize) -> Result<(f64, f64, usize
     }
     Ok((median(ours), median(theirs), macs))
 }
+
+unsafe extern "C" fn noop_init(
+    _: *mut core::ffi::c_void,
+    _: *const maritime_roi::ffi::mroi_tensor_desc,
+    _: *const maritime_roi::ffi::mroi_tensor_desc,
+    _: *const u8,
+    _: usize,
+) -> i32 {
+    0
+}
+
+unsafe extern "C" fn noop_infer(
+    _: *mut core::ffi::c_void,
+    _: *const core::ffi::c_void,
+    _: *mut core::ffi::c_void,
+) -> i32 {
+    0
+}
+
+/// Milliseconds per frame of the backend path's own work (ingest, packing the input
+/// tensor, the error map from the output tensor, and the post-processing) with a hook
+/// whose `infer` does nothing, for `width x height` 4:2:0 input frames.
+pub fn hook_overhead(
+    width: u32,
+    height: u32,
+    element_type: maritime_roi::backend::ElementType,
+    runs: usize,
+) -> Result<f64, String> {
+    use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
+    let mut config = Config::new(width, height, PixelFormat::I420);
+    let layout = config.layout().map_err(|e| e.to_string())?;
+    let arch = Architecture::base(layout.analysis_width, layout.analysis_height);
+    config.detector = DetectorKind::Autoencoder;
+    config.model = Some(maritime_roi::config::ModelSource::Bytes(onnx_bytes(&arch)));
+    config.backend = Some(maritime_roi::backend::Hook {
+        element_type,
+        user_data: core::ptr::null_mut(),
+        init: noop_init,
+        infer: noop_infer,
+        destroy: None,
+    });
+    let mut pipeline = Pipeline::new(&config).map_err(|e| e.to_string())?;
+    let frames = crate::bench::frames(width, height, 6);
+    let mut samples = Vec::new();
+    for i in 0..runs + 6 {
+        let view = FrameView::packed(PixelFormat::I420, width, height, &frames[i % frames.len()])
+            .ok_or("frame size")?;
+        let start = Instant::now();
+        pipeline
+            .push_frame(&view, None)
+            .map_err(|e| e.to_string())?;
+        if i >= 6 {
+            samples.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(median(samples))
+}
