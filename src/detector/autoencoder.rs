@@ -8,7 +8,8 @@ use crate::backend::HookEngine;
 use crate::model::{Executor, Input, Output};
 use crate::status::Result;
 
-/// What runs the model.
+/// What runs the model (one per context: the variants' sizes do not matter).
+#[allow(clippy::large_enum_variant)]
 pub enum Engine {
     /// The built-in CPU executor.
     Cpu(Executor),
