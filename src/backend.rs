@@ -141,71 +141,92 @@ impl HookEngine {
     /// Packs `frames` (8-bit luma, oldest first) into the input tensor, runs `infer`, and
     /// writes `|target / 255 - prediction|` into `error`.
     pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
-        const SCALE: f32 = 1.0 / 255.0;
-        let pixels = target.len();
-        let status = match &mut self.tensors {
-            Tensors::F32 { input, output } => {
-                for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
-                    for (d, &v) in plane.iter_mut().zip(*frame) {
-                        *d = self.to_f32[v as usize];
-                    }
-                }
-                // SAFETY: both tensors have the sizes given to init.
-                unsafe {
-                    (self.hook.infer)(
-                        self.hook.user_data,
-                        input.as_ptr().cast(),
-                        output.as_mut_ptr().cast(),
-                    )
-                }
-            }
-            Tensors::F16 { input, output } => {
-                for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
-                    for (d, &v) in plane.iter_mut().zip(*frame) {
-                        *d = self.to_f16[v as usize];
-                    }
-                }
-                // SAFETY: as above.
-                unsafe {
-                    (self.hook.infer)(
-                        self.hook.user_data,
-                        input.as_ptr().cast(),
-                        output.as_mut_ptr().cast(),
-                    )
-                }
-            }
-        };
-        if status != 0 {
-            return Err(error!(
-                code::BACKEND,
-                "backend infer returned {status}; the frame was not taken"
-            ));
+        match &mut self.tensors {
+            Tensors::F32 { input, output } => infer(
+                &self.hook,
+                &self.to_f32,
+                input,
+                output,
+                frames,
+                target,
+                error,
+            ),
+            Tensors::F16 { input, output } => infer(
+                &self.hook,
+                &self.to_f16,
+                input,
+                output,
+                frames,
+                target,
+                error,
+            ),
         }
-        let finite = |p: f32| if p.is_finite() { p } else { f32::NAN };
-        let mut bad = false;
-        match &self.tensors {
-            Tensors::F32 { output, .. } => {
-                for ((e, &t), &p) in error.iter_mut().zip(target).zip(&output[..pixels]) {
-                    bad |= !p.is_finite();
-                    *e = (t as f32 * SCALE - finite(p)).abs();
-                }
-            }
-            Tensors::F16 { output, .. } => {
-                for ((e, &t), &p) in error.iter_mut().zip(target).zip(&output[..pixels]) {
-                    let p = p.to_f32();
-                    bad |= !p.is_finite();
-                    *e = (t as f32 * SCALE - finite(p)).abs();
-                }
-            }
-        }
-        if bad {
-            return Err(error!(
-                code::BACKEND,
-                "backend infer wrote a non-finite prediction; the frame was not taken"
-            ));
-        }
-        Ok(())
     }
+}
+
+/// An element type of the hook's tensors.
+trait Element: Copy {
+    fn to_f32(self) -> f32;
+}
+
+impl Element for f32 {
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self
+    }
+}
+
+impl Element for f16 {
+    #[inline]
+    fn to_f32(self) -> f32 {
+        f16::to_f32(self)
+    }
+}
+
+/// One call of the hook on tensors of element type `T`; `table` maps bytes to `v / 255`.
+fn infer<T: Element>(
+    hook: &Hook,
+    table: &[T; 256],
+    input: &mut [T],
+    output: &mut [T],
+    frames: &[&[u8]],
+    target: &[u8],
+    error: &mut [f32],
+) -> Result<()> {
+    const SCALE: f32 = 1.0 / 255.0;
+    let pixels = target.len();
+    for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
+        for (d, &v) in plane.iter_mut().zip(*frame) {
+            *d = table[v as usize];
+        }
+    }
+    // SAFETY: both tensors have the sizes given to init.
+    let status = unsafe {
+        (hook.infer)(
+            hook.user_data,
+            input.as_ptr().cast(),
+            output.as_mut_ptr().cast(),
+        )
+    };
+    if status != 0 {
+        return Err(error!(
+            code::BACKEND,
+            "backend infer returned {status}; the frame was not taken"
+        ));
+    }
+    let mut finite = true;
+    for ((e, &t), &p) in error.iter_mut().zip(target).zip(&output[..pixels]) {
+        let p = p.to_f32();
+        finite &= p.is_finite();
+        *e = (t as f32 * SCALE - p).abs();
+    }
+    if !finite {
+        return Err(error!(
+            code::BACKEND,
+            "backend infer wrote a non-finite prediction; the frame was not taken"
+        ));
+    }
+    Ok(())
 }
 
 impl Drop for HookEngine {
