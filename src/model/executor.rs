@@ -327,6 +327,9 @@ fn compute_row(
     }
     for oc in 0..layer.out_channels {
         let dst = out.row(layer, oc, oy);
+        if let Some(q) = layer.quantize_conv {
+            dst.iter_mut().for_each(|v| *v = q.apply(*v));
+        }
         // One loop per activation, so each vectorises.
         match layer.activation {
             Activation::Identity => {}

@@ -27,6 +27,10 @@ pub struct Architecture {
     pub output: Activation,
     /// Seed of the weights.
     pub seed: u64,
+    /// Write a QDQ int8 graph (int8 weights behind DequantizeLinear, QuantizeLinear ->
+    /// DequantizeLinear on the input and on every inner tensor, as onnxruntime's
+    /// `quantize_static` does), with fixed scales instead of calibrated ones.
+    pub int8: bool,
 }
 
 impl Architecture {
@@ -41,6 +45,7 @@ impl Architecture {
             hidden: Activation::LeakyRelu(0.1),
             output: Activation::Sigmoid,
             seed: 1,
+            int8: false,
         }
     }
 }
@@ -85,6 +90,52 @@ fn value_info(name: &str, dims: &[usize]) -> pb::ValueInfoProto {
         }),
         ..Default::default()
     }
+}
+
+fn scalar(name: &str, data_type: pb::tensor_proto::DataType, raw: Vec<u8>) -> pb::TensorProto {
+    pb::TensorProto {
+        name: name.into(),
+        dims: vec![],
+        data_type: data_type as i32,
+        raw_data: raw,
+        ..Default::default()
+    }
+}
+
+fn simple_node(op: &str, inputs: &[&str], output: &str) -> pb::NodeProto {
+    pb::NodeProto {
+        input: inputs.iter().map(|s| s.to_string()).collect(),
+        output: vec![output.into()],
+        name: format!("{op}_{output}"),
+        op_type: op.into(),
+        ..Default::default()
+    }
+}
+
+/// Appends `QuantizeLinear -> DequantizeLinear` of `input`; returns the dequantised name.
+fn qdq(
+    nodes: &mut Vec<pb::NodeProto>,
+    initializers: &mut Vec<pb::TensorProto>,
+    input: &str,
+    scale: f32,
+    unsigned: bool,
+) -> String {
+    use pb::tensor_proto::DataType;
+    let (s, z) = (format!("{input}_scale"), format!("{input}_zero"));
+    initializers.push(scalar(&s, DataType::Float, scale.to_le_bytes().to_vec()));
+    initializers.push(scalar(
+        &z,
+        if unsigned {
+            DataType::Uint8
+        } else {
+            DataType::Int8
+        },
+        vec![0],
+    ));
+    let (q, dq) = (format!("{input}_q"), format!("{input}_dq"));
+    nodes.push(simple_node("QuantizeLinear", &[input, &s, &z], &q));
+    nodes.push(simple_node("DequantizeLinear", &[&q, &s, &z], &dq));
+    dq
 }
 
 /// Deterministic uniform values in [-1, 1).
@@ -152,6 +203,9 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
     }
     let depth = arch.encoder.len();
     let mut current = "frames".to_string();
+    if arch.int8 {
+        current = qdq(&mut nodes, &mut initializers, &current, 1.0 / 255.0, true);
+    }
     for (index, &(transposed, cin, cout)) in plan.iter().enumerate() {
         let last = index + 1 == plan.len();
         let weight_dims = if transposed {
@@ -163,8 +217,44 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         let scale = (6.0 / fan_in).sqrt();
         let weights: Vec<f32> = (0..cin * cout * 9).map(|_| random.next() * scale).collect();
         let bias: Vec<f32> = (0..cout).map(|_| random.next() * 0.1).collect();
-        let (w_name, b_name) = (format!("w{index}"), format!("b{index}"));
-        initializers.push(tensor(&w_name, &weight_dims, weights));
+        let (mut w_name, b_name) = (format!("w{index}"), format!("b{index}"));
+        if arch.int8 {
+            // Symmetric per-tensor int8 weights behind a DequantizeLinear.
+            use pb::tensor_proto::DataType;
+            let max = weights.iter().fold(0.0f32, |m, w| m.max(w.abs())).max(1e-8);
+            let scale = max / 127.0;
+            let quantised: Vec<u8> = weights
+                .iter()
+                .map(|w| (w / scale).round().clamp(-127.0, 127.0) as i8 as u8)
+                .collect();
+            let q_name = format!("{w_name}_int8");
+            initializers.push(pb::TensorProto {
+                name: q_name.clone(),
+                dims: weight_dims.iter().map(|&d| d as i64).collect(),
+                data_type: DataType::Int8 as i32,
+                raw_data: quantised,
+                ..Default::default()
+            });
+            initializers.push(scalar(
+                &format!("{w_name}_scale"),
+                DataType::Float,
+                scale.to_le_bytes().to_vec(),
+            ));
+            initializers.push(scalar(&format!("{w_name}_zero"), DataType::Int8, vec![0]));
+            let dq = format!("{w_name}_dq");
+            nodes.push(simple_node(
+                "DequantizeLinear",
+                &[
+                    &q_name,
+                    &format!("{w_name}_scale"),
+                    &format!("{w_name}_zero"),
+                ],
+                &dq,
+            ));
+            w_name = dq;
+        } else {
+            initializers.push(tensor(&w_name, &weight_dims, weights));
+        }
         initializers.push(tensor(&b_name, &[cout], bias));
         let mut attributes = vec![
             attr_ints("kernel_shape", &[3, 3]),
@@ -179,7 +269,7 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
             let pad = |input: usize, target: usize| (target + 1 - 2 * input) as i64;
             attributes.push(attr_ints("output_padding", &[pad(ih, th), pad(iw, tw)]));
         }
-        let conv_out = if last && arch.output == Activation::Identity {
+        let conv_out = if last && arch.output == Activation::Identity && !arch.int8 {
             "prediction".to_string()
         } else {
             format!("conv{index}")
@@ -198,13 +288,24 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         } else {
             format!("act{index}")
         };
-        current = match activation_node(activation, &conv_out, &activated) {
+        let mut conv_result = conv_out;
+        if arch.int8 {
+            conv_result = qdq(&mut nodes, &mut initializers, &conv_result, 0.05, false);
+        }
+        current = match activation_node(activation, &conv_result, &activated) {
             Some(node) => {
                 nodes.push(node);
                 activated
             }
-            None => conv_out,
+            None if last && conv_result != "prediction" => {
+                nodes.push(simple_node("Identity", &[&conv_result], "prediction"));
+                "prediction".to_string()
+            }
+            None => conv_result,
         };
+        if arch.int8 && !last {
+            current = qdq(&mut nodes, &mut initializers, &current, 0.05, false);
+        }
     }
     let graph = pb::GraphProto {
         node: nodes,

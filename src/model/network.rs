@@ -114,9 +114,12 @@ pub struct Layer {
     pub weights: Vec<f32>,
     /// Bias per output channel.
     pub bias: Vec<f32>,
+    /// Rounding of the convolution's output to an int8 grid, before the activation
+    /// (quantised models).
+    pub quantize_conv: Option<Quantization>,
     /// Activation after the layer.
     pub activation: Activation,
-    /// Rounding of the output to an int8 grid (quantised models).
+    /// Rounding of the activation's output to an int8 grid (quantised models).
     pub quantize_output: Option<Quantization>,
     /// Input size (rows, columns).
     pub in_size: (usize, usize),
@@ -470,6 +473,7 @@ impl Network {
                         output_padding: (output_padding[0], output_padding[1]),
                         weights,
                         bias,
+                        quantize_conv: None,
                         activation: Activation::Identity,
                         quantize_output: None,
                         in_size: size,
@@ -489,6 +493,7 @@ impl Network {
                         _ => Activation::LeakyRelu(attribute(node, "alpha").map(|a| a.f).unwrap_or(0.01)),
                     };
                 }
+                "Identity" => {}
                 "QuantizeLinear" => {
                     let q = quantization_of(node)?;
                     let dq = consumers
@@ -497,6 +502,10 @@ impl Network {
                         .filter(|c| c.op_type == "DequantizeLinear")
                         .ok_or_else(|| model_error(format_args!("QuantizeLinear {} is not followed by DequantizeLinear", node.name)))?;
                     match layers.last_mut() {
+                        Some(layer) if layer.quantize_output.is_some() || (layer.quantize_conv.is_some() && layer.activation == Activation::Identity) => {
+                            return Err(model_error(format_args!("QuantizeLinear {} quantises a tensor twice", node.name)));
+                        }
+                        Some(layer) if layer.activation == Activation::Identity => layer.quantize_conv = Some(q),
                         Some(layer) => layer.quantize_output = Some(q),
                         None => quantize_input = Some(q),
                     }
@@ -506,7 +515,7 @@ impl Network {
                 other => {
                     return Err(model_error(format_args!(
                         "operator {other} ({}) is outside the supported family \
-                         (Conv, ConvTranspose, Relu, LeakyRelu, Sigmoid, QuantizeLinear/DequantizeLinear)",
+                         (Conv, ConvTranspose, Relu, LeakyRelu, Sigmoid, Identity, QuantizeLinear/DequantizeLinear)",
                         node.name
                     )))
                 }
