@@ -213,10 +213,11 @@ fn int8_qdq_models_match_tract() {
     // boundary of the int8 grid the two land one step apart, and later layers carry the
     // step). An identity-output variant differed by 23% from tract: not yet explained,
     // see the notes of issue B.
-    for arch in [Architecture {
+    let arch = Architecture {
         int8: true,
         ..Architecture::base(96, 54)
-    }] {
+    };
+    {
         let bytes = onnx_bytes(&arch);
         let proto = decode(&bytes).unwrap();
         let network = Network::parse(&proto).unwrap();
