@@ -20,6 +20,9 @@
 //! | local noise remover | [`denoise`] |
 //! | grid and select | [`grid`] |
 //! | merge and align | [`merge`] |
+//! | the autoencoder's model and executor | [`model`] |
+//! | the GPU backend hook | [`backend`] |
+//! | four-lane SIMD with a portable fallback | [`simd`] |
 //! | the whole frame | [`pipeline`] |
 //!
 //! Everything a frame needs is reserved when the pipeline is created; pushing frames and
