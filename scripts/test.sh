@@ -7,6 +7,9 @@ cd "$(dirname "$0")/.."
 
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
+# The C tests link target/debug/libmaritime_roi.so: a plain build makes sure the cdylib
+# exists (`cargo test` alone may build the library as an rlib only).
+cargo build --workspace --locked
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 cargo test --workspace --locked 2>&1 | tee "$log"
