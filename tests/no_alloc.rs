@@ -57,6 +57,22 @@ struct Case {
     height: u32,
 }
 
+/// Creates a context for `cfg` with six synthetic frames of its size and format.
+fn add_case(cfg: &mroi_config, buffers: &mut Vec<Vec<TestFrame>>, cases: &mut Vec<Case>) {
+    let (w, h, format) = (cfg.width, cfg.height, cfg.format);
+    let ctx = create(cfg);
+    let frames: Vec<TestFrame> = (0..6)
+        .map(|t| pack(format, w, h, &sea_luma(w, h, t).0))
+        .collect();
+    cases.push(Case {
+        ctx,
+        frames: frames.iter().map(TestFrame::descriptor).collect(),
+        width: w,
+        height: h,
+    });
+    buffers.push(frames);
+}
+
 fn main() {
     let (w, h) = (192u32, 108u32);
     let mut buffers = Vec::new();
@@ -68,18 +84,7 @@ fn main() {
             cfg.merge = (index % 2) as u32;
             cfg.align_px = if format == MROI_PIXEL_NV12 { 16 } else { 0 };
             cfg.max_rois = if cfg.merge == 1 { 8 } else { 0 };
-            let ctx = create(&cfg);
-            let frames: Vec<TestFrame> = (0..6)
-                .map(|t| pack(format, w, h, &sea_luma(w, h, t).0))
-                .collect();
-            let descriptors = frames.iter().map(TestFrame::descriptor).collect();
-            buffers.push(frames);
-            cases.push(Case {
-                ctx,
-                frames: descriptors,
-                width: w,
-                height: h,
-            });
+            add_case(&cfg, &mut buffers, &mut cases);
         }
     }
     // The autoencoder detector, with a model from memory.
@@ -91,18 +96,7 @@ fn main() {
         cfg.model_data = model.as_ptr();
         cfg.model_size = model.len();
         cfg.merge = 1;
-        let ctx = create(&cfg);
-        let frames: Vec<TestFrame> = (0..6)
-            .map(|t| pack(format, w, h, &sea_luma(w, h, t).0))
-            .collect();
-        let descriptors = frames.iter().map(TestFrame::descriptor).collect();
-        buffers.push(frames);
-        cases.push(Case {
-            ctx,
-            frames: descriptors,
-            width: w,
-            height: h,
-        });
+        add_case(&cfg, &mut buffers, &mut cases);
     }
     // One full-HD context too, with a downscale.
     let big = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 0).0);
