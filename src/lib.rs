@@ -60,7 +60,7 @@ pub mod simd;
 /// cbindgen:ignore
 pub mod status;
 
-pub use config::{Config, DetectorKind, Layout, PixelFormat};
+pub use config::{Config, DetectorKind, Layout, ModelSource, PixelFormat};
 pub use horizon::Attitude;
 pub use ingest::FrameView;
 pub use merge::Rect;

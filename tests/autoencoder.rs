@@ -5,7 +5,7 @@ mod common;
 
 use maritime_roi::model::export::{onnx_bytes, Architecture};
 use maritime_roi::model::network::{decode, tract_plan, Activation};
-use maritime_roi::model::{Executor, Input, Network, Output};
+use maritime_roi::model::{Executor, Input, Network, Output, Vectors};
 use tract_onnx::prelude::*;
 
 fn random_input(len: usize, seed: u64) -> Vec<f32> {
@@ -47,12 +47,30 @@ fn compare(arch: &Architecture) {
     let error = relative_l2(&ours, &reference);
     eprintln!("{}x{} relative L2 {error:e}", arch.width, arch.height);
     assert!(error < 1e-5, "{arch:?}: relative L2 {error}");
+    // Every vector width adds the same products in the same order: bit-identical.
+    for vectors in [Vectors::Baseline, Vectors::Avx2, Vectors::Avx512] {
+        let mut again = vec![f32::NAN; ours.len()];
+        executor.run_with(vectors, Input::Tensor(&input), Output::Tensor(&mut again));
+        let same = again
+            .iter()
+            .zip(&ours)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{vectors:?} differs from {:?}", Vectors::detect());
+    }
 }
 
 #[test]
 fn base_model_matches_tract_at_odd_and_even_sizes() {
     compare(&Architecture::base(96, 54));
     compare(&Architecture::base(131, 77));
+}
+
+#[test]
+fn two_by_two_decoder_matches_tract() {
+    let mut arch = Architecture::base(75, 43);
+    arch.decoder_kernel = 2;
+    arch.encoder = vec![16, 8, 4];
+    compare(&arch);
 }
 
 #[test]

@@ -23,16 +23,25 @@ pub struct Autoencoder {
     frames: FrameRing,
     engine: Engine,
     history: usize,
+    /// The model reconstructs the newest frame from inputs that include it.
+    reconstructs: bool,
 }
 
 impl Autoencoder {
-    /// Reserves n + 1 frames for a model of `history` frames run by `engine`.
-    pub fn new(pixels: usize, history: usize, engine: Engine) -> Result<Self> {
+    /// Reserves n + 1 frames for a model of `history` frames run by `engine` (n for a
+    /// model that `reconstructs` the newest of its inputs).
+    pub fn new(pixels: usize, history: usize, reconstructs: bool, engine: Engine) -> Result<Self> {
         Ok(Self {
-            frames: FrameRing::new(pixels, history + 1)?,
+            frames: FrameRing::new(pixels, history + usize::from(!reconstructs))?,
             engine,
             history,
+            reconstructs,
         })
+    }
+
+    /// Frames one error map depends on: the newest and the inputs.
+    pub fn frames_compared(&self) -> usize {
+        self.history + usize::from(!self.reconstructs)
     }
 
     /// Frames of history n.
@@ -54,13 +63,16 @@ impl Autoencoder {
     /// When the backend fails, the frame is dropped from the history again.
     pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
         let grew = self.frames.advance();
-        if self.frames.filled() <= self.history {
+        if self.frames.filled() < self.frames_compared() {
             return Ok(false);
         }
-        // Oldest first: ages n, n-1, ..., 1 (at most 64 frames, on the stack).
+        // Oldest first: ages n, n-1, ..., 1 (n-1, ..., 0 for a reconstruction; at most
+        // 64 frames, on the stack).
         let mut inputs: [&[u8]; crate::config::MAX_HISTORY as usize] =
             [&[]; crate::config::MAX_HISTORY as usize];
-        for (slot, age) in inputs.iter_mut().zip((1..=self.history).rev()) {
+        let newest_input = usize::from(!self.reconstructs);
+        let ages = (newest_input..self.history + newest_input).rev();
+        for (slot, age) in inputs.iter_mut().zip(ages) {
             *slot = self.frames.frame(age);
         }
         let target = self.frames.frame(0);

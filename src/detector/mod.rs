@@ -63,7 +63,7 @@ impl Detector {
                         "the autoencoder detector needs a model"
                     )
                 })?;
-                let history = model.info.history;
+                let (history, reconstructs) = (model.info.history, model.info.reconstructs);
                 let engine = match (config.backend, model.network) {
                     (Some(hook), _) => {
                         let (h, w) = (model.info.height as u32, model.info.width as u32);
@@ -87,7 +87,7 @@ impl Detector {
                         ));
                     }
                 };
-                Detector::Autoencoder(Autoencoder::new(pixels, history, engine)?)
+                Detector::Autoencoder(Autoencoder::new(pixels, history, reconstructs, engine)?)
             }
         })
     }
@@ -121,7 +121,7 @@ impl Detector {
             Detector::FrameDiff(_) => 2,
             Detector::MeanFilter(d) => d.history() + 1,
             Detector::Gmm(_) => 2,
-            Detector::Autoencoder(d) => d.history() + 1,
+            Detector::Autoencoder(d) => d.frames_compared(),
         }
     }
 

@@ -4,10 +4,21 @@
 //! the last layer either fills a caller's tensor or writes `|F_t - prediction|` straight
 //! into the error map, one row at a time (no stored prediction).
 //!
-//! Both kinds of layer are computed output row by output row. A stride-s input row is
-//! split into its s phases once, so that every kernel tap becomes a contiguous
-//! multiply-add over the row that the compiler vectorises; a transposed convolution
-//! accumulates into the s phases of its output row and interleaves them at the end.
+//! Both kinds of layer are computed output row by output row, and both reduce to the
+//! same register-blocked kernel: a sum, over a list of taps, of a weight times a
+//! contiguous run of a prepared input row.
+//! - Convolution: every input row the output row needs is padded and split into its
+//!   `stride` phases once, so tap (`ic`, `ky`, `kx`) is the run starting at column
+//!   `kx / stride` of phase `kx % stride`.
+//! - Transposed convolution: the output row is computed phase by phase (output columns
+//!   `e` with `e % stride == p`); phase `p` takes the taps `kx = p + m * stride`, each the
+//!   input row shifted by `m`, so no product is wasted on the zeros a scatter would
+//!   insert.
+//!
+//! The kernel keeps `BLOCK` output channels times `W` columns in registers (16 with
+//! AVX2, 32 with AVX-512, 8 otherwise) and walks the taps once. Every output value is `bias + sum` with the taps added in the
+//! same order whatever the vector width, so the AVX2 and the baseline builds give
+//! bit-identical results (no FMA).
 
 use super::network::{Activation, Layer, LayerKind, Network, Quantization};
 use crate::status::{try_alloc, Result};
@@ -33,16 +44,131 @@ pub enum Output<'a> {
     },
 }
 
+/// Stage rows are a multiple of this many columns: every kernel width divides it.
+const COLUMNS: usize = 32;
+/// Output channels one kernel call computes (layers with a multiple of it).
+const BLOCK: usize = 4;
+
+/// One term of the kernel's sum.
+#[derive(Clone, Copy, Default)]
+struct Tap {
+    /// Start of the input run in the prepared rows.
+    offset: usize,
+    /// Row of the packed weights (`(ic * kh + ky) * kw + kx`).
+    weights: usize,
+}
+
+/// A layer's weights and scratch geometry, fixed at create.
+struct LayerPlan {
+    /// Weights as `[(ic * kh + ky) * kw + kx][oc]`, channels padded to `out_padded`.
+    packed: Vec<f32>,
+    /// Output channels rounded up to the kernel's block.
+    out_padded: usize,
+    /// Output channels per kernel call: [`BLOCK`] or 1.
+    block: usize,
+    /// Output phases: the column stride of a transposed convolution, 1 for a
+    /// convolution.
+    phases: usize,
+    /// Columns per phase computed (a multiple of [`COLUMNS`]).
+    stage_columns: usize,
+    /// Length of one prepared input row (one input channel and kernel row).
+    prepared_len: usize,
+    /// Convolution: length of one phase of a prepared row. Transposed: the shift `M`
+    /// of the row (its first input value's index).
+    prepared_phase: usize,
+}
+
+impl LayerPlan {
+    fn new(layer: &Layer) -> Result<Self> {
+        let (kh, kw) = layer.kernel;
+        let sx = layer.stride.1;
+        let (_, iw) = layer.in_size;
+        let (_, ow) = layer.out_size;
+        let block = if layer.out_channels.is_multiple_of(BLOCK) {
+            BLOCK
+        } else {
+            1
+        };
+        let out_padded = layer.out_channels.div_ceil(block) * block;
+        let taps = layer.in_channels * kh * kw;
+        let mut packed = try_alloc(taps * out_padded, "autoencoder weights")?;
+        for oc in 0..layer.out_channels {
+            for ic in 0..layer.in_channels {
+                for ky in 0..kh {
+                    for kx in 0..kw {
+                        packed[((ic * kh + ky) * kw + kx) * out_padded + oc] =
+                            layer.weight(oc, ic, ky, kx);
+                    }
+                }
+            }
+        }
+        let round = |n: usize| n.div_ceil(COLUMNS) * COLUMNS;
+        let (phases, stage_columns, prepared_len, prepared_phase) = match layer.kind {
+            LayerKind::Conv => {
+                let ext_w = layer.pads[1] + iw + layer.pads[3];
+                let stage = round(ow);
+                let phase = ext_w.div_ceil(sx).max(stage + (kw - 1) / sx);
+                (1, stage, sx * phase, phase)
+            }
+            LayerKind::ConvTranspose => {
+                let shift = (kw - 1) / sx;
+                let stage = round((ow - 1 + layer.pads[1]) / sx + 1);
+                (sx, stage, (shift + iw).max(stage + shift), shift)
+            }
+        };
+        Ok(Self {
+            packed,
+            out_padded,
+            block,
+            phases,
+            stage_columns,
+            prepared_len,
+            prepared_phase,
+        })
+    }
+}
+
+/// The vector instructions the executor uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Vectors {
+    /// The target's baseline (SSE2 on x86-64, NEON on aarch64), through code the
+    /// compiler vectorises.
+    Baseline,
+    /// AVX2, 8 lanes (x86-64, detected at run time).
+    Avx2,
+    /// AVX-512F, 16 lanes (x86-64, detected at run time).
+    Avx512,
+}
+
+impl Vectors {
+    /// The widest level this CPU has (the baseline with the `portable` feature).
+    pub fn detect() -> Self {
+        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Vectors::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Vectors::Avx2;
+            }
+        }
+        Vectors::Baseline
+    }
+}
+
 /// A network with its reserved buffers.
 pub struct Executor {
     network: Network,
+    plans: Vec<LayerPlan>,
     /// Output of every layer but the last, `[channels][rows][columns]`.
     activations: Vec<Vec<f32>>,
-    /// One padded input row.
-    ext: Vec<f32>,
-    /// The phases of the padded input row (conv), or of the output rows (transposed).
-    phases: Vec<f32>,
-    /// One input row of a transposed convolution.
+    /// The prepared input rows of one output row, `[ic][ky][prepared_len]`.
+    prepared: Vec<f32>,
+    /// The kernel's sums for one output row, `[oc][phase][stage_columns]`.
+    stage: Vec<f32>,
+    /// The taps of one output row (and phase).
+    taps: Vec<Tap>,
+    /// One input row.
     row: Vec<f32>,
     /// The last layer's output rows (all channels of one row).
     last_rows: Vec<f32>,
@@ -75,13 +201,21 @@ impl Source<'_> {
     }
 }
 
+/// The reserved scratch, borrowed for one layer.
+struct Scratch<'a> {
+    prepared: &'a mut [f32],
+    stage: &'a mut [f32],
+    taps: &'a mut [Tap],
+    row: &'a mut [f32],
+}
+
 impl Executor {
     /// Reserves the buffers for the network.
     pub fn new(network: Network) -> Result<Self> {
         let mut activations = Vec::new();
-        let (mut ext, mut phases, mut row, mut last) = (0usize, 0usize, 0usize, 0usize);
+        let mut plans = Vec::new();
+        let (mut prepared, mut stage, mut taps, mut row, mut last) = (0, 0, 0, 0, 0);
         for (index, layer) in network.layers.iter().enumerate() {
-            let iw = layer.in_size.1;
             let (oh, ow) = layer.out_size;
             if index + 1 < network.layers.len() {
                 activations.push(try_alloc(
@@ -91,24 +225,23 @@ impl Executor {
             } else {
                 last = layer.out_channels * ow;
             }
-            let (sx, kw) = (layer.stride.1, layer.kernel.1);
-            match layer.kind {
-                LayerKind::Conv => {
-                    let ext_w = iw + layer.pads[1] + layer.pads[3] + kw + sx;
-                    ext = ext.max(ext_w);
-                    phases = phases.max(sx * ext_w.div_ceil(sx));
-                }
-                LayerKind::ConvTranspose => {
-                    let ext_w = (iw - 1) * sx + kw + layer.output_padding.1 + sx;
-                    phases = phases.max(layer.out_channels * sx * ext_w.div_ceil(sx));
-                    row = row.max(iw);
-                }
-            }
+            let plan = LayerPlan::new(layer)?;
+            let (kh, kw) = layer.kernel;
+            prepared = prepared.max(layer.in_channels * kh * plan.prepared_len);
+            stage = stage.max(plan.out_padded * plan.phases * plan.stage_columns);
+            taps = taps.max(layer.in_channels * kh * kw);
+            // Padded input rows (convolutions), joined output phases (transposed).
+            row = row
+                .max(plan.prepared_len)
+                .max(plan.phases * plan.stage_columns);
+            plans.push(plan);
         }
         Ok(Self {
             activations,
-            ext: try_alloc(ext, "autoencoder rows")?,
-            phases: try_alloc(phases, "autoencoder rows")?,
+            plans,
+            prepared: try_alloc(prepared, "autoencoder rows")?,
+            stage: try_alloc(stage, "autoencoder rows")?,
+            taps: try_alloc(taps, "autoencoder rows")?,
             row: try_alloc(row, "autoencoder rows")?,
             last_rows: try_alloc(last, "autoencoder rows")?,
             network,
@@ -120,25 +253,46 @@ impl Executor {
         &self.network
     }
 
-    /// Runs the network once.
+    /// Runs the network once, with the widest vectors the CPU has.
     pub fn run(&mut self, input: Input<'_>, output: Output<'_>) {
+        self.run_with(Vectors::detect(), input, output)
+    }
+
+    /// Runs the network once with the given vectors (a level the CPU lacks falls back
+    /// to the baseline). Every level gives bit-identical results.
+    pub fn run_with(&mut self, vectors: Vectors, input: Input<'_>, output: Output<'_>) {
         #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2. The same code, compiled for 8-lane vectors; no
-            // FMA, so every value is bit-identical to the baseline build.
-            return unsafe { self.run_avx2(input, output) };
+        match vectors {
+            Vectors::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => {
+                // SAFETY: the CPU has AVX-512F. No FMA, so every value is bit-identical
+                // to the baseline build.
+                return unsafe { self.run_avx512(input, output) };
+            }
+            Vectors::Avx2 if std::arch::is_x86_feature_detected!("avx2") => {
+                // SAFETY: the CPU has AVX2 (8 lanes; no FMA, as above).
+                return unsafe { self.run_avx2(input, output) };
+            }
+            _ => {}
         }
-        self.run_portable(input, output)
+        let _ = vectors;
+        self.run_portable::<8>(input, output)
     }
 
     #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2(&mut self, input: Input<'_>, output: Output<'_>) {
-        self.run_portable(input, output)
+        self.run_portable::<16>(input, output)
     }
 
+    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn run_avx512(&mut self, input: Input<'_>, output: Output<'_>) {
+        self.run_portable::<{ avx512::COLUMNS }>(input, output)
+    }
+
+    /// Runs the network with a kernel `W` columns wide.
     #[inline(always)]
-    fn run_portable(&mut self, input: Input<'_>, mut output: Output<'_>) {
+    fn run_portable<const W: usize>(&mut self, input: Input<'_>, mut output: Output<'_>) {
         let count = self.network.layers.len();
         for index in 0..count {
             let (done, rest) = self.activations.split_at_mut(index.min(count - 1));
@@ -151,31 +305,30 @@ impl Executor {
                 Source::Tensor(&done[index - 1])
             };
             let layer = &self.network.layers[index];
+            let plan = &self.plans[index];
+            let mut scratch = Scratch {
+                prepared: &mut self.prepared,
+                stage: &mut self.stage,
+                taps: &mut self.taps,
+                row: &mut self.row,
+            };
             let (oh, ow) = layer.out_size;
             if index + 1 < count {
                 let out = &mut rest[0];
                 for oy in 0..oh {
-                    compute_row(
-                        layer,
-                        &source,
-                        oy,
-                        RowsOut::Planar(out),
-                        &mut self.ext,
-                        &mut self.phases,
-                        &mut self.row,
-                    );
+                    compute_row::<W>(layer, plan, &source, oy, &mut scratch);
+                    for oc in 0..layer.out_channels {
+                        let dst = &mut out[(oc * oh + oy) * ow..][..ow];
+                        finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
+                    }
                 }
             } else {
                 for oy in 0..oh {
-                    compute_row(
-                        layer,
-                        &source,
-                        oy,
-                        RowsOut::Buffer(&mut self.last_rows),
-                        &mut self.ext,
-                        &mut self.phases,
-                        &mut self.row,
-                    );
+                    compute_row::<W>(layer, plan, &source, oy, &mut scratch);
+                    for oc in 0..layer.out_channels {
+                        let dst = &mut self.last_rows[oc * ow..][..ow];
+                        finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
+                    }
                     match &mut output {
                         Output::Tensor(t) => {
                             for oc in 0..layer.out_channels {
@@ -200,149 +353,332 @@ impl Executor {
     }
 }
 
-/// Where a layer's output row goes.
-enum RowsOut<'a> {
-    /// Into the planar `[oc][oh][ow]` activation map.
-    Planar(&'a mut [f32]),
-    /// Into a buffer of `oc * ow` (all channels of the row).
-    Buffer(&'a mut [f32]),
-}
-
-impl RowsOut<'_> {
-    #[inline]
-    fn row(&mut self, layer: &Layer, oc: usize, oy: usize) -> &mut [f32] {
-        let (oh, ow) = layer.out_size;
-        match self {
-            RowsOut::Planar(map) => &mut map[(oc * oh + oy) * ow..][..ow],
-            RowsOut::Buffer(buffer) => &mut buffer[oc * ow..][..ow],
-        }
-    }
-}
-
-/// Computes output row `oy` of every channel of `layer`, with its activation.
+/// Computes the sums of output row `oy` of every channel into `scratch.stage`.
 #[inline(always)]
-fn compute_row(
+fn compute_row<const W: usize>(
     layer: &Layer,
+    plan: &LayerPlan,
     source: &Source<'_>,
     oy: usize,
-    mut out: RowsOut<'_>,
-    ext: &mut [f32],
-    phases: &mut [f32],
-    row: &mut [f32],
+    scratch: &mut Scratch<'_>,
 ) {
     let (ih, iw) = layer.in_size;
-    let (_, ow) = layer.out_size;
     let (sy, sx) = layer.stride;
     let (kh, kw) = layer.kernel;
-    let [pt, pl, _pb, _pr] = layer.pads;
+    let pt = layer.pads[0];
+    let len = plan.prepared_len;
     match layer.kind {
         LayerKind::Conv => {
-            for oc in 0..layer.out_channels {
-                out.row(layer, oc, oy).fill(layer.bias[oc]);
-            }
-            let ext_w = iw + layer.pads[1] + layer.pads[3] + kw + sx;
-            let phase_len = ext_w.div_ceil(sx);
-            for ic in 0..layer.in_channels {
-                for ky in 0..kh {
-                    let Some(iy) = (oy * sy + ky).checked_sub(pt).filter(|&iy| iy < ih) else {
-                        continue;
-                    };
-                    // Padded row: zeros, the input row at offset pl, zeros.
-                    ext[..ext_w].fill(0.0);
-                    source.row(ic, iy, ih, &mut ext[pl..pl + iw]);
-                    for p in 0..sx {
-                        let phase = &mut phases[p * phase_len..(p + 1) * phase_len];
-                        for (j, v) in phase.iter_mut().enumerate() {
-                            *v = ext.get(j * sx + p).copied().unwrap_or(0.0);
-                        }
-                    }
-                    for oc in 0..layer.out_channels {
-                        let dst = out.row(layer, oc, oy);
-                        let tap = |kx: usize| {
-                            let start = (kx % sx) * phase_len + kx / sx;
-                            &phases[start..start + ow]
-                        };
-                        if kw == 3 {
-                            let (w0, w1, w2) = (
-                                layer.weight(oc, ic, ky, 0),
-                                layer.weight(oc, ic, ky, 1),
-                                layer.weight(oc, ic, ky, 2),
-                            );
-                            let (a, b, c) = (tap(0), tap(1), tap(2));
-                            for i in 0..ow {
-                                dst[i] += w0 * a[i] + w1 * b[i] + w2 * c[i];
-                            }
+            let pl = layer.pads[1];
+            let phase_len = plan.prepared_phase;
+            let mut count = 0;
+            for ky in 0..kh {
+                let Some(iy) = (oy * sy + ky).checked_sub(pt).filter(|&iy| iy < ih) else {
+                    continue;
+                };
+                for ic in 0..layer.in_channels {
+                    let base = (ic * kh + ky) * len;
+                    let prepared = &mut scratch.prepared[base..base + len];
+                    if sx == 1 {
+                        prepared[..pl].fill(0.0);
+                        prepared[pl + iw..].fill(0.0);
+                        source.row(ic, iy, ih, &mut prepared[pl..pl + iw]);
+                    } else {
+                        // The padded row, then its phases: phase p holds the padded
+                        // columns e = p, p + sx, ...
+                        let padded = &mut scratch.row[..sx * phase_len];
+                        padded[..pl].fill(0.0);
+                        padded[pl + iw..].fill(0.0);
+                        source.row(ic, iy, ih, &mut padded[pl..pl + iw]);
+                        if sx == 2 {
+                            let (even, odd) = prepared.split_at_mut(phase_len);
+                            deinterleave(padded, &mut even[..phase_len], &mut odd[..phase_len]);
                         } else {
-                            for kx in 0..kw {
-                                let w = layer.weight(oc, ic, ky, kx);
-                                let src = tap(kx);
-                                for i in 0..ow {
-                                    dst[i] += w * src[i];
+                            for (j, group) in padded.chunks_exact(sx).enumerate() {
+                                for (phase, &v) in group.iter().enumerate() {
+                                    prepared[phase * phase_len + j] = v;
                                 }
                             }
                         }
                     }
-                }
-            }
-        }
-        LayerKind::ConvTranspose => {
-            let ext_w = (iw - 1) * sx + kw + layer.output_padding.1 + sx;
-            let phase_len = ext_w.div_ceil(sx);
-            let per_channel = sx * phase_len;
-            phases[..layer.out_channels * per_channel].fill(0.0);
-            let ext_oy = oy + pt;
-            for ky in 0..kh {
-                let Some(shifted) = ext_oy.checked_sub(ky) else {
-                    continue;
-                };
-                if shifted % sy != 0 || shifted / sy >= ih {
-                    continue;
-                }
-                let iy = shifted / sy;
-                for ic in 0..layer.in_channels {
-                    let input = &mut row[..iw];
-                    source.row(ic, iy, ih, input);
-                    for oc in 0..layer.out_channels {
-                        for kx in 0..kw {
-                            let w = layer.weight(oc, ic, ky, kx);
-                            let start = oc * per_channel + (kx % sx) * phase_len + kx / sx;
-                            let dst = &mut phases[start..start + iw];
-                            for i in 0..iw {
-                                dst[i] += w * input[i];
-                            }
-                        }
+                    for kx in 0..kw {
+                        scratch.taps[count] = Tap {
+                            offset: base + (kx % sx) * phase_len + kx / sx,
+                            weights: (ic * kh + ky) * kw + kx,
+                        };
+                        count += 1;
                     }
                 }
             }
-            for oc in 0..layer.out_channels {
-                let bias = layer.bias[oc];
-                let dst = out.row(layer, oc, oy);
-                let base = oc * per_channel;
-                for (ox, d) in dst.iter_mut().enumerate() {
-                    let e = ox + pl;
-                    *d = bias + phases[base + (e % sx) * phase_len + e / sx];
+            accumulate::<W>(
+                plan,
+                scratch.prepared,
+                &scratch.taps[..count],
+                0,
+                scratch.stage,
+            );
+        }
+        LayerKind::ConvTranspose => {
+            let shift = plan.prepared_phase;
+            let ext_oy = oy + pt;
+            let rows = |ky: usize| {
+                ext_oy
+                    .checked_sub(ky)
+                    .filter(|s| s % sy == 0 && s / sy < ih)
+                    .map(|s| s / sy)
+            };
+            for ky in 0..kh {
+                let Some(iy) = rows(ky) else { continue };
+                for ic in 0..layer.in_channels {
+                    let base = (ic * kh + ky) * len;
+                    let prepared = &mut scratch.prepared[base..base + len];
+                    prepared[..shift].fill(0.0);
+                    prepared[shift + iw..].fill(0.0);
+                    source.row(ic, iy, ih, &mut prepared[shift..shift + iw]);
                 }
+            }
+            for phase in 0..sx {
+                let mut count = 0;
+                for ky in (0..kh).filter(|&ky| rows(ky).is_some()) {
+                    for ic in 0..layer.in_channels {
+                        let base = (ic * kh + ky) * len;
+                        for kx in (phase..kw).step_by(sx) {
+                            scratch.taps[count] = Tap {
+                                offset: base + shift - (kx - phase) / sx,
+                                weights: (ic * kh + ky) * kw + kx,
+                            };
+                            count += 1;
+                        }
+                    }
+                }
+                accumulate::<W>(
+                    plan,
+                    scratch.prepared,
+                    &scratch.taps[..count],
+                    phase,
+                    scratch.stage,
+                );
             }
         }
     }
-    for oc in 0..layer.out_channels {
-        let dst = out.row(layer, oc, oy);
-        if let Some(q) = layer.quantize_conv {
-            dst.iter_mut().for_each(|v| *v = q.apply(*v));
+}
+
+/// `stage[oc][phase][q] = sum over taps of weight[tap][oc] * prepared[tap.offset + q]`
+/// for every output channel and every computed column `q`, `W` columns at a time.
+#[inline(always)]
+fn accumulate<const W: usize>(
+    plan: &LayerPlan,
+    prepared: &[f32],
+    taps: &[Tap],
+    phase: usize,
+    stage: &mut [f32],
+) {
+    let columns = plan.stage_columns;
+    // The kernel reads without bounds checks: prove every read in bounds once here.
+    for tap in taps {
+        assert!(tap.offset + columns <= prepared.len());
+        assert!((tap.weights + 1) * plan.out_padded <= plan.packed.len());
+    }
+    assert!(columns.is_multiple_of(W));
+    for oc0 in (0..plan.out_padded).step_by(plan.block) {
+        for q0 in (0..columns).step_by(W) {
+            #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+            if W == avx512::COLUMNS && plan.block == BLOCK {
+                let start = (oc0 * plan.phases + phase) * columns + q0;
+                let stride = plan.phases * columns;
+                assert!(start + (BLOCK - 1) * stride + W <= stage.len());
+                // SAFETY: reads checked above, writes just now; W = 32 is only run by
+                // `run_avx512`, on a CPU with AVX-512F.
+                unsafe {
+                    avx512::kernel(prepared, taps, plan, oc0, q0, &mut stage[start..], stride)
+                };
+                continue;
+            }
+            if plan.block == BLOCK {
+                // SAFETY: checked above (q0 + W <= columns, oc0 + BLOCK <= out_padded).
+                let sums = unsafe { kernel::<BLOCK, W>(prepared, taps, plan, oc0, q0) };
+                for (b, sum) in sums.iter().enumerate() {
+                    let start = ((oc0 + b) * plan.phases + phase) * columns + q0;
+                    stage[start..start + W].copy_from_slice(sum);
+                }
+            } else {
+                // SAFETY: as above, with one channel.
+                let [sum] = unsafe { kernel::<1, W>(prepared, taps, plan, oc0, q0) };
+                let start = (oc0 * plan.phases + phase) * columns + q0;
+                stage[start..start + W].copy_from_slice(&sum);
+            }
         }
-        // One loop per activation, so each vectorises.
-        match layer.activation {
-            Activation::Identity => {}
-            Activation::Relu => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Activation::LeakyRelu(alpha) => dst
-                .iter_mut()
-                .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
-            Activation::Sigmoid => dst
-                .iter_mut()
-                .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
+    }
+}
+
+/// The sums of `B` output channels from `oc0` over `W` columns from `q0`, kept in
+/// registers while the taps are walked once.
+///
+/// # Safety
+/// For every tap, `tap.offset + q0 + W <= prepared.len()` and
+/// `tap.weights * plan.out_padded + oc0 + B <= plan.packed.len()`.
+#[inline(always)]
+unsafe fn kernel<const B: usize, const W: usize>(
+    prepared: &[f32],
+    taps: &[Tap],
+    plan: &LayerPlan,
+    oc0: usize,
+    q0: usize,
+) -> [[f32; W]; B] {
+    let mut sums = [[0.0f32; W]; B];
+    for tap in taps {
+        // SAFETY: in bounds by the caller's contract; arrays of f32 need no alignment
+        // beyond f32's.
+        let (src, weights) = unsafe {
+            (
+                &*(prepared.as_ptr().add(tap.offset + q0) as *const [f32; W]),
+                &*(plan
+                    .packed
+                    .as_ptr()
+                    .add(tap.weights * plan.out_padded + oc0)
+                    as *const [f32; B]),
+            )
+        };
+        for (sum, &w) in sums.iter_mut().zip(weights) {
+            for (s, &x) in sum.iter_mut().zip(src) {
+                *s += w * x;
+            }
         }
-        if let Some(q) = layer.quantize_output {
-            dst.iter_mut().for_each(|v| *v = q.apply(*v));
+    }
+    sums
+}
+
+/// The kernel for AVX-512: [`BLOCK`] channels times 32 columns in eight 16-lane
+/// registers (the compiler keeps `[f32; 32]` arrays in 8-lane halves, which spill).
+#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+mod avx512 {
+    use super::{LayerPlan, Tap, BLOCK};
+    use std::arch::x86_64::*;
+
+    /// Columns per call.
+    pub const COLUMNS: usize = 32;
+
+    /// Writes the sums of channels `oc0..oc0 + BLOCK` over columns `q0..q0 + 32` to
+    /// `stage[b * stride..][..32]` for channel `oc0 + b`; the same additions in the same
+    /// order as the portable kernel, so the same values.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F; the reads are in bounds as for the portable kernel, and
+    /// `(BLOCK - 1) * stride + 32 <= stage.len()`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub unsafe fn kernel(
+        prepared: &[f32],
+        taps: &[Tap],
+        plan: &LayerPlan,
+        oc0: usize,
+        q0: usize,
+        stage: &mut [f32],
+        stride: usize,
+    ) {
+        let mut sums = [_mm512_setzero_ps(); 2 * BLOCK];
+        for tap in taps {
+            // SAFETY: in bounds by the caller's contract.
+            unsafe {
+                let src = prepared.as_ptr().add(tap.offset + q0);
+                let (low, high) = (_mm512_loadu_ps(src), _mm512_loadu_ps(src.add(16)));
+                let weights = plan
+                    .packed
+                    .as_ptr()
+                    .add(tap.weights * plan.out_padded + oc0);
+                for b in 0..BLOCK {
+                    let w = _mm512_set1_ps(*weights.add(b));
+                    sums[2 * b] = _mm512_add_ps(sums[2 * b], _mm512_mul_ps(w, low));
+                    sums[2 * b + 1] = _mm512_add_ps(sums[2 * b + 1], _mm512_mul_ps(w, high));
+                }
+            }
         }
+        for b in 0..BLOCK {
+            // SAFETY: in bounds by the caller's contract.
+            unsafe {
+                let dst = stage.as_mut_ptr().add(b * stride);
+                _mm512_storeu_ps(dst, sums[2 * b]);
+                _mm512_storeu_ps(dst.add(16), sums[2 * b + 1]);
+            }
+        }
+    }
+}
+
+/// `even[j] = pairs[2j]`, `odd[j] = pairs[2j + 1]` (indexed loops of known length
+/// vectorise into shuffles; iterator chains did not).
+#[inline(always)]
+fn deinterleave(pairs: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    let n = even.len().min(odd.len()).min(pairs.len() / 2);
+    let (pairs, even, odd) = (&pairs[..2 * n], &mut even[..n], &mut odd[..n]);
+    for j in 0..n {
+        even[j] = pairs[2 * j];
+        odd[j] = pairs[2 * j + 1];
+    }
+}
+
+/// `pairs[2j] = even[j]`, `pairs[2j + 1] = odd[j]`.
+#[inline(always)]
+fn interleave(even: &[f32], odd: &[f32], pairs: &mut [f32]) {
+    let n = even.len().min(odd.len()).min(pairs.len() / 2);
+    let (pairs, even, odd) = (&mut pairs[..2 * n], &even[..n], &odd[..n]);
+    for j in 0..n {
+        pairs[2 * j] = even[j];
+        pairs[2 * j + 1] = odd[j];
+    }
+}
+
+/// Writes output row `dst` of channel `oc` from the stage: bias plus sums, in output
+/// column order, then the int8 rounding and the activation.
+#[inline(always)]
+fn finish_row(
+    layer: &Layer,
+    plan: &LayerPlan,
+    stage: &[f32],
+    row: &mut [f32],
+    oc: usize,
+    dst: &mut [f32],
+) {
+    let bias = layer.bias[oc];
+    let columns = plan.stage_columns;
+    let sums = &stage[oc * plan.phases * columns..(oc + 1) * plan.phases * columns];
+    if plan.phases == 1 {
+        for (d, &s) in dst.iter_mut().zip(sums) {
+            *d = bias + s;
+        }
+    } else {
+        // Interleave the phases (column e of the uncropped output is column e / sx of
+        // phase e % sx), then crop: output column ox is e = ox + pl.
+        let (sx, pl) = (plan.phases, layer.pads[1]);
+        let joined = &mut row[..sx * columns];
+        if sx == 2 {
+            let (even, odd) = sums.split_at(columns);
+            interleave(&even[..columns], &odd[..columns], joined);
+        } else {
+            for (j, group) in joined.chunks_exact_mut(sx).enumerate() {
+                for (phase, v) in group.iter_mut().enumerate() {
+                    *v = sums[phase * columns + j];
+                }
+            }
+        }
+        for (d, &s) in dst.iter_mut().zip(&joined[pl..]) {
+            *d = bias + s;
+        }
+    }
+    if let Some(q) = layer.quantize_conv {
+        dst.iter_mut().for_each(|v| *v = q.apply(*v));
+    }
+    // One loop per activation, so each vectorises.
+    match layer.activation {
+        Activation::Identity => {}
+        Activation::Relu => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Activation::LeakyRelu(alpha) => dst
+            .iter_mut()
+            .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
+        Activation::Sigmoid => dst
+            .iter_mut()
+            .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
+    }
+    if let Some(q) = layer.quantize_output {
+        dst.iter_mut().for_each(|v| *v = q.apply(*v));
     }
 }

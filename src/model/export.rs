@@ -25,6 +25,9 @@ pub struct Architecture {
     pub hidden: Activation,
     /// Activation of the output.
     pub output: Activation,
+    /// Kernel of the decoder's stride-2 transposed convolutions: 3 (the paper's, 3x3
+    /// with overlapping taps) or 2 (2x2, no overlap, half the multiply-adds).
+    pub decoder_kernel: usize,
     /// Seed of the weights.
     pub seed: u64,
     /// Write a QDQ int8 graph (int8 weights behind DequantizeLinear, QuantizeLinear ->
@@ -44,6 +47,7 @@ impl Architecture {
             encoder: vec![16, 16, 8, 8, 4, 4],
             hidden: Activation::LeakyRelu(0.1),
             output: Activation::Sigmoid,
+            decoder_kernel: 3,
             seed: 1,
             int8: false,
         }
@@ -208,14 +212,17 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
     }
     for (index, &(transposed, cin, cout)) in plan.iter().enumerate() {
         let last = index + 1 == plan.len();
+        let k = if transposed { arch.decoder_kernel } else { 3 };
         let weight_dims = if transposed {
-            [cin, cout, 3, 3]
+            [cin, cout, k, k]
         } else {
-            [cout, cin, 3, 3]
+            [cout, cin, k, k]
         };
-        let fan_in = (cin * 9) as f32;
+        let fan_in = (cin * k * k) as f32;
         let scale = (6.0 / fan_in).sqrt();
-        let weights: Vec<f32> = (0..cin * cout * 9).map(|_| random.next() * scale).collect();
+        let weights: Vec<f32> = (0..cin * cout * k * k)
+            .map(|_| random.next() * scale)
+            .collect();
         let bias: Vec<f32> = (0..cout).map(|_| random.next() * 0.1).collect();
         let (mut w_name, b_name) = (format!("w{index}"), format!("b{index}"));
         if arch.int8 {
@@ -257,17 +264,25 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         }
         initializers.push(tensor(&b_name, &[cout], bias));
         let mut attributes = vec![
-            attr_ints("kernel_shape", &[3, 3]),
+            attr_ints("kernel_shape", &[k as i64, k as i64]),
             attr_ints("strides", &[2, 2]),
-            attr_ints("pads", &[1, 1, 1, 1]),
         ];
         if transposed {
             // Decoder layer k restores encoder size depth - 1 - k.
             let level = depth - 1 - (index - depth);
             let (ih, iw) = sizes[level + 1];
             let (th, tw) = sizes[level];
-            let pad = |input: usize, target: usize| (target + 1 - 2 * input) as i64;
-            attributes.push(attr_ints("output_padding", &[pad(ih, th), pad(iw, tw)]));
+            if k == 2 {
+                // Output 2 * input, cropped at the end to an odd target.
+                let crop = |input: usize, target: usize| (2 * input - target) as i64;
+                attributes.push(attr_ints("pads", &[0, 0, crop(ih, th), crop(iw, tw)]));
+            } else {
+                attributes.push(attr_ints("pads", &[1, 1, 1, 1]));
+                let pad = |input: usize, target: usize| (target + 1 - 2 * input) as i64;
+                attributes.push(attr_ints("output_padding", &[pad(ih, th), pad(iw, tw)]));
+            }
+        } else {
+            attributes.push(attr_ints("pads", &[1, 1, 1, 1]));
         }
         let conv_out = if last && arch.output == Activation::Identity && !arch.int8 {
             "prediction".to_string()

@@ -6,7 +6,7 @@ pub mod executor;
 pub mod export;
 pub mod network;
 
-pub use executor::{Executor, Input, Output};
+pub use executor::{Executor, Input, Output, Vectors};
 pub use network::{ModelInfo, Network};
 
 use crate::config::{Config, Layout, ModelSource};

@@ -30,6 +30,11 @@ pub struct ModelInfo {
     pub width: usize,
     /// Input height (`mroi.height`).
     pub height: usize,
+    /// What the output is (`mroi.target`): `next` (default), the frame after the
+    /// inputs, so the newest frame is predicted from the n before it; or `newest`, a
+    /// reconstruction of the newest input frame (the paper's plain-reconstruction
+    /// baseline, which sees the frame it is judged on).
+    pub reconstructs: bool,
 }
 
 /// Activation applied to a layer's output.
@@ -234,6 +239,15 @@ pub fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
         color: get("mroi.color").unwrap_or("luma").to_string(),
         width: number("mroi.width")?,
         height: number("mroi.height")?,
+        reconstructs: match get("mroi.target").unwrap_or("next") {
+            "next" => false,
+            "newest" => true,
+            other => {
+                return Err(model_error(format_args!(
+                    "model metadata mroi.target = {other:?}: expected next or newest"
+                )))
+            }
+        },
     })
 }
 

@@ -24,6 +24,12 @@ pub struct Options {
     pub progress: bool,
     /// Frames to keep for pictures (per detector).
     pub pictures: usize,
+    /// The autoencoder's model (`None`: the library's built-in default).
+    pub model: Option<maritime_roi::ModelSource>,
+    /// Frame momentum (`None`: the library's default, 2).
+    pub momentum: Option<u32>,
+    /// Noise remover passes (`None`: the library's default, 3).
+    pub noise_passes: Option<u32>,
 }
 
 /// A frame kept for a picture: analysis luma, error map, rectangles and boxes.
@@ -157,15 +163,20 @@ struct Runs {
 }
 
 fn config(
+    options: &Options,
     detector: DetectorKind,
-    width: u32,
-    height: u32,
+    (width, height): (u32, u32),
     format: maritime_roi::PixelFormat,
     focal: f32,
 ) -> Config {
     let mut config = Config::new(width, height, format);
     config.detector = detector;
     config.focal_length_px = focal;
+    if detector == DetectorKind::Autoencoder {
+        config.model = options.model.clone();
+    }
+    config.momentum = options.momentum.unwrap_or(config.momentum);
+    config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
     config
 }
 
@@ -214,8 +225,8 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                     Some(run) => run,
                     slot => {
                         let make = |share: f32, merge: bool| {
-                            let mut c =
-                                config(detector, sample.width, sample.height, format, focal);
+                            let size = (sample.width, sample.height);
+                            let mut c = config(options, detector, size, format, focal);
                             c.bandwidth = share;
                             c.merge = merge;
                             Pipeline::new(&c).map_err(|e| format!("{}: {e}", sequence.name))

@@ -25,14 +25,15 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR]
                  [--focal-length-px F] [--progress true|false]
+                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
-       mroi model-bench [--sizes 960x544,1920x1088] [--runs 10]
+       mroi model-bench [--sizes 960x544,1920x1088] [--runs 10] [--decoder-kernel 3]
   The autoencoder's time in the library's executor and in tract's plan.
        mroi hook-bench [--runs 50]
   The GPU backend path's own work per 4K frame, with a hook whose infer does nothing.
-       mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4]
+       mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
   The paper's base architecture (luma) with random weights, per the model contract.";
 
 /// `--key value` options after the subcommand.
@@ -217,6 +218,9 @@ fn eval(args: &[String]) -> Result<(), String> {
             "pictures",
             "focal-length-px",
             "progress",
+            "model",
+            "momentum",
+            "noise-passes",
         ],
     )?;
     let root: PathBuf = options
@@ -229,7 +233,7 @@ fn eval(args: &[String]) -> Result<(), String> {
         .split(',')
         .map(|name| {
             DetectorKind::from_name(name).ok_or(format!(
-                "unknown detector {name:?} (frame_diff, mean_filter, gmm)"
+                "unknown detector {name:?} (frame_diff, mean_filter, gmm, autoencoder)"
             ))
         })
         .collect::<Result<_, String>>()?;
@@ -249,6 +253,22 @@ fn eval(args: &[String]) -> Result<(), String> {
             std::io::IsTerminal::is_terminal(&std::io::stderr()),
         )?,
         pictures: if pictures_dir.is_some() { 3 } else { 0 },
+        model: match options.values.get("model") {
+            Some(path) => Some(maritime_roi::ModelSource::Bytes(
+                std::fs::read(path).map_err(|e| format!("cannot read {path}: {e}"))?,
+            )),
+            None => None,
+        },
+        momentum: options
+            .values
+            .get("momentum")
+            .map(|_| options.get("momentum", 2u32))
+            .transpose()?,
+        noise_passes: options
+            .values
+            .get("noise-passes")
+            .map(|_| options.get("noise-passes", 3u32))
+            .transpose()?,
     };
     let report = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
     let name = root.display().to_string();
@@ -315,12 +335,14 @@ fn parse_sizes(text: &str) -> Result<Vec<(u32, u32)>, String> {
 }
 
 fn model_bench(args: &[String]) -> Result<(), String> {
-    let options = Options::parse(args, &["sizes", "runs"])?;
+    let options = Options::parse(args, &["sizes", "runs", "decoder-kernel"])?;
     let sizes = parse_sizes(&options.get("sizes", "960x544,1920x1088".to_string())?)?;
     let runs = options.get("runs", 10usize)?;
+    let decoder_kernel = options.get("decoder-kernel", 3usize)?;
     println!("| size | MACs | maritime-roi executor ms | tract plan ms |\n|---|---:|---:|---:|");
     for (w, h) in sizes {
-        let (ours, tract, macs) = mroi_tools::model_bench::time(w as usize, h as usize, runs)?;
+        let (ours, tract, macs) =
+            mroi_tools::model_bench::time(w as usize, h as usize, decoder_kernel, runs)?;
         println!(
             "| {w}x{h} | {:.0} M | {ours:.2} | {tract:.2} |",
             macs as f64 / 1e6
@@ -346,13 +368,27 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
 }
 
 fn export_model(args: &[String]) -> Result<(), String> {
-    let options = Options::parse(args, &["width", "height", "out", "seed", "history"])?;
+    let options = Options::parse(
+        args,
+        &[
+            "width",
+            "height",
+            "out",
+            "seed",
+            "history",
+            "decoder-kernel",
+        ],
+    )?;
     let mut arch = maritime_roi::model::export::Architecture::base(
         options.get("width", 960usize)?,
         options.get("height", 540usize)?,
     );
     arch.seed = options.get("seed", 1u64)?;
     arch.history = options.get("history", 4usize)?;
+    arch.decoder_kernel = options.get("decoder-kernel", 3usize)?;
+    if !matches!(arch.decoder_kernel, 2 | 3) {
+        return Err("--decoder-kernel must be 2 or 3".into());
+    }
     let out: PathBuf = options
         .values
         .get("out")

@@ -15,8 +15,14 @@ fn median(mut samples: Vec<f64>) -> f64 {
 }
 
 /// Milliseconds per run: (ours, tract's plan), and the multiply-adds.
-pub fn time(width: usize, height: usize, runs: usize) -> Result<(f64, f64, usize), String> {
-    let arch = Architecture::base(width, height);
+pub fn time(
+    width: usize,
+    height: usize,
+    decoder_kernel: usize,
+    runs: usize,
+) -> Result<(f64, f64, usize), String> {
+    let mut arch = Architecture::base(width, height);
+    arch.decoder_kernel = decoder_kernel;
     let proto = decode(&onnx_bytes(&arch)).map_err(|e| e.to_string())?;
     let network = Network::parse(&proto).map_err(|e| e.to_string())?;
     let macs = network.macs();
