@@ -36,6 +36,44 @@ def median_ms(call, runs, warmup=2):
     return statistics.median(samples) * 1e3
 
 
+def onnxruntime_ms(path, w, h, runs):
+    """onnxruntime with 2 threads on the file."""
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 2
+    options.inter_op_num_threads = 1
+    session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+    frames = np.random.default_rng(1).random((1, 4, h, w), dtype=np.float32)
+    return median_ms(lambda: session.run(None, {"frames": frames}), runs)
+
+
+def library_pipeline_ms(lib, model, w, h, runs):
+    """The whole pipeline through the C API (analysis = input size), model from memory."""
+    buffer = ctypes.create_string_buffer(model, len(model))
+    ctx = mroi.Context(lib, w, h, "gray8", "autoencoder", downscale=1,
+                       model_data=ctypes.addressof(buffer), model_size=len(model))
+    rng = np.random.default_rng(2)
+    luma = [np.ascontiguousarray(rng.integers(90, 140, (h, w), dtype=np.uint8)) for _ in range(8)]
+    descriptors = []
+    for plane in luma:
+        frame = mroi.Frame()
+        frame.format = mroi.PIXEL["gray8"]
+        frame.width, frame.height = w, h
+        frame.planes[0] = plane.ctypes.data
+        frame.strides[0] = w
+        descriptors.append(frame)
+    state = {"i": 0}
+
+    def push():
+        ctx.push(descriptors[state["i"] % len(descriptors)])
+        state["i"] += 1
+
+    for _ in range(5):
+        push()  # fill the history
+    result = median_ms(push, runs)
+    ctx.close()
+    return result
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs", type=int, default=10)
@@ -52,37 +90,8 @@ def main():
             out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs)], check=True, capture_output=True, text=True).stdout
             cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
             ours, tract = float(cells[2]), float(cells[3])
-            # onnxruntime, 2 threads.
-            options = ort.SessionOptions()
-            options.intra_op_num_threads = 2
-            options.inter_op_num_threads = 1
-            session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
-            frames = np.random.default_rng(1).random((1, 4, h, w), dtype=np.float32)
-            onnx_ms = median_ms(lambda: session.run(None, {"frames": frames}), args.runs)
-            # The whole pipeline through the C API (analysis = input size).
-            model = open(path, "rb").read()
-            buffer = ctypes.create_string_buffer(model, len(model))
-            ctx = mroi.Context(lib, w, h, "gray8", "autoencoder", downscale=1,
-                               model_data=ctypes.addressof(buffer), model_size=len(model))
-            luma = [np.ascontiguousarray((frames[0, i % 4] * 255).astype(np.uint8)) for i in range(8)]
-            descriptors = []
-            for plane in luma:
-                frame = mroi.Frame()
-                frame.format = mroi.PIXEL["gray8"]
-                frame.width, frame.height = w, h
-                frame.planes[0] = plane.ctypes.data
-                frame.strides[0] = w
-                descriptors.append(frame)
-            state = {"i": 0}
-
-            def push():
-                ctx.push(descriptors[state["i"] % len(descriptors)])
-                state["i"] += 1
-
-            for _ in range(5):
-                push()  # fill the history
-            pipeline_ms = median_ms(push, args.runs)
-            ctx.close()
+            onnx_ms = onnxruntime_ms(path, w, h, args.runs)
+            pipeline_ms = library_pipeline_ms(lib, open(path, "rb").read(), w, h, args.runs)
             rows.append((size, ours, tract, onnx_ms, pipeline_ms))
     print(f"onnxruntime {ort.__version__} (2 threads), {os.cpu_count()} cores; median of {args.runs} runs")
     print()
@@ -90,6 +99,14 @@ def main():
     print("|---|---:|---:|---:|---:|")
     for size, ours, tract, onnx_ms, pipeline_ms in rows:
         print(f"| {size} | {ours:.1f} | {tract:.1f} | {onnx_ms:.1f} | {pipeline_ms:.1f} |")
+    # The shipped model, f32 and int8 QDQ, at its 960x540.
+    print()
+    print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | onnxruntime ms (2 threads) |")
+    print("|---|---:|---:|")
+    for name in ("default.onnx", "default-int8.onnx"):
+        path = os.path.join(mroi.ROOT, "models", name)
+        ours = library_pipeline_ms(lib, open(path, "rb").read(), 960, 540, args.runs)
+        print(f"| models/{name} | {ours:.1f} | {onnxruntime_ms(path, 960, 540, args.runs):.1f} |")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,9 @@
  *   demo INPUT.y4m [options]
  *     --attitude FILE.csv   one line per frame: altitude_m,pitch_rad,roll_rad,yaw_rad
  *                           (a header line and empty or "nan" fields are allowed)
- *     --detector NAME       frame_diff (default), mean_filter or gmm
+ *     --detector NAME       autoencoder (default: the library's built-in model),
+ *                           frame_diff, mean_filter or gmm
+ *     --model FILE.onnx     the autoencoder's model instead of the built-in one
  *     --focal PX            focal length in pixels (turns the horizon cutter on)
  *     --bandwidth P         share of the frame to propose (default 0.05)
  *     --merge               merge touching cells; --max-rois N; --align PX
@@ -106,6 +108,7 @@ int main(int argc, char **argv) {
     const char *input = NULL, *attitude_path = NULL, *out_path = NULL, *overlay_path = NULL;
     mroi_config cfg;
     mroi_config_default(&cfg);
+    cfg.detector = MROI_DETECTOR_AUTOENCODER; /* the built-in model unless --model */
     for (int i = 1; i < argc; i++) {
         const char *arg = argv[i];
         const char *value = i + 1 < argc ? argv[i + 1] : NULL;
@@ -120,15 +123,17 @@ int main(int argc, char **argv) {
         else if (!strcmp(arg, "--bandwidth")) cfg.bandwidth = strtof(value, NULL);
         else if (!strcmp(arg, "--max-rois")) cfg.max_rois = (uint32_t)strtoul(value, NULL, 10);
         else if (!strcmp(arg, "--align")) cfg.align_px = (uint32_t)strtoul(value, NULL, 10);
+        else if (!strcmp(arg, "--model")) cfg.model_path = value;
         else if (!strcmp(arg, "--detector")) {
-            if (!strcmp(value, "frame_diff")) cfg.detector = MROI_DETECTOR_FRAME_DIFF;
+            if (!strcmp(value, "autoencoder")) cfg.detector = MROI_DETECTOR_AUTOENCODER;
+            else if (!strcmp(value, "frame_diff")) cfg.detector = MROI_DETECTOR_FRAME_DIFF;
             else if (!strcmp(value, "mean_filter")) cfg.detector = MROI_DETECTOR_MEAN_FILTER;
             else if (!strcmp(value, "gmm")) cfg.detector = MROI_DETECTOR_GMM;
             else return fail("unknown detector", value);
         } else return fail("unknown option", arg);
     }
     if (!input) {
-        fprintf(stderr, "usage: demo INPUT.y4m [--attitude CSV] [--detector NAME] [--focal PX]\n"
+        fprintf(stderr, "usage: demo INPUT.y4m [--attitude CSV] [--detector NAME] [--model ONNX] [--focal PX]\n"
                         "            [--bandwidth P] [--merge] [--max-rois N] [--align PX]\n"
                         "            [--out ROIS.jsonl] [--overlay OUT.y4m]\n");
         return 2;

@@ -435,7 +435,9 @@ typedef struct mroi_rect {
 
 /**
  * Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
- * model of `model_path` or `model_data` (see `models/README.md` for the contract).
+ * model of `model_path` or `model_data`, or with neither the built-in default model
+ * (`models/default.onnx`, fitted at create to any analysis resolution; history 4). See
+ * `models/README.md` for the contract and the model card.
  */
 #define MROI_DETECTOR_AUTOENCODER 3
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The project's whole test command: formatting, lints, and every test of the workspace
 # (Rust unit and integration tests, the header check, the C demo and the C++ example
-# built with -Werror and run, the no-allocation proof, the synthetic end-to-end test).
+# built with -Werror and run, the no-allocation proof, the synthetic end-to-end test)
+# and the trainer's pytest suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -15,4 +16,15 @@ trap 'rm -f "$log"' EXIT
 cargo test --workspace --locked 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
+# The trainer's tests (pytest): they run the library's debug build of `mroi`.
+if python3 -c "import torch, onnx, onnxruntime, cv2, pytest" 2>/dev/null; then
+    MROI_BIN=target/debug/mroi python3 -m pytest -q -p no:cacheprovider -W ignore::DeprecationWarning training/tests 2>&1 | tee -a "$log"
+    py_passed=$(tail -n 1 "$log" | sed -nE 's/.* ([0-9]+) passed.*/\1/p')
+    py_failed=$(tail -n 1 "$log" | sed -nE 's/.* ([0-9]+) failed.*/\1/p')
+    passed=$((passed + ${py_passed:-0}))
+    failed=$((failed + ${py_failed:-0}))
+else
+    echo "trainer tests need: pip install -r training/requirements.txt" >&2
+    exit 1
+fi
 echo "all tests: ${passed} passed, ${failed} failed"

@@ -75,7 +75,9 @@ pub const MROI_DETECTOR_MEAN_FILTER: mroi_detector = 1;
 /// Zivkovic's adaptive Gaussian mixture (MOG2, 3 Gaussians): distance to the background.
 pub const MROI_DETECTOR_GMM: mroi_detector = 2;
 /// Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
-/// model of `model_path` or `model_data` (see `models/README.md` for the contract).
+/// model of `model_path` or `model_data`, or with neither the built-in default model
+/// (`models/default.onnx`, fitted at create to any analysis resolution; history 4). See
+/// `models/README.md` for the contract and the model card.
 pub const MROI_DETECTOR_AUTOENCODER: mroi_detector = 3;
 
 /// Major version of the library (the soname is `libmaritime_roi.so.MAJOR`).

@@ -169,6 +169,33 @@ mod c_api {
     }
 
     #[test]
+    fn the_built_in_model_serves_every_analysis_resolution() {
+        // model_path NULL, no model_data: the built-in default model, declared for
+        // 960x540 and re-targeted at create to the analysis resolution in force.
+        for (w, h) in [
+            (1920, 1080),
+            (3840, 2160),
+            (1280, 720),
+            (1000, 562),
+            (320, 240),
+        ] {
+            let cfg = config(w, h, MROI_PIXEL_I420, MROI_DETECTOR_AUTOENCODER);
+            let (status, mut ctx) = create_with(&cfg);
+            assert_eq!(status, MROI_OK, "{w}x{h}: {}", last_error(std::ptr::null()));
+            for t in 0..6 {
+                let frame = pack(MROI_PIXEL_I420, w, h, &sea_luma(w, h, t).0);
+                push(ctx, &frame, None);
+                let found = rois(ctx);
+                assert_eq!(found.is_empty(), t < 4, "{w}x{h} frame {t}");
+                for r in &found {
+                    assert!(r.x as u32 + r.width <= w && r.y as u32 + r.height <= h);
+                }
+            }
+            unsafe { mroi_destroy(&mut ctx) };
+        }
+    }
+
+    #[test]
     fn bad_models_are_refused_with_a_message() {
         let good = onnx_bytes(&Architecture::base(960, 540));
         let cases: Vec<(&str, Vec<u8>, mroi_status)> = vec![
@@ -221,6 +248,35 @@ mod c_api {
         let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
         cfg.model_size = 10;
         assert_eq!(create_with(&cfg).0, MROI_ERROR_NULL_POINTER);
+    }
+}
+
+#[test]
+fn a_retargeted_model_equals_the_one_exported_at_that_size() {
+    use maritime_roi::model::network::retarget;
+    for (w, h) in [(131, 77), (64, 64), (250, 141)] {
+        let mut proto = decode(&onnx_bytes(&Architecture::base(960, 540))).unwrap();
+        retarget(&mut proto, w, h).unwrap();
+        let direct = decode(&onnx_bytes(&Architecture::base(w, h))).unwrap();
+        let (a, b) = (
+            Network::parse(&proto).unwrap(),
+            Network::parse(&direct).unwrap(),
+        );
+        assert_eq!(a.info, b.info);
+        let (_, shape) = tract_plan(&proto, &a.info).unwrap();
+        assert_eq!(shape, [1, 1, h, w]);
+        let input = random_input(4 * w * h, 3);
+        let (mut x, mut y) = (vec![0.0f32; w * h], vec![1.0f32; w * h]);
+        Executor::new(a)
+            .unwrap()
+            .run(Input::Tensor(&input), Output::Tensor(&mut x));
+        Executor::new(b)
+            .unwrap()
+            .run(Input::Tensor(&input), Output::Tensor(&mut y));
+        assert!(
+            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
+            "{w}x{h}"
+        );
     }
 }
 

@@ -299,8 +299,11 @@ fn bad_configurations_are_rejected_with_a_message() {
             MROI_ERROR_UNSUPPORTED,
         ),
         (
-            "autoencoder without a model",
-            |c| c.detector = MROI_DETECTOR_AUTOENCODER,
+            "autoencoder, built-in model, other history",
+            |c| {
+                c.detector = MROI_DETECTOR_AUTOENCODER;
+                c.history = 3;
+            },
             MROI_ERROR_MODEL,
         ),
         (

@@ -13,6 +13,11 @@ use crate::config::{Config, Layout, ModelSource};
 use crate::error;
 use crate::status::{code, Result};
 
+/// The built-in default model (`models/default.onnx`, see its card in
+/// `models/README.md`), used when the configuration names none; re-targeted at create to
+/// the analysis resolution in force.
+pub const BUILT_IN_MODEL: &[u8] = include_bytes!("../../models/default.onnx");
+
 /// A model read and checked at create.
 pub struct LoadedModel {
     /// What its metadata declares.
@@ -29,19 +34,22 @@ pub struct LoadedModel {
 /// also load, type-check and optimise it for the contract's input shape and agree on
 /// the output shape.
 pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
-    let bytes: std::borrow::Cow<'_, [u8]> = match &config.model {
+    let mut bytes: std::borrow::Cow<'_, [u8]> = match &config.model {
         Some(ModelSource::Bytes(bytes)) => bytes.as_slice().into(),
         Some(ModelSource::Path(path)) => std::fs::read(path)
             .map_err(|e| error!(code::MODEL, "cannot read model {}: {e}", path.display()))?
             .into(),
-        None => {
-            return Err(error!(
-                code::MODEL,
-                "no built-in default model in this version: set model_path or model_data"
-            ))
-        }
+        None => BUILT_IN_MODEL.into(),
     };
-    let proto = network::decode(&bytes)?;
+    let mut proto = network::decode(&bytes)?;
+    if config.model.is_none() {
+        let size = (layout.analysis_width, layout.analysis_height);
+        let declared = network::metadata(&proto)?;
+        if (declared.width, declared.height) != size {
+            network::retarget(&mut proto, size.0, size.1)?;
+            bytes = prost::Message::encode_to_vec(&proto).into();
+        }
+    }
     let info = &network::metadata(&proto)?;
     if info.channels != 1 {
         return Err(error!(

@@ -190,6 +190,11 @@ fn tensor_values(t: &pb::TensorProto) -> Result<Vec<f32>> {
             t.raw_data.iter().map(|&b| b as i8 as f32).collect()
         }
         DataType::Uint8 if !t.raw_data.is_empty() => t.raw_data.iter().map(|&b| b as f32).collect(),
+        DataType::Int32 if !t.raw_data.is_empty() => t
+            .raw_data
+            .chunks_exact(4)
+            .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32)
+            .collect(),
         DataType::Int8 | DataType::Uint8 | DataType::Int32 => {
             t.int32_data.iter().map(|&v| v as f32).collect()
         }
@@ -249,6 +254,102 @@ pub fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
             }
         },
     })
+}
+
+/// Re-targets a model of the executor's family to another input size: its weights do
+/// not depend on the size, only the declared shapes and the transposed convolutions'
+/// `output_padding` do, which are set so every decoder layer restores the size of the
+/// encoder level it mirrors (as the exporters write them). Used for the built-in model,
+/// so it serves every analysis resolution.
+pub fn retarget(model: &mut pb::ModelProto, width: usize, height: usize) -> Result<()> {
+    use pb::tensor_shape_proto::dimension::Value;
+    let graph = model
+        .graph
+        .as_mut()
+        .ok_or_else(|| model_error(format_args!("the model has no graph")))?;
+    for value in graph.input.iter_mut().chain(graph.output.iter_mut()) {
+        if let Some(pb::type_proto::Value::TensorType(t)) =
+            value.r#type.as_mut().and_then(|t| t.value.as_mut())
+        {
+            if let Some(shape) = t.shape.as_mut().filter(|s| s.dim.len() == 4) {
+                shape.dim[2].value = Some(Value::DimValue(height as i64));
+                shape.dim[3].value = Some(Value::DimValue(width as i64));
+            }
+        }
+    }
+    graph.value_info.clear();
+    let mut size = [height, width];
+    let mut levels: Vec<[usize; 2]> = Vec::new();
+    for node in graph.node.iter_mut() {
+        let kind = node.op_type.as_str();
+        if kind != "Conv" && kind != "ConvTranspose" {
+            continue;
+        }
+        let kernel = ints(node, "kernel_shape").unwrap_or_default();
+        let strides = ints(node, "strides").unwrap_or_else(|| vec![1, 1]);
+        let pads = ints(node, "pads").unwrap_or_else(|| vec![0; 4]);
+        if kernel.len() != 2 || strides.len() != 2 || pads.len() != 4 {
+            return Err(model_error(format_args!(
+                "{} {}: cannot re-target a layer without 2-D kernel, strides and pads",
+                kind, node.name
+            )));
+        }
+        if kind == "Conv" {
+            levels.push(size);
+            for a in 0..2 {
+                let padded = size[a] + pads[a] + pads[a + 2];
+                if padded < kernel[a] {
+                    return Err(model_error(format_args!(
+                        "a {width}x{height} input is too small for the model"
+                    )));
+                }
+                size[a] = (padded - kernel[a]) / strides[a] + 1;
+            }
+        } else {
+            let target = levels.pop().ok_or_else(|| {
+                model_error(format_args!(
+                    "{}: more decoder than encoder layers",
+                    node.name
+                ))
+            })?;
+            let mut padding = [0i64; 2];
+            for a in 0..2 {
+                let plain = (size[a] - 1) * strides[a] + kernel[a];
+                let extra = (target[a] + pads[a] + pads[a + 2]).checked_sub(plain);
+                match extra.filter(|&e| e < strides[a]) {
+                    Some(e) => padding[a] = e as i64,
+                    None => {
+                        return Err(model_error(format_args!(
+                            "{}: cannot restore {}x{} from {}x{}",
+                            node.name, target[1], target[0], size[1], size[0]
+                        )))
+                    }
+                }
+            }
+            node.attribute.retain(|a| a.name != "output_padding");
+            node.attribute.push(pb::AttributeProto {
+                name: "output_padding".into(),
+                r#type: pb::attribute_proto::AttributeType::Ints as i32,
+                ints: padding.to_vec(),
+                ..Default::default()
+            });
+            size = target;
+        }
+    }
+    if size != [height, width] {
+        return Err(model_error(format_args!(
+            "the model's output would be {}x{}, not {width}x{height}",
+            size[1], size[0]
+        )));
+    }
+    for prop in model.metadata_props.iter_mut() {
+        match prop.key.as_str() {
+            "mroi.width" => prop.value = width.to_string(),
+            "mroi.height" => prop.value = height.to_string(),
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Decodes ONNX bytes.

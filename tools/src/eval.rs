@@ -30,6 +30,9 @@ pub struct Options {
     pub momentum: Option<u32>,
     /// Noise remover passes (`None`: the library's default, 3).
     pub noise_passes: Option<u32>,
+    /// Frames at the start of every sequence that are pushed but not scored, so that
+    /// detectors with different histories are scored on the same frames.
+    pub warmup: usize,
 }
 
 /// A frame kept for a picture: analysis luma, error map, rectangles and boxes.
@@ -199,7 +202,7 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
             continue;
         };
         let mut runs: Vec<Option<Runs>> = (0..options.detectors.len()).map(|_| None).collect();
-        for sample in &sequence.samples {
+        for (position, sample) in sequence.samples.iter().enumerate() {
             if (sample.width, sample.height) != (first.width, first.height) {
                 return Err(format!(
                     "image {} is {}x{}, but its sequence {} is {}x{}",
@@ -249,6 +252,10 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                     pipeline
                         .push_frame(&view, sample.attitude.as_ref())
                         .map_err(|e| format!("image {}: {e}", sample.id))?;
+                }
+                if position < options.warmup {
+                    results[index].skipped += 1;
+                    continue;
                 }
                 score_frame(&mut results[index], run, sample, options.pictures);
                 if run.by_share[0].is_ready() {

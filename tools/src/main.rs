@@ -25,7 +25,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3]
+                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--warmup 0]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
@@ -34,7 +34,10 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi hook-bench [--runs 50]
   The GPU backend path's own work per 4K frame, with a hook whose infer does nothing.
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
-  The paper's base architecture (luma) with random weights, per the model contract.";
+  The paper's base architecture (luma) with random weights, per the model contract.
+       mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
+  Checks a model as mroi_create does and runs it in the library's executor on a raw
+  little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction.";
 
 /// `--key value` options after the subcommand.
 struct Options {
@@ -221,6 +224,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "model",
             "momentum",
             "noise-passes",
+            "warmup",
         ],
     )?;
     let root: PathBuf = options
@@ -259,6 +263,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             )),
             None => None,
         },
+        warmup: options.get("warmup", 0usize)?,
         momentum: options
             .values
             .get("momentum")
@@ -367,6 +372,21 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn model_run(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["model", "input", "output"])?;
+    let path = |key: &str| -> Result<PathBuf, String> {
+        Ok(options
+            .values
+            .get(key)
+            .ok_or(format!("model-run needs --{key}"))?
+            .into())
+    };
+    let (n, c, w, h) =
+        mroi_tools::model_bench::run_file(&path("model")?, &path("input")?, &path("output")?)?;
+    println!("history {n}, channels {c}, {w}x{h}");
+    Ok(())
+}
+
 fn export_model(args: &[String]) -> Result<(), String> {
     let options = Options::parse(
         args,
@@ -414,6 +434,7 @@ fn main() -> ExitCode {
         Some("eval") => eval(&args[1..]),
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
+        Some("model-run") => model_run(&args[1..]),
         Some("hook-bench") => hook_bench(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");

@@ -131,3 +131,41 @@ pub fn hook_overhead(
     }
     Ok(median(samples))
 }
+
+/// `mroi model-run`: runs an ONNX model file in the library's executor on a raw
+/// little-endian f32 `[n*C, H, W]` input file and writes the `[C, H, W]` prediction the
+/// same way, after the checks `mroi_create` makes (contract metadata, tract's optimised
+/// plan and its output shape). Returns the model's (history, channels, width, height).
+pub fn run_file(
+    model: &std::path::Path,
+    input: &std::path::Path,
+    output: &std::path::Path,
+) -> Result<(usize, usize, usize, usize), String> {
+    let bytes =
+        std::fs::read(model).map_err(|e| format!("cannot read {}: {e}", model.display()))?;
+    let proto = decode(&bytes).map_err(|e| e.to_string())?;
+    let network = Network::parse(&proto).map_err(|e| e.to_string())?;
+    tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
+    let info = network.info.clone();
+    let (n, c, w, h) = (info.history, info.channels, info.width, info.height);
+    let raw = std::fs::read(input).map_err(|e| format!("cannot read {}: {e}", input.display()))?;
+    if raw.len() != n * c * h * w * 4 {
+        return Err(format!(
+            "{}: {} bytes, expected {} (f32 [{}, {h}, {w}])",
+            input.display(),
+            raw.len(),
+            n * c * h * w * 4,
+            n * c
+        ));
+    }
+    let values: Vec<f32> = raw
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    let mut executor = Executor::new(network).map_err(|e| e.to_string())?;
+    let mut prediction = vec![0.0f32; c * h * w];
+    executor.run(Input::Tensor(&values), Output::Tensor(&mut prediction));
+    let out: Vec<u8> = prediction.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(output, out).map_err(|e| format!("cannot write {}: {e}", output.display()))?;
+    Ok((n, c, w, h))
+}

@@ -1,0 +1,208 @@
+"""`python -m mroi_train`: trains the autoencoder on sea video and exports the library's
+ONNX model (and its int8 QDQ version).
+
+    PYTHONPATH=training python3 -m mroi_train --data ../shared/data/seadronessee \\
+        --holdout-last 19 --steps 5000 --lr 1e-3 --objective naive --out runs/default \\
+        --export models/default.onnx --int8 models/default-int8.onnx
+
+Every `--val-every` steps the model is exported at the analysis size and scored through
+the library itself (`mroi eval`) on the held-out frames: R@5% is what the checkpoint is
+chosen by, not the loss.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+from . import data
+from .export import write_int8, write_onnx
+from .losses import baselines, objective
+from .model import Arch, Autoencoder
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+def _mroi_binary():
+    """The `mroi` tool: $MROI_BIN, else the release build, else the debug build."""
+    if os.environ.get("MROI_BIN"):
+        return os.environ["MROI_BIN"]
+    for profile in ("release", "debug"):
+        path = os.path.join(ROOT, "target", profile, "mroi")
+        if os.path.exists(path):
+            return path
+    return os.path.join(ROOT, "target", "release", "mroi")
+
+
+MROI = _mroi_binary()
+
+
+def holdout(root: str, last: int, out_dir: str):
+    """Splits a COCO folder: the last `last` frames of its longest video become a
+    validation folder `out_dir` (annotations subset, images linked); returns the ids of
+    the held-out images."""
+    with open(os.path.join(root, "annotations.json")) as f:
+        coco = json.load(f)
+    videos: dict[str, list] = {}
+    for image in coco["images"]:
+        video = (image.get("source") or {}).get("video")
+        if video:
+            videos.setdefault(video, []).append(image)
+    longest = max(videos.values(), key=len)
+    longest.sort(key=lambda im: im["source"]["frame_no"])
+    held = longest[-last:]
+    ids = {im["id"] for im in held}
+    os.makedirs(os.path.join(out_dir, "images"), exist_ok=True)
+    for image in held:
+        link = os.path.join(out_dir, "images", image["file_name"])
+        if not os.path.exists(link):
+            os.symlink(os.path.abspath(os.path.join(root, "images", image["file_name"])), link)
+    subset = dict(coco)
+    subset["images"] = held
+    subset["annotations"] = [a for a in coco["annotations"] if a["image_id"] in ids]
+    with open(os.path.join(out_dir, "annotations.json"), "w") as f:
+        json.dump(subset, f)
+    return ids
+
+
+def evaluate(model_path: str, dataset: str, warmup: int, extra=()) -> dict:
+    """The library's evaluation of the autoencoder (and `extra` detectors) on `dataset`:
+    the JSON report of `mroi eval`."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "eval.json")
+        detectors = ",".join(["autoencoder", *extra])
+        cmd = [MROI, "eval", "--dataset", dataset, "--detectors", detectors, "--model", model_path,
+               "--warmup", str(warmup), "--json", out, "--plot", os.path.join(tmp, "p.svg"), "--progress", "false"]
+        subprocess.run(cmd, check=True, capture_output=True)
+        with open(out) as f:
+            return json.load(f)
+
+
+def progress(step: int, steps: int, text: str):
+    width = 30
+    done = int(width * step / max(steps, 1))
+    sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {step}/{steps} {text}")
+    sys.stderr.flush()
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", action="append", required=True, help="COCO folder, image folder or .y4m (repeatable)")
+    p.add_argument("--out", required=True, help="run folder (checkpoints, log)")
+    p.add_argument("--holdout-last", type=int, default=0, help="hold out the last N frames of the longest video of the first --data")
+    p.add_argument("--downscale", type=int, default=0, help="analysis downscale (0 = the library's automatic one)")
+    p.add_argument("--history", type=int, default=4)
+    p.add_argument("--encoder", default="16,16,8,8,4,4", help="channels of the encoder's convolutions")
+    p.add_argument("--leaky-slope", type=float, default=0.1)
+    p.add_argument("--reconstruct", action="store_true", help="reconstruct the newest frame instead of predicting the next (ablation)")
+    p.add_argument("--objective", choices=["l1", "naive", "adversarial"], default="naive")
+    p.add_argument("--margin", type=float, default=0.1, help="adversarial: hinge margin of the in-box L1")
+    p.add_argument("--adversarial-weight", type=float, default=1.0)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--from", dest="start", help="start from this checkpoint (.pt); with --steps 0, only export")
+    p.add_argument("--batch", type=int, default=4)
+    p.add_argument("--crop", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1: OpenMP busy-waits on shared machines)")
+    p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--export", help="write the chosen model here (ONNX, f32)")
+    p.add_argument("--int8", help="also write an int8 QDQ version here")
+    p.add_argument("--export-size", default="960x540", help="analysis WxH of the exported file")
+    return p.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    os.makedirs(args.out, exist_ok=True)
+    factor = args.downscale or None
+    val_dir, held = None, set()
+    if args.holdout_last:
+        val_dir = os.path.join(args.out, "val")
+        held = holdout(args.data[0], args.holdout_last, val_dir)
+    sequences = []
+    for path in args.data:
+        sequences += data.load(path, factor, keep=lambda im: im["id"] not in held)
+    arch = Arch(history=args.history, encoder=[int(c) for c in args.encoder.split(",")],
+                leaky_slope=args.leaky_slope, reconstruct=args.reconstruct)
+    samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct)
+    model = Autoencoder(arch)
+    if args.start:
+        model.load_state_dict(torch.load(args.start)["state"])
+    optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, max(args.steps, 1))
+    width, height = (int(v) for v in args.export_size.split("x"))
+    log = open(os.path.join(args.out, "log.jsonl"), "a")
+    best = (-1.0, None)
+    started = time.time()
+    for step in range(1, args.steps + 1):
+        inputs, target, boxes = (torch.from_numpy(a) for a in samples.batch(args.batch))
+        prediction = model(inputs)
+        loss = objective(prediction, target, boxes, kind=args.objective, margin=args.margin, weight=args.adversarial_weight)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        if step % 25 == 0 or step == args.steps:
+            with torch.no_grad():
+                l1 = float(objective(prediction, target, boxes, kind="naive"))
+            copy, constant = baselines(inputs, target, boxes, arch.history)
+            text = f"loss {float(loss):.4f} L1 {l1:.4f} (copy-last {copy:.4f}, 0.5 {constant:.4f})"
+            progress(step, args.steps, text)
+            log.write(json.dumps({"step": step, "loss": float(loss), "l1": l1, "copy_last": copy, "constant": constant}) + "\n")
+        if val_dir and (step % args.val_every == 0 or step == args.steps):
+            path = os.path.join(args.out, f"step{step}.onnx")
+            write_onnx(model, path, height, width)
+            report = evaluate(path, val_dir, warmup=arch.history)
+            r5 = report["detectors"]["autoencoder"]["R@5"]
+            sys.stderr.write(f"\n  step {step}: validation R@5 {100 * r5:.1f}% ({time.time() - started:.0f} s)\n")
+            log.write(json.dumps({"step": step, "val_R@5": r5, "val_AR": report["detectors"]["autoencoder"]["AR"]}) + "\n")
+            torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, f"step{step}.pt"))
+            if r5 > best[0]:
+                best = (r5, step)
+        log.flush()
+    sys.stderr.write("\n")
+    if val_dir and args.steps == 0:
+        path = os.path.join(args.out, "model.onnx")
+        write_onnx(model, path, height, width)
+        r5 = evaluate(path, val_dir, warmup=arch.history)["detectors"]["autoencoder"]["R@5"]
+        print(f"validation R@5 {100 * r5:.1f}%")
+    if best[1] is not None:
+        state = torch.load(os.path.join(args.out, f"step{best[1]}.pt"))
+        model.load_state_dict(state["state"])
+        print(f"chosen: step {best[1]}, validation R@5 {100 * best[0]:.1f}%")
+    torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, "model.pt"))
+    if args.export:
+        write_onnx(model, args.export, height, width)
+        print(f"wrote {args.export} ({width}x{height}, {model.macs(height, width) / 1e6:.0f} M multiply-adds)")
+    if args.int8:
+        f32_path = args.export or os.path.join(args.out, "model.onnx")
+        if not args.export:
+            write_onnx(model, f32_path, height, width)
+        stacks = calibration_stacks(sequences, arch, height, width)
+        write_int8(f32_path, args.int8, stacks)
+        print(f"wrote {args.int8} (int8 QDQ, calibrated on {len(stacks)} training stacks)")
+
+
+def calibration_stacks(sequences, arch, height, width, count: int = 16):
+    """Input stacks `[n, H, W]` of whole training frames at the export size."""
+    stacks = []
+    for seq in sequences:
+        for start in seq.windows(arch.history + 1):
+            frames = seq.frames[start : start + arch.history]
+            if frames[0].shape != (height, width):
+                continue
+            stacks.append(np.stack(frames).astype(np.float32) / 255.0)
+    step = max(1, len(stacks) // count)
+    return stacks[::step][:count]
+
+
+if __name__ == "__main__":
+    main()

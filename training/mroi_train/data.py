@@ -1,0 +1,242 @@
+"""Training frames at the library's analysis scale.
+
+Frames are turned into what the library's ingest gives its detectors: BT.601 luma with
+the library's integer weights (77, 150, 29), then the rounded mean of each d x d block.
+A sequence is a list of consecutive frames of one video; a training sample is n + 1
+consecutive frames (n inputs, the frame after them as the target) with a mask of the
+annotated boxes at the same scale.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+try:  # opencv reads JPEG and PNG; imported lazily so tests on arrays need none
+    import cv2
+except ImportError:  # pragma: no cover
+    cv2 = None
+
+
+def luma_bt601(rgb: np.ndarray) -> np.ndarray:
+    """The library's luma of an `H x W x 3` RGB uint8 image: (77 R + 150 G + 29 B + 128) >> 8."""
+    rgb = rgb.astype(np.uint32)
+    return ((77 * rgb[..., 0] + 150 * rgb[..., 1] + 29 * rgb[..., 2] + 128) >> 8).astype(np.uint8)
+
+
+def downscale(luma: np.ndarray, factor: int) -> np.ndarray:
+    """The rounded mean of each `factor x factor` block (edge rows/columns that do not
+    fill a block are dropped, as in the library's ingest)."""
+    if factor == 1:
+        return luma
+    h, w = luma.shape[0] // factor, luma.shape[1] // factor
+    blocks = luma[: h * factor, : w * factor].astype(np.uint32).reshape(h, factor, w, factor)
+    area = factor * factor
+    return ((blocks.sum(axis=(1, 3)) + area // 2) // area).astype(np.uint8)
+
+
+def auto_factor(width: int) -> int:
+    """The library's automatic downscale: the largest factor keeping >= 960 columns."""
+    return max(1, min(width // 960, 8))
+
+
+def read_image_luma(path: str) -> np.ndarray:
+    """Luma of an image file (JPEG, PNG), as the library computes it from RGB."""
+    if cv2 is None:
+        raise RuntimeError("reading images needs opencv-python-headless")
+    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise FileNotFoundError(f"cannot read image {path}")
+    return luma_bt601(bgr[..., ::-1])
+
+
+@dataclass
+class Sequence:
+    """Consecutive analysis frames of one video, with box masks (1 inside a box)."""
+
+    name: str
+    frames: list = field(default_factory=list)  # uint8 H x W
+    masks: list = field(default_factory=list)  # uint8 H x W (0 where no boxes are known)
+    ids: list = field(default_factory=list)  # image ids (COCO) or indices
+
+    def windows(self, length: int):
+        """Start indices of every run of `length` consecutive frames."""
+        return list(range(0, len(self.frames) - length + 1))
+
+
+def box_mask(shape, boxes, factor: int, grow: int = 2) -> np.ndarray:
+    """1 inside each `[x, y, w, h]` box (input pixels), scaled by 1/factor, grown by
+    `grow` analysis pixels (object edges, wakes)."""
+    mask = np.zeros(shape, dtype=np.uint8)
+    for x, y, w, h in boxes:
+        x0 = max(0, int(np.floor(x / factor)) - grow)
+        y0 = max(0, int(np.floor(y / factor)) - grow)
+        x1 = min(shape[1], int(np.ceil((x + w) / factor)) + grow)
+        y1 = min(shape[0], int(np.ceil((y + h) / factor)) + grow)
+        mask[y0:y1, x0:x1] = 1
+    return mask
+
+
+def load_coco(root: str, factor: int | None = None, keep=None) -> list[Sequence]:
+    """Sequences of a SeaDronesSee-format folder (`annotations.json` + `images/`): one
+    per `source.video`, ordered by `source.frame_no`; images without a video are
+    single-frame sequences. `keep(image)` filters images."""
+    with open(os.path.join(root, "annotations.json")) as f:
+        coco = json.load(f)
+    boxes: dict[int, list] = {}
+    for a in coco["annotations"]:
+        if a.get("category_id", 1) != 0:
+            boxes.setdefault(a["image_id"], []).append(a["bbox"])
+    groups: dict[str, list] = {}
+    for image in coco["images"]:
+        if keep is not None and not keep(image):
+            continue
+        source = image.get("source") or {}
+        video = source.get("video") or f"image-{image['id']}"
+        groups.setdefault(video, []).append(image)
+    sequences = []
+    for video, images in sorted(groups.items()):
+        images.sort(key=lambda im: ((im.get("source") or {}).get("frame_no", 0), im["id"]))
+        seq = Sequence(video)
+        for image in images:
+            luma = read_image_luma(os.path.join(root, "images", image["file_name"]))
+            d = factor or auto_factor(luma.shape[1])
+            frame = downscale(luma, d)
+            seq.frames.append(frame)
+            seq.masks.append(box_mask(frame.shape, boxes.get(image["id"], []), d))
+            seq.ids.append(image["id"])
+        sequences.append(seq)
+    return sequences
+
+
+def load_image_folder(root: str, factor: int | None = None) -> list[Sequence]:
+    """One sequence of the folder's images in file-name order (no boxes)."""
+    names = sorted(n for n in os.listdir(root) if n.lower().endswith((".jpg", ".jpeg", ".png")))
+    seq = Sequence(os.path.basename(os.path.normpath(root)))
+    for i, name in enumerate(names):
+        luma = read_image_luma(os.path.join(root, name))
+        frame = downscale(luma, factor or auto_factor(luma.shape[1]))
+        seq.frames.append(frame)
+        seq.masks.append(np.zeros_like(frame))
+        seq.ids.append(i)
+    return [seq]
+
+
+def read_y4m_luma(path: str):
+    """The luma planes of a Y4M file (4:2:0 or mono, 8-bit), one `H x W` array per frame."""
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.index(b"\n")
+    header = data[:end].split(b" ")
+    if header[0] != b"YUV4MPEG2":
+        raise ValueError(f"{path}: not a YUV4MPEG2 file")
+    width = height = None
+    chroma = b"420"
+    for token in header[1:]:
+        if token.startswith(b"W"):
+            width = int(token[1:])
+        elif token.startswith(b"H"):
+            height = int(token[1:])
+        elif token.startswith(b"C"):
+            chroma = token[1:]
+    if not width or not height:
+        raise ValueError(f"{path}: header lacks W or H")
+    if chroma.startswith(b"420"):
+        frame_len = width * height + 2 * ((width + 1) // 2) * ((height + 1) // 2)
+    elif chroma.startswith(b"mono"):
+        frame_len = width * height
+    elif chroma.startswith(b"444"):
+        frame_len = 3 * width * height
+    else:
+        raise ValueError(f"{path}: chroma {chroma.decode()} not supported")
+    frames = []
+    pos = end + 1
+    while pos < len(data):
+        line_end = data.index(b"\n", pos)
+        if not data[pos:line_end].startswith(b"FRAME"):
+            raise ValueError(f"{path}: expected FRAME at byte {pos}")
+        start = line_end + 1
+        if start + frame_len > len(data):
+            raise ValueError(f"{path}: truncated frame {len(frames)}")
+        frames.append(np.frombuffer(data, np.uint8, width * height, start).reshape(height, width))
+        pos = start + frame_len
+    return frames
+
+
+def load_y4m(path: str, factor: int | None = None) -> list[Sequence]:
+    """One sequence of a Y4M clip's luma planes (no boxes)."""
+    seq = Sequence(os.path.basename(path))
+    for i, luma in enumerate(read_y4m_luma(path)):
+        frame = downscale(luma, factor or auto_factor(luma.shape[1]))
+        seq.frames.append(frame)
+        seq.masks.append(np.zeros_like(frame))
+        seq.ids.append(i)
+    return [seq]
+
+
+def load(path: str, factor: int | None = None, keep=None) -> list[Sequence]:
+    """A COCO folder, an image folder or a Y4M file."""
+    if os.path.isdir(path) and os.path.exists(os.path.join(path, "annotations.json")):
+        return load_coco(path, factor, keep)
+    if os.path.isdir(path):
+        return load_image_folder(path, factor)
+    if path.endswith(".y4m"):
+        return load_y4m(path, factor)
+    raise ValueError(f"{path}: not a COCO folder, an image folder or a .y4m file")
+
+
+class Samples:
+    """Random training samples: n + 1 consecutive frames cropped to `crop` (h, w),
+    flipped left-right at random; inputs as float [0, 1] `(n, h, w)`, the target
+    `(1, h, w)` and the box mask `(1, h, w)`."""
+
+    def __init__(self, sequences, history: int, crop, seed: int = 0, reconstruct: bool = False):
+        self.history = history
+        self.reconstruct = reconstruct
+        length = history if reconstruct else history + 1
+        self.windows = [(s, i) for s in sequences for i in s.windows(length)]
+        if not self.windows:
+            raise ValueError(f"no run of {length} consecutive frames in the data")
+        self.crop = crop
+        self.rng = np.random.default_rng(seed)
+
+    def sample(self):
+        seq, start = self.windows[self.rng.integers(len(self.windows))]
+        n = self.history
+        stack = np.stack(seq.frames[start : start + n + (0 if self.reconstruct else 1)])
+        mask = seq.masks[start + n - (1 if self.reconstruct else 0)]
+        h, w = self.crop
+        fh, fw = stack.shape[1:]
+        h, w = min(h, fh), min(w, fw)
+        y = self.rng.integers(fh - h + 1)
+        x = self.rng.integers(fw - w + 1)
+        stack = stack[:, y : y + h, x : x + w]
+        mask = mask[y : y + h, x : x + w]
+        if self.rng.random() < 0.5:
+            stack, mask = stack[:, :, ::-1], mask[:, ::-1]
+        stack = stack.astype(np.float32) / 255.0
+        inputs = stack[:n]
+        target = stack[n - 1 : n] if self.reconstruct else stack[n : n + 1]
+        return inputs, target, mask[None].astype(np.float32)
+
+    def batch(self, size: int):
+        items = [self.sample() for _ in range(size)]
+        return tuple(np.ascontiguousarray(np.stack(parts)) for parts in zip(*items))
+
+
+def horizon_mask(height: int, width: int, pitch_deg: float, altitude_m: float, focal_px: float) -> np.ndarray:
+    """1 below the horizon (sea), 0 above, for a camera without roll pitched
+    `pitch_deg` below the horizontal (90 = nadir) at `altitude_m`, focal length
+    `focal_px` in the frame's pixels: the horizon lies `dip` below the horizontal,
+    dip = acos(R / (R + h)), at row cy - f tan(pitch - dip)."""
+    earth = 6_371_000.0
+    dip = np.arccos(earth / (earth + max(altitude_m, 0.0)))
+    angle = np.radians(pitch_deg) - dip
+    mask = np.ones((height, width), dtype=np.uint8)
+    if angle >= np.pi / 2:
+        return mask
+    row = (height - 1) / 2.0 - focal_px * np.tan(angle)
+    rows = np.arange(height)[:, None]
+    return np.broadcast_to(rows > row, (height, width)).astype(np.uint8)

@@ -1,0 +1,183 @@
+"""The trainer's tests: training beats the constant baseline on synthetic sea, the
+exported file loads in the library and matches PyTorch, the masks and the adversarial
+loss do what they claim, and the readers read what they should."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from mroi_train import data  # noqa: E402
+from mroi_train.cli import MROI  # noqa: E402
+from mroi_train.export import to_onnx, write_int8, write_onnx  # noqa: E402
+from mroi_train.losses import baselines, objective  # noqa: E402
+from mroi_train.model import Arch, Autoencoder  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+def synthetic_sequence(frames=24, h=64, w=64, seed=0):
+    """Drifting sinusoidal waves (a learnable motion) with a bright square swimmer."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:h, 0:w]
+    seq = data.Sequence("synthetic")
+    for t in range(frames):
+        sea = 110 + 25 * np.sin(0.35 * x + 0.6 * t) * np.cos(0.2 * y - 0.3 * t)
+        frame = np.clip(sea + rng.normal(0, 1.0, (h, w)), 0, 255).astype(np.uint8)
+        mask = np.zeros((h, w), np.uint8)
+        sx, sy = 8 + t % 40, 20
+        frame[sy : sy + 5, sx : sx + 5] = 240
+        mask[sy : sy + 5, sx : sx + 5] = 1
+        seq.frames.append(frame)
+        seq.masks.append(mask)
+        seq.ids.append(t)
+    return seq
+
+
+def small_arch():
+    return Arch(history=4, encoder=[8, 8, 4])
+
+
+def test_training_beats_the_constant_baseline():
+    torch.manual_seed(0)
+    samples = data.Samples([synthetic_sequence()], 4, (64, 64), seed=1)
+    model = Autoencoder(small_arch())
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
+    held_out = [torch.from_numpy(a) for a in data.Samples([synthetic_sequence(seed=5)], 4, (64, 64), seed=9).batch(8)]
+    with torch.no_grad():
+        before = float(objective(model(held_out[0]), held_out[1], held_out[2], kind="naive"))
+    for _ in range(300):
+        inputs, target, boxes = (torch.from_numpy(a) for a in samples.batch(4))
+        loss = objective(model(inputs), target, boxes, kind="naive")
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    with torch.no_grad():
+        after = float(objective(model(held_out[0]), held_out[1], held_out[2], kind="naive"))
+    copy, constant = baselines(*held_out, history=4)
+    print(f"held-out L1 {before:.4f} -> {after:.4f}; copy-last {copy:.4f}; constant 0.5 {constant:.4f}")
+    assert after < before
+    assert after < 0.6 * constant, "no better than predicting a constant: the model learned nothing"
+
+
+def test_box_mask_and_naive_loss_ignore_the_boxes():
+    mask = data.box_mask((10, 10), [[4, 4, 4, 4]], factor=2, grow=0)
+    assert mask.sum() == 4 and mask[2:4, 2:4].all()
+    target = torch.zeros(1, 1, 10, 10)
+    prediction = torch.zeros(1, 1, 10, 10)
+    boxes = torch.from_numpy(mask[None, None].astype(np.float32))
+    prediction[boxes > 0] = 1.0  # wrong only inside the box
+    assert float(objective(prediction, target, boxes, kind="naive")) == 0.0
+    assert float(objective(prediction, target, boxes, kind="l1")) == pytest.approx(0.04)
+
+
+def test_adversarial_loss_rewards_error_in_boxes_and_is_bounded():
+    target = torch.zeros(1, 1, 8, 8)
+    boxes = torch.zeros(1, 1, 8, 8)
+    boxes[..., 2:4, 2:4] = 1
+    exact = torch.zeros(1, 1, 8, 8)
+    wrong_inside = exact.clone()
+    wrong_inside[boxes > 0] = 0.5
+    loss = lambda p: float(objective(p, target, boxes, kind="adversarial", margin=0.1))  # noqa: E731
+    assert loss(exact) == pytest.approx(0.1)  # missing the margin costs it
+    assert loss(wrong_inside) == 0.0  # error inside boxes beyond the margin is free
+    huge = exact.clone()
+    huge[boxes > 0] = 1e6
+    assert loss(huge) == 0.0  # bounded below: no reward for diverging
+    wrong_outside = exact.clone()
+    wrong_outside[0, 0, 7, 7] = 0.6
+    assert loss(wrong_outside) > loss(exact)
+
+
+def test_horizon_mask_keeps_the_sea():
+    mask = data.horizon_mask(100, 10, pitch_deg=0.0, altitude_m=0.0, focal_px=100.0)
+    assert mask[:50].sum() == 0 and mask[50:].all()  # level camera: the horizon mid-frame
+    assert data.horizon_mask(100, 10, 90.0, 100.0, 100.0).all()  # nadir: all sea
+    low = data.horizon_mask(100, 10, 10.0, 100.0, 100.0)
+    assert low.sum() == 0 or low[0].sum() == 0  # looking down: the horizon moves up
+    assert low.sum() > mask.sum()
+
+
+def test_luma_and_downscale_match_the_library():
+    rgb = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)
+    assert data.luma_bt601(rgb).tolist() == [[77, 149], [29, 255]]
+    assert data.downscale(np.array([[0, 1], [1, 1]], np.uint8), 2).tolist() == [[1]]  # (3 + 2) // 4
+
+
+def test_y4m_reader(tmp_path):
+    w, h = 6, 4
+    frames = [np.full((h, w), v, np.uint8) for v in (10, 20)]
+    raw = b"YUV4MPEG2 W6 H4 F25:1 C420jpeg\n"
+    for f in frames:
+        raw += b"FRAME\n" + f.tobytes() + bytes(2 * 3 * 2)
+    path = tmp_path / "clip.y4m"
+    path.write_bytes(raw)
+    read = data.read_y4m_luma(str(path))
+    assert [f[0, 0] for f in read] == [10, 20]
+    path.write_bytes(raw[:-3])
+    with pytest.raises(ValueError, match="truncated"):
+        data.read_y4m_luma(str(path))
+
+
+needs_mroi = pytest.mark.skipif(not os.path.exists(MROI), reason="build the workspace first (cargo build --release --workspace)")
+
+
+@needs_mroi
+@pytest.mark.parametrize("size", [(64, 96), (54, 75)])
+def test_export_loads_in_the_library_and_matches_pytorch(tmp_path, size):
+    h, w = size
+    torch.manual_seed(3)
+    model = Autoencoder(small_arch()).eval()
+    path = tmp_path / "model.onnx"
+    write_onnx(model, str(path), h, w)
+    x = torch.rand(1, 4, h, w)
+    with torch.no_grad():
+        fixed = Autoencoder(small_arch())
+        fixed.load_state_dict(model.state_dict())
+        fixed.set_size(h, w)
+        reference = fixed(x)[0].numpy()
+    x[0].numpy().astype("<f4").tofile(tmp_path / "in.f32")
+    result = subprocess.run([MROI, "model-run", "--model", str(path), "--input", str(tmp_path / "in.f32"),
+                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert f"{w}x{h}" in result.stdout
+    ours = np.fromfile(tmp_path / "out.f32", "<f4").reshape(reference.shape)
+    diff = float(np.abs(ours - reference).max())
+    print(f"{w}x{h}: max |library - PyTorch| = {diff:.2e}")
+    assert diff < 1e-4
+
+
+@needs_mroi
+def test_int8_export_loads_in_the_library(tmp_path):
+    h, w = 64, 64
+    model = Autoencoder(small_arch())
+    f32 = tmp_path / "m.onnx"
+    write_onnx(model, str(f32), h, w)
+    stacks = [np.random.default_rng(i).random((4, h, w), dtype=np.float32) for i in range(4)]
+    write_int8(str(f32), str(tmp_path / "m8.onnx"), stacks)
+    stacks[0].astype("<f4").tofile(tmp_path / "in.f32")
+    result = subprocess.run([MROI, "model-run", "--model", str(tmp_path / "m8.onnx"), "--input", str(tmp_path / "in.f32"),
+                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    with torch.no_grad():
+        model.set_size(h, w)
+        reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
+    ours = np.fromfile(tmp_path / "out.f32", "<f4").reshape(reference.shape)
+    assert float(np.abs(ours - reference).max()) < 0.05  # int8 rounding, not a different model
+
+
+def test_onnx_metadata_follows_the_contract():
+    import onnx
+
+    arch = small_arch()
+    arch.reconstruct = True
+    proto = onnx.load_from_string(to_onnx(Autoencoder(arch), 32, 48))
+    props = {p.key: p.value for p in proto.metadata_props}
+    assert props == {"mroi.history": "4", "mroi.channels": "1", "mroi.color": "luma", "mroi.width": "48",
+                     "mroi.height": "32", "mroi.target": "newest"}
+    assert [i.name for i in proto.graph.input] == ["frames"]
+    assert [o.name for o in proto.graph.output] == ["prediction"]
