@@ -220,5 +220,89 @@ fn main() {
         std::process::exit(1);
     }
     println!("no_alloc: 0 heap events during {pushes} pushes and {rejected} rejected calls");
-    println!("test result: ok. 1 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out");
+    soak(100_000);
+    println!("test result: ok. 2 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out");
+}
+
+/// Resident set size in KiB (from /proc; allocates, so called outside counting).
+fn resident_kib() -> u64 {
+    let statm = std::fs::read_to_string("/proc/self/statm").unwrap_or_default();
+    let pages: u64 = statm
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    pages * 4
+}
+
+/// The soak: `frames` frames through one context (the mixture, the detector with the
+/// most state, at 160x96 with the horizon cutter and a changing attitude): no heap
+/// event, resident memory flat after warm-up, rectangles always inside the frame, and
+/// the latency percentiles printed.
+fn soak(frames: usize) {
+    let (w, h) = (160u32, 96u32);
+    let mut cfg = config(w, h, MROI_PIXEL_I420, MROI_DETECTOR_GMM);
+    cfg.focal_length_px = 120.0;
+    cfg.merge = 1;
+    let mut ctx = create(&cfg);
+    let buffers: Vec<TestFrame> = (0..16)
+        .map(|t| pack(MROI_PIXEL_I420, w, h, &sea_luma(w, h, t).0))
+        .collect();
+    let descriptors: Vec<mroi_frame> = buffers.iter().map(TestFrame::descriptor).collect();
+    let mut latency_ns = vec![0u32; frames];
+    let mut out = vec![mroi_rect::default(); 256];
+    let mut count = 0u32;
+    let push = |ctx: *mut mroi_context, i: usize, out: &mut [mroi_rect], count: &mut u32| {
+        let attitude = mroi_attitude {
+            altitude_m: 40.0 + (i % 100) as f32 * 0.1,
+            pitch_rad: -0.25 + 0.05 * ((i as f32) * 0.01).sin(),
+            roll_rad: 0.03 * ((i as f32) * 0.013).cos(),
+            yaw_rad: 0.0,
+        };
+        let frame = &descriptors[i % descriptors.len()];
+        let start = std::time::Instant::now();
+        let status = unsafe { mroi_push_frame(ctx, frame, &attitude) };
+        let rois = unsafe { mroi_get_rois(ctx, out.as_mut_ptr(), out.len() as u32, count) };
+        let elapsed = start.elapsed().as_nanos() as u32;
+        assert_eq!((status, rois), (MROI_OK, MROI_OK), "frame {i}");
+        for r in &out[..*count as usize] {
+            assert!(r.x as u32 + r.width <= w && r.y as u32 + r.height <= h);
+        }
+        elapsed
+    };
+    let warmup = 1_000;
+    for i in 0..warmup {
+        push(ctx, i, &mut out, &mut count);
+    }
+    let resident_after_warmup = resident_kib();
+    EVENTS.store(0, Ordering::SeqCst);
+    let mut resident_samples = Vec::with_capacity(16);
+    for (i, slot) in latency_ns.iter_mut().enumerate() {
+        if i % (frames / 10) == 0 {
+            resident_samples.push(resident_kib());
+        }
+        COUNTING.store(true, Ordering::SeqCst);
+        *slot = push(ctx, warmup + i, &mut out, &mut count);
+        COUNTING.store(false, Ordering::SeqCst);
+    }
+    let events = EVENTS.load(Ordering::SeqCst);
+    let resident_end = resident_kib();
+    unsafe { mroi_destroy(&mut ctx) };
+    latency_ns.sort_unstable();
+    let percentile = |p: f64| latency_ns[((frames - 1) as f64 * p) as usize] as f64 / 1e3;
+    println!(
+        "soak: {frames} frames {w}x{h} gmm: {events} heap events; resident {resident_after_warmup} KiB after warm-up, \
+         {resident_end} KiB at the end (samples {resident_samples:?}); latency p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        percentile(0.5),
+        percentile(0.99),
+        *latency_ns.last().unwrap() as f64 / 1e3
+    );
+    assert_eq!(events, 0, "heap events during the soak");
+    let grown = resident_samples
+        .iter()
+        .chain([&resident_end])
+        .map(|&r| r.saturating_sub(resident_after_warmup))
+        .max()
+        .unwrap();
+    assert!(grown <= 64, "resident memory grew by {grown} KiB during the soak");
 }
