@@ -1,0 +1,72 @@
+//! Model loading from random and mutated ONNX bytes (corpus: small models of the
+//! contract in `fuzz/seeds/model_bytes`). The context is configured for the size and
+//! history the bytes declare (when they parse that far), so mutations reach the graph
+//! parser, tract's checks and the executor. Invariants: no panic escapes, every status
+//! is a documented one, a model that is accepted runs six frames with every rectangle
+//! inside the frame.
+//!
+//!     cargo +nightly fuzz run model_bytes fuzz/seeds/model_bytes -- -max_total_time=60
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use maritime_roi::ffi::*;
+use maritime_roi::model::network::{decode, metadata};
+use std::ptr::null_mut;
+
+fuzz_target!(|data: &[u8]| {
+    // The declared size and history, if any (else a small default the bytes must fail).
+    let (mut width, mut height, mut history) = (32u32, 24u32, 4u32);
+    if let Ok(info) = decode(data).and_then(|proto| metadata(&proto)) {
+        if info.width > 256 || info.height > 256 || info.history > 8 {
+            return; // valid but too slow to run per input
+        }
+        (width, height, history) = (info.width as u32, info.height as u32, info.history as u32);
+    }
+    let mut cfg = unsafe { core::mem::zeroed::<mroi_config>() };
+    unsafe { mroi_config_default(&mut cfg) };
+    cfg.width = width.max(1);
+    cfg.height = height.max(1);
+    cfg.format = MROI_PIXEL_GRAY8;
+    cfg.detector = MROI_DETECTOR_AUTOENCODER;
+    cfg.history = history.max(1);
+    cfg.downscale = 1;
+    cfg.grid_cols = cfg.width.min(8);
+    cfg.grid_rows = cfg.height.min(6);
+    cfg.model_data = data.as_ptr();
+    cfg.model_size = data.len();
+    let mut ctx = null_mut();
+    let status = unsafe { mroi_create(&cfg, &mut ctx) };
+    assert!(
+        [MROI_OK, MROI_ERROR_MODEL, MROI_ERROR_INVALID_ARGUMENT, MROI_ERROR_NULL_POINTER, MROI_ERROR_OUT_OF_MEMORY]
+            .contains(&status),
+        "status {status}"
+    );
+    if status != MROI_OK {
+        assert!(ctx.is_null());
+        return;
+    }
+    let (w, h) = (cfg.width as usize, cfg.height as usize);
+    let mut pixels = vec![0u8; w * h];
+    let mut rects = vec![mroi_rect::default(); 512];
+    for t in 0..6usize {
+        for (i, p) in pixels.iter_mut().enumerate() {
+            *p = ((i * 7 + t * 13) % 251) as u8;
+        }
+        let mut frame = unsafe { core::mem::zeroed::<mroi_frame>() };
+        frame.format = MROI_PIXEL_GRAY8;
+        frame.width = cfg.width;
+        frame.height = cfg.height;
+        frame.planes[0] = pixels.as_ptr();
+        frame.strides[0] = w;
+        assert_eq!(unsafe { mroi_push_frame(ctx, &frame, core::ptr::null()) }, MROI_OK);
+        let mut count = 0u32;
+        let status = unsafe { mroi_get_rois(ctx, rects.as_mut_ptr(), rects.len() as u32, &mut count) };
+        assert!(status == MROI_OK || status == MROI_ERROR_CAPACITY);
+        if status == MROI_OK {
+            for r in &rects[..count as usize] {
+                assert!(r.x as usize + r.width as usize <= w && r.y as usize + r.height as usize <= h);
+            }
+        }
+    }
+    unsafe { mroi_destroy(&mut ctx) };
+});
