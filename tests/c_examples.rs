@@ -169,9 +169,8 @@ fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
         .arg(format!("-L{}", lib.display()))
         .arg("-lmaritime_roi")
         .arg(format!("-Wl,-rpath,{}", lib.display())));
-    let model = dir.join("model.onnx");
-    let arch = maritime_roi::model::export::Architecture::base(960, 540);
-    std::fs::write(&model, maritime_roi::model::export::onnx_bytes(&arch)).unwrap();
+    // The autoencoder with the trainer's shipped model (issue C), from its file.
+    let model = root().join("models/default.onnx");
     let out = run(Command::new(&exe).arg(&model));
     assert_eq!(out.lines().count(), 10, "{out}");
     std::fs::remove_dir_all(&dir).ok();

@@ -304,5 +304,8 @@ fn soak(frames: usize) {
         .map(|&r| r.saturating_sub(resident_after_warmup))
         .max()
         .unwrap();
-    assert!(grown <= 64, "resident memory grew by {grown} KiB during the soak");
+    assert!(
+        grown <= 64,
+        "resident memory grew by {grown} KiB during the soak"
+    );
 }
