@@ -327,3 +327,13 @@ fn int8_qdq_models_match_tract() {
         assert!(error < 2e-2, "int8 relative L2 {error}");
     }
 }
+
+#[test]
+fn fuzzer_found_models_are_refused_not_panicking() {
+    // Found by the `model_bytes` fuzz target: a node without outputs made the parse
+    // index out of bounds (a panic, which the C API would have reported as internal).
+    let bytes = include_bytes!("../fuzz/seeds/model_bytes/node-without-output.onnx");
+    let proto = decode(bytes).unwrap();
+    let error = Network::parse(&proto).err().expect("refused");
+    assert!(error.to_string().contains("outputs"), "{error}");
+}

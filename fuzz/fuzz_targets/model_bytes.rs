@@ -37,8 +37,14 @@ fuzz_target!(|data: &[u8]| {
     let mut ctx = null_mut();
     let status = unsafe { mroi_create(&cfg, &mut ctx) };
     assert!(
-        [MROI_OK, MROI_ERROR_MODEL, MROI_ERROR_INVALID_ARGUMENT, MROI_ERROR_NULL_POINTER, MROI_ERROR_OUT_OF_MEMORY]
-            .contains(&status),
+        [
+            MROI_OK,
+            MROI_ERROR_MODEL,
+            MROI_ERROR_INVALID_ARGUMENT,
+            MROI_ERROR_NULL_POINTER,
+            MROI_ERROR_OUT_OF_MEMORY
+        ]
+        .contains(&status),
         "status {status}"
     );
     if status != MROI_OK {
@@ -57,14 +63,20 @@ fuzz_target!(|data: &[u8]| {
         frame.width = cfg.width;
         frame.height = cfg.height;
         frame.planes[0] = pixels.as_ptr();
-        frame.strides[0] = w;
-        assert_eq!(unsafe { mroi_push_frame(ctx, &frame, core::ptr::null()) }, MROI_OK);
+        frame.strides[0] = cfg.width;
+        assert_eq!(
+            unsafe { mroi_push_frame(ctx, &frame, core::ptr::null()) },
+            MROI_OK
+        );
         let mut count = 0u32;
-        let status = unsafe { mroi_get_rois(ctx, rects.as_mut_ptr(), rects.len() as u32, &mut count) };
+        let status =
+            unsafe { mroi_get_rois(ctx, rects.as_mut_ptr(), rects.len() as u32, &mut count) };
         assert!(status == MROI_OK || status == MROI_ERROR_CAPACITY);
         if status == MROI_OK {
             for r in &rects[..count as usize] {
-                assert!(r.x as usize + r.width as usize <= w && r.y as usize + r.height as usize <= h);
+                assert!(
+                    r.x as usize + r.width as usize <= w && r.y as usize + r.height as usize <= h
+                );
             }
         }
     }

@@ -401,6 +401,22 @@ impl Network {
                 "model must have one output named \"prediction\""
             )));
         }
+        // Every node has the inputs and the output the parse below indexes.
+        for node in &graph.node {
+            let inputs = match node.op_type.as_str() {
+                "Conv" | "ConvTranspose" | "QuantizeLinear" | "DequantizeLinear" => 2,
+                _ => 1,
+            };
+            if node.input.len() < inputs || node.output.is_empty() {
+                return Err(model_error(format_args!(
+                    "node {} ({}) has {} inputs and {} outputs",
+                    node.name,
+                    node.op_type,
+                    node.input.len(),
+                    node.output.len()
+                )));
+            }
+        }
         // Producer of every tensor, to follow the chain.
         let mut consumers: HashMap<&str, Vec<&pb::NodeProto>> = HashMap::new();
         for node in &graph.node {

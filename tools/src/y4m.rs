@@ -79,19 +79,22 @@ impl<R: BufRead> Reader<R> {
         }
         let (mut width, mut height, mut chroma, mut fps) = (0u32, 0u32, Chroma::Yuv420, (30, 1));
         for token in tokens.filter(|t| !t.is_empty()) {
-            let (tag, value) = token.split_at(1);
+            // The tag is the first character (which may be any UTF-8 character).
+            let mut chars = token.chars();
+            let tag = chars.next();
+            let value = chars.as_str();
             match tag {
-                "W" => {
+                Some('W') => {
                     width = value
                         .parse()
                         .map_err(|_| invalid(format!("bad width {value:?}")))?
                 }
-                "H" => {
+                Some('H') => {
                     height = value
                         .parse()
                         .map_err(|_| invalid(format!("bad height {value:?}")))?
                 }
-                "C" => {
+                Some('C') => {
                     chroma = if value.starts_with("mono") {
                         Chroma::Mono
                     } else if value.starts_with("420") {
@@ -102,7 +105,7 @@ impl<R: BufRead> Reader<R> {
                         )));
                     }
                 }
-                "F" => {
+                Some('F') => {
                     let mut parts = value.split(':').map(|p| p.parse::<u32>());
                     if let (Some(Ok(n)), Some(Ok(d))) = (parts.next(), parts.next()) {
                         if n > 0 && d > 0 {
@@ -224,6 +227,17 @@ mod tests {
             assert_eq!(&pixels, frame);
         }
         assert!(!reader.read_frame(&mut pixels).unwrap());
+    }
+
+    #[test]
+    fn a_header_token_starting_with_a_multibyte_character_is_ignored() {
+        // Found by the `readers` fuzz target: this panicked (split inside a character).
+        let mut data = b"YUV4MPEG2 \xd5\xbcg W2 H2 Cmono\nFRAME\n".to_vec(); // 'ռ' is d5 bc
+        data.extend_from_slice(&[1, 2, 3, 4]);
+        let mut reader = Reader::new(&data[..]).unwrap();
+        let mut pixels = Vec::new();
+        assert!(reader.read_frame(&mut pixels).unwrap());
+        assert_eq!(pixels, [1, 2, 3, 4]);
     }
 
     #[test]
