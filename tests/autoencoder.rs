@@ -334,6 +334,6 @@ fn fuzzer_found_models_are_refused_not_panicking() {
     // index out of bounds (a panic, which the C API would have reported as internal).
     let bytes = include_bytes!("../fuzz/seeds/model_bytes/node-without-output.onnx");
     let proto = decode(bytes).unwrap();
-    let error = Network::parse(&proto).err().expect("refused");
+    let error = Network::parse(&proto).expect_err("refused");
     assert!(error.to_string().contains("outputs"), "{error}");
 }
