@@ -64,12 +64,18 @@ impl Options {
     }
 
     fn get<T: std::str::FromStr>(&self, key: &str, default: T) -> Result<T, String> {
-        match self.values.get(key) {
-            None => Ok(default),
-            Some(text) => text
-                .parse()
-                .map_err(|_| format!("--{key}: {text:?} is not a valid value")),
-        }
+        Ok(self.optional(key)?.unwrap_or(default))
+    }
+
+    /// The option's value, `None` when it was not given.
+    fn optional<T: std::str::FromStr>(&self, key: &str) -> Result<Option<T>, String> {
+        self.values
+            .get(key)
+            .map(|text| {
+                text.parse()
+                    .map_err(|_| format!("--{key}: {text:?} is not a valid value"))
+            })
+            .transpose()
     }
 }
 
@@ -264,16 +270,8 @@ fn eval(args: &[String]) -> Result<(), String> {
             None => None,
         },
         warmup: options.get("warmup", 0usize)?,
-        momentum: options
-            .values
-            .get("momentum")
-            .map(|_| options.get("momentum", 2u32))
-            .transpose()?,
-        noise_passes: options
-            .values
-            .get("noise-passes")
-            .map(|_| options.get("noise-passes", 3u32))
-            .transpose()?,
+        momentum: options.optional("momentum")?,
+        noise_passes: options.optional("noise-passes")?,
     };
     let report = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
     let name = root.display().to_string();

@@ -70,17 +70,23 @@ def holdout(root: str, last: int, out_dir: str):
     return ids
 
 
-def evaluate(model_path: str, dataset: str, warmup: int, extra=()) -> dict:
-    """The library's evaluation of the autoencoder (and `extra` detectors) on `dataset`:
-    the JSON report of `mroi eval`."""
+def evaluate(dataset: str, detectors, model=None, momentum=None, noise_passes=None, warmup: int = 0) -> dict:
+    """The library's evaluation (`mroi eval`) of `detectors` on `dataset`, the
+    autoencoder with `model`, optionally other post-processing: the JSON report's
+    results per detector."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "eval.json")
-        detectors = ",".join(["autoencoder", *extra])
-        cmd = [MROI, "eval", "--dataset", dataset, "--detectors", detectors, "--model", model_path,
-               "--warmup", str(warmup), "--json", out, "--plot", os.path.join(tmp, "p.svg"), "--progress", "false"]
+        cmd = [MROI, "eval", "--dataset", dataset, "--detectors", ",".join(detectors), "--warmup", str(warmup),
+               "--json", out, "--plot", os.path.join(tmp, "eval.svg"), "--progress", "false"]
+        if model:
+            cmd += ["--model", model]
+        if momentum is not None:
+            cmd += ["--momentum", str(momentum)]
+        if noise_passes is not None:
+            cmd += ["--noise-passes", str(noise_passes)]
         subprocess.run(cmd, check=True, capture_output=True)
         with open(out) as f:
-            return json.load(f)
+            return json.load(f)["detectors"]
 
 
 def progress(step: int, steps: int, text: str):
@@ -160,10 +166,10 @@ def main(argv=None):
         if val_dir and (step % args.val_every == 0 or step == args.steps):
             path = os.path.join(args.out, f"step{step}.onnx")
             write_onnx(model, path, height, width)
-            report = evaluate(path, val_dir, warmup=arch.history)
-            r5 = report["detectors"]["autoencoder"]["R@5"]
+            result = evaluate(val_dir, ["autoencoder"], model=path, warmup=arch.history)["autoencoder"]
+            r5 = result["R@5"]
             sys.stderr.write(f"\n  step {step}: validation R@5 {100 * r5:.1f}% ({time.time() - started:.0f} s)\n")
-            log.write(json.dumps({"step": step, "val_R@5": r5, "val_AR": report["detectors"]["autoencoder"]["AR"]}) + "\n")
+            log.write(json.dumps({"step": step, "val_R@5": r5, "val_AR": result["AR"]}) + "\n")
             torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, f"step{step}.pt"))
             if r5 > best[0]:
                 best = (r5, step)
@@ -172,7 +178,7 @@ def main(argv=None):
     if val_dir and args.steps == 0:
         path = os.path.join(args.out, "model.onnx")
         write_onnx(model, path, height, width)
-        r5 = evaluate(path, val_dir, warmup=arch.history)["detectors"]["autoencoder"]["R@5"]
+        r5 = evaluate(val_dir, ["autoencoder"], model=path, warmup=arch.history)["autoencoder"]["R@5"]
         print(f"validation R@5 {100 * r5:.1f}%")
     if best[1] is not None:
         state = torch.load(os.path.join(args.out, f"step{best[1]}.pt"))

@@ -111,17 +111,22 @@ def load_coco(root: str, factor: int | None = None, keep=None) -> list[Sequence]
     return sequences
 
 
-def load_image_folder(root: str, factor: int | None = None) -> list[Sequence]:
-    """One sequence of the folder's images in file-name order (no boxes)."""
-    names = sorted(n for n in os.listdir(root) if n.lower().endswith((".jpg", ".jpeg", ".png")))
-    seq = Sequence(os.path.basename(os.path.normpath(root)))
-    for i, name in enumerate(names):
-        luma = read_image_luma(os.path.join(root, name))
+def unlabelled_sequence(name: str, lumas, factor: int | None = None) -> Sequence:
+    """A sequence of full-resolution luma frames without boxes, at the analysis scale."""
+    seq = Sequence(name)
+    for i, luma in enumerate(lumas):
         frame = downscale(luma, factor or auto_factor(luma.shape[1]))
         seq.frames.append(frame)
         seq.masks.append(np.zeros_like(frame))
         seq.ids.append(i)
-    return [seq]
+    return seq
+
+
+def load_image_folder(root: str, factor: int | None = None) -> list[Sequence]:
+    """One sequence of the folder's images in file-name order (no boxes)."""
+    names = sorted(n for n in os.listdir(root) if n.lower().endswith((".jpg", ".jpeg", ".png")))
+    lumas = (read_image_luma(os.path.join(root, name)) for name in names)
+    return [unlabelled_sequence(os.path.basename(os.path.normpath(root)), lumas, factor)]
 
 
 def read_y4m_luma(path: str):
@@ -167,13 +172,7 @@ def read_y4m_luma(path: str):
 
 def load_y4m(path: str, factor: int | None = None) -> list[Sequence]:
     """One sequence of a Y4M clip's luma planes (no boxes)."""
-    seq = Sequence(os.path.basename(path))
-    for i, luma in enumerate(read_y4m_luma(path)):
-        frame = downscale(luma, factor or auto_factor(luma.shape[1]))
-        seq.frames.append(frame)
-        seq.masks.append(np.zeros_like(frame))
-        seq.ids.append(i)
-    return [seq]
+    return [unlabelled_sequence(os.path.basename(path), read_y4m_luma(path), factor)]
 
 
 def load(path: str, factor: int | None = None, keep=None) -> list[Sequence]:

@@ -11,26 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import tempfile
 
-from .cli import MROI, ROOT
-
-
-def run_eval(dataset, detectors, model=None, momentum=None, noise_passes=None, warmup=4):
-    with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "e.json")
-        cmd = [MROI, "eval", "--dataset", dataset, "--detectors", ",".join(detectors), "--warmup", str(warmup),
-               "--json", out, "--plot", os.path.join(tmp, "e.svg"), "--progress", "false"]
-        if model:
-            cmd += ["--model", model]
-        if momentum is not None:
-            cmd += ["--momentum", str(momentum)]
-        if noise_passes is not None:
-            cmd += ["--noise-passes", str(noise_passes)]
-        subprocess.run(cmd, check=True, capture_output=True)
-        with open(out) as f:
-            return json.load(f)["detectors"]
+from .cli import ROOT, evaluate
 
 
 def main():
@@ -43,11 +25,11 @@ def main():
     args = p.parse_args()
     results = {}
     rows = []
-    classical = run_eval(args.val, ["frame_diff", "mean_filter", "gmm"])
+    classical = evaluate(args.val, ["frame_diff", "mean_filter", "gmm"], warmup=4)
     for name, r in classical.items():
         rows.append((name, r))
     for label, path in [("autoencoder (models/default.onnx)", args.model), ("autoencoder int8 (models/default-int8.onnx)", args.int8)]:
-        rows.append((label, run_eval(args.val, ["autoencoder"], model=path)["autoencoder"]))
+        rows.append((label, evaluate(args.val, ["autoencoder"], model=path, warmup=4)["autoencoder"]))
     lines = ["| detector | R@5 | R@15 | R@25 | AR | frames | objects |", "|---|---:|---:|---:|---:|---:|---:|"]
     for name, r in rows:
         lines.append(f"| {name} | {100 * r['R@5']:.1f} | {100 * r['R@15']:.1f} | {100 * r['R@25']:.1f} | {100 * r['AR']:.1f} | {r['frames_evaluated']} | {r['objects']} |")
@@ -63,7 +45,7 @@ def main():
     ]
     lines = ["| variant | R@5 | AR |", "|---|---:|---:|"]
     for label, path, momentum, passes in ablation:
-        r = run_eval(args.val, ["autoencoder"], model=path, momentum=momentum, noise_passes=passes)["autoencoder"]
+        r = evaluate(args.val, ["autoencoder"], model=path, momentum=momentum, noise_passes=passes, warmup=4)["autoencoder"]
         lines.append(f"| {label} | {100 * r['R@5']:.1f} | {100 * r['AR']:.1f} |")
         results[label] = r
     print()
