@@ -39,9 +39,9 @@
 #define MROI_VERSION (((MROI_VERSION_MAJOR << 16) | (MROI_VERSION_MINOR << 8)) | MROI_VERSION_PATCH)
 
 /**
- * Words of reserved space at the end of `mroi_config`.
+ * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 4
+#define MROI_CONFIG_RESERVED_WORDS 7
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -82,7 +82,9 @@ typedef struct mroi_tensor_desc {
    */
   uint32_t rank;
   /**
-   * N, C, H, W. Input: `[1, n*C, H, W]` (oldest frame first); output: `[1, C, H, W]`.
+   * N, C, H, W. Input: `[1, n*C, H, W]` (oldest frame first); output: `[1, C, H, W]`,
+   * or `[1, 2C, H, W]` (the prediction, then its expected error) for a model with
+   * `mroi.output = prediction_scale`.
    */
   uint32_t shape[4];
 } mroi_tensor_desc;
@@ -126,6 +128,11 @@ typedef struct mroi_backend {
    */
   void (*destroy)(void *user_data);
 } mroi_backend;
+
+/**
+ * Which vector instructions the kernels use (one of the `MROI_SIMD_*` values).
+ */
+typedef uint32_t mroi_simd;
 
 /**
  * Settings of a context. Fill it with `mroi_config_default`, then change fields.
@@ -229,9 +236,13 @@ typedef struct mroi_config {
    */
   const struct mroi_backend *backend;
   /**
+   * Vector instructions, `MROI_SIMD_*`. Default: `MROI_SIMD_AUTO`.
+   */
+  mroi_simd simd;
+  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
-  uint64_t reserved[MROI_CONFIG_RESERVED_WORDS];
+  uint32_t reserved[MROI_CONFIG_RESERVED_WORDS];
 } mroi_config;
 
 /**
@@ -440,6 +451,18 @@ typedef struct mroi_rect {
  * `models/README.md` for the contract and the model card.
  */
 #define MROI_DETECTOR_AUTOENCODER 3
+
+/**
+ * The widest the CPU has (detected at run time on x86-64).
+ */
+#define MROI_SIMD_AUTO 0
+
+/**
+ * None: every kernel runs its portable code (as on a CPU without the vector
+ * instructions); the rectangles are identical to `MROI_SIMD_AUTO`'s, only slower. For
+ * checking a port or ruling out a vector-unit fault.
+ */
+#define MROI_SIMD_OFF 1
 
 /**
  * 32-bit IEEE floats.

@@ -4,6 +4,7 @@
 //! thread, and turns the output into the error map; it never frees the vendor's memory.
 
 use crate::error;
+use crate::model::network::scaled_error;
 use crate::status::{code, try_alloc, Result};
 use half::f16;
 
@@ -98,12 +99,21 @@ pub struct HookEngine {
     /// `v / 255` for every byte value, as f32 and as f16 (packing is a table look-up).
     to_f32: [f32; 256],
     to_f16: [f16; 256],
+    /// The output holds a scale plane after the prediction (`mroi.output =
+    /// prediction_scale`: two channels for a luma model).
+    predicts_scale: bool,
 }
 
 impl HookEngine {
     /// Reserves the tensors and calls the hook's `init` with their descriptions and the
-    /// model's bytes.
-    pub fn new(hook: Hook, input: TensorDesc, output: TensorDesc, model: &[u8]) -> Result<Self> {
+    /// model's bytes; `predicts_scale`: the output's second half is the model's scale.
+    pub fn new(
+        hook: Hook,
+        input: TensorDesc,
+        output: TensorDesc,
+        predicts_scale: bool,
+        model: &[u8],
+    ) -> Result<Self> {
         let tensors = match hook.element_type {
             ElementType::F32 => Tensors::F32 {
                 input: try_alloc(input.len(), "backend input tensor")?,
@@ -135,32 +145,31 @@ impl HookEngine {
             tensors,
             to_f32,
             to_f16,
+            predicts_scale,
         })
     }
 
     /// Packs `frames` (8-bit luma, oldest first) into the input tensor, runs `infer`, and
-    /// writes `|target / 255 - prediction|` into `error`.
+    /// writes `|target / 255 - prediction|` into `error` (divided by the scale plane's
+    /// `SCALE_FLOOR + scale` for a model that predicts it).
     pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
-        match &mut self.tensors {
-            Tensors::F32 { input, output } => infer(
-                &self.hook,
-                &self.to_f32,
-                input,
-                output,
-                frames,
-                target,
-                error,
-            ),
-            Tensors::F16 { input, output } => infer(
-                &self.hook,
-                &self.to_f16,
-                input,
-                output,
-                frames,
-                target,
-                error,
-            ),
+        let finite = match &mut self.tensors {
+            Tensors::F32 { input, output } => {
+                infer(&self.hook, &self.to_f32, input, output, frames)?;
+                write_error(output, target, error, self.predicts_scale)
+            }
+            Tensors::F16 { input, output } => {
+                infer(&self.hook, &self.to_f16, input, output, frames)?;
+                write_error(output, target, error, self.predicts_scale)
+            }
+        };
+        if !finite {
+            return Err(error!(
+                code::BACKEND,
+                "backend infer wrote a non-finite prediction; the frame was not taken"
+            ));
         }
+        Ok(())
     }
 }
 
@@ -190,11 +199,8 @@ fn infer<T: Element>(
     input: &mut [T],
     output: &mut [T],
     frames: &[&[u8]],
-    target: &[u8],
-    error: &mut [f32],
 ) -> Result<()> {
-    const SCALE: f32 = 1.0 / 255.0;
-    let pixels = target.len();
+    let pixels = input.len() / frames.len().max(1);
     for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
         for (d, &v) in plane.iter_mut().zip(*frame) {
             *d = table[v as usize];
@@ -214,19 +220,30 @@ fn infer<T: Element>(
             "backend infer returned {status}; the frame was not taken"
         ));
     }
-    let mut finite = true;
-    for ((e, &t), &p) in error.iter_mut().zip(target).zip(&output[..pixels]) {
-        let p = p.to_f32();
-        finite &= p.is_finite();
-        *e = (t as f32 * SCALE - p).abs();
-    }
-    if !finite {
-        return Err(error!(
-            code::BACKEND,
-            "backend infer wrote a non-finite prediction; the frame was not taken"
-        ));
-    }
     Ok(())
+}
+
+/// Writes the error map of the hook's `output` against `target` (scaled by the output's
+/// second plane when the model predicts its scale); `false` if a value was not finite.
+fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scaled: bool) -> bool {
+    const SCALE: f32 = 1.0 / 255.0;
+    let pixels = target.len();
+    let mut finite = true;
+    let (mean, scale) = output.split_at(pixels);
+    if scaled {
+        for (((e, &t), &p), &s) in error.iter_mut().zip(target).zip(mean).zip(&scale[..pixels]) {
+            let (p, s) = (p.to_f32(), s.to_f32());
+            finite &= p.is_finite() & s.is_finite();
+            *e = scaled_error(t as f32 * SCALE, p, Some(s));
+        }
+    } else {
+        for ((e, &t), &p) in error.iter_mut().zip(target).zip(mean) {
+            let p = p.to_f32();
+            finite &= p.is_finite();
+            *e = scaled_error(t as f32 * SCALE, p, None);
+        }
+    }
+    finite
 }
 
 impl Drop for HookEngine {

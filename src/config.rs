@@ -158,6 +158,19 @@ pub struct Config {
     pub model: Option<ModelSource>,
     /// Autoencoder: a GPU backend hook instead of the CPU executor.
     pub backend: Option<crate::backend::Hook>,
+    /// Vector instructions of the kernels (the results are the same either way).
+    pub simd: Simd,
+}
+
+/// Which vector instructions the kernels use; every choice gives bit-identical
+/// results.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Simd {
+    /// The widest the CPU has.
+    #[default]
+    Auto,
+    /// None: the portable code of every kernel.
+    Off,
 }
 
 /// Where the autoencoder's ONNX model comes from.
@@ -192,6 +205,7 @@ impl Config {
             gmm_history: 500,
             model: None,
             backend: None,
+            simd: Simd::Auto,
         }
     }
 

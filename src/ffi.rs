@@ -13,7 +13,7 @@ use core::ffi::{c_char, c_void};
 use core::panic::AssertUnwindSafe;
 use std::panic::catch_unwind;
 
-use crate::config::{Config, DetectorKind, ModelSource, PixelFormat};
+use crate::config::{Config, DetectorKind, ModelSource, PixelFormat, Simd};
 use crate::horizon::Attitude;
 use crate::ingest::{plane_span, FrameView};
 use crate::pipeline::Pipeline;
@@ -90,8 +90,17 @@ pub const MROI_VERSION_PATCH: u32 = 0;
 pub const MROI_VERSION: u32 =
     (MROI_VERSION_MAJOR << 16) | (MROI_VERSION_MINOR << 8) | MROI_VERSION_PATCH;
 
-/// Words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 4;
+/// Which vector instructions the kernels use (one of the `MROI_SIMD_*` values).
+pub type mroi_simd = u32;
+/// The widest the CPU has (detected at run time on x86-64).
+pub const MROI_SIMD_AUTO: mroi_simd = 0;
+/// None: every kernel runs its portable code (as on a CPU without the vector
+/// instructions); the rectangles are identical to `MROI_SIMD_AUTO`'s, only slower. For
+/// checking a port or ruling out a vector-unit fault.
+pub const MROI_SIMD_OFF: mroi_simd = 1;
+
+/// 32-bit words of reserved space at the end of `mroi_config`.
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 7;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -108,7 +117,9 @@ pub struct mroi_tensor_desc {
     pub element_type: mroi_element_type,
     /// Number of dimensions: 4.
     pub rank: u32,
-    /// N, C, H, W. Input: `[1, n*C, H, W]` (oldest frame first); output: `[1, C, H, W]`.
+    /// N, C, H, W. Input: `[1, n*C, H, W]` (oldest frame first); output: `[1, C, H, W]`,
+    /// or `[1, 2C, H, W]` (the prediction, then its expected error) for a model with
+    /// `mroi.output = prediction_scale`.
     pub shape: [u32; 4],
 }
 
@@ -207,8 +218,10 @@ pub struct mroi_config {
     /// Autoencoder: a GPU backend that runs the model instead of the built-in CPU
     /// executor (copied during `mroi_create`); NULL = CPU. Default: NULL.
     pub backend: *const mroi_backend,
+    /// Vector instructions, `MROI_SIMD_*`. Default: `MROI_SIMD_AUTO`.
+    pub simd: mroi_simd,
     /// Reserved for later versions; must be zero. Default: zeros.
-    pub reserved: [u64; MROI_CONFIG_RESERVED_WORDS],
+    pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }
 
 /// One input frame. The planes must stay valid for the duration of `mroi_push_frame`.
@@ -350,6 +363,7 @@ impl mroi_config {
             model_data: core::ptr::null(),
             model_size: 0,
             backend: core::ptr::null(),
+            simd: MROI_SIMD_AUTO,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -370,6 +384,16 @@ impl mroi_config {
                 "merge = {} must be 0 or 1", self.merge
             ));
         }
+        let simd = match self.simd {
+            MROI_SIMD_AUTO => Simd::Auto,
+            MROI_SIMD_OFF => Simd::Off,
+            other => {
+                return Err(error!(
+                    MROI_ERROR_INVALID_ARGUMENT,
+                    "simd = {other} must be MROI_SIMD_AUTO (0) or MROI_SIMD_OFF (1)"
+                ))
+            }
+        };
         if self.reserved.iter().any(|&word| word != 0) {
             return Err(error!(
                 MROI_ERROR_INVALID_ARGUMENT,
@@ -391,6 +415,7 @@ impl mroi_config {
         config.horizon_margin_px = self.horizon_margin_px;
         config.align_px = self.align_px;
         config.gmm_history = self.gmm_history;
+        config.simd = simd;
         if detector == DetectorKind::Autoencoder {
             config.model = unsafe { self.model_source() }?;
             config.backend = unsafe { self.backend_hook() }?;

@@ -216,6 +216,13 @@ impl Pipeline {
         &self.grid.scores
     }
 
+    /// Whether [`Pipeline::error_map`] is in intensity (`1.0` = 255 grey levels: frame
+    /// differencing, mean filter, autoencoder) rather than in standard deviations (the
+    /// mixture; an autoencoder that predicts its scale: units of that scale).
+    pub fn error_is_intensity(&self) -> bool {
+        self.detector.error_is_intensity()
+    }
+
     /// The newest analysis luma frame.
     pub fn analysis_frame(&self) -> &[u8] {
         self.detector.newest_frame()

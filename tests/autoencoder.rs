@@ -31,7 +31,8 @@ fn compare(arch: &Architecture) {
     let proto = decode(&bytes).unwrap();
     let network = Network::parse(&proto).unwrap();
     let (plan, shape) = tract_plan(&proto, &network.info).unwrap();
-    assert_eq!(shape, [1, arch.channels, arch.height, arch.width]);
+    let out_channels = arch.channels * (1 + usize::from(arch.predicts_scale));
+    assert_eq!(shape, [1, out_channels, arch.height, arch.width]);
     let n = arch.history * arch.channels;
     let input = random_input(n * arch.height * arch.width, arch.seed + 11);
     let tensor =
@@ -42,7 +43,7 @@ fn compare(arch: &Architecture) {
     let reference: Vec<f32> = reference.iter().copied().collect();
 
     let mut executor = Executor::new(network).unwrap();
-    let mut ours = vec![0.0f32; arch.channels * arch.height * arch.width];
+    let mut ours = vec![0.0f32; out_channels * arch.height * arch.width];
     executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));
     let error = relative_l2(&ours, &reference);
     eprintln!("{}x{} relative L2 {error:e}", arch.width, arch.height);
@@ -86,40 +87,57 @@ fn other_activations_and_widths_match_tract() {
     arch.output = Activation::Sigmoid;
     arch.channels = 3;
     compare(&arch);
+    arch.channels = 1;
+    arch.predicts_scale = true;
+    compare(&arch);
 }
 
 #[test]
 fn frames_input_and_error_output_equal_the_tensor_path() {
-    let arch = Architecture::base(80, 48);
-    let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
-    let mut executor = Executor::new(network).unwrap();
-    let pixels = arch.width * arch.height;
-    let frames: Vec<Vec<u8>> = (0..5)
-        .map(|f| {
-            (0..pixels)
-                .map(|i| ((i * 7 + f * 31) % 251) as u8)
-                .collect()
-        })
-        .collect();
-    let tensor: Vec<f32> = frames[..4]
-        .iter()
-        .flatten()
-        .map(|&v| v as f32 / 255.0)
-        .collect();
-    let mut prediction = vec![0.0f32; pixels];
-    executor.run(Input::Tensor(&tensor), Output::Tensor(&mut prediction));
-    let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
-    let mut error = vec![0.0f32; pixels];
-    executor.run(
-        Input::Frames(&refs),
-        Output::Error {
-            target: &frames[4],
-            error: &mut error,
-        },
-    );
-    for i in 0..pixels {
-        let expected = (frames[4][i] as f32 / 255.0 - prediction[i]).abs();
-        assert!((error[i] - expected).abs() < 1e-6);
+    for predicts_scale in [false, true] {
+        let arch = Architecture {
+            predicts_scale,
+            ..Architecture::base(80, 48)
+        };
+        let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
+        assert_eq!(network.info.predicts_scale, predicts_scale);
+        let mut executor = Executor::new(network).unwrap();
+        let pixels = arch.width * arch.height;
+        let frames: Vec<Vec<u8>> = (0..5)
+            .map(|f| {
+                (0..pixels)
+                    .map(|i| ((i * 7 + f * 31) % 251) as u8)
+                    .collect()
+            })
+            .collect();
+        let tensor: Vec<f32> = frames[..4]
+            .iter()
+            .flatten()
+            .map(|&v| v as f32 / 255.0)
+            .collect();
+        let mut output = vec![0.0f32; pixels * (1 + usize::from(predicts_scale))];
+        executor.run(Input::Tensor(&tensor), Output::Tensor(&mut output));
+        let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+        let mut error = vec![0.0f32; pixels];
+        executor.run(
+            Input::Frames(&refs),
+            Output::Error {
+                target: &frames[4],
+                error: &mut error,
+            },
+        );
+        for i in 0..pixels {
+            let mut expected = (frames[4][i] as f32 / 255.0 - output[i]).abs();
+            if predicts_scale {
+                // The error in units of the model's own expected error.
+                expected /= maritime_roi::model::network::SCALE_FLOOR + output[pixels + i];
+            }
+            assert!(
+                (error[i] - expected).abs() <= 1e-6 * expected.max(1.0),
+                "scale {predicts_scale}, pixel {i}: {} vs {expected}",
+                error[i]
+            );
+        }
     }
 }
 
@@ -195,6 +213,19 @@ mod c_api {
         }
     }
 
+    /// `model` with its metadata entry `key` set to `value`.
+    fn with_metadata(model: &[u8], key: &str, value: &str) -> Vec<u8> {
+        let mut proto = maritime_roi::model::network::decode(model).unwrap();
+        proto.metadata_props.retain(|p| p.key != key);
+        proto
+            .metadata_props
+            .push(tract_onnx::pb::StringStringEntryProto {
+                key: key.into(),
+                value: value.into(),
+            });
+        prost::Message::encode_to_vec(&proto)
+    }
+
     #[test]
     fn bad_models_are_refused_with_a_message() {
         let good = onnx_bytes(&Architecture::base(960, 540));
@@ -228,6 +259,16 @@ mod c_api {
                     channels: 3,
                     ..Architecture::base(960, 540)
                 }),
+                MROI_ERROR_MODEL,
+            ),
+            (
+                "declares a scale output it does not have",
+                with_metadata(&good, "mroi.output", "prediction_scale"),
+                MROI_ERROR_MODEL,
+            ),
+            (
+                "unknown mroi.output",
+                with_metadata(&good, "mroi.output", "variance"),
                 MROI_ERROR_MODEL,
             ),
         ];

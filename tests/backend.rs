@@ -240,21 +240,34 @@ fn the_error_map_equals_frame_differencing_through_the_rust_api() {
 
 #[test]
 fn a_backend_running_the_cpu_executor_gives_the_built_in_rectangles() {
-    let arch = Architecture::base(W as usize, H as usize);
-    let model = onnx_bytes(&arch);
-    let executor = Executor::new(Network::parse(&decode(&model).unwrap()).unwrap()).unwrap();
-    let mut s = state(Some(executor));
-    let hook = backend(&mut s, MROI_TENSOR_F32, infer_cpu);
-    let mut hooked = create(&autoencoder_config(&model, Some(&hook)));
-    let mut built_in = create(&autoencoder_config(&model, None));
-    for (t, frame) in frames().iter().enumerate() {
-        push(hooked, frame, None);
-        push(built_in, frame, None);
-        assert_eq!(rois(hooked), rois(built_in), "frame {t}");
-    }
-    unsafe {
-        mroi_destroy(&mut hooked);
-        mroi_destroy(&mut built_in);
+    // Also for a model that predicts its scale: the output tensor then has two planes
+    // (prediction, scale) and the library scales the error by the second.
+    for predicts_scale in [false, true] {
+        let arch = Architecture {
+            predicts_scale,
+            ..Architecture::base(W as usize, H as usize)
+        };
+        let model = onnx_bytes(&arch);
+        let executor = Executor::new(Network::parse(&decode(&model).unwrap()).unwrap()).unwrap();
+        let mut s = state(Some(executor));
+        let hook = backend(&mut s, MROI_TENSOR_F32, infer_cpu);
+        let mut hooked = create(&autoencoder_config(&model, Some(&hook)));
+        let pixels = (W * H) as usize; // downscale 1 at this width
+        assert_eq!(s.output_len, pixels * (1 + usize::from(predicts_scale)));
+        let mut built_in = create(&autoencoder_config(&model, None));
+        for (t, frame) in frames().iter().enumerate() {
+            push(hooked, frame, None);
+            push(built_in, frame, None);
+            assert_eq!(
+                rois(hooked),
+                rois(built_in),
+                "scale {predicts_scale}, frame {t}"
+            );
+        }
+        unsafe {
+            mroi_destroy(&mut hooked);
+            mroi_destroy(&mut built_in);
+        }
     }
 }
 

@@ -44,6 +44,7 @@ fn config_default_fills_every_documented_default() {
     );
     assert_eq!((cfg.focal_length_px, cfg.horizon_margin_px), (0.0, 0.0));
     assert_eq!(cfg.gmm_history, 500);
+    assert_eq!(cfg.simd, MROI_SIMD_AUTO);
     unsafe { mroi_config_default(null_mut()) };
 }
 
@@ -162,6 +163,53 @@ fn merging_and_max_rois_give_fewer_rectangles() {
         assert!((r.x as u32 + r.width).is_multiple_of(16) || r.x as u32 + r.width == W);
     }
     unsafe { mroi_destroy(&mut ctx) };
+}
+
+/// A rectangle as bits: x, y, width, height, score.
+type RectBits = (i32, i32, u32, u32, u32);
+
+/// Every rectangle of every frame of a short clip (with a tilted horizon), as bits.
+fn clip_rectangles(cfg: &mroi_config) -> Vec<Vec<RectBits>> {
+    let mut ctx = create(cfg);
+    let attitude = mroi_attitude {
+        altitude_m: 0.0,
+        pitch_rad: 0.0,
+        roll_rad: 4f32.to_radians(),
+        yaw_rad: f32::NAN,
+    };
+    let mut frames = Vec::new();
+    for t in 0..10 {
+        let (luma, _) = sea_luma(W, H, t);
+        push(ctx, &pack(cfg.format, W, H, &luma), Some(&attitude));
+        let rects = rois(ctx);
+        let bits = rects
+            .iter()
+            .map(|r| (r.x, r.y, r.width, r.height, r.score.to_bits()));
+        frames.push(bits.collect());
+    }
+    unsafe { mroi_destroy(&mut ctx) };
+    frames
+}
+
+#[test]
+fn simd_off_gives_the_same_rectangles_for_every_detector_and_format() {
+    // The portable code paths (what a CPU without the vector units runs, e.g. a port
+    // to the Xavier before its NEON is trusted) against the widest ones of this CPU.
+    for detector in DETECTORS.into_iter().chain([MROI_DETECTOR_AUTOENCODER]) {
+        for format in FORMATS {
+            let mut cfg = config(W, H, format, detector);
+            cfg.focal_length_px = 300.0;
+            cfg.merge = u32::from(format % 2 == 0);
+            let auto = clip_rectangles(&cfg);
+            cfg.simd = MROI_SIMD_OFF;
+            let off = clip_rectangles(&cfg);
+            assert!(
+                auto.iter().skip(5).all(|f| !f.is_empty()),
+                "detector {detector}"
+            );
+            assert_eq!(auto, off, "detector {detector} format {format}");
+        }
+    }
 }
 
 #[test]
@@ -305,6 +353,11 @@ fn bad_configurations_are_rejected_with_a_message() {
                 c.history = 3;
             },
             MROI_ERROR_MODEL,
+        ),
+        (
+            "simd out of range",
+            |c| c.simd = 2,
+            MROI_ERROR_INVALID_ARGUMENT,
         ),
         (
             "bandwidth NaN",

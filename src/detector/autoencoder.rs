@@ -25,23 +25,49 @@ pub struct Autoencoder {
     history: usize,
     /// The model reconstructs the newest frame from inputs that include it.
     reconstructs: bool,
+    /// The model predicts its expected error too; the error map is scaled by it.
+    predicts_scale: bool,
 }
 
 impl Autoencoder {
     /// Reserves n + 1 frames for a model of `history` frames run by `engine` (n for a
-    /// model that `reconstructs` the newest of its inputs).
-    pub fn new(pixels: usize, history: usize, reconstructs: bool, engine: Engine) -> Result<Self> {
+    /// model that `reconstructs` the newest of its inputs); `predicts_scale`: the model
+    /// writes its expected error beside the prediction.
+    pub fn new(
+        pixels: usize,
+        history: usize,
+        reconstructs: bool,
+        predicts_scale: bool,
+        engine: Engine,
+    ) -> Result<Self> {
         Ok(Self {
             frames: FrameRing::new(pixels, history + usize::from(!reconstructs))?,
             engine,
             history,
             reconstructs,
+            predicts_scale,
         })
+    }
+
+    /// Half a grey level in the error map's units: divided by the largest scale
+    /// (`SCALE_FLOOR + 1`) when the model predicts its scale.
+    pub fn error_floor(&self) -> f32 {
+        let half_level = 0.5 / 255.0;
+        if self.predicts_scale {
+            half_level / (crate::model::network::SCALE_FLOOR + 1.0)
+        } else {
+            half_level
+        }
     }
 
     /// Frames one error map depends on: the newest and the inputs.
     pub fn frames_compared(&self) -> usize {
         self.history + usize::from(!self.reconstructs)
+    }
+
+    /// Whether the model predicts its own expected error (the error map is scaled by it).
+    pub fn predicts_scale(&self) -> bool {
+        self.predicts_scale
     }
 
     /// Frames of history n.
@@ -59,7 +85,8 @@ impl Autoencoder {
         self.frames.frame(0)
     }
 
-    /// Writes `|F_t - model(F_t-n .. F_t-1)|`; `false` until n frames precede the newest.
+    /// Writes `|F_t - model(F_t-n .. F_t-1)|` (divided by the model's predicted scale
+    /// when it has one); `false` until n frames precede the newest.
     /// When the backend fails, the frame is dropped from the history again.
     pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
         let grew = self.frames.advance();

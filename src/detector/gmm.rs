@@ -17,7 +17,8 @@
 //! background), so that threshold has no role here.
 
 use super::FrameRing;
-use crate::simd::{F4, M4};
+use crate::config::Simd;
+use crate::simd::{Lanes, Mask};
 use crate::status::{try_alloc, Result};
 
 /// Gaussians per pixel.
@@ -70,11 +71,13 @@ pub struct Gmm {
     mixtures: Mixtures,
     params: GmmParams,
     frames_seen: u64,
+    /// Run the SSE kernel (else the portable one; both give the same bits).
+    simd: bool,
 }
 
 impl Gmm {
-    /// Reserves one mixture per analysis pixel.
-    pub fn new(pixels: usize, params: GmmParams) -> Result<Self> {
+    /// Reserves one mixture per analysis pixel; `simd` chooses the kernel's vectors.
+    pub fn new(pixels: usize, params: GmmParams, simd: Simd) -> Result<Self> {
         let plane = || try_alloc::<f32>(pixels, "gaussian mixtures");
         let mut mixtures = Mixtures {
             weight: [plane()?, plane()?, plane()?],
@@ -89,6 +92,7 @@ impl Gmm {
             mixtures,
             params,
             frames_seen: 0,
+            simd: simd == Simd::Auto && crate::simd::ENABLED,
         })
     }
 
@@ -136,34 +140,15 @@ impl Gmm {
             &mut v2[..n],
         ];
         let error = &mut error[..n];
-        // Four pixels at a time through the SIMD kernel; the last few through the same
-        // kernel on a padded copy, so every pixel gets bit-identical arithmetic.
-        let body = n - n % 4;
-        for start in (0..body).step_by(4) {
-            step.four_pixels(
-                &frame[start..start + 4],
-                &mut planes,
-                start,
-                &mut error[start..start + 4],
-            );
-        }
-        let rest = n - body;
-        if rest > 0 {
-            let mut values = [0u8; 4];
-            values[..rest].copy_from_slice(&frame[body..]);
-            let mut padded = [[0.0f32; 4]; 9];
-            for (lanes, plane) in padded.iter_mut().zip(planes.iter()) {
-                lanes[..rest].copy_from_slice(&plane[body..]);
+        // `simd` is only ever true where the SSE kernel exists (`simd::ENABLED`).
+        if self.simd {
+            #[cfg(target_arch = "x86_64")]
+            {
+                step.frame::<crate::simd::sse::F4>(frame, &mut planes, error);
+                return self.frames_seen > 1;
             }
-            let [a, b, c, d, e, f, g, h, i] = &mut padded;
-            let mut lanes: [&mut [f32]; 9] = [a, b, c, d, e, f, g, h, i];
-            let mut out = [0.0f32; 4];
-            step.four_pixels(&values, &mut lanes, 0, &mut out);
-            for (plane, lanes) in planes.iter_mut().zip(&padded) {
-                plane[body..].copy_from_slice(&lanes[..rest]);
-            }
-            error[body..].copy_from_slice(&out[..rest]);
         }
+        step.frame::<crate::simd::portable::F4>(frame, &mut planes, error);
         self.frames_seen > 1
     }
 }
@@ -194,29 +179,61 @@ impl Step {
         }
     }
 
+    /// Updates every pixel of `frame`: four at a time through the kernel, the last few
+    /// through the same kernel on a padded copy, so every pixel gets the same arithmetic.
+    fn frame<V: Lanes>(&self, frame: &[u8], planes: &mut [&mut [f32]; 9], error: &mut [f32]) {
+        let n = frame.len();
+        let body = n - n % 4;
+        for start in (0..body).step_by(4) {
+            self.four_pixels::<V>(
+                &frame[start..start + 4],
+                planes,
+                start,
+                &mut error[start..start + 4],
+            );
+        }
+        let rest = n - body;
+        if rest > 0 {
+            let mut values = [0u8; 4];
+            values[..rest].copy_from_slice(&frame[body..]);
+            let mut padded = [[0.0f32; 4]; 9];
+            for (lanes, plane) in padded.iter_mut().zip(planes.iter()) {
+                lanes[..rest].copy_from_slice(&plane[body..]);
+            }
+            let [a, b, c, d, e, f, g, h, i] = &mut padded;
+            let mut lanes: [&mut [f32]; 9] = [a, b, c, d, e, f, g, h, i];
+            let mut out = [0.0f32; 4];
+            self.four_pixels::<V>(&values, &mut lanes, 0, &mut out);
+            for (plane, lanes) in planes.iter_mut().zip(&padded) {
+                plane[body..].copy_from_slice(&lanes[..rest]);
+            }
+            error[body..].copy_from_slice(&out[..rest]);
+        }
+    }
+
     /// Updates the mixtures of the four pixels from `start` (planes: weights, means and
     /// variances of modes 0..3) with `values`, and writes each pixel's distance to the
     /// background before the update. Branch-free: every decision is a lane mask.
     #[inline(always)]
-    fn four_pixels(
+    fn four_pixels<V: Lanes>(
         &self,
         values: &[u8],
         planes: &mut [&mut [f32]; 9],
         start: usize,
         error: &mut [f32],
     ) {
-        let load = |k: usize| F4::load(&planes[k][start..]);
+        let load = |k: usize| V::load(&planes[k][start..]);
         let mut w = [load(0), load(1), load(2)];
         let mut mean = [load(3), load(4), load(5)];
         let mut var = [load(6), load(7), load(8)];
-        let x = F4::from_bytes(values);
-        let (zero, one) = (F4::splat(0.0), F4::splat(1.0));
-        let (alpha, keep) = (F4::splat(self.alpha), F4::splat(self.keep));
+        let x = V::from_bytes(values);
+        let (zero, one) = (V::splat(0.0), V::splat(1.0));
+        let (alpha, keep) = (V::splat(self.alpha), V::splat(self.keep));
 
         // Distance to the background: the heaviest modes whose weights before them sum
         // to less than the background ratio. The smallest distance2 / variance is kept as
         // a fraction (cross-multiplied comparisons) to need one division, not three.
-        let ratio = F4::splat(self.ratio);
+        let ratio = V::splat(self.ratio);
         let mut before = zero;
         let (mut best_num, mut best_den) = (one, zero);
         let mut delta = [zero; MODES];
@@ -238,10 +255,10 @@ impl Step {
 
         // The first mode within Tg standard deviations learns the value; all decay;
         // modes that fall below the pruning threshold are removed.
-        let (prune, tg) = (F4::splat(self.prune), F4::splat(self.tg));
-        let (var_min, var_max) = (F4::splat(self.var_min), F4::splat(self.var_max));
-        let mut fitted = M4::none();
-        let mut fits = [M4::none(); MODES];
+        let (prune, tg) = (V::splat(self.prune), V::splat(self.tg));
+        let (var_min, var_max) = (V::splat(self.var_min), V::splat(self.var_max));
+        let mut fitted = V::Mask::none();
+        let mut fits = [V::Mask::none(); MODES];
         let mut weight = [zero; MODES];
         let mut fitted_weight = alpha;
         for k in 0..MODES {
@@ -276,10 +293,10 @@ impl Step {
         let slot = [
             free0,
             free1.and_not(free0),
-            M4::all().and_not(free0).and_not(free1),
+            V::Mask::all().and_not(free0).and_not(free1),
         ];
         let new_weight = free0.select(one, alpha);
-        let var_init = F4::splat(self.var_init);
+        let var_init = V::splat(self.var_init);
         for k in 0..MODES {
             let replace = slot[k].and_not(fitted);
             let decayed = fitted.select(w[k], w[k] * keep);
@@ -316,7 +333,7 @@ mod tests {
 
     #[test]
     fn stable_background_gives_no_error_and_a_new_object_stands_out() {
-        let mut detector = Gmm::new(4, GmmParams::default()).unwrap();
+        let mut detector = Gmm::new(4, GmmParams::default(), Simd::Auto).unwrap();
         let mut error = [0.0f32; 4];
         assert!(!run(&mut detector, 100, &mut error));
         for _ in 0..50 {
@@ -329,8 +346,32 @@ mod tests {
     }
 
     #[test]
+    fn simd_off_selects_the_portable_kernel_with_the_same_results() {
+        let params = GmmParams::default();
+        let mut fast = Gmm::new(7, params, Simd::Auto).unwrap();
+        let mut portable = Gmm::new(7, params, Simd::Off).unwrap();
+        assert_eq!(fast.simd, crate::simd::ENABLED);
+        assert!(!portable.simd);
+        let (mut a, mut b) = ([0.0f32; 7], [0.0f32; 7]);
+        let mut state = 99u32;
+        for _ in 0..300 {
+            for (x, y) in fast
+                .next_frame_mut()
+                .iter_mut()
+                .zip(portable.next_frame_mut())
+            {
+                state = state.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                (*x, *y) = ((state >> 24) as u8, (state >> 24) as u8);
+            }
+            fast.process(&mut a);
+            portable.process(&mut b);
+            assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
+        }
+    }
+
+    #[test]
     fn weights_stay_normalised_and_sorted() {
-        let mut detector = Gmm::new(1, GmmParams::default()).unwrap();
+        let mut detector = Gmm::new(1, GmmParams::default(), Simd::Auto).unwrap();
         let mut error = [0.0f32; 1];
         let mut state = 12345u32;
         for _ in 0..500 {
@@ -358,7 +399,7 @@ mod tests {
     #[test]
     fn a_value_seen_often_becomes_background() {
         // Alternating between two grey levels: both become background modes.
-        let mut detector = Gmm::new(1, GmmParams::default()).unwrap();
+        let mut detector = Gmm::new(1, GmmParams::default(), Simd::Auto).unwrap();
         let mut error = [0.0f32; 1];
         for i in 0..200 {
             run(&mut detector, if i % 2 == 0 { 50 } else { 200 }, &mut error);

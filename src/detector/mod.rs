@@ -55,6 +55,7 @@ impl Detector {
                     history: config.gmm_history,
                     ..GmmParams::default()
                 },
+                config.simd,
             )?),
             DetectorKind::Autoencoder => {
                 let model = model.ok_or_else(|| {
@@ -64,6 +65,7 @@ impl Detector {
                     )
                 })?;
                 let (history, reconstructs) = (model.info.history, model.info.reconstructs);
+                let predicts_scale = model.info.predicts_scale;
                 let engine = match (config.backend, model.network) {
                     (Some(hook), _) => {
                         let (h, w) = (model.info.height as u32, model.info.width as u32);
@@ -75,11 +77,18 @@ impl Detector {
                         Engine::Hook(crate::backend::HookEngine::new(
                             hook,
                             desc(n),
-                            desc(model.info.channels as u32),
+                            desc(model.info.output_channels() as u32),
+                            model.info.predicts_scale,
                             &model.bytes,
                         )?)
                     }
-                    (None, Some(network)) => Engine::Cpu(crate::model::Executor::new(network)?),
+                    (None, Some(network)) => {
+                        let mut executor = crate::model::Executor::new(network)?;
+                        if config.simd == crate::config::Simd::Off {
+                            executor.set_vectors(crate::model::Vectors::Baseline);
+                        }
+                        Engine::Cpu(executor)
+                    }
                     (None, None) => {
                         return Err(crate::error!(
                             crate::status::code::MODEL,
@@ -87,7 +96,13 @@ impl Detector {
                         ));
                     }
                 };
-                Detector::Autoencoder(Autoencoder::new(pixels, history, reconstructs, engine)?)
+                Detector::Autoencoder(Autoencoder::new(
+                    pixels,
+                    history,
+                    reconstructs,
+                    predicts_scale,
+                    engine,
+                )?)
             }
         })
     }
@@ -127,13 +142,23 @@ impl Detector {
 
     /// The smallest error that the detector can resolve, added before the noise remover
     /// multiplies neighbours: half a grey level for the intensity detectors; for the
-    /// mixture, half a grey level over the largest standard deviation.
+    /// mixture, half a grey level over the largest standard deviation; for an
+    /// autoencoder that predicts its scale, half a grey level over the largest scale.
     pub fn error_floor(&self) -> f32 {
         match self {
-            Detector::FrameDiff(_) | Detector::MeanFilter(_) | Detector::Autoencoder(_) => {
-                0.5 / 255.0
-            }
+            Detector::FrameDiff(_) | Detector::MeanFilter(_) => 0.5 / 255.0,
+            Detector::Autoencoder(d) => d.error_floor(),
             Detector::Gmm(d) => 0.5 / d.max_std_dev(),
+        }
+    }
+
+    /// Whether the error map is a difference of intensities in [0, 1] (not a distance
+    /// in standard deviations or in the model's predicted scale).
+    pub fn error_is_intensity(&self) -> bool {
+        match self {
+            Detector::FrameDiff(_) | Detector::MeanFilter(_) => true,
+            Detector::Gmm(_) => false,
+            Detector::Autoencoder(d) => !d.predicts_scale(),
         }
     }
 

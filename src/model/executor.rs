@@ -20,7 +20,7 @@
 //! same order whatever the vector width, so the AVX2 and the baseline builds give
 //! bit-identical results (no FMA).
 
-use super::network::{Activation, Layer, LayerKind, Network, Quantization};
+use super::network::{scaled_error, Activation, Layer, LayerKind, Network, Quantization};
 use crate::status::{try_alloc, Result};
 
 /// Where the first layer's input comes from.
@@ -35,7 +35,9 @@ pub enum Input<'a> {
 pub enum Output<'a> {
     /// A `[C, H, W]` float tensor (the prediction).
     Tensor(&'a mut [f32]),
-    /// `error[i] = |target[i] / 255 - prediction[i]|` for a one-channel model.
+    /// `error[i] = |target[i] / 255 - prediction[i]|` for a one-channel model, divided by
+    /// `SCALE_FLOOR + scale[i]` for a model that predicts its scale (see
+    /// [`super::network::scaled_error`]).
     Error {
         /// The frame being predicted, 8-bit luma `H x W`.
         target: &'a [u8],
@@ -159,6 +161,8 @@ impl Vectors {
 /// A network with its reserved buffers.
 pub struct Executor {
     network: Network,
+    /// What [`Executor::run`] uses.
+    vectors: Vectors,
     plans: Vec<LayerPlan>,
     /// Output of every layer but the last, `[channels][rows][columns]`.
     activations: Vec<Vec<f32>>,
@@ -245,6 +249,7 @@ impl Executor {
             row: try_alloc(row, "autoencoder rows")?,
             last_rows: try_alloc(last, "autoencoder rows")?,
             network,
+            vectors: Vectors::detect(),
         })
     }
 
@@ -253,9 +258,14 @@ impl Executor {
         &self.network
     }
 
-    /// Runs the network once, with the widest vectors the CPU has.
+    /// Makes [`Executor::run`] use `vectors` (by default the widest the CPU has).
+    pub fn set_vectors(&mut self, vectors: Vectors) {
+        self.vectors = vectors;
+    }
+
+    /// Runs the network once with the vectors set (by default the widest the CPU has).
     pub fn run(&mut self, input: Input<'_>, output: Output<'_>) {
-        self.run_with(Vectors::detect(), input, output)
+        self.run_with(self.vectors, input, output)
     }
 
     /// Runs the network once with the given vectors (a level the CPU lacks falls back
@@ -340,10 +350,17 @@ impl Executor {
                             const SCALE: f32 = 1.0 / 255.0;
                             let dst = &mut error[oy * ow..][..ow];
                             let truth = &target[oy * ow..][..ow];
-                            for ((e, &t), &p) in
-                                dst.iter_mut().zip(truth).zip(&self.last_rows[..ow])
-                            {
-                                *e = (t as f32 * SCALE - p).abs();
+                            let (mean, scale) = self.last_rows.split_at(ow);
+                            if self.network.info.predicts_scale {
+                                for (((e, &t), &p), &s) in
+                                    dst.iter_mut().zip(truth).zip(mean).zip(&scale[..ow])
+                                {
+                                    *e = scaled_error(t as f32 * SCALE, p, Some(s));
+                                }
+                            } else {
+                                for ((e, &t), &p) in dst.iter_mut().zip(truth).zip(mean) {
+                                    *e = scaled_error(t as f32 * SCALE, p, None);
+                                }
                             }
                         }
                     }

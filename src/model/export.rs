@@ -34,6 +34,9 @@ pub struct Architecture {
     /// DequantizeLinear on the input and on every inner tensor, as onnxruntime's
     /// `quantize_static` does), with fixed scales instead of calibrated ones.
     pub int8: bool,
+    /// Also predict the expected error of every pixel (`mroi.output = prediction_scale`:
+    /// twice the channels out).
+    pub predicts_scale: bool,
 }
 
 impl Architecture {
@@ -50,6 +53,7 @@ impl Architecture {
             decoder_kernel: 3,
             seed: 1,
             int8: false,
+            predicts_scale: false,
         }
     }
 }
@@ -200,7 +204,8 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         channels = c;
     }
     let mut decoder: Vec<usize> = arch.encoder.iter().rev().skip(1).copied().collect();
-    decoder.push(arch.channels);
+    let output_channels = arch.channels * (1 + usize::from(arch.predicts_scale));
+    decoder.push(output_channels);
     for c in decoder {
         plan.push((true, channels, c));
         channels = c;
@@ -332,7 +337,7 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         )],
         output: vec![value_info(
             "prediction",
-            &[1, arch.channels, arch.height, arch.width],
+            &[1, output_channels, arch.height, arch.width],
         )],
         ..Default::default()
     };
@@ -358,6 +363,15 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
             ),
             entry("mroi.width", arch.width.to_string()),
             entry("mroi.height", arch.height.to_string()),
+            entry(
+                "mroi.output",
+                if arch.predicts_scale {
+                    "prediction_scale"
+                } else {
+                    "prediction"
+                }
+                .into(),
+            ),
         ],
         ..Default::default()
     };

@@ -89,10 +89,13 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
     }
     let network = Network::parse(&proto)?;
     let (_, shape) = network::tract_plan(&proto, info)?;
-    if shape != [1, info.channels, info.height, info.width] {
+    if shape != [1, info.output_channels(), info.height, info.width] {
         return Err(error!(
             code::MODEL,
-            "tract infers an output of {shape:?}, the contract needs [1, C, H, W]"
+            "tract infers an output of {shape:?}, the contract needs [1, {}, {}, {}]",
+            info.output_channels(),
+            info.height,
+            info.width
         ));
     }
     Ok(LoadedModel {

@@ -35,6 +35,32 @@ pub struct ModelInfo {
     /// reconstruction of the newest input frame (the paper's plain-reconstruction
     /// baseline, which sees the frame it is judged on).
     pub reconstructs: bool,
+    /// What the output holds (`mroi.output`): `prediction` (default), C channels; or
+    /// `prediction_scale`, 2C channels: the prediction, then the expected absolute
+    /// error of every pixel ([`scaled_error`]).
+    pub predicts_scale: bool,
+}
+
+/// Added to a model's predicted scale before the error is divided by it (one grey
+/// level): keeps the scaled error finite and bounded by `255` whatever the model writes.
+pub const SCALE_FLOOR: f32 = 1.0 / 255.0;
+
+/// The error of one pixel: `|truth - prediction|`, divided by `SCALE_FLOOR + scale`
+/// when the model predicts its own expected error (`mroi.output = prediction_scale`).
+#[inline]
+pub fn scaled_error(truth: f32, prediction: f32, scale: Option<f32>) -> f32 {
+    let error = (truth - prediction).abs();
+    match scale {
+        Some(s) => error / (SCALE_FLOOR + s.max(0.0)),
+        None => error,
+    }
+}
+
+impl ModelInfo {
+    /// Channels of the output tensor: C, or 2C with a predicted scale.
+    pub fn output_channels(&self) -> usize {
+        self.channels * (1 + usize::from(self.predicts_scale))
+    }
 }
 
 /// Activation applied to a layer's output.
@@ -251,6 +277,15 @@ pub fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
                 return Err(model_error(format_args!(
                     "model metadata mroi.target = {other:?}: expected next or newest"
                 )))
+            }
+        },
+        predicts_scale: match get("mroi.output").unwrap_or("prediction") {
+            "prediction" => false,
+            "prediction_scale" => true,
+            other => {
+                return Err(model_error(format_args!(
+                "model metadata mroi.output = {other:?}: expected prediction or prediction_scale"
+            )))
             }
         },
     })
@@ -658,10 +693,11 @@ impl Network {
                 "the chain from \"frames\" ends at {current}, not at \"prediction\""
             )));
         }
-        if layers.is_empty() || channels != info.channels || size != (info.height, info.width) {
+        let expected = info.output_channels();
+        if layers.is_empty() || channels != expected || size != (info.height, info.width) {
             return Err(model_error(format_args!(
-                "model predicts {channels} channels of {}x{}, the contract needs {} channels of {}x{}",
-                size.1, size.0, info.channels, info.width, info.height
+                "model predicts {channels} channels of {}x{}, the contract needs {expected} channels of {}x{}",
+                size.1, size.0, info.width, info.height
             )));
         }
         Ok(Self {

@@ -10,8 +10,14 @@ use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, Rect};
 use std::fmt::Write as _;
 use std::io::Write as _;
 
-/// The bandwidth shares of R@p.
-pub const SHARES: [f32; 10] = [0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95];
+/// The bandwidth shares of R@p: 1% and 2% (below the paper's range: a radio link
+/// carries a few percent of the video), then the paper's 5% ... 95%.
+pub const SHARES: [f32; 12] = [
+    0.01, 0.02, 0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95,
+];
+/// Index in [`SHARES`] of the paper's first share, 5%: the headline R@5, the share the
+/// merged run, the pictures and the error statistics use.
+pub const HEADLINE: usize = 2;
 
 /// What to evaluate and how.
 #[derive(Clone, Debug)]
@@ -104,9 +110,10 @@ impl DetectorResult {
         }
     }
 
-    /// Mean recall over the shares (the paper's AR).
+    /// Mean recall over the paper's shares, 5% ... 95% (the paper's AR).
     pub fn average_recall(&self) -> f64 {
-        (0..SHARES.len()).map(|i| self.recall(i)).sum::<f64>() / SHARES.len() as f64
+        let paper = HEADLINE..SHARES.len();
+        paper.clone().map(|i| self.recall(i)).sum::<f64>() / paper.len() as f64
     }
 
     /// Recall at 5% with merging.
@@ -119,7 +126,8 @@ impl DetectorResult {
     }
 
     /// Mean error inside boxes (err_b), elsewhere (err_r); grey levels for frame
-    /// differencing and the mean filter, standard deviations for the mixture.
+    /// differencing, the mean filter and the autoencoder, standard deviations for the
+    /// mixture, units of its predicted scale for an autoencoder that predicts one.
     pub fn errors(&self) -> (f64, f64) {
         let mean = |(sum, count): (f64, u64)| if count == 0 { 0.0 } else { sum / count as f64 };
         (mean(self.error_in), mean(self.error_out))
@@ -240,7 +248,7 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                             .collect::<Result<_, _>>()?;
                         slot.insert(Runs {
                             by_share,
-                            merged: make(SHARES[0], true)?,
+                            merged: make(SHARES[HEADLINE], true)?,
                         })
                     }
                 };
@@ -258,8 +266,9 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                     continue;
                 }
                 score_frame(&mut results[index], run, sample, options.pictures);
-                if run.by_share[0].is_ready() {
-                    dumped.push((sample.id, detector, run.by_share[0].rois().to_vec()));
+                if run.by_share[HEADLINE].is_ready() {
+                    let rois = run.by_share[HEADLINE].rois().to_vec();
+                    dumped.push((sample.id, detector, rois));
                 }
             }
             done += 1;
@@ -284,7 +293,7 @@ fn score_frame(
     sample: &crate::dataset::Sample,
     pictures: usize,
 ) {
-    let headline = &run.by_share[0];
+    let headline = &run.by_share[HEADLINE];
     if !headline.is_ready() {
         result.skipped += 1;
         return;
@@ -309,10 +318,10 @@ fn score_frame(
     // err_b / err_r on the error map the grid saw, in grey levels or sigmas.
     let layout = headline.layout();
     let (width, d) = (layout.analysis_width, layout.downscale as f64);
-    let scale = if result.detector == DetectorKind::Gmm {
-        1.0
-    } else {
+    let scale = if headline.error_is_intensity() {
         255.0
+    } else {
+        1.0
     };
     let mut inside = vec![false; layout.analysis_pixels()];
     for o in &objects {

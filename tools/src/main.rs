@@ -37,7 +37,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   The paper's base architecture (luma) with random weights, per the model contract.
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
   Checks a model as mroi_create does and runs it in the library's executor on a raw
-  little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction.";
+  little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction ([2C, H, W]:
+  prediction and scale, for mroi.output = prediction_scale).";
 
 /// `--key value` options after the subcommand.
 struct Options {

@@ -104,10 +104,8 @@ pub fn hook_overhead(
 ) -> Result<f64, String> {
     use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
     let mut config = Config::new(width, height, PixelFormat::I420);
-    let layout = config.layout().map_err(|e| e.to_string())?;
-    let arch = Architecture::base(layout.analysis_width, layout.analysis_height);
+    // The built-in model's tensors (its output has the scale plane too).
     config.detector = DetectorKind::Autoencoder;
-    config.model = Some(maritime_roi::config::ModelSource::Bytes(onnx_bytes(&arch)));
     config.backend = Some(maritime_roi::backend::Hook {
         element_type,
         user_data: core::ptr::null_mut(),
@@ -163,7 +161,7 @@ pub fn run_file(
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect();
     let mut executor = Executor::new(network).map_err(|e| e.to_string())?;
-    let mut prediction = vec![0.0f32; c * h * w];
+    let mut prediction = vec![0.0f32; info.output_channels() * h * w];
     executor.run(Input::Tensor(&values), Output::Tensor(&mut prediction));
     let out: Vec<u8> = prediction.iter().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(output, out).map_err(|e| format!("cannot write {}: {e}", output.display()))?;

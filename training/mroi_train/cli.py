@@ -24,7 +24,7 @@ import torch
 
 from . import data
 from .export import write_int8, write_onnx
-from .losses import baselines, objective
+from .losses import baselines, objective, split
 from .model import Arch, Autoencoder
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -106,6 +106,7 @@ def parse_args(argv=None):
     p.add_argument("--encoder", default="16,16,8,8,4,4", help="channels of the encoder's convolutions")
     p.add_argument("--leaky-slope", type=float, default=0.1)
     p.add_argument("--reconstruct", action="store_true", help="reconstruct the newest frame instead of predicting the next (ablation)")
+    p.add_argument("--scale", action="store_true", help="also predict each pixel's expected error; the library divides the error by it")
     p.add_argument("--objective", choices=["l1", "naive", "adversarial"], default="naive")
     p.add_argument("--margin", type=float, default=0.1, help="adversarial: hinge margin of the in-box L1")
     p.add_argument("--adversarial-weight", type=float, default=1.0)
@@ -137,7 +138,7 @@ def main(argv=None):
     for path in args.data:
         sequences += data.load(path, factor, keep=lambda im: im["id"] not in held)
     arch = Arch(history=args.history, encoder=[int(c) for c in args.encoder.split(",")],
-                leaky_slope=args.leaky_slope, reconstruct=args.reconstruct)
+                leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale)
     samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct)
     model = Autoencoder(arch)
     if args.start:
@@ -146,7 +147,7 @@ def main(argv=None):
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, max(args.steps, 1))
     width, height = (int(v) for v in args.export_size.split("x"))
     log = open(os.path.join(args.out, "log.jsonl"), "a")
-    best = (-1.0, None)
+    best = ((-1.0,), None)
     started = time.time()
     for step in range(1, args.steps + 1):
         inputs, target, boxes = (torch.from_numpy(a) for a in samples.batch(args.batch))
@@ -158,7 +159,7 @@ def main(argv=None):
         schedule.step()
         if step % 25 == 0 or step == args.steps:
             with torch.no_grad():
-                l1 = float(objective(prediction, target, boxes, kind="naive"))
+                l1 = float(objective(split(prediction, arch.channels)[0], target, boxes, kind="naive"))
             copy, constant = baselines(inputs, target, boxes, arch.history)
             text = f"loss {float(loss):.4f} L1 {l1:.4f} (copy-last {copy:.4f}, 0.5 {constant:.4f})"
             progress(step, args.steps, text)
@@ -167,12 +168,15 @@ def main(argv=None):
             path = os.path.join(args.out, f"step{step}.onnx")
             write_onnx(model, path, height, width)
             result = evaluate(val_dir, ["autoencoder"], model=path, warmup=arch.history)["autoencoder"]
-            r5 = result["R@5"]
-            sys.stderr.write(f"\n  step {step}: validation R@5 {100 * r5:.1f}% ({time.time() - started:.0f} s)\n")
-            log.write(json.dumps({"step": step, "val_R@5": r5, "val_AR": result["AR"]}) + "\n")
+            r1, r2, r5 = result["R@1"], result["R@2"], result["R@5"]
+            sys.stderr.write(f"\n  step {step}: validation R@5 {100 * r5:.1f}% (R@2 {100 * r2:.1f}%, "
+                             f"R@1 {100 * r1:.1f}%; {time.time() - started:.0f} s)\n")
+            log.write(json.dumps({"step": step, "val_R@5": r5, "val_R@2": r2, "val_R@1": r1, "val_AR": result["AR"]}) + "\n")
             torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, f"step{step}.pt"))
-            if r5 > best[0]:
-                best = (r5, step)
+            # R@5 first; where it ties (it saturates), the smaller shares; then the later step.
+            key = (r5, r2, r1)
+            if best[1] is None or key >= best[0]:
+                best = (key, step)
         log.flush()
     sys.stderr.write("\n")
     if val_dir and args.steps == 0:
@@ -183,7 +187,7 @@ def main(argv=None):
     if best[1] is not None:
         state = torch.load(os.path.join(args.out, f"step{best[1]}.pt"))
         model.load_state_dict(state["state"])
-        print(f"chosen: step {best[1]}, validation R@5 {100 * best[0]:.1f}%")
+        print(f"chosen: step {best[1]}, validation R@5 {100 * best[0][0]:.1f}%")
     torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, "model.pt"))
     if args.export:
         write_onnx(model, args.export, height, width)

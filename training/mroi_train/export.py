@@ -24,6 +24,7 @@ def metadata(model: Autoencoder, height: int, width: int) -> dict:
         "mroi.width": str(width),
         "mroi.height": str(height),
         "mroi.target": "newest" if arch.reconstruct else "next",
+        "mroi.output": "prediction_scale" if arch.scale else "prediction",
     }
 
 
@@ -76,7 +77,8 @@ class _Calibration:
 
 def write_int8(f32_path: str, path: str, stacks) -> None:
     """Writes the QDQ int8 version of the f32 file at `f32_path`: int8 weights,
-    uint8 activations, per-tensor scales from `stacks` (`[n*C, H, W]` float inputs)."""
+    uint8 activations per tensor, weights per output channel, scales from `stacks`
+    (`[n*C, H, W]` float inputs)."""
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
     quantize_static(
@@ -86,7 +88,7 @@ def write_int8(f32_path: str, path: str, stacks) -> None:
         quant_format=QuantFormat.QDQ,
         activation_type=QuantType.QUInt8,
         weight_type=QuantType.QInt8,
-        per_channel=False,
+        per_channel=True,
         calibrate_method=CalibrationMethod.MinMax,
     )
     source = onnx.load(f32_path)

@@ -1,6 +1,9 @@
 """The autoencoder in the family the library's executor runs: stride-2 3x3 convolutions
 down, stride-2 3x3 transposed convolutions back, LeakyReLU between layers (plain ReLUs
-in the narrow layers die, see issue C), a sigmoid on the output."""
+in the narrow layers die, see issue C), a sigmoid on the output. Optionally the model
+also predicts each pixel's expected absolute error (a Laplace scale): the library then
+divides the error map by it, as the mixture of Gaussians divides by its standard
+deviation, so restless water (wave crests, glitter) stops outranking objects."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -18,6 +21,13 @@ class Arch:
     encoder: list = field(default_factory=lambda: [16, 16, 8, 8, 4, 4])
     leaky_slope: float = 0.1
     reconstruct: bool = False  # True: reconstruct the newest input (ablation baseline)
+    # True: also predict every pixel's expected absolute error (the output's second half,
+    # `mroi.output = prediction_scale`); the library divides the error by it.
+    scale: bool = False
+
+    @property
+    def outputs(self) -> int:
+        return self.channels * (2 if self.scale else 1)
 
     def to_dict(self):
         return asdict(self)
@@ -33,7 +43,8 @@ def encoder_sizes(height: int, width: int, depth: int):
 
 
 class Autoencoder(nn.Module):
-    """Frames `[B, n*C, H, W]` in [0, 1], oldest first -> prediction `[B, C, H, W]`."""
+    """Frames `[B, n*C, H, W]` in [0, 1], oldest first -> prediction `[B, C, H, W]`
+    (with `arch.scale`, `[B, 2C, H, W]`: the prediction, then its expected error)."""
 
     def __init__(self, arch: Arch):
         super().__init__()
@@ -42,7 +53,7 @@ class Autoencoder(nn.Module):
         self.down = nn.ModuleList(
             nn.Conv2d(widths[i], widths[i + 1], 3, stride=2, padding=1) for i in range(len(arch.encoder))
         )
-        back = list(reversed(arch.encoder)) + [arch.channels]
+        back = list(reversed(arch.encoder)) + [arch.outputs]
         self.up = nn.ModuleList(
             nn.ConvTranspose2d(back[i], back[i + 1], 3, stride=2, padding=1, output_padding=1)
             for i in range(len(arch.encoder))

@@ -14,7 +14,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from mroi_train import data  # noqa: E402
 from mroi_train.cli import MROI  # noqa: E402
 from mroi_train.export import to_onnx, write_int8, write_onnx  # noqa: E402
-from mroi_train.losses import baselines, objective  # noqa: E402
+from mroi_train.losses import SCALE_FLOOR, baselines, objective, scaled_error  # noqa: E402
 from mroi_train.model import Arch, Autoencoder  # noqa: E402
 
 torch.set_num_threads(1)
@@ -170,6 +170,50 @@ def test_int8_export_loads_in_the_library(tmp_path):
     assert float(np.abs(ours - reference).max()) < 0.05  # int8 rounding, not a different model
 
 
+def test_scale_objective_is_lowest_at_the_true_error_and_scales_the_error_map():
+    target = torch.zeros(1, 1, 4, 4)
+    losses = {}
+    for scale in (0.02, 0.1 - SCALE_FLOOR, 0.3):
+        output = torch.cat([torch.full((1, 1, 4, 4), 0.1), torch.full((1, 1, 4, 4), scale)], dim=1)
+        losses[scale] = float(objective(output, target, kind="l1"))
+    # Laplace likelihood: |e| / b + log b is smallest where b equals the error (0.1).
+    assert losses[0.1 - SCALE_FLOOR] < losses[0.02] and losses[0.1 - SCALE_FLOOR] < losses[0.3]
+    output = torch.cat([torch.full((1, 1, 4, 4), 0.3), torch.full((1, 1, 4, 4), 0.2 - SCALE_FLOOR)], dim=1)
+    assert torch.allclose(scaled_error(output, target), torch.full((1, 1, 4, 4), 1.5))
+    # The naive mask ignores the boxes for a scaled model too.
+    boxes = torch.zeros(1, 1, 4, 4)
+    boxes[..., :2, :2] = 1
+    wrong_in_box = output.clone()
+    wrong_in_box[:, :1, :2, :2] = 1.0
+    assert float(objective(wrong_in_box, target, boxes, kind="naive")) == pytest.approx(float(objective(output, target, boxes, kind="naive")))
+
+
+@needs_mroi
+def test_scale_model_export_matches_pytorch_in_the_library(tmp_path):
+    import onnx
+
+    h, w = 40, 56
+    torch.manual_seed(4)
+    arch = small_arch()
+    arch.scale = True
+    model = Autoencoder(arch).eval()
+    path = tmp_path / "scale.onnx"
+    write_onnx(model, str(path), h, w)
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert props["mroi.output"] == "prediction_scale"
+    x = torch.rand(1, 4, h, w)
+    with torch.no_grad():
+        model.set_size(h, w)
+        reference = model(x)[0].numpy()
+    assert reference.shape == (2, h, w)
+    x[0].numpy().astype("<f4").tofile(tmp_path / "in.f32")
+    result = subprocess.run([MROI, "model-run", "--model", str(path), "--input", str(tmp_path / "in.f32"),
+                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    ours = np.fromfile(tmp_path / "out.f32", "<f4").reshape(reference.shape)
+    assert float(np.abs(ours - reference).max()) < 1e-4
+
+
 def test_onnx_metadata_follows_the_contract():
     import onnx
 
@@ -178,6 +222,6 @@ def test_onnx_metadata_follows_the_contract():
     proto = onnx.load_from_string(to_onnx(Autoencoder(arch), 32, 48))
     props = {p.key: p.value for p in proto.metadata_props}
     assert props == {"mroi.history": "4", "mroi.channels": "1", "mroi.color": "luma", "mroi.width": "48",
-                     "mroi.height": "32", "mroi.target": "newest"}
+                     "mroi.height": "32", "mroi.target": "newest", "mroi.output": "prediction"}
     assert [i.name for i in proto.graph.input] == ["frames"]
     assert [o.name for o in proto.graph.output] == ["prediction"]
