@@ -46,10 +46,10 @@ def onnxruntime_ms(path, w, h, runs):
     return median_ms(lambda: session.run(None, {"frames": frames}), runs)
 
 
-def library_pipeline_ms(lib, model, w, h, runs):
+def library_pipeline_ms(lib, model, w, h, runs, threads=1):
     """The whole pipeline through the C API (analysis = input size), model from memory."""
     buffer = ctypes.create_string_buffer(model, len(model))
-    ctx = mroi.Context(lib, w, h, "gray8", "autoencoder", downscale=1,
+    ctx = mroi.Context(lib, w, h, "gray8", "autoencoder", downscale=1, threads=threads,
                        model_data=ctypes.addressof(buffer), model_size=len(model))
     rng = np.random.default_rng(2)
     luma = [np.ascontiguousarray(rng.integers(90, 140, (h, w), dtype=np.uint8)) for _ in range(8)]
@@ -89,24 +89,28 @@ def main():
             # The library's executor and tract, in the mroi binary.
             out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs)], check=True, capture_output=True, text=True).stdout
             cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
-            ours, tract = float(cells[2]), float(cells[3])
+            ours, ours_2, tract = float(cells[2]), float(cells[3]), float(cells[4])
             onnx_ms = onnxruntime_ms(path, w, h, args.runs)
-            pipeline_ms = library_pipeline_ms(lib, open(path, "rb").read(), w, h, args.runs)
-            rows.append((size, ours, tract, onnx_ms, pipeline_ms))
+            model = open(path, "rb").read()
+            pipeline_ms = library_pipeline_ms(lib, model, w, h, args.runs)
+            pipeline_2_ms = library_pipeline_ms(lib, model, w, h, args.runs, threads=2)
+            rows.append((size, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms))
     print(f"onnxruntime {ort.__version__} (2 threads), {os.cpu_count()} cores; median of {args.runs} runs")
     print()
-    print("| size | maritime-roi executor ms (1 thread) | tract run ms | onnxruntime ms (2 threads) | whole pipeline ms (C API, 1 thread) |")
-    print("|---|---:|---:|---:|---:|")
-    for size, ours, tract, onnx_ms, pipeline_ms in rows:
-        print(f"| {size} | {ours:.1f} | {tract:.1f} | {onnx_ms:.1f} | {pipeline_ms:.1f} |")
+    print("| size | maritime-roi executor ms (1 thread) | (2 threads) | tract run ms | onnxruntime ms (2 threads) | whole pipeline ms (C API, 1 thread) | (2 threads) |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for size, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms in rows:
+        print(f"| {size} | {ours:.1f} | {ours_2:.1f} | {tract:.1f} | {onnx_ms:.1f} | {pipeline_ms:.1f} | {pipeline_2_ms:.1f} |")
     # The shipped model, f32 and int8 QDQ, at its 960x540.
     print()
-    print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | onnxruntime ms (2 threads) |")
-    print("|---|---:|---:|")
+    print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | (2 threads) | onnxruntime ms (2 threads) |")
+    print("|---|---:|---:|---:|")
     for name in ("default.onnx", "default-int8.onnx"):
         path = os.path.join(mroi.ROOT, "models", name)
-        ours = library_pipeline_ms(lib, open(path, "rb").read(), 960, 540, args.runs)
-        print(f"| models/{name} | {ours:.1f} | {onnxruntime_ms(path, 960, 540, args.runs):.1f} |")
+        model = open(path, "rb").read()
+        ours = library_pipeline_ms(lib, model, 960, 540, args.runs)
+        ours_2 = library_pipeline_ms(lib, model, 960, 540, args.runs, threads=2)
+        print(f"| models/{name} | {ours:.1f} | {ours_2:.1f} | {onnxruntime_ms(path, 960, 540, args.runs):.1f} |")
 
 
 if __name__ == "__main__":

@@ -33,7 +33,9 @@ class Config(ctypes.Structure):
         ("model_data", ctypes.c_void_p),
         ("model_size", ctypes.c_size_t),
         ("backend", ctypes.c_void_p),
-        ("reserved", ctypes.c_uint64 * 4),
+        ("simd", ctypes.c_uint32),
+        ("threads", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32 * 6),
     ]
 
 

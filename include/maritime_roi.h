@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 7
+#define MROI_CONFIG_RESERVED_WORDS 6
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -239,6 +239,14 @@ typedef struct mroi_config {
    * Vector instructions, `MROI_SIMD_*`. Default: `MROI_SIMD_AUTO`.
    */
   mroi_simd simd;
+  /**
+   * Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the thread that
+   * calls `mroi_push_frame`; N >= 2 = that thread and N - 1 helper threads started by
+   * `mroi_create`, which compute a share of every layer and sleep on a condition
+   * variable in between (nothing is allocated per frame; the rectangles are the same
+   * for every N). Default: 1.
+   */
+  uint32_t threads;
   /**
    * Reserved for later versions; must be zero. Default: zeros.
    */

@@ -175,20 +175,33 @@ impl HookEngine {
 
 /// An element type of the hook's tensors.
 trait Element: Copy {
-    fn to_f32(self) -> f32;
+    /// `dst[i] = src[i]` as f32 (the lengths are equal).
+    fn to_f32_slice(src: &[Self], dst: &mut [f32]);
+    /// `v / 255` (`table[v]` holds it).
+    fn from_byte(v: u8, table: &[Self; 256]) -> Self;
 }
 
 impl Element for f32 {
     #[inline]
-    fn to_f32(self) -> f32 {
-        self
+    fn to_f32_slice(src: &[f32], dst: &mut [f32]) {
+        dst.copy_from_slice(src);
+    }
+    /// Computed, not looked up: the same value as the table's, and the loop vectorises.
+    #[inline(always)]
+    fn from_byte(v: u8, _: &[f32; 256]) -> f32 {
+        v as f32 * (1.0 / 255.0)
     }
 }
 
 impl Element for f16 {
+    /// Through `half`'s slice conversion (F16C where the CPU has it).
     #[inline]
-    fn to_f32(self) -> f32 {
-        f16::to_f32(self)
+    fn to_f32_slice(src: &[f16], dst: &mut [f32]) {
+        half::slice::HalfFloatSliceExt::convert_to_f32_slice(src, dst);
+    }
+    #[inline(always)]
+    fn from_byte(v: u8, table: &[f16; 256]) -> f16 {
+        table[v as usize]
     }
 }
 
@@ -203,7 +216,7 @@ fn infer<T: Element>(
     let pixels = input.len() / frames.len().max(1);
     for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
         for (d, &v) in plane.iter_mut().zip(*frame) {
-            *d = table[v as usize];
+            *d = T::from_byte(v, table);
         }
     }
     // SAFETY: both tensors have the sizes given to init.
@@ -227,20 +240,28 @@ fn infer<T: Element>(
 /// second plane when the model predicts its scale); `false` if a value was not finite.
 fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scaled: bool) -> bool {
     const SCALE: f32 = 1.0 / 255.0;
+    /// Pixels converted to f32 at a time, on the stack.
+    const CHUNK: usize = 256;
     let pixels = target.len();
     let mut finite = true;
     let (mean, scale) = output.split_at(pixels);
-    if scaled {
-        for (((e, &t), &p), &s) in error.iter_mut().zip(target).zip(mean).zip(&scale[..pixels]) {
-            let (p, s) = (p.to_f32(), s.to_f32());
-            finite &= p.is_finite() & s.is_finite();
-            *e = scaled_error(t as f32 * SCALE, p, Some(s));
-        }
-    } else {
-        for ((e, &t), &p) in error.iter_mut().zip(target).zip(mean) {
-            let p = p.to_f32();
-            finite &= p.is_finite();
-            *e = scaled_error(t as f32 * SCALE, p, None);
+    let (mut p, mut s) = ([0.0f32; CHUNK], [0.0f32; CHUNK]);
+    for start in (0..pixels).step_by(CHUNK) {
+        let n = CHUNK.min(pixels - start);
+        let (p, s) = (&mut p[..n], &mut s[..n]);
+        T::to_f32_slice(&mean[start..start + n], p);
+        let (e, t) = (&mut error[start..start + n], &target[start..start + n]);
+        if scaled {
+            T::to_f32_slice(&scale[start..start + n], s);
+            for (((e, &t), &p), &s) in e.iter_mut().zip(t).zip(&*p).zip(&*s) {
+                finite &= p.is_finite() & s.is_finite();
+                *e = scaled_error(t as f32 * SCALE, p, Some(s));
+            }
+        } else {
+            for ((e, &t), &p) in e.iter_mut().zip(t).zip(&*p) {
+                finite &= p.is_finite();
+                *e = scaled_error(t as f32 * SCALE, p, None);
+            }
         }
     }
     finite

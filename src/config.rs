@@ -160,6 +160,8 @@ pub struct Config {
     pub backend: Option<crate::backend::Hook>,
     /// Vector instructions of the kernels (the results are the same either way).
     pub simd: Simd,
+    /// Threads of the autoencoder's CPU executor, the caller's included (1..=8).
+    pub threads: u32,
 }
 
 /// Which vector instructions the kernels use; every choice gives bit-identical
@@ -206,6 +208,7 @@ impl Config {
             model: None,
             backend: None,
             simd: Simd::Auto,
+            threads: 1,
         }
     }
 
@@ -259,6 +262,12 @@ impl Config {
         in_range("history", self.history, 1, MAX_HISTORY)?;
         in_range("align_px", self.align_px, 0, MAX_ALIGN)?;
         in_range("gmm_history", self.gmm_history, 1, 1_000_000)?;
+        in_range(
+            "threads",
+            self.threads,
+            1,
+            crate::model::executor::MAX_THREADS as u32,
+        )?;
         if !(self.bandwidth > 0.0 && self.bandwidth <= 1.0) {
             return Err(error!(
                 code::INVALID_ARGUMENT,
@@ -355,7 +364,7 @@ mod tests {
     #[test]
     fn rejects_out_of_range_fields() {
         let base = Config::new(640, 480, PixelFormat::Nv12);
-        let cases: [fn(&mut Config); 15] = [
+        let cases: [fn(&mut Config); 17] = [
             |c| c.width = 0,
             |c| c.height = MAX_FRAME_SIDE + 1,
             |c| c.width = 641,
@@ -369,6 +378,8 @@ mod tests {
             |c| c.focal_length_px = -1.0,
             |c| c.horizon_margin_px = f32::NAN,
             |c| c.gmm_history = 0,
+            |c| c.threads = 0,
+            |c| c.threads = 9,
             |c| c.downscale = 17,
             |c| c.downscale = 16,
         ];

@@ -100,7 +100,7 @@ pub const MROI_SIMD_AUTO: mroi_simd = 0;
 pub const MROI_SIMD_OFF: mroi_simd = 1;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 7;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 6;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -220,6 +220,12 @@ pub struct mroi_config {
     pub backend: *const mroi_backend,
     /// Vector instructions, `MROI_SIMD_*`. Default: `MROI_SIMD_AUTO`.
     pub simd: mroi_simd,
+    /// Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the thread that
+    /// calls `mroi_push_frame`; N >= 2 = that thread and N - 1 helper threads started by
+    /// `mroi_create`, which compute a share of every layer and sleep on a condition
+    /// variable in between (nothing is allocated per frame; the rectangles are the same
+    /// for every N). Default: 1.
+    pub threads: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -364,6 +370,7 @@ impl mroi_config {
             model_size: 0,
             backend: core::ptr::null(),
             simd: MROI_SIMD_AUTO,
+            threads: rust.threads,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -416,6 +423,7 @@ impl mroi_config {
         config.align_px = self.align_px;
         config.gmm_history = self.gmm_history;
         config.simd = simd;
+        config.threads = self.threads.max(1);
         if detector == DetectorKind::Autoencoder {
             config.model = unsafe { self.model_source() }?;
             config.backend = unsafe { self.backend_hook() }?;

@@ -189,10 +189,13 @@ impl Ingest {
 /// `out[x]` = rounded mean of the `d x d` block whose column sums are
 /// `column_sums[x d .. x d + d]`.
 fn block_means(column_sums: &[u16], d: usize, out: &mut [u8]) {
+    // In u16: a block sum is at most 16 * 16 * 255 + 128 < 65536 (downscale <= 16), and
+    // u16 lanes vectorise twice as wide as u32 ones.
     fn fixed<const D: usize>(column_sums: &[u16], out: &mut [u8]) {
-        let area = (D * D) as u32;
+        let area = (D * D) as u16;
         for (dst, block) in out.iter_mut().zip(column_sums.chunks_exact(D)) {
-            let sum: u32 = block.iter().map(|&v| v as u32).sum();
+            let block: &[u16; D] = block.try_into().unwrap();
+            let sum: u16 = block.iter().sum();
             *dst = ((sum + area / 2) / area) as u8;
         }
     }

@@ -58,6 +58,19 @@ fn compare(arch: &Architecture) {
             .all(|(a, b)| a.to_bits() == b.to_bits());
         assert!(same, "{vectors:?} differs from {:?}", Vectors::detect());
     }
+    // Every number of threads computes the same rows with the same arithmetic.
+    for threads in [2, 3] {
+        let network = Network::parse(&proto).unwrap();
+        let mut threaded = Executor::with_threads(network, threads).unwrap();
+        assert_eq!(threaded.threads(), threads);
+        let mut again = vec![f32::NAN; ours.len()];
+        threaded.run(Input::Tensor(&input), Output::Tensor(&mut again));
+        let same = again
+            .iter()
+            .zip(&ours)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{threads} threads differ from one");
+    }
 }
 
 #[test]
@@ -126,6 +139,20 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
                 error: &mut error,
             },
         );
+        let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
+        let mut threaded = Executor::with_threads(network, 2).unwrap();
+        let mut threaded_error = vec![f32::NAN; pixels];
+        threaded.run(
+            Input::Frames(&refs),
+            Output::Error {
+                target: &frames[4],
+                error: &mut threaded_error,
+            },
+        );
+        assert!(error
+            .iter()
+            .zip(&threaded_error)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
         for i in 0..pixels {
             let mut expected = (frames[4][i] as f32 / 255.0 - output[i]).abs();
             if predicts_scale {

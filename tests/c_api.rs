@@ -44,7 +44,7 @@ fn config_default_fills_every_documented_default() {
     );
     assert_eq!((cfg.focal_length_px, cfg.horizon_margin_px), (0.0, 0.0));
     assert_eq!(cfg.gmm_history, 500);
-    assert_eq!(cfg.simd, MROI_SIMD_AUTO);
+    assert_eq!((cfg.simd, cfg.threads), (MROI_SIMD_AUTO, 1));
     unsafe { mroi_config_default(null_mut()) };
 }
 
@@ -354,6 +354,7 @@ fn bad_configurations_are_rejected_with_a_message() {
             },
             MROI_ERROR_MODEL,
         ),
+        ("threads 9", |c| c.threads = 9, MROI_ERROR_INVALID_ARGUMENT),
         (
             "simd out of range",
             |c| c.simd = 2,
@@ -414,7 +415,7 @@ fn bad_configurations_are_rejected_with_a_message() {
         ),
         (
             "reserved set",
-            |c| c.reserved[3] = 1,
+            |c| c.reserved[5] = 1,
             MROI_ERROR_INVALID_ARGUMENT,
         ),
         (

@@ -172,6 +172,10 @@ fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
     // The autoencoder with the trainer's shipped model (issue C), from its file.
     let model = root().join("models/default.onnx");
     let out = run(Command::new(&exe).arg(&model));
-    assert_eq!(out.lines().count(), 10, "{out}");
+    assert_eq!(out.lines().count(), 11, "{out}");
+    assert!(
+        out.contains("(autoencoder, 3 threads): 0 allocator calls"),
+        "{out}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -91,13 +91,23 @@ fn main() {
     let model = maritime_roi::model::export::onnx_bytes(
         &maritime_roi::model::export::Architecture::base(w as usize, h as usize),
     );
-    for format in [MROI_PIXEL_NV12, MROI_PIXEL_RGB24] {
+    // With helper threads too (the counting allocator sees every thread).
+    for (format, threads) in [
+        (MROI_PIXEL_NV12, 1),
+        (MROI_PIXEL_RGB24, 1),
+        (MROI_PIXEL_I420, 2),
+    ] {
         let mut cfg = config(w, h, format, MROI_DETECTOR_AUTOENCODER);
         cfg.model_data = model.as_ptr();
         cfg.model_size = model.len();
         cfg.merge = 1;
+        cfg.threads = threads;
         add_case(&cfg, &mut buffers, &mut cases);
     }
+    // The built-in model (it predicts its scale), on three threads.
+    let mut cfg = config(w, h, MROI_PIXEL_GRAY8, MROI_DETECTOR_AUTOENCODER);
+    cfg.threads = 3;
+    add_case(&cfg, &mut buffers, &mut cases);
     // One full-HD context too, with a downscale.
     let big = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 0).0);
     let big2 = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 1).0);

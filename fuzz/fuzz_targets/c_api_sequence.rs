@@ -73,6 +73,8 @@ fuzz_target!(|data: &[u8]| {
     cfg.downscale = (bytes.u8() % 5) as u32;
     cfg.focal_length_px = bytes.f32();
     cfg.horizon_margin_px = bytes.f32();
+    cfg.simd = (bytes.u8() % 3) as u32;
+    cfg.threads = (bytes.u8() % 4) as u32;
     let mut ctx = null_mut();
     let status = unsafe { mroi_create(&cfg, &mut ctx) };
     assert!(STATUSES.contains(&status));

@@ -83,7 +83,8 @@ impl Detector {
                         )?)
                     }
                     (None, Some(network)) => {
-                        let mut executor = crate::model::Executor::new(network)?;
+                        let threads = config.threads as usize;
+                        let mut executor = crate::model::Executor::with_threads(network, threads)?;
                         if config.simd == crate::config::Simd::Off {
                             executor.set_vectors(crate::model::Vectors::Baseline);
                         }

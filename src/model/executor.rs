@@ -143,6 +143,17 @@ pub enum Vectors {
 }
 
 impl Vectors {
+    /// This level if the CPU has it, else the baseline.
+    pub fn available(self) -> Self {
+        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+        match self {
+            Vectors::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => return self,
+            Vectors::Avx2 if std::arch::is_x86_feature_detected!("avx2") => return self,
+            _ => {}
+        }
+        Vectors::Baseline
+    }
+
     /// The widest level this CPU has (the baseline with the `portable` feature).
     pub fn detect() -> Self {
         #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
@@ -166,16 +177,10 @@ pub struct Executor {
     plans: Vec<LayerPlan>,
     /// Output of every layer but the last, `[channels][rows][columns]`.
     activations: Vec<Vec<f32>>,
-    /// The prepared input rows of one output row, `[ic][ky][prepared_len]`.
-    prepared: Vec<f32>,
-    /// The kernel's sums for one output row, `[oc][phase][stage_columns]`.
-    stage: Vec<f32>,
-    /// The taps of one output row (and phase).
-    taps: Vec<Tap>,
-    /// One input row.
-    row: Vec<f32>,
-    /// The last layer's output rows (all channels of one row).
-    last_rows: Vec<f32>,
+    /// The calling thread's scratch rows.
+    scratch: ScratchBuffers,
+    /// Threads beside the caller's that compute a share of every layer's rows.
+    helpers: Vec<Helper>,
 }
 
 /// Read access to a layer's input rows.
@@ -205,6 +210,64 @@ impl Source<'_> {
     }
 }
 
+/// Where a layer's output rows go: raw pointers, because several threads write
+/// disjoint rows of the same buffer.
+#[derive(Clone, Copy)]
+enum Dest {
+    /// An activation map or the caller's output tensor, `[channels][rows][columns]`.
+    Tensor(*mut f32),
+    /// The error map `rows x columns` against the 8-bit `target` of the same size.
+    Error {
+        target: *const u8,
+        error: *mut f32,
+        scaled: bool,
+    },
+}
+
+/// One layer's work, shared by the threads that compute its rows.
+struct LayerJob<'a> {
+    layer: &'a Layer,
+    plan: &'a LayerPlan,
+    source: Source<'a>,
+    dest: Dest,
+}
+
+/// One thread's scratch rows, reserved at create.
+struct ScratchBuffers {
+    /// The prepared input rows of one output row, `[ic][ky][prepared_len]`.
+    prepared: Vec<f32>,
+    /// The kernel's sums for one output row, `[oc][phase][stage_columns]`.
+    stage: Vec<f32>,
+    /// The taps of one output row (and phase).
+    taps: Vec<Tap>,
+    /// One input row.
+    row: Vec<f32>,
+    /// The last layer's output rows (all channels of one row), for the error map.
+    last_rows: Vec<f32>,
+}
+
+/// The sizes of [`ScratchBuffers`] for a network.
+#[derive(Clone, Copy)]
+struct ScratchSizes {
+    prepared: usize,
+    stage: usize,
+    taps: usize,
+    row: usize,
+    last_rows: usize,
+}
+
+impl ScratchBuffers {
+    fn new(sizes: ScratchSizes) -> Result<Self> {
+        Ok(Self {
+            prepared: try_alloc(sizes.prepared, "autoencoder rows")?,
+            stage: try_alloc(sizes.stage, "autoencoder rows")?,
+            taps: try_alloc(sizes.taps, "autoencoder rows")?,
+            row: try_alloc(sizes.row, "autoencoder rows")?,
+            last_rows: try_alloc(sizes.last_rows, "autoencoder rows")?,
+        })
+    }
+}
+
 /// The reserved scratch, borrowed for one layer.
 struct Scratch<'a> {
     prepared: &'a mut [f32],
@@ -213,12 +276,34 @@ struct Scratch<'a> {
     row: &'a mut [f32],
 }
 
+/// Layers with fewer rows than this per thread run on the caller's thread alone (the
+/// hand-over costs more than the rows).
+const MIN_ROWS_PER_THREAD: usize = 8;
+
+/// The most threads one executor uses.
+pub const MAX_THREADS: usize = 8;
+
 impl Executor {
-    /// Reserves the buffers for the network.
+    /// Reserves the buffers for the network; it runs on the caller's thread.
     pub fn new(network: Network) -> Result<Self> {
+        Self::with_threads(network, 1)
+    }
+
+    /// Reserves the buffers for the network, and `threads - 1` helper threads
+    /// (1..=[`MAX_THREADS`]) that compute a share of every layer's rows while the
+    /// caller's thread computes its own share; they wait on a condition variable
+    /// between layers and frames, and nothing is allocated per run. The results are
+    /// bit-identical whatever the number of threads.
+    pub fn with_threads(network: Network, threads: usize) -> Result<Self> {
         let mut activations = Vec::new();
         let mut plans = Vec::new();
-        let (mut prepared, mut stage, mut taps, mut row, mut last) = (0, 0, 0, 0, 0);
+        let mut sizes = ScratchSizes {
+            prepared: 0,
+            stage: 0,
+            taps: 0,
+            row: 0,
+            last_rows: 0,
+        };
         for (index, layer) in network.layers.iter().enumerate() {
             let (oh, ow) = layer.out_size;
             if index + 1 < network.layers.len() {
@@ -227,27 +312,32 @@ impl Executor {
                     "autoencoder activations",
                 )?);
             } else {
-                last = layer.out_channels * ow;
+                sizes.last_rows = layer.out_channels * ow;
             }
             let plan = LayerPlan::new(layer)?;
             let (kh, kw) = layer.kernel;
-            prepared = prepared.max(layer.in_channels * kh * plan.prepared_len);
-            stage = stage.max(plan.out_padded * plan.phases * plan.stage_columns);
-            taps = taps.max(layer.in_channels * kh * kw);
+            sizes.prepared = sizes
+                .prepared
+                .max(layer.in_channels * kh * plan.prepared_len);
+            sizes.stage = sizes
+                .stage
+                .max(plan.out_padded * plan.phases * plan.stage_columns);
+            sizes.taps = sizes.taps.max(layer.in_channels * kh * kw);
             // Padded input rows (convolutions), joined output phases (transposed).
-            row = row
+            sizes.row = sizes
+                .row
                 .max(plan.prepared_len)
                 .max(plan.phases * plan.stage_columns);
             plans.push(plan);
         }
+        let helpers = (1..threads.clamp(1, MAX_THREADS))
+            .map(|_| Helper::spawn(ScratchBuffers::new(sizes)?))
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             activations,
             plans,
-            prepared: try_alloc(prepared, "autoencoder rows")?,
-            stage: try_alloc(stage, "autoencoder rows")?,
-            taps: try_alloc(taps, "autoencoder rows")?,
-            row: try_alloc(row, "autoencoder rows")?,
-            last_rows: try_alloc(last, "autoencoder rows")?,
+            scratch: ScratchBuffers::new(sizes)?,
+            helpers,
             network,
             vectors: Vectors::detect(),
         })
@@ -256,6 +346,11 @@ impl Executor {
     /// The network it runs.
     pub fn network(&self) -> &Network {
         &self.network
+    }
+
+    /// Threads that compute each run, the caller's included.
+    pub fn threads(&self) -> usize {
+        self.helpers.len() + 1
     }
 
     /// Makes [`Executor::run`] use `vectors` (by default the widest the CPU has).
@@ -270,40 +365,34 @@ impl Executor {
 
     /// Runs the network once with the given vectors (a level the CPU lacks falls back
     /// to the baseline). Every level gives bit-identical results.
+    ///
+    /// # Panics
+    /// If the input or the output is smaller than the network's shapes.
     pub fn run_with(&mut self, vectors: Vectors, input: Input<'_>, output: Output<'_>) {
-        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-        match vectors {
-            Vectors::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => {
-                // SAFETY: the CPU has AVX-512F. No FMA, so every value is bit-identical
-                // to the baseline build.
-                return unsafe { self.run_avx512(input, output) };
-            }
-            Vectors::Avx2 if std::arch::is_x86_feature_detected!("avx2") => {
-                // SAFETY: the CPU has AVX2 (8 lanes; no FMA, as above).
-                return unsafe { self.run_avx2(input, output) };
-            }
-            _ => {}
-        }
-        let _ = vectors;
-        self.run_portable::<8>(input, output)
-    }
-
-    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-    #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&mut self, input: Input<'_>, output: Output<'_>) {
-        self.run_portable::<16>(input, output)
-    }
-
-    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn run_avx512(&mut self, input: Input<'_>, output: Output<'_>) {
-        self.run_portable::<{ avx512::COLUMNS }>(input, output)
-    }
-
-    /// Runs the network with a kernel `W` columns wide.
-    #[inline(always)]
-    fn run_portable<const W: usize>(&mut self, input: Input<'_>, mut output: Output<'_>) {
+        let vectors = vectors.available();
         let count = self.network.layers.len();
+        let last = &self.network.layers[count - 1];
+        let (oh, ow) = last.out_size;
+        let dest_last = match output {
+            Output::Tensor(t) => {
+                assert!(
+                    t.len() >= last.out_channels * oh * ow,
+                    "output tensor too small"
+                );
+                Dest::Tensor(t.as_mut_ptr())
+            }
+            Output::Error { target, error } => {
+                assert!(
+                    target.len() >= oh * ow && error.len() >= oh * ow,
+                    "error map too small"
+                );
+                Dest::Error {
+                    target: target.as_ptr(),
+                    error: error.as_mut_ptr(),
+                    scaled: self.network.info.predicts_scale,
+                }
+            }
+        };
         for index in 0..count {
             let (done, rest) = self.activations.split_at_mut(index.min(count - 1));
             let source = if index == 0 {
@@ -314,58 +403,284 @@ impl Executor {
             } else {
                 Source::Tensor(&done[index - 1])
             };
-            let layer = &self.network.layers[index];
-            let plan = &self.plans[index];
-            let mut scratch = Scratch {
-                prepared: &mut self.prepared,
-                stage: &mut self.stage,
-                taps: &mut self.taps,
-                row: &mut self.row,
-            };
-            let (oh, ow) = layer.out_size;
-            if index + 1 < count {
-                let out = &mut rest[0];
-                for oy in 0..oh {
-                    compute_row::<W>(layer, plan, &source, oy, &mut scratch);
-                    for oc in 0..layer.out_channels {
-                        let dst = &mut out[(oc * oh + oy) * ow..][..ow];
-                        finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
-                    }
-                }
+            let dest = if index + 1 < count {
+                Dest::Tensor(rest[0].as_mut_ptr())
             } else {
-                for oy in 0..oh {
-                    compute_row::<W>(layer, plan, &source, oy, &mut scratch);
-                    for oc in 0..layer.out_channels {
-                        let dst = &mut self.last_rows[oc * ow..][..ow];
-                        finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
-                    }
-                    match &mut output {
-                        Output::Tensor(t) => {
-                            for oc in 0..layer.out_channels {
-                                t[(oc * oh + oy) * ow..][..ow]
-                                    .copy_from_slice(&self.last_rows[oc * ow..][..ow]);
-                            }
-                        }
-                        Output::Error { target, error } => {
-                            const SCALE: f32 = 1.0 / 255.0;
-                            let dst = &mut error[oy * ow..][..ow];
-                            let truth = &target[oy * ow..][..ow];
-                            let (mean, scale) = self.last_rows.split_at(ow);
-                            if self.network.info.predicts_scale {
-                                for (((e, &t), &p), &s) in
-                                    dst.iter_mut().zip(truth).zip(mean).zip(&scale[..ow])
-                                {
-                                    *e = scaled_error(t as f32 * SCALE, p, Some(s));
-                                }
-                            } else {
-                                for ((e, &t), &p) in dst.iter_mut().zip(truth).zip(mean) {
-                                    *e = scaled_error(t as f32 * SCALE, p, None);
-                                }
-                            }
-                        }
-                    }
+                dest_last
+            };
+            let layer = &self.network.layers[index];
+            let job = LayerJob {
+                layer,
+                plan: &self.plans[index],
+                source,
+                dest,
+            };
+            let rows = layer.out_size.0;
+            let threads = (self.helpers.len() + 1)
+                .min(rows / MIN_ROWS_PER_THREAD)
+                .max(1);
+            let share = |k: usize| k * rows / threads..(k + 1) * rows / threads;
+            for (k, helper) in self.helpers[..threads - 1].iter().enumerate() {
+                helper.start(&job, share(k + 1), vectors);
+            }
+            // SAFETY: the destinations hold the layer's output (checked above and at
+            // create); the threads' row ranges are disjoint; `vectors` is available.
+            unsafe { run_rows(vectors, &job, share(0), &mut self.scratch) };
+            for helper in &self.helpers[..threads - 1] {
+                helper.wait();
+            }
+        }
+    }
+}
+
+/// Computes output rows `rows` of `job` with the widest kernel `vectors` allows.
+///
+/// # Safety
+/// `job.dest` points to buffers of the layer's output size; no other thread writes the
+/// same rows; the CPU has `vectors` ([`Vectors::available`]).
+unsafe fn run_rows(
+    vectors: Vectors,
+    job: &LayerJob<'_>,
+    rows: core::ops::Range<usize>,
+    buffers: &mut ScratchBuffers,
+) {
+    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+    match vectors {
+        // SAFETY (both): the CPU has the level, by the caller's contract.
+        Vectors::Avx512 => return unsafe { rows_avx512(job, rows, buffers) },
+        Vectors::Avx2 => return unsafe { rows_avx2(job, rows, buffers) },
+        Vectors::Baseline => {}
+    }
+    let _ = vectors;
+    // SAFETY: the caller's contract.
+    unsafe { layer_rows::<8>(job, rows, buffers) }
+}
+
+#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[target_feature(enable = "avx2")]
+unsafe fn rows_avx2(job: &LayerJob<'_>, rows: core::ops::Range<usize>, b: &mut ScratchBuffers) {
+    // SAFETY: the caller's contract (8 lanes; no FMA, so the baseline's values).
+    unsafe { layer_rows::<16>(job, rows, b) }
+}
+
+#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[target_feature(enable = "avx512f")]
+unsafe fn rows_avx512(job: &LayerJob<'_>, rows: core::ops::Range<usize>, b: &mut ScratchBuffers) {
+    // SAFETY: the caller's contract (AVX-512F; no FMA, as above).
+    unsafe { layer_rows::<{ avx512::COLUMNS }>(job, rows, b) }
+}
+
+/// Computes output rows `rows` of `job` with a kernel `W` columns wide.
+///
+/// # Safety
+/// As [`run_rows`].
+#[inline(always)]
+unsafe fn layer_rows<const W: usize>(
+    job: &LayerJob<'_>,
+    rows: core::ops::Range<usize>,
+    buffers: &mut ScratchBuffers,
+) {
+    let LayerJob {
+        layer,
+        plan,
+        source,
+        dest,
+    } = job;
+    let (oh, ow) = layer.out_size;
+    let mut scratch = Scratch {
+        prepared: &mut buffers.prepared,
+        stage: &mut buffers.stage,
+        taps: &mut buffers.taps,
+        row: &mut buffers.row,
+    };
+    for oy in rows {
+        compute_row::<W>(layer, plan, source, oy, &mut scratch);
+        match *dest {
+            Dest::Tensor(out) => {
+                for oc in 0..layer.out_channels {
+                    // SAFETY: row `oy` of channel `oc` is inside the destination, and
+                    // only this thread writes it.
+                    let dst = unsafe {
+                        core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
+                    };
+                    finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
                 }
             }
+            Dest::Error {
+                target,
+                error,
+                scaled,
+            } => {
+                for oc in 0..layer.out_channels {
+                    let dst = &mut buffers.last_rows[oc * ow..][..ow];
+                    finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
+                }
+                // SAFETY: row `oy` of both maps is inside them (checked by `run_with`),
+                // and only this thread writes it.
+                let (truth, dst) = unsafe {
+                    (
+                        core::slice::from_raw_parts(target.add(oy * ow), ow),
+                        core::slice::from_raw_parts_mut(error.add(oy * ow), ow),
+                    )
+                };
+                write_error_row(truth, &buffers.last_rows, scaled, dst);
+            }
+        }
+    }
+}
+
+/// `|truth / 255 - prediction|` for one row, divided by the scale row after it when the
+/// model predicts its scale (`rows` holds the last layer's channels of the row).
+#[inline(always)]
+fn write_error_row(truth: &[u8], rows: &[f32], scaled: bool, dst: &mut [f32]) {
+    const SCALE: f32 = 1.0 / 255.0;
+    let width = dst.len();
+    let (mean, scale) = rows.split_at(width);
+    if scaled {
+        for (((e, &t), &p), &s) in dst.iter_mut().zip(truth).zip(mean).zip(&scale[..width]) {
+            *e = scaled_error(t as f32 * SCALE, p, Some(s));
+        }
+    } else {
+        for ((e, &t), &p) in dst.iter_mut().zip(truth).zip(mean) {
+            *e = scaled_error(t as f32 * SCALE, p, None);
+        }
+    }
+}
+
+/// A helper thread and what it shares with the caller's.
+struct Helper {
+    shared: std::sync::Arc<Shared>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// The hand-over between the caller's thread and one helper.
+struct Shared {
+    state: std::sync::Mutex<HelperState>,
+    /// Signalled when a task or the request to quit arrives.
+    work: std::sync::Condvar,
+    /// Signalled when the task is done.
+    done: std::sync::Condvar,
+}
+
+#[derive(Default)]
+struct HelperState {
+    task: Option<Task>,
+    done: bool,
+    panicked: bool,
+    quit: bool,
+}
+
+/// A share of one layer's rows.
+#[derive(Clone, Copy)]
+struct Task {
+    /// The caller's `LayerJob`, alive until the caller has seen `done`.
+    job: *const LayerJob<'static>,
+    rows: (usize, usize),
+    vectors: Vectors,
+}
+
+// SAFETY: the job behind the pointer is only read, and the caller keeps it alive and
+// unchanged until the helper reports the task done; the rows it writes are its own.
+unsafe impl Send for Task {}
+
+impl Helper {
+    /// Starts the thread with its own scratch (allocates: called at create only).
+    fn spawn(buffers: ScratchBuffers) -> Result<Self> {
+        let shared = std::sync::Arc::new(Shared {
+            state: std::sync::Mutex::new(HelperState::default()),
+            work: std::sync::Condvar::new(),
+            done: std::sync::Condvar::new(),
+        });
+        let theirs = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("mroi-executor".into())
+            .spawn(move || helper_loop(&theirs, buffers))
+            .map_err(|e| {
+                crate::error!(
+                    crate::status::code::OUT_OF_MEMORY,
+                    "cannot start an executor thread: {e}"
+                )
+            })?;
+        Ok(Self {
+            shared,
+            thread: Some(thread),
+        })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HelperState> {
+        self.shared.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Hands rows `rows` of `job` to the helper; `job` must stay alive and unchanged
+    /// until [`Helper::wait`] returns.
+    fn start(&self, job: &LayerJob<'_>, rows: core::ops::Range<usize>, vectors: Vectors) {
+        let mut state = self.lock();
+        state.task = Some(Task {
+            job: (job as *const LayerJob<'_>).cast::<LayerJob<'static>>(),
+            rows: (rows.start, rows.end),
+            vectors,
+        });
+        state.done = false;
+        drop(state);
+        self.shared.work.notify_one();
+    }
+
+    /// Waits until the helper has finished its task.
+    fn wait(&self) {
+        let mut state = self.lock();
+        while !state.done {
+            state = self
+                .shared
+                .done
+                .wait(state)
+                .unwrap_or_else(|e| e.into_inner());
+        }
+        // A panic in the helper is a bug in the executor; report it on the caller's
+        // thread (the C API turns it into an error status).
+        assert!(!state.panicked, "an executor thread panicked");
+    }
+}
+
+fn helper_loop(shared: &Shared, mut buffers: ScratchBuffers) {
+    let lock = || shared.state.lock().unwrap_or_else(|e| e.into_inner());
+    loop {
+        let task = {
+            let mut state = lock();
+            loop {
+                if state.quit {
+                    return;
+                }
+                if let Some(task) = state.task.take() {
+                    break task;
+                }
+                state = shared.work.wait(state).unwrap_or_else(|e| e.into_inner());
+            }
+        };
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            // SAFETY: `Task`'s contract: the job is alive, its rows are this thread's.
+            unsafe {
+                run_rows(
+                    task.vectors,
+                    &*task.job,
+                    task.rows.0..task.rows.1,
+                    &mut buffers,
+                )
+            }
+        }));
+        let mut state = lock();
+        state.done = true;
+        state.panicked |= result.is_err();
+        drop(state);
+        shared.done.notify_one();
+    }
+}
+
+impl Drop for Helper {
+    fn drop(&mut self) {
+        self.lock().quit = true;
+        self.shared.work.notify_one();
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
         }
     }
 }
@@ -505,7 +820,7 @@ fn accumulate<const W: usize>(
                 let stride = plan.phases * columns;
                 assert!(start + (BLOCK - 1) * stride + W <= stage.len());
                 // SAFETY: reads checked above, writes just now; W = 32 is only run by
-                // `run_avx512`, on a CPU with AVX-512F.
+                // `rows_avx512`, on a CPU with AVX-512F.
                 unsafe {
                     avx512::kernel(prepared, taps, plan, oc0, q0, &mut stage[start..], stride)
                 };

@@ -4,7 +4,8 @@
  * interpose libc's for libmaritime_roi.so too), counts the calls between the first and
  * the last mroi_push_frame, and fails on any. Runs every classical detector on
  * 1920x1080 RGB24 and NV12 and on 3840x2160 NV12, and checks the rectangles; with a
- * model path as the first argument, also the autoencoder on 1920x1080 NV12.
+ * model path as the first argument, also the autoencoder on 1920x1080 NV12, on the
+ * caller's thread and with two helper threads (cfg.threads = 3).
  */
 #include <maritime_roi.h>
 
@@ -26,6 +27,7 @@ void *realloc(void *p, size_t n) { if (counting) calls++; return __libc_realloc(
 void free(void *p) { if (counting && p) calls++; __libc_free(p); }
 
 static const char *model_path = NULL;
+static uint32_t threads = 1;
 
 static int run(uint32_t width, uint32_t height, mroi_pixel_format format, mroi_detector detector) {
     size_t bpp = format == MROI_PIXEL_RGB24 ? 3 : 1;
@@ -41,6 +43,7 @@ static int run(uint32_t width, uint32_t height, mroi_pixel_format format, mroi_d
     cfg.format = format;
     cfg.detector = detector;
     cfg.model_path = model_path;
+    cfg.threads = threads;
     mroi_context *ctx = NULL;
     if (mroi_create(&cfg, &ctx) != MROI_OK) {
         fprintf(stderr, "create: %s\n", mroi_last_error(NULL));
@@ -107,11 +110,13 @@ int main(int argc, char **argv) {
         }
     if (argc > 1) {
         model_path = argv[1];
-        long before = calls;
-        int f = run(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
-        printf("1920x1080 format 3 detector 3 (autoencoder): %ld allocator calls between first and last push, %d failures\n",
-               calls - before, f);
-        failures += f;
+        for (threads = 1; threads <= 3; threads += 2) {
+            long before = calls;
+            int f = run(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+            printf("1920x1080 format 3 detector 3 (autoencoder, %u threads): %ld allocator calls between first and last push, %d failures\n",
+                   threads, calls - before, f);
+            failures += f;
+        }
     }
     if (calls != 0 || failures != 0) return 1;
     return 0;

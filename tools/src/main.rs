@@ -343,12 +343,14 @@ fn model_bench(args: &[String]) -> Result<(), String> {
     let sizes = parse_sizes(&options.get("sizes", "960x544,1920x1088".to_string())?)?;
     let runs = options.get("runs", 10usize)?;
     let decoder_kernel = options.get("decoder-kernel", 3usize)?;
-    println!("| size | MACs | maritime-roi executor ms | tract plan ms |\n|---|---:|---:|---:|");
+    println!(
+        "| size | MACs | maritime-roi executor ms (1 thread) | (2 threads) | tract plan ms |\n|---|---:|---:|---:|---:|"
+    );
     for (w, h) in sizes {
-        let (ours, tract, macs) =
+        let (ours, ours_2, tract, macs) =
             mroi_tools::model_bench::time(w as usize, h as usize, decoder_kernel, runs)?;
         println!(
-            "| {w}x{h} | {:.0} M | {ours:.2} | {tract:.2} |",
+            "| {w}x{h} | {:.0} M | {ours:.2} | {ours_2:.2} | {tract:.2} |",
             macs as f64 / 1e6
         );
     }

@@ -14,20 +14,20 @@ fn median(mut samples: Vec<f64>) -> f64 {
     samples[samples.len() / 2]
 }
 
-/// Milliseconds per run: (ours, tract's plan), and the multiply-adds.
+/// Milliseconds per run: (ours on the caller's thread, ours on 2 threads, tract's plan),
+/// and the multiply-adds.
 pub fn time(
     width: usize,
     height: usize,
     decoder_kernel: usize,
     runs: usize,
-) -> Result<(f64, f64, usize), String> {
+) -> Result<(f64, f64, f64, usize), String> {
     let mut arch = Architecture::base(width, height);
     arch.decoder_kernel = decoder_kernel;
     let proto = decode(&onnx_bytes(&arch)).map_err(|e| e.to_string())?;
     let network = Network::parse(&proto).map_err(|e| e.to_string())?;
     let macs = network.macs();
     let (plan, _) = tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
-    let mut executor = Executor::new(network).map_err(|e| e.to_string())?;
     let pixels = width * height;
     let frames: Vec<Vec<u8>> = (0..5)
         .map(|f| {
@@ -38,19 +38,25 @@ pub fn time(
         .collect();
     let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
     let mut error = vec![0.0f32; pixels];
-    let mut ours = Vec::new();
-    for i in 0..runs + 2 {
-        let start = Instant::now();
-        executor.run(
-            Input::Frames(&refs),
-            Output::Error {
-                target: &frames[4],
-                error: &mut error,
-            },
-        );
-        if i >= 2 {
-            ours.push(start.elapsed().as_secs_f64() * 1e3);
+    let mut ours = [0.0f64; 2];
+    for (slot, threads) in ours.iter_mut().zip([1, 2]) {
+        let network = Network::parse(&proto).map_err(|e| e.to_string())?;
+        let mut executor = Executor::with_threads(network, threads).map_err(|e| e.to_string())?;
+        let mut samples = Vec::new();
+        for i in 0..runs + 2 {
+            let start = Instant::now();
+            executor.run(
+                Input::Frames(&refs),
+                Output::Error {
+                    target: &frames[4],
+                    error: &mut error,
+                },
+            );
+            if i >= 2 {
+                samples.push(start.elapsed().as_secs_f64() * 1e3);
+            }
         }
+        *slot = median(samples);
     }
     let input: Vec<f32> = frames[..4]
         .iter()
@@ -72,7 +78,7 @@ pub fn time(
             theirs.push(start.elapsed().as_secs_f64() * 1e3);
         }
     }
-    Ok((median(ours), median(theirs), macs))
+    Ok((ours[0], ours[1], median(theirs), macs))
 }
 
 unsafe extern "C" fn noop_init(
