@@ -152,6 +152,7 @@ impl HookEngine {
     /// Packs `frames` (8-bit luma, oldest first) into the input tensor, runs `infer`, and
     /// writes `|target / 255 - prediction|` into `error` (divided by the scale plane's
     /// `SCALE_FLOOR + scale` for a model that predicts it).
+    #[inline(always)]
     pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
         let finite = match &mut self.tensors {
             Tensors::F32 { input, output } => {
@@ -206,6 +207,7 @@ impl Element for f16 {
 }
 
 /// One call of the hook on tensors of element type `T`; `table` maps bytes to `v / 255`.
+#[inline(always)]
 fn infer<T: Element>(
     hook: &Hook,
     table: &[T; 256],
@@ -238,6 +240,7 @@ fn infer<T: Element>(
 
 /// Writes the error map of the hook's `output` against `target` (scaled by the output's
 /// second plane when the model predicts its scale); `false` if a value was not finite.
+#[inline(always)]
 fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scaled: bool) -> bool {
     const SCALE: f32 = 1.0 / 255.0;
     /// Pixels converted to f32 at a time, on the stack.

@@ -43,6 +43,7 @@ impl NoiseRemover {
 
     /// Writes `log2(map + floor)` and runs the passes on it; the result is
     /// [`NoiseRemover::log_map`] (log2 of the products).
+    #[inline(always)]
     pub fn run(&mut self, map: &[f32], floor: f32) {
         for (dst, &v) in self.log.iter_mut().zip(map) {
             *dst = fast_log2(v + floor);
@@ -66,6 +67,7 @@ impl NoiseRemover {
 }
 
 /// `dst = src + left + right + up + down` (the log of the five-point product), borders replicated.
+#[inline(always)]
 fn sum_pass(src: &[f32], dst: &mut [f32], width: usize, height: usize) {
     for y in 0..height {
         let row = |r: usize| &src[r * width..(r + 1) * width];

@@ -96,6 +96,7 @@ impl Grid {
     /// (`degree = 5^passes`), so [`Grid::scores`] get each mean's `degree`-th root less
     /// `floor`: a typical error level of the cell in the detector's own units, ranked
     /// like the means.
+    #[inline(always)]
     pub fn compute_scores(&mut self, log_map: &[f32], width: usize, degree: f32, floor: f32) {
         for row in 0..self.rows {
             let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);

@@ -141,6 +141,7 @@ impl Ingest {
 
     /// Writes the frame's analysis luma into `out` (`analysis_width * analysis_height`).
     /// The frame must have passed [`FrameView::check`].
+    #[inline(always)]
     pub fn run(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
         let (width, d) = (self.analysis_width, self.downscale);
         let used = width * d;

@@ -34,6 +34,7 @@ impl Momentum {
 
     /// Keeps the map written into [`Momentum::next_map_mut`] and writes the mean of the
     /// stored maps (up to `m`) into `out`.
+    #[inline(always)]
     pub fn push_and_average(&mut self, out: &mut [f32]) {
         self.next = (self.next + 1) % self.slots;
         self.filled = (self.filled + 1).min(self.slots);

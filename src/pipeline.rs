@@ -31,6 +31,8 @@ pub struct Pipeline {
     rois: Vec<Rect>,
     frames_pushed: u64,
     ready: bool,
+    /// Run the per-frame stages compiled for AVX2 (same results, twice the lanes).
+    avx2: bool,
 }
 
 impl Pipeline {
@@ -78,6 +80,7 @@ impl Pipeline {
             rois,
             frames_pushed: 0,
             ready: false,
+            avx2: config.simd == crate::config::Simd::Auto && avx2_available(),
             config: config.clone(),
             layout,
         })
@@ -124,9 +127,38 @@ impl Pipeline {
         self.run_stages(frame, attitude, times)
     }
 
-    /// Runs every stage. Only the detector can fail (a backend hook's error); it then
-    /// restores its own history, and nothing else has changed yet.
+    /// Runs every stage, with the stages compiled for AVX2 where the CPU has it (and
+    /// `simd` is not off): the same operations in the same order, so the same results.
     fn run_stages(
+        &mut self,
+        frame: &FrameView<'_>,
+        attitude: Option<&Attitude>,
+        timer: &mut impl StageTimer,
+    ) -> Result<()> {
+        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+        if self.avx2 {
+            // SAFETY: `avx2` is only set when the CPU has AVX2.
+            return unsafe { self.run_stages_avx2(frame, attitude, timer) };
+        }
+        self.stages(frame, attitude, timer)
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_stages_avx2(
+        &mut self,
+        frame: &FrameView<'_>,
+        attitude: Option<&Attitude>,
+        timer: &mut impl StageTimer,
+    ) -> Result<()> {
+        self.stages(frame, attitude, timer)
+    }
+
+    /// Runs every stage. Only the detector can fail (a backend hook's error); it then
+    /// restores its own history, and nothing else has changed yet. Inlined into both
+    /// [`Pipeline::run_stages`] variants, as are the stages' hot loops.
+    #[inline(always)]
+    fn stages(
         &mut self,
         frame: &FrameView<'_>,
         attitude: Option<&Attitude>,
@@ -241,6 +273,18 @@ impl Pipeline {
     /// Sizes derived from the configuration.
     pub fn layout(&self) -> &Layout {
         &self.layout
+    }
+}
+
+/// Whether the per-frame stages may run compiled for AVX2.
+fn avx2_available() -> bool {
+    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(all(target_arch = "x86_64", not(feature = "portable"))))]
+    {
+        false
     }
 }
 

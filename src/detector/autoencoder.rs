@@ -88,6 +88,7 @@ impl Autoencoder {
     /// Writes `|F_t - model(F_t-n .. F_t-1)|` (divided by the model's predicted scale
     /// when it has one); `false` until n frames precede the newest.
     /// When the backend fails, the frame is dropped from the history again.
+    #[inline(always)]
     pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
         let grew = self.frames.advance();
         if self.frames.filled() < self.frames_compared() {

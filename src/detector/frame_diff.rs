@@ -27,6 +27,7 @@ impl FrameDiff {
     }
 
     /// Writes `|F_t - F_{t-1}| / 255`; `false` for the very first frame.
+    #[inline(always)]
     pub fn process(&mut self, error: &mut [f32]) -> bool {
         self.frames.advance();
         if self.frames.filled() < 2 {

@@ -40,6 +40,7 @@ impl MeanFilter {
 
     /// Writes the error against the mean of the previous k frames; `false` until
     /// k frames precede the newest one.
+    #[inline(always)]
     pub fn process(&mut self, error: &mut [f32]) -> bool {
         self.frames.advance();
         let stored = self.frames.filled();

@@ -121,6 +121,7 @@ impl Detector {
     /// Consumes the frame written into [`Detector::next_frame_mut`]; writes `error`
     /// and returns `true` once the history is full, else returns `false`. Only a backend
     /// hook can fail; the detector's history is then as before the call.
+    #[inline(always)]
     pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
         Ok(match self {
             Detector::FrameDiff(d) => d.process(error),

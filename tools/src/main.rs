@@ -32,7 +32,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi model-bench [--sizes 960x544,1920x1088] [--runs 10] [--decoder-kernel 3]
   The autoencoder's time in the library's executor and in tract's plan.
        mroi hook-bench [--runs 50]
-  The GPU backend path's own work per 4K frame, with a hook whose infer does nothing.
+  The GPU backend path's own work per 4K frame, with a hook whose infer does nothing
+  (and the same with the portable code paths, cfg.simd = off).
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
   The paper's base architecture (luma) with random weights, per the model contract.
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
@@ -358,17 +359,19 @@ fn model_bench(args: &[String]) -> Result<(), String> {
 }
 
 fn hook_bench(args: &[String]) -> Result<(), String> {
+    use maritime_roi::config::Simd;
     let options = Options::parse(args, &["runs"])?;
     let runs = options.get("runs", 50usize)?;
     println!(
-        "| input frame | backend tensors | hook path's own work, ms per frame |\n|---|---|---:|"
+        "| input frame | backend tensors | hook path's own work, ms per frame | the same with simd off |\n|---|---|---:|---:|"
     );
     for element in [
         maritime_roi::backend::ElementType::F32,
         maritime_roi::backend::ElementType::F16,
     ] {
-        let ms = mroi_tools::model_bench::hook_overhead(3840, 2160, element, runs)?;
-        println!("| 3840x2160 I420 (analysis 960x540) | {element:?} | {ms:.2} |");
+        let time = |simd| mroi_tools::model_bench::hook_overhead(3840, 2160, element, simd, runs);
+        let (auto, off) = (time(Simd::Auto)?, time(Simd::Off)?);
+        println!("| 3840x2160 I420 (analysis 960x540) | {element:?} | {auto:.2} | {off:.2} |");
     }
     Ok(())
 }

@@ -106,10 +106,12 @@ pub fn hook_overhead(
     width: u32,
     height: u32,
     element_type: maritime_roi::backend::ElementType,
+    simd: maritime_roi::config::Simd,
     runs: usize,
 ) -> Result<f64, String> {
     use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
     let mut config = Config::new(width, height, PixelFormat::I420);
+    config.simd = simd;
     // The built-in model's tensors (its output has the scale plane too).
     config.detector = DetectorKind::Autoencoder;
     config.backend = Some(maritime_roi::backend::Hook {
