@@ -5,6 +5,7 @@
 # the C program and in the library) and built with AddressSanitizer +
 # UndefinedBehaviorSanitizer (clang if installed, else gcc; the sanitizers instrument
 # the C/C++ program, Valgrind sees both). One run per detector also uses --simd off.
+# Then the C no-allocation test under UBSan and Valgrind.
 #   scripts/sanitize.sh [OUT_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,3 +49,13 @@ cxx=$(command -v clang++ || command -v g++)
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 "$out/example-asan" >/dev/null
 valgrind -q --error-exitcode=99 --leak-check=full --errors-for-leak-kinds=definite,indirect "$out/example" >/dev/null
 echo "asan+ubsan and valgrind memcheck: C++ example: clean"
+# The C no-allocation test (it defines malloc itself, so no AddressSanitizer: UBSan and
+# Valgrind only), with the shipped model, on one and three threads.
+"$cc" -std=c99 -O1 -g -Wall -Wextra -Werror -Iinclude tests/c/no_malloc.c -o "$out/no_malloc" \
+    -Ltarget/debug -lmaritime_roi -Wl,-rpath,"$PWD/target/debug"
+"$cc" -std=c99 -O1 -g -fsanitize=undefined -fno-sanitize-recover=all -Iinclude tests/c/no_malloc.c \
+    -o "$out/no_malloc-ubsan" -Ltarget/debug -lmaritime_roi -Wl,-rpath,"$PWD/target/debug"
+"$out/no_malloc-ubsan" models/default.onnx >/dev/null
+valgrind -q --error-exitcode=99 --leak-check=full --errors-for-leak-kinds=definite,indirect \
+    "$out/no_malloc" models/default.onnx >/dev/null
+echo "ubsan and valgrind memcheck: tests/c/no_malloc.c: clean"
