@@ -171,6 +171,9 @@ impl Vectors {
 
 /// A network with its reserved buffers.
 pub struct Executor {
+    /// Threads beside the caller's that compute a share of every layer's rows. First,
+    /// so that they are stopped and joined before the buffers they write are dropped.
+    helpers: Vec<Helper>,
     network: Network,
     /// What [`Executor::run`] uses.
     vectors: Vectors,
@@ -179,8 +182,6 @@ pub struct Executor {
     activations: Vec<Vec<f32>>,
     /// The calling thread's scratch rows.
     scratch: ScratchBuffers,
-    /// Threads beside the caller's that compute a share of every layer's rows.
-    helpers: Vec<Helper>,
 }
 
 /// Read access to a layer's input rows.
@@ -420,15 +421,23 @@ impl Executor {
                 .min(rows / MIN_ROWS_PER_THREAD)
                 .max(1);
             let share = |k: usize| k * rows / threads..(k + 1) * rows / threads;
-            for (k, helper) in self.helpers[..threads - 1].iter().enumerate() {
+            let started = &self.helpers[..threads - 1];
+            for (k, helper) in started.iter().enumerate() {
                 helper.start(&job, share(k + 1), vectors);
             }
+            // Waits for the helpers even if this thread unwinds, so that no helper
+            // outlives the job it reads or writes into freed buffers.
+            let waiting = WaitOnDrop(started);
             // SAFETY: the destinations hold the layer's output (checked above and at
             // create); the threads' row ranges are disjoint; `vectors` is available.
             unsafe { run_rows(vectors, &job, share(0), &mut self.scratch) };
-            for helper in &self.helpers[..threads - 1] {
-                helper.wait();
-            }
+            drop(waiting);
+            // A panic in a helper is a bug in the executor; report it on the caller's
+            // thread (the C API turns it into an error status).
+            assert!(
+                started.iter().all(|h| !h.panicked()),
+                "an executor thread panicked"
+            );
         }
     }
 }
@@ -547,6 +556,17 @@ fn write_error_row(truth: &[u8], rows: &[f32], scaled: bool, dst: &mut [f32]) {
     }
 }
 
+/// Waits for the helpers' tasks when dropped (also while unwinding).
+struct WaitOnDrop<'a>(&'a [Helper]);
+
+impl Drop for WaitOnDrop<'_> {
+    fn drop(&mut self) {
+        for helper in self.0 {
+            helper.wait();
+        }
+    }
+}
+
 /// A helper thread and what it shares with the caller's.
 struct Helper {
     shared: std::sync::Arc<Shared>,
@@ -635,9 +655,11 @@ impl Helper {
                 .wait(state)
                 .unwrap_or_else(|e| e.into_inner());
         }
-        // A panic in the helper is a bug in the executor; report it on the caller's
-        // thread (the C API turns it into an error status).
-        assert!(!state.panicked, "an executor thread panicked");
+    }
+
+    /// Whether a task of this helper ever panicked.
+    fn panicked(&self) -> bool {
+        self.lock().panicked
     }
 }
 
