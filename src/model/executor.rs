@@ -614,6 +614,9 @@ impl Helper {
         let theirs = shared.clone();
         let thread = std::thread::Builder::new()
             .name("mroi-executor".into())
+            // Its frames are small (a kernel's registers, a few indices): firmware
+            // budgets stacks, so ask for 256 KiB, not the default 2 MiB.
+            .stack_size(256 * 1024)
             .spawn(move || helper_loop(&theirs, buffers))
             .map_err(|e| {
                 crate::error!(
