@@ -4,7 +4,7 @@
 //! thread, and turns the output into the error map; it never frees the vendor's memory.
 
 use crate::error;
-use crate::model::network::scaled_error;
+use crate::model::network::{error_row, unit_row};
 use crate::status::{code, try_alloc, Result};
 use half::f16;
 
@@ -96,9 +96,6 @@ enum Tensors {
 pub struct HookEngine {
     hook: Hook,
     tensors: Tensors,
-    /// `v / 255` for every byte value, as f32 and as f16 (packing is a table look-up).
-    to_f32: [f32; 256],
-    to_f16: [f16; 256],
     /// The output holds a scale plane after the prediction (`mroi.output =
     /// prediction_scale`: two channels for a luma model).
     predicts_scale: bool,
@@ -138,13 +135,9 @@ impl HookEngine {
         if status != 0 {
             return Err(error!(code::BACKEND, "backend init returned {status}"));
         }
-        let to_f32: [f32; 256] = core::array::from_fn(|v| v as f32 * (1.0 / 255.0));
-        let to_f16 = to_f32.map(f16::from_f32);
         Ok(Self {
             hook,
             tensors,
-            to_f32,
-            to_f16,
             predicts_scale,
         })
     }
@@ -156,11 +149,11 @@ impl HookEngine {
     pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
         let finite = match &mut self.tensors {
             Tensors::F32 { input, output } => {
-                infer(&self.hook, &self.to_f32, input, output, frames)?;
+                infer(&self.hook, input, output, frames)?;
                 write_error(output, target, error, self.predicts_scale)
             }
             Tensors::F16 { input, output } => {
-                infer(&self.hook, &self.to_f16, input, output, frames)?;
+                infer(&self.hook, input, output, frames)?;
                 write_error(output, target, error, self.predicts_scale)
             }
         };
@@ -174,12 +167,15 @@ impl HookEngine {
     }
 }
 
+/// Pixels converted at a time through a stack buffer.
+const CHUNK: usize = 256;
+
 /// An element type of the hook's tensors.
 trait Element: Copy {
     /// `dst[i] = src[i]` as f32 (the lengths are equal).
     fn to_f32_slice(src: &[Self], dst: &mut [f32]);
-    /// `v / 255` (`table[v]` holds it).
-    fn from_byte(v: u8, table: &[Self; 256]) -> Self;
+    /// `dst[i] = src[i] / 255` (as [`unit_row`], rounded to this type).
+    fn pack(src: &[u8], dst: &mut [Self]);
 }
 
 impl Element for f32 {
@@ -187,10 +183,9 @@ impl Element for f32 {
     fn to_f32_slice(src: &[f32], dst: &mut [f32]) {
         dst.copy_from_slice(src);
     }
-    /// Computed, not looked up: the same value as the table's, and the loop vectorises.
     #[inline(always)]
-    fn from_byte(v: u8, _: &[f32; 256]) -> f32 {
-        v as f32 * (1.0 / 255.0)
+    fn pack(src: &[u8], dst: &mut [f32]) {
+        unit_row(src, dst);
     }
 }
 
@@ -200,26 +195,38 @@ impl Element for f16 {
     fn to_f32_slice(src: &[f16], dst: &mut [f32]) {
         half::slice::HalfFloatSliceExt::convert_to_f32_slice(src, dst);
     }
+    /// A look-up in [`F16_UNIT`].
     #[inline(always)]
-    fn from_byte(v: u8, table: &[f16; 256]) -> f16 {
-        table[v as usize]
+    fn pack(src: &[u8], dst: &mut [f16]) {
+        for (d, &v) in dst.iter_mut().zip(src) {
+            *d = F16_UNIT[v as usize];
+        }
     }
 }
 
-/// One call of the hook on tensors of element type `T`; `table` maps bytes to `v / 255`.
+/// `v / 255` as f16 for every byte value, rounded to nearest (`half`'s const conversion,
+/// the same rounding as its run-time one: tested).
+static F16_UNIT: [f16; 256] = {
+    let mut table = [f16::ZERO; 256];
+    let mut v = 0;
+    while v < 256 {
+        table[v] = f16::from_f32_const(v as f32 * (1.0 / 255.0));
+        v += 1;
+    }
+    table
+};
+
+/// One call of the hook on tensors of element type `T`.
 #[inline(always)]
 fn infer<T: Element>(
     hook: &Hook,
-    table: &[T; 256],
     input: &mut [T],
     output: &mut [T],
     frames: &[&[u8]],
 ) -> Result<()> {
     let pixels = input.len() / frames.len().max(1);
     for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
-        for (d, &v) in plane.iter_mut().zip(*frame) {
-            *d = T::from_byte(v, table);
-        }
+        T::pack(&frame[..pixels], plane);
     }
     // SAFETY: both tensors have the sizes given to init.
     let status = unsafe {
@@ -242,30 +249,23 @@ fn infer<T: Element>(
 /// second plane when the model predicts its scale); `false` if a value was not finite.
 #[inline(always)]
 fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scaled: bool) -> bool {
-    const SCALE: f32 = 1.0 / 255.0;
-    /// Pixels converted to f32 at a time, on the stack.
-    const CHUNK: usize = 256;
     let pixels = target.len();
     let mut finite = true;
     let (mean, scale) = output.split_at(pixels);
     let (mut p, mut s) = ([0.0f32; CHUNK], [0.0f32; CHUNK]);
     for start in (0..pixels).step_by(CHUNK) {
-        let n = CHUNK.min(pixels - start);
-        let (p, s) = (&mut p[..n], &mut s[..n]);
-        T::to_f32_slice(&mean[start..start + n], p);
-        let (e, t) = (&mut error[start..start + n], &target[start..start + n]);
+        let range = start..CHUNK.min(pixels - start) + start;
+        let (p, s) = (&mut p[..range.len()], &mut s[..range.len()]);
+        // Not `all`: it stops early, so it does not vectorise.
+        let all_finite = |values: &[f32]| values.iter().fold(true, |ok, v| ok & v.is_finite());
+        T::to_f32_slice(&mean[range.clone()], p);
+        finite &= all_finite(p);
         if scaled {
-            T::to_f32_slice(&scale[start..start + n], s);
-            for (((e, &t), &p), &s) in e.iter_mut().zip(t).zip(&*p).zip(&*s) {
-                finite &= p.is_finite() & s.is_finite();
-                *e = scaled_error(t as f32 * SCALE, p, Some(s));
-            }
-        } else {
-            for ((e, &t), &p) in e.iter_mut().zip(t).zip(&*p) {
-                finite &= p.is_finite();
-                *e = scaled_error(t as f32 * SCALE, p, None);
-            }
+            T::to_f32_slice(&scale[range.clone()], s);
+            finite &= all_finite(s);
         }
+        let scale = scaled.then_some(&*s);
+        error_row(&target[range.clone()], p, scale, &mut error[range]);
     }
     finite
 }
@@ -275,6 +275,24 @@ impl Drop for HookEngine {
         if let Some(destroy) = self.hook.destroy {
             // SAFETY: called once, after a successful init.
             unsafe { destroy(self.hook.user_data) };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn f16_packing_rounds_every_byte_value_as_a_scalar_conversion_does() {
+        let bytes: Vec<u8> = (0..=255).cycle().take(3 * CHUNK + 7).collect();
+        let mut packed = vec![f16::ZERO; bytes.len()];
+        f16::pack(&bytes, &mut packed);
+        for (&v, p) in bytes.iter().zip(&packed) {
+            assert_eq!(
+                p.to_bits(),
+                f16::from_f32(v as f32 * (1.0 / 255.0)).to_bits()
+            );
         }
     }
 }

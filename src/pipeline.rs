@@ -80,7 +80,8 @@ impl Pipeline {
             rois,
             frames_pushed: 0,
             ready: false,
-            avx2: config.simd == crate::config::Simd::Auto && avx2_available(),
+            avx2: config.simd == crate::config::Simd::Auto
+                && crate::model::Vectors::Avx2.available() == crate::model::Vectors::Avx2,
             config: config.clone(),
             layout,
         })
@@ -273,18 +274,6 @@ impl Pipeline {
     /// Sizes derived from the configuration.
     pub fn layout(&self) -> &Layout {
         &self.layout
-    }
-}
-
-/// Whether the per-frame stages may run compiled for AVX2.
-fn avx2_available() -> bool {
-    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(all(target_arch = "x86_64", not(feature = "portable"))))]
-    {
-        false
     }
 }
 

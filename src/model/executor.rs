@@ -20,7 +20,7 @@
 //! same order whatever the vector width, so the AVX2 and the baseline builds give
 //! bit-identical results (no FMA).
 
-use super::network::{scaled_error, Activation, Layer, LayerKind, Network, Quantization};
+use super::network::{error_row, unit_row, Activation, Layer, LayerKind, Network, Quantization};
 use crate::status::{try_alloc, Result};
 
 /// Where the first layer's input comes from.
@@ -156,16 +156,10 @@ impl Vectors {
 
     /// The widest level this CPU has (the baseline with the `portable` feature).
     pub fn detect() -> Self {
-        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Vectors::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                return Vectors::Avx2;
-            }
-        }
-        Vectors::Baseline
+        [Vectors::Avx512, Vectors::Avx2]
+            .into_iter()
+            .find(|&v| v.available() == v)
+            .unwrap_or(Vectors::Baseline)
     }
 }
 
@@ -198,11 +192,7 @@ impl Source<'_> {
         match self {
             Source::Tensor(t) => dst.copy_from_slice(&t[(ic * rows + iy) * width..][..width]),
             Source::Frames(frames, quantize) => {
-                let src = &frames[ic][iy * width..][..width];
-                const SCALE: f32 = 1.0 / 255.0;
-                for (d, &v) in dst.iter_mut().zip(src) {
-                    *d = v as f32 * SCALE;
-                }
+                unit_row(&frames[ic][iy * width..][..width], dst);
                 if let Some(q) = quantize {
                     dst.iter_mut().for_each(|v| *v = q.apply(*v));
                 }
@@ -532,26 +522,9 @@ unsafe fn layer_rows<const W: usize>(
                         core::slice::from_raw_parts_mut(error.add(oy * ow), ow),
                     )
                 };
-                write_error_row(truth, &buffers.last_rows, scaled, dst);
+                let (prediction, scale) = buffers.last_rows.split_at(ow);
+                error_row(truth, prediction, scaled.then(|| &scale[..ow]), dst);
             }
-        }
-    }
-}
-
-/// `|truth / 255 - prediction|` for one row, divided by the scale row after it when the
-/// model predicts its scale (`rows` holds the last layer's channels of the row).
-#[inline(always)]
-fn write_error_row(truth: &[u8], rows: &[f32], scaled: bool, dst: &mut [f32]) {
-    const SCALE: f32 = 1.0 / 255.0;
-    let width = dst.len();
-    let (mean, scale) = rows.split_at(width);
-    if scaled {
-        for (((e, &t), &p), &s) in dst.iter_mut().zip(truth).zip(mean).zip(&scale[..width]) {
-            *e = scaled_error(t as f32 * SCALE, p, Some(s));
-        }
-    } else {
-        for ((e, &t), &p) in dst.iter_mut().zip(truth).zip(mean) {
-            *e = scaled_error(t as f32 * SCALE, p, None);
         }
     }
 }

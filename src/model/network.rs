@@ -56,6 +56,38 @@ pub fn scaled_error(truth: f32, prediction: f32, scale: Option<f32>) -> f32 {
     }
 }
 
+/// One row of 8-bit pixels as the contract's floats: `dst[i] = src[i] / 255` (the
+/// lengths are equal). The executor's first layer and the backend's input tensor both
+/// read frames through it, so they see the same values.
+#[inline(always)]
+pub fn unit_row(src: &[u8], dst: &mut [f32]) {
+    const SCALE: f32 = 1.0 / 255.0;
+    for (d, &v) in dst.iter_mut().zip(src) {
+        *d = v as f32 * SCALE;
+    }
+}
+
+/// One row of the error map: [`scaled_error`] of the 8-bit `truth` against `prediction`,
+/// with the model's `scale` row when it predicts one (the lengths are equal). Shared by
+/// the executor's last layer and the backend path.
+#[inline(always)]
+pub fn error_row(truth: &[u8], prediction: &[f32], scale: Option<&[f32]>, dst: &mut [f32]) {
+    const SCALE: f32 = 1.0 / 255.0;
+    let pixels = dst.iter_mut().zip(truth).zip(prediction);
+    match scale {
+        Some(scale) => {
+            for (((e, &t), &p), &s) in pixels.zip(scale) {
+                *e = scaled_error(t as f32 * SCALE, p, Some(s));
+            }
+        }
+        None => {
+            for ((e, &t), &p) in pixels {
+                *e = scaled_error(t as f32 * SCALE, p, None);
+            }
+        }
+    }
+}
+
 impl ModelInfo {
     /// Channels of the output tensor: C, or 2C with a predicted scale.
     pub fn output_channels(&self) -> usize {
@@ -264,30 +296,25 @@ pub fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
             ))
         })
     };
+    // A key with two values: `false` for `default` (also when the key is absent), `true`
+    // for `other`.
+    let choice = |key: &str, default: &str, other: &str| -> Result<bool> {
+        match get(key).unwrap_or(default) {
+            value if value == default => Ok(false),
+            value if value == other => Ok(true),
+            value => Err(model_error(format_args!(
+                "model metadata {key} = {value:?}: expected {default} or {other}"
+            ))),
+        }
+    };
     Ok(ModelInfo {
         history: number("mroi.history")?,
         channels: number("mroi.channels")?,
         color: get("mroi.color").unwrap_or("luma").to_string(),
         width: number("mroi.width")?,
         height: number("mroi.height")?,
-        reconstructs: match get("mroi.target").unwrap_or("next") {
-            "next" => false,
-            "newest" => true,
-            other => {
-                return Err(model_error(format_args!(
-                    "model metadata mroi.target = {other:?}: expected next or newest"
-                )))
-            }
-        },
-        predicts_scale: match get("mroi.output").unwrap_or("prediction") {
-            "prediction" => false,
-            "prediction_scale" => true,
-            other => {
-                return Err(model_error(format_args!(
-                "model metadata mroi.output = {other:?}: expected prediction or prediction_scale"
-            )))
-            }
-        },
+        reconstructs: choice("mroi.target", "next", "newest")?,
+        predicts_scale: choice("mroi.output", "prediction", "prediction_scale")?,
     })
 }
 
