@@ -3,8 +3,8 @@
 
 mod common;
 
-use maritime_roi::model::export::{onnx_bytes, Architecture};
-use maritime_roi::model::network::{decode, tract_plan, Activation};
+use maritime_roi::model::export::{onnx_bytes, Architecture, Skips};
+use maritime_roi::model::network::{decode, tract_plan, Activation, PostOp};
 use maritime_roi::model::{Executor, Input, Network, Output, Vectors};
 use tract_onnx::prelude::*;
 
@@ -103,6 +103,60 @@ fn other_activations_and_widths_match_tract() {
     arch.channels = 1;
     arch.predicts_scale = true;
     compare(&arch);
+}
+
+#[test]
+fn skip_connections_match_tract() {
+    // U-Net-style skips: Add after and before the activation, and Concat, at odd and
+    // even sizes; the parse folds each Add into the later layer and reads a Concat's
+    // channels from the tensors it joins.
+    for (skips, width, height) in [
+        (Skips::Add, 96, 54),
+        (Skips::AddBeforeActivation, 77, 45),
+        (Skips::Concat, 96, 54),
+        (Skips::Concat, 131, 77),
+    ] {
+        let arch = Architecture {
+            skips,
+            seed: 7,
+            ..Architecture::base(width, height)
+        };
+        let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
+        let adds = network
+            .layers
+            .iter()
+            .flat_map(|l| &l.post)
+            .filter(|op| matches!(op, PostOp::Add(_)))
+            .count();
+        let joined = network
+            .layers
+            .iter()
+            .filter(|l| l.inputs.len() == 2)
+            .count();
+        let expected = arch.encoder.len() - 1;
+        match skips {
+            Skips::Concat => assert_eq!((adds, joined), (0, expected)),
+            _ => assert_eq!((adds, joined), (expected, 0)),
+        }
+        compare(&arch);
+    }
+}
+
+#[test]
+fn an_element_wise_node_on_a_shared_tensor_is_refused() {
+    // Folding the LeakyReLU into its convolution would change what the Add reads, which
+    // is the value before the activation: such a graph is refused, not run wrong.
+    let arch = Architecture {
+        skips: Skips::Add,
+        ..Architecture::base(96, 54)
+    };
+    let mut proto = decode(&onnx_bytes(&arch)).unwrap();
+    let graph = proto.graph.as_mut().unwrap();
+    let add = graph.node.iter_mut().find(|n| n.op_type == "Add").unwrap();
+    assert!(add.input[1].starts_with("act"), "{:?}", add.input);
+    add.input[1] = add.input[1].replace("act", "conv");
+    let error = Network::parse(&proto).expect_err("refused");
+    assert!(error.to_string().contains("only reader"), "{error}");
 }
 
 #[test]
@@ -322,10 +376,20 @@ mod c_api {
 #[test]
 fn a_retargeted_model_equals_the_one_exported_at_that_size() {
     use maritime_roi::model::network::retarget;
-    for (w, h) in [(131, 77), (64, 64), (250, 141)] {
-        let mut proto = decode(&onnx_bytes(&Architecture::base(960, 540))).unwrap();
+    for (w, h, skips) in [
+        (131, 77, Skips::None),
+        (64, 64, Skips::None),
+        (250, 141, Skips::None),
+        (131, 77, Skips::Concat),
+        (250, 141, Skips::Add),
+    ] {
+        let at = |width, height| Architecture {
+            skips,
+            ..Architecture::base(width, height)
+        };
+        let mut proto = decode(&onnx_bytes(&at(960, 540))).unwrap();
         retarget(&mut proto, w, h).unwrap();
-        let direct = decode(&onnx_bytes(&Architecture::base(w, h))).unwrap();
+        let direct = decode(&onnx_bytes(&at(w, h))).unwrap();
         let (a, b) = (
             Network::parse(&proto).unwrap(),
             Network::parse(&direct).unwrap(),
@@ -343,56 +407,85 @@ fn a_retargeted_model_equals_the_one_exported_at_that_size() {
             .run(Input::Tensor(&input), Output::Tensor(&mut y));
         assert!(
             x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
-            "{w}x{h}"
+            "{w}x{h} {skips:?}"
         );
     }
 }
 
+/// The int8 QDQ graph of `arch` follows tract's quantised plan to within `tolerance`
+/// (relative L2; where a sum fell on a rounding boundary of the int8 grid, the two
+/// could land one step apart).
+fn compare_int8(arch: &Architecture, tolerance: f64) {
+    let bytes = onnx_bytes(arch);
+    let proto = decode(&bytes).unwrap();
+    let network = Network::parse(&proto).unwrap();
+    assert!(network.quantize_input.is_some());
+    let missing: Vec<usize> = (0..network.layers.len())
+        .filter(|&i| {
+            !network.layers[i]
+                .post
+                .iter()
+                .any(|op| matches!(op, PostOp::Quantize(_)))
+        })
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "layers without QDQ: {missing:?} of {}",
+        network.layers.len()
+    );
+    let (plan, _) = tract_plan(&proto, &network.info).unwrap();
+    let n = arch.history * arch.channels;
+    let input = random_input(n * arch.height * arch.width, 3);
+    let tensor =
+        tract_ndarray::Array4::from_shape_vec((1, n, arch.height, arch.width), input.clone())
+            .unwrap();
+    let reference = plan.run(tvec!(Tensor::from(tensor).into_tvalue())).unwrap();
+    let reference: Vec<f32> = reference[0]
+        .to_plain_array_view::<f32>()
+        .unwrap()
+        .iter()
+        .copied()
+        .collect();
+    let mut executor = Executor::new(network).unwrap();
+    let mut ours = vec![0.0f32; arch.height * arch.width];
+    executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));
+    let error = relative_l2(&ours, &reference);
+    eprintln!(
+        "int8 {:?} {}x{} relative L2 {error:e}",
+        arch.skips, arch.width, arch.height
+    );
+    assert!(
+        error < tolerance,
+        "int8 {:?} relative L2 {error}",
+        arch.skips
+    );
+}
+
 #[test]
 fn int8_qdq_models_match_tract() {
-    // The base model with int8 QDQ tensors loads, runs, and follows tract's quantised
-    // plan to within a percent (measured 0.86%: where a value falls on a rounding
-    // boundary of the int8 grid the two land one step apart, and later layers carry the
-    // step). An identity-output variant differed by 23% from tract: not yet explained,
-    // see the notes of issue B.
-    let arch = Architecture {
+    // Measured 4e-8 to 8e-8: the executor rounds to the int8 grid where the graph does
+    // (the tensor input included: skipping that rounding had cost 0.9%, and 23% with
+    // an identity output, which magnifies the early steps that sigmoid squashes).
+    let base = Architecture {
         int8: true,
         ..Architecture::base(96, 54)
     };
-    {
-        let bytes = onnx_bytes(&arch);
-        let proto = decode(&bytes).unwrap();
-        let network = Network::parse(&proto).unwrap();
-        assert!(network.quantize_input.is_some());
-        let missing: Vec<usize> = (0..network.layers.len())
-            .filter(|&i| network.layers[i].quantize_conv.is_none())
-            .collect();
-        assert!(
-            missing.is_empty(),
-            "layers without QDQ: {missing:?} of {}",
-            network.layers.len()
+    compare_int8(&base, 1e-5);
+    compare_int8(
+        &Architecture {
+            output: Activation::Identity,
+            ..base.clone()
+        },
+        1e-5,
+    );
+    for skips in [Skips::Add, Skips::Concat] {
+        compare_int8(
+            &Architecture {
+                skips,
+                ..base.clone()
+            },
+            1e-5,
         );
-        let (plan, _) = tract_plan(&proto, &network.info).unwrap();
-        let n = arch.history * arch.channels;
-        let input = random_input(n * arch.height * arch.width, 3);
-        let tensor =
-            tract_ndarray::Array4::from_shape_vec((1, n, arch.height, arch.width), input.clone())
-                .unwrap();
-        let reference = plan.run(tvec!(Tensor::from(tensor).into_tvalue())).unwrap();
-        let reference: Vec<f32> = reference[0]
-            .to_plain_array_view::<f32>()
-            .unwrap()
-            .iter()
-            .copied()
-            .collect();
-        let mut executor = Executor::new(network).unwrap();
-        let mut ours = vec![0.0f32; arch.height * arch.width];
-        executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));
-        let error = relative_l2(&ours, &reference);
-        eprintln!("int8 {}x{} relative L2 {error:e}", arch.width, arch.height);
-        // Rounding to the int8 grid can land one step apart where a sum falls on a
-        // rounding boundary; the error stays at the grid's scale.
-        assert!(error < 2e-2, "int8 relative L2 {error}");
     }
 }
 

@@ -1,6 +1,7 @@
 //! Runs a [`Network`] with every buffer reserved up front: one activation map per
 //! inner layer, and a few rows of scratch. The first layer reads the detector's ring of
-//! 8-bit frames directly (scaled to [0, 1] row by row, no packed float input tensor);
+//! 8-bit frames directly (scaled to [0, 1] row by row, no packed float input tensor),
+//! and a layer after a `Concat` reads each channel from the tensor it comes from;
 //! the last layer either fills a caller's tensor or writes `|F_t - prediction|` straight
 //! into the error map, one row at a time (no stored prediction).
 //!
@@ -20,7 +21,9 @@
 //! same order whatever the vector width, so the AVX2 and the baseline builds give
 //! bit-identical results (no FMA).
 
-use super::network::{error_row, unit_row, Activation, Layer, LayerKind, Network, Quantization};
+use super::network::{
+    error_row, unit_row, Activation, Layer, LayerKind, Network, PostOp, Quantization,
+};
 use crate::status::{try_alloc, Result};
 
 /// Where the first layer's input comes from.
@@ -62,6 +65,8 @@ struct Tap {
 
 /// A layer's weights and scratch geometry, fixed at create.
 struct LayerPlan {
+    /// The layer's inputs in channel order: (tensor, channels), see [`Layer::inputs`].
+    parts: Vec<(usize, usize)>,
     /// Weights as `[(ic * kh + ky) * kw + kx][oc]`, channels padded to `out_padded`.
     packed: Vec<f32>,
     /// Output channels rounded up to the kernel's block.
@@ -81,7 +86,7 @@ struct LayerPlan {
 }
 
 impl LayerPlan {
-    fn new(layer: &Layer) -> Result<Self> {
+    fn new(layer: &Layer, parts: Vec<(usize, usize)>) -> Result<Self> {
         let (kh, kw) = layer.kernel;
         let sx = layer.stride.1;
         let (_, iw) = layer.in_size;
@@ -119,6 +124,7 @@ impl LayerPlan {
             }
         };
         Ok(Self {
+            parts,
             packed,
             out_padded,
             block,
@@ -178,25 +184,51 @@ pub struct Executor {
     scratch: ScratchBuffers,
 }
 
-/// Read access to a layer's input rows.
-enum Source<'a> {
-    Tensor(&'a [f32]),
-    Frames(&'a [&'a [u8]], Option<Quantization>),
+/// Read access to the tensors of one run: the network's input and the stored outputs
+/// of the layers before the one being computed.
+struct Source<'a> {
+    input: &'a Input<'a>,
+    /// The network's rounding of its input (quantised models).
+    quantize_input: Option<Quantization>,
+    /// Output of layer `k`, `[channels][rows][columns]`, is `stored[k]` (tensor `k + 1`).
+    stored: &'a [Vec<f32>],
 }
 
 impl Source<'_> {
-    /// Writes input row `iy` of channel `ic` (`dst.len()` columns) into `dst`.
+    /// Writes input row `iy` of the layer's input channel `ic` (`dst.len()` columns)
+    /// into `dst`: from the input tensor it falls in, through the layer's rounding.
     #[inline]
-    fn row(&self, ic: usize, iy: usize, rows: usize, dst: &mut [f32]) {
-        let width = dst.len();
-        match self {
-            Source::Tensor(t) => dst.copy_from_slice(&t[(ic * rows + iy) * width..][..width]),
-            Source::Frames(frames, quantize) => {
-                unit_row(&frames[ic][iy * width..][..width], dst);
-                if let Some(q) = quantize {
-                    dst.iter_mut().for_each(|v| *v = q.apply(*v));
-                }
+    fn row(&self, layer: &Layer, plan: &LayerPlan, ic: usize, iy: usize, dst: &mut [f32]) {
+        let (mut tensor, mut channel) = (0, ic);
+        for &(t, channels) in &plan.parts {
+            tensor = t;
+            if channel < channels {
+                break;
             }
+            channel -= channels;
+        }
+        self.tensor_row(tensor, channel, iy, layer.in_size.0, dst);
+        if let Some(q) = layer.quantize_read {
+            dst.iter_mut().for_each(|v| *v = q.apply(*v));
+        }
+    }
+
+    /// Writes row `iy` of channel `c` of tensor `t` (`rows` rows of `dst.len()`
+    /// columns) into `dst`.
+    #[inline]
+    fn tensor_row(&self, t: usize, c: usize, iy: usize, rows: usize, dst: &mut [f32]) {
+        let width = dst.len();
+        let at = (c * rows + iy) * width;
+        if t > 0 {
+            dst.copy_from_slice(&self.stored[t - 1][at..][..width]);
+            return;
+        }
+        match self.input {
+            Input::Tensor(values) => dst.copy_from_slice(&values[at..][..width]),
+            Input::Frames(frames) => unit_row(&frames[c][iy * width..][..width], dst),
+        }
+        if let Some(q) = self.quantize_input {
+            dst.iter_mut().for_each(|v| *v = q.apply(*v));
         }
     }
 }
@@ -305,7 +337,12 @@ impl Executor {
             } else {
                 sizes.last_rows = layer.out_channels * ow;
             }
-            let plan = LayerPlan::new(layer)?;
+            let parts = layer
+                .inputs
+                .iter()
+                .map(|&t| (t, network.tensor_channels(t)))
+                .collect();
+            let plan = LayerPlan::new(layer, parts)?;
             let (kh, kw) = layer.kernel;
             sizes.prepared = sizes
                 .prepared
@@ -386,13 +423,10 @@ impl Executor {
         };
         for index in 0..count {
             let (done, rest) = self.activations.split_at_mut(index.min(count - 1));
-            let source = if index == 0 {
-                match &input {
-                    Input::Tensor(t) => Source::Tensor(t),
-                    Input::Frames(frames) => Source::Frames(frames, self.network.quantize_input),
-                }
-            } else {
-                Source::Tensor(&done[index - 1])
+            let source = Source {
+                input: &input,
+                quantize_input: self.network.quantize_input,
+                stored: done,
             };
             let dest = if index + 1 < count {
                 Dest::Tensor(rest[0].as_mut_ptr())
@@ -502,7 +536,7 @@ unsafe fn layer_rows<const W: usize>(
                     let dst = unsafe {
                         core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
                     };
-                    finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
+                    finish_row(job, &mut scratch, (oc, oy), dst);
                 }
             }
             Dest::Error {
@@ -512,7 +546,7 @@ unsafe fn layer_rows<const W: usize>(
             } => {
                 for oc in 0..layer.out_channels {
                     let dst = &mut buffers.last_rows[oc * ow..][..ow];
-                    finish_row(layer, plan, scratch.stage, scratch.row, oc, dst);
+                    finish_row(job, &mut scratch, (oc, oy), dst);
                 }
                 // SAFETY: row `oy` of both maps is inside them (checked by `run_with`),
                 // and only this thread writes it.
@@ -712,14 +746,14 @@ fn compute_row<const W: usize>(
                     if sx == 1 {
                         prepared[..pl].fill(0.0);
                         prepared[pl + iw..].fill(0.0);
-                        source.row(ic, iy, ih, &mut prepared[pl..pl + iw]);
+                        source.row(layer, plan, ic, iy, &mut prepared[pl..pl + iw]);
                     } else {
                         // The padded row, then its phases: phase p holds the padded
                         // columns e = p, p + sx, ...
                         let padded = &mut scratch.row[..sx * phase_len];
                         padded[..pl].fill(0.0);
                         padded[pl + iw..].fill(0.0);
-                        source.row(ic, iy, ih, &mut padded[pl..pl + iw]);
+                        source.row(layer, plan, ic, iy, &mut padded[pl..pl + iw]);
                         if sx == 2 {
                             let (even, odd) = prepared.split_at_mut(phase_len);
                             deinterleave(padded, &mut even[..phase_len], &mut odd[..phase_len]);
@@ -764,7 +798,7 @@ fn compute_row<const W: usize>(
                     let prepared = &mut scratch.prepared[base..base + len];
                     prepared[..shift].fill(0.0);
                     prepared[shift + iw..].fill(0.0);
-                    source.row(ic, iy, ih, &mut prepared[shift..shift + iw]);
+                    source.row(layer, plan, ic, iy, &mut prepared[shift..shift + iw]);
                 }
             }
             for phase in 0..sx {
@@ -957,17 +991,18 @@ fn interleave(even: &[f32], odd: &[f32], pairs: &mut [f32]) {
     }
 }
 
-/// Writes output row `dst` of channel `oc` from the stage: bias plus sums, in output
-/// column order, then the int8 rounding and the activation.
+/// Writes output row `dst` of channel `at.0`, row `at.1` from the stage: bias plus
+/// sums, in output column order, then the layer's post-operations in order.
 #[inline(always)]
-fn finish_row(
-    layer: &Layer,
-    plan: &LayerPlan,
-    stage: &[f32],
-    row: &mut [f32],
-    oc: usize,
-    dst: &mut [f32],
-) {
+fn finish_row(job: &LayerJob<'_>, scratch: &mut Scratch<'_>, at: (usize, usize), dst: &mut [f32]) {
+    let LayerJob {
+        layer,
+        plan,
+        source,
+        ..
+    } = job;
+    let (stage, row) = (&*scratch.stage, &mut *scratch.row);
+    let (oc, oy) = at;
     let bias = layer.bias[oc];
     let columns = plan.stage_columns;
     let sums = &stage[oc * plan.phases * columns..(oc + 1) * plan.phases * columns];
@@ -994,21 +1029,23 @@ fn finish_row(
             *d = bias + s;
         }
     }
-    if let Some(q) = layer.quantize_conv {
-        dst.iter_mut().for_each(|v| *v = q.apply(*v));
-    }
-    // One loop per activation, so each vectorises.
-    match layer.activation {
-        Activation::Identity => {}
-        Activation::Relu => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
-        Activation::LeakyRelu(alpha) => dst
-            .iter_mut()
-            .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
-        Activation::Sigmoid => dst
-            .iter_mut()
-            .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
-    }
-    if let Some(q) = layer.quantize_output {
-        dst.iter_mut().for_each(|v| *v = q.apply(*v));
+    for op in &layer.post {
+        // One loop per operation, so each vectorises.
+        match *op {
+            PostOp::Quantize(q) => dst.iter_mut().for_each(|v| *v = q.apply(*v)),
+            PostOp::Activate(Activation::Identity) => {}
+            PostOp::Activate(Activation::Relu) => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
+            PostOp::Activate(Activation::LeakyRelu(alpha)) => dst
+                .iter_mut()
+                .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
+            PostOp::Activate(Activation::Sigmoid) => dst
+                .iter_mut()
+                .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
+            PostOp::Add(t) => {
+                let (oh, ow) = layer.out_size;
+                let skip = &source.stored[t - 1][(oc * oh + oy) * ow..][..ow];
+                dst.iter_mut().zip(skip).for_each(|(v, &s)| *v += s);
+            }
+        }
     }
 }

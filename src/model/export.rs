@@ -37,6 +37,22 @@ pub struct Architecture {
     /// Also predict the expected error of every pixel (`mroi.output = prediction_scale`:
     /// twice the channels out).
     pub predicts_scale: bool,
+    /// Skip connections from the encoder to the decoder.
+    pub skips: Skips,
+}
+
+/// Skip connections from the encoder to the decoder (U-Net style): every decoder
+/// layer but the last restores the size and channels of one encoder layer's output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Skips {
+    /// None: the paper's chain.
+    None,
+    /// Such a decoder layer adds that encoder output after its activation (ONNX `Add`).
+    Add,
+    /// As `Add`, before its activation.
+    AddBeforeActivation,
+    /// The next decoder layer reads both, concatenated on channels (ONNX `Concat`).
+    Concat,
 }
 
 impl Architecture {
@@ -54,6 +70,7 @@ impl Architecture {
             seed: 1,
             int8: false,
             predicts_scale: false,
+            skips: Skips::None,
         }
     }
 }
@@ -215,8 +232,30 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
     if arch.int8 {
         current = qdq(&mut nodes, &mut initializers, &current, 1.0 / 255.0, true);
     }
+    // The final name of every encoder layer's output, for the skips.
+    let mut encoder_outputs: Vec<String> = Vec::new();
     for (index, &(transposed, cin, cout)) in plan.iter().enumerate() {
         let last = index + 1 == plan.len();
+        // Decoder layer j (from 0) restores the output of encoder layer depth - 2 - j.
+        let partner = (transposed && !last).then(|| encoder_outputs[2 * depth - 2 - index].clone());
+        let mut cin = cin;
+        if transposed && index > depth && arch.skips == Skips::Concat {
+            let partner = &encoder_outputs[2 * depth - 1 - index];
+            let joined = format!("concat{index}");
+            let mut node = simple_node("Concat", &[&current, partner], &joined);
+            node.attribute.push(pb::AttributeProto {
+                name: "axis".into(),
+                r#type: pb::attribute_proto::AttributeType::Int as i32,
+                i: 1,
+                ..Default::default()
+            });
+            nodes.push(node);
+            current = joined;
+            if arch.int8 {
+                current = qdq(&mut nodes, &mut initializers, &current, 0.05, false);
+            }
+            cin *= 2;
+        }
         let k = if transposed { arch.decoder_kernel } else { 3 };
         let weight_dims = if transposed {
             [cin, cout, k, k]
@@ -312,6 +351,24 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         if arch.int8 {
             conv_result = qdq(&mut nodes, &mut initializers, &conv_result, 0.05, false);
         }
+        let add = |nodes: &mut Vec<pb::NodeProto>,
+                   initializers: &mut Vec<pb::TensorProto>,
+                   input: &str| {
+            let sum = format!("skip{index}");
+            nodes.push(simple_node(
+                "Add",
+                &[input, partner.as_deref().unwrap()],
+                &sum,
+            ));
+            if arch.int8 {
+                qdq(nodes, initializers, &sum, 0.05, false)
+            } else {
+                sum
+            }
+        };
+        if partner.is_some() && arch.skips == Skips::AddBeforeActivation {
+            conv_result = add(&mut nodes, &mut initializers, &conv_result);
+        }
         current = match activation_node(activation, &conv_result, &activated) {
             Some(node) => {
                 nodes.push(node);
@@ -325,6 +382,12 @@ pub fn onnx_bytes(arch: &Architecture) -> Vec<u8> {
         };
         if arch.int8 && !last {
             current = qdq(&mut nodes, &mut initializers, &current, 0.05, false);
+        }
+        if partner.is_some() && arch.skips == Skips::Add {
+            current = add(&mut nodes, &mut initializers, &current);
+        }
+        if !transposed {
+            encoder_outputs.push(current.clone());
         }
     }
     let graph = pb::GraphProto {

@@ -1,5 +1,6 @@
-//! The autoencoder as the executor needs it: a chain of convolutions and transposed
-//! convolutions with fused activations, read from an ONNX file that follows the model
+//! The autoencoder as the executor needs it: convolutions and transposed
+//! convolutions with their activations, roundings and skip additions folded in, and
+//! `Concat` skips as lists of inputs, read from an ONNX file that follows the model
 //! contract (`models/README.md`).
 //!
 //! The ONNX graph is read node by node (`tract_onnx::pb`), with the weights taken from
@@ -156,12 +157,32 @@ impl Quantization {
     }
 }
 
-/// One layer of the chain.
+/// What follows a layer's convolution, applied in order to every output value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PostOp {
+    /// An activation.
+    Activate(Activation),
+    /// Rounding to an int8 grid (a `QuantizeLinear -> DequantizeLinear` pair).
+    Quantize(Quantization),
+    /// Adds tensor `t` of the same channels and size (an ONNX `Add`: a residual skip);
+    /// `t` numbers tensors as [`Layer::inputs`] does and is never 0.
+    Add(usize),
+}
+
+/// One layer of the network: a convolution or transposed convolution of the
+/// concatenated channels of earlier tensors, then its post-operations.
 #[derive(Clone, Debug)]
 pub struct Layer {
     /// Conv or ConvTranspose.
     pub kind: LayerKind,
-    /// Input channels.
+    /// The tensors whose channels, concatenated in this order, are the layer's input
+    /// (one, or several after an ONNX `Concat`): 0 is the network's input, `k` the output
+    /// of layer `k - 1`. All have the layer's input size.
+    pub inputs: Vec<usize>,
+    /// Rounding of the concatenated input to an int8 grid, as the layer reads it (a
+    /// `QuantizeLinear -> DequantizeLinear` pair after a `Concat`).
+    pub quantize_read: Option<Quantization>,
+    /// Input channels (of all inputs together).
     pub in_channels: usize,
     /// Output channels.
     pub out_channels: usize,
@@ -177,13 +198,9 @@ pub struct Layer {
     pub weights: Vec<f32>,
     /// Bias per output channel.
     pub bias: Vec<f32>,
-    /// Rounding of the convolution's output to an int8 grid, before the activation
-    /// (quantised models).
-    pub quantize_conv: Option<Quantization>,
-    /// Activation after the layer.
-    pub activation: Activation,
-    /// Rounding of the activation's output to an int8 grid (quantised models).
-    pub quantize_output: Option<Quantization>,
+    /// Activations, int8 roundings and residual additions after the convolution, in
+    /// graph order.
+    pub post: Vec<PostOp>,
     /// Input size (rows, columns).
     pub in_size: (usize, usize),
     /// Output size (rows, columns).
@@ -208,15 +225,25 @@ impl Layer {
     }
 }
 
-/// The parsed model: its contract and its layers.
+/// The parsed model: its contract and its layers, in an order where every layer's
+/// inputs come before it (a chain, or a graph with `Add` and `Concat` skips).
 #[derive(Clone, Debug)]
 pub struct Network {
     /// Declared history, channels and size.
     pub info: ModelInfo,
-    /// Layers from input to output.
+    /// Layers from input to output; the last one computes the output.
     pub layers: Vec<Layer>,
-    /// Rounding of the input to an int8 grid (quantised models).
+    /// Rounding of the input to an int8 grid (quantised models), wherever it is read.
     pub quantize_input: Option<Quantization>,
+}
+
+/// A tensor of the graph as the parse knows it.
+#[derive(Clone, Debug)]
+enum Value {
+    /// Tensor `t`, numbered as [`Layer::inputs`].
+    Tensor(usize),
+    /// The channels of several tensors, concatenated, read through an optional rounding.
+    Concat(Vec<usize>, Option<Quantization>),
 }
 
 fn model_error(args: std::fmt::Arguments<'_>) -> Error {
@@ -466,7 +493,7 @@ impl Network {
         // Every node has the inputs and the output the parse below indexes.
         for node in &graph.node {
             let inputs = match node.op_type.as_str() {
-                "Conv" | "ConvTranspose" | "QuantizeLinear" | "DequantizeLinear" => 2,
+                "Conv" | "ConvTranspose" | "QuantizeLinear" | "DequantizeLinear" | "Add" => 2,
                 _ => 1,
             };
             if node.input.len() < inputs || node.output.is_empty() {
@@ -479,7 +506,7 @@ impl Network {
                 )));
             }
         }
-        // Producer of every tensor, to follow the chain.
+        // Readers of every tensor, to fold element-wise nodes into layers.
         let mut consumers: HashMap<&str, Vec<&pb::NodeProto>> = HashMap::new();
         for node in &graph.node {
             for input in &node.input {
@@ -538,6 +565,16 @@ impl Network {
                 })
                 .collect())
         };
+        // Dimensions of a weight: a constant, or the constant behind a DequantizeLinear.
+        let dims_of = |name: &str| -> Option<Vec<usize>> {
+            let t = constant(name).or_else(|| {
+                producers
+                    .get(name)
+                    .filter(|p| p.op_type == "DequantizeLinear")
+                    .and_then(|p| constant(&p.input[0]))
+            })?;
+            Some(t.dims.iter().map(|&d| d.max(0) as usize).collect())
+        };
         let quantization_of = |node: &pb::NodeProto| -> Result<Quantization> {
             let scale =
                 tensor_values(constant(&node.input[1]).ok_or_else(|| {
@@ -566,162 +603,203 @@ impl Network {
 
         let mut layers: Vec<Layer> = Vec::new();
         let mut quantize_input = None;
-        let mut current = "frames".to_string();
-        let mut size = (info.height, info.width);
-        let mut channels = info.history * info.channels;
-        loop {
-            let next: Vec<&pb::NodeProto> =
-                consumers.get(current.as_str()).cloned().unwrap_or_default();
-            if next.is_empty() {
-                break;
-            }
-            if next.len() > 1 {
-                return Err(model_error(format_args!(
-                    "tensor {current} feeds {} nodes; only a chain of layers is supported (skip connections are not yet)",
-                    next.len()
-                )));
-            }
-            let node = next[0];
-            match node.op_type.as_str() {
+        let mut values: HashMap<&str, Value> = HashMap::new();
+        values.insert("frames", Value::Tensor(0));
+        let input_channels = info.history * info.channels;
+        // Channels and size of tensor `t`.
+        let shape_of = |layers: &[Layer], t: usize| match t {
+            0 => (input_channels, (info.height, info.width)),
+            t => (layers[t - 1].out_channels, layers[t - 1].out_size),
+        };
+        // Q outputs whose DequantizeLinear is folded into a rounding.
+        let mut quantized: Vec<&str> = Vec::new();
+        for node in &graph.node {
+            let op = node.op_type.as_str();
+            let name = &node.name;
+            let value_of = |input: &str| {
+                values.get(input).cloned().ok_or_else(|| {
+                    model_error(format_args!(
+                        "{op} {name} reads {input}, which no supported node computed before it"
+                    ))
+                })
+            };
+            // An element-wise node is folded into the layer that computes its input, so
+            // nothing else may read that input before it.
+            let only_reader = |input: &str| -> Result<()> {
+                let readers = consumers.get(input).map_or(0, Vec::len);
+                if readers != 1 || input == "prediction" {
+                    return Err(model_error(format_args!(
+                        "{op} {name} changes {input}, which {readers} nodes read: \
+                         element-wise nodes must be the only reader of their input"
+                    )));
+                }
+                Ok(())
+            };
+            let output = node.output[0].as_str();
+            match op {
+                "DequantizeLinear" if constant(&node.input[0]).is_some() => {} // a weight
+                "DequantizeLinear" if quantized.contains(&node.input[0].as_str()) => {}
+                "DequantizeLinear" => {
+                    return Err(model_error(format_args!(
+                        "DequantizeLinear {name} follows neither a constant nor a QuantizeLinear"
+                    )))
+                }
+                "QuantizeLinear" => {
+                    let input = node.input[0].as_str();
+                    let value = value_of(input)?;
+                    only_reader(input)?;
+                    let readers = consumers.get(output).map(Vec::as_slice).unwrap_or_default();
+                    let dq = match readers {
+                        [dq] if dq.op_type == "DequantizeLinear" => *dq,
+                        _ => {
+                            return Err(model_error(format_args!(
+                                "QuantizeLinear {name} is not followed by one DequantizeLinear"
+                            )))
+                        }
+                    };
+                    let q = quantization_of(node)?;
+                    let value = match value {
+                        Value::Tensor(0) if quantize_input.is_none() => {
+                            quantize_input = Some(q);
+                            value
+                        }
+                        Value::Tensor(0) => {
+                            return Err(model_error(format_args!(
+                                "QuantizeLinear {name} quantises the input twice"
+                            )))
+                        }
+                        Value::Tensor(t) => {
+                            layers[t - 1].post.push(PostOp::Quantize(q));
+                            value
+                        }
+                        Value::Concat(parts, None) => Value::Concat(parts, Some(q)),
+                        Value::Concat(_, Some(_)) => {
+                            return Err(model_error(format_args!(
+                                "QuantizeLinear {name} quantises a Concat twice"
+                            )))
+                        }
+                    };
+                    quantized.push(output);
+                    values.insert(dq.output[0].as_str(), value);
+                }
                 "Conv" | "ConvTranspose" => {
-                    let kind = if node.op_type == "Conv" { LayerKind::Conv } else { LayerKind::ConvTranspose };
-                    let dims: Vec<usize> = {
-                        let w = &node.input[1];
-                        let t = constant(w).or_else(|| producers.get(w.as_str()).and_then(|p| constant(&p.input[0])));
-                        t.ok_or_else(|| model_error(format_args!("weights of {} are not constant", node.name)))?
-                            .dims
-                            .iter()
-                            .map(|&d| d as usize)
-                            .collect()
+                    let (inputs, quantize_read) = match value_of(&node.input[0])? {
+                        Value::Tensor(t) => (vec![t], None),
+                        Value::Concat(parts, q) => (parts, q),
                     };
-                    if dims.len() != 4 {
-                        return Err(model_error(format_args!("{} {} is not 2-D", node.op_type, node.name)));
+                    let size = shape_of(&layers, inputs[0]).1;
+                    let mut channels = 0;
+                    for &t in &inputs {
+                        let (c, s) = shape_of(&layers, t);
+                        if s != size {
+                            return Err(model_error(format_args!(
+                                "{op} {name} concatenates tensors of {}x{} and {}x{}",
+                                size.1, size.0, s.1, s.0
+                            )));
+                        }
+                        channels += c;
                     }
-                    let group = attribute(node, "group").map(|a| a.i).unwrap_or(1);
-                    let dilations = ints(node, "dilations").unwrap_or_else(|| vec![1, 1]);
-                    if group != 1 || dilations.iter().any(|&d| d != 1) {
-                        return Err(model_error(format_args!("{} {}: groups and dilations are not supported", node.op_type, node.name)));
-                    }
-                    if attribute(node, "auto_pad").is_some_and(|a| !a.s.is_empty() && a.s != b"NOTSET") {
-                        return Err(model_error(format_args!("{} {}: auto_pad is not supported, use pads", node.op_type, node.name)));
-                    }
-                    let (in_c, out_c) = match kind {
-                        LayerKind::Conv => (dims[1], dims[0]),
-                        LayerKind::ConvTranspose => (dims[0], dims[1]),
+                    let layer = convolution(
+                        node,
+                        inputs,
+                        quantize_read,
+                        channels,
+                        size,
+                        &dims_of,
+                        &weight_of,
+                    )?;
+                    layers.push(layer);
+                    values.insert(output, Value::Tensor(layers.len()));
+                }
+                "Relu" | "LeakyRelu" | "Sigmoid" | "Identity" => {
+                    let input = node.input[0].as_str();
+                    let t = match value_of(input)? {
+                        Value::Tensor(t) if t > 0 => t,
+                        _ => {
+                            return Err(model_error(format_args!(
+                                "{op} {name} does not follow a convolution"
+                            )))
+                        }
                     };
-                    if in_c != channels {
+                    only_reader(input)?;
+                    let activation = match op {
+                        "Relu" => Some(Activation::Relu),
+                        "Sigmoid" => Some(Activation::Sigmoid),
+                        "LeakyRelu" => Some(Activation::LeakyRelu(
+                            attribute(node, "alpha").map(|a| a.f).unwrap_or(0.01),
+                        )),
+                        _ => None,
+                    };
+                    if let Some(activation) = activation {
+                        layers[t - 1].post.push(PostOp::Activate(activation));
+                    }
+                    values.insert(output, Value::Tensor(t));
+                }
+                "Add" => {
+                    let operands = [value_of(&node.input[0])?, value_of(&node.input[1])?];
+                    let (a, b) = match operands {
+                        [Value::Tensor(a), Value::Tensor(b)] if a != b && a.min(b) > 0 => (a, b),
+                        _ => {
+                            return Err(model_error(format_args!(
+                                "Add {name} must add the outputs of two different layers"
+                            )))
+                        }
+                    };
+                    // Folded into the later layer, which reads the earlier one's output.
+                    let (later, earlier) = (a.max(b), a.min(b));
+                    only_reader(&node.input[usize::from(b > a)])?;
+                    if shape_of(&layers, later) != shape_of(&layers, earlier) {
                         return Err(model_error(format_args!(
-                            "{} {} takes {in_c} channels, its input has {channels}",
-                            node.op_type, node.name
+                            "Add {name} adds tensors of different shapes"
                         )));
                     }
-                    let kernel = (dims[2], dims[3]);
-                    let stride = ints(node, "strides").unwrap_or_else(|| vec![1, 1]);
-                    let pads = ints(node, "pads").unwrap_or_else(|| vec![0, 0, 0, 0]);
-                    let output_padding = ints(node, "output_padding").unwrap_or_else(|| vec![0, 0]);
-                    if stride.len() != 2 || pads.len() != 4 || output_padding.len() != 2 || stride.contains(&0) {
-                        return Err(model_error(format_args!("{} {}: bad strides or pads", node.op_type, node.name)));
-                    }
-                    let raw = weight_of(&node.input[1])?;
-                    let mut weights = vec![0.0f32; raw.len()];
-                    let taps = kernel.0 * kernel.1;
-                    for oc in 0..out_c {
-                        for ic in 0..in_c {
-                            let src = match kind {
-                                LayerKind::Conv => (oc * in_c + ic) * taps,
-                                LayerKind::ConvTranspose => (ic * out_c + oc) * taps,
-                            };
-                            let dst = (oc * in_c + ic) * taps;
-                            weights[dst..dst + taps].copy_from_slice(&raw[src..src + taps]);
-                        }
-                    }
-                    let bias = match node.input.get(2).filter(|b| !b.is_empty()) {
-                        Some(b) => weight_of(b)?,
-                        None => vec![0.0; out_c],
-                    };
-                    if bias.len() != out_c {
-                        return Err(model_error(format_args!("{} {}: bias has {} values", node.op_type, node.name, bias.len())));
-                    }
-                    let out_size = match kind {
-                        LayerKind::Conv => {
-                            let rows = (size.0 + pads[0] + pads[2]).checked_sub(kernel.0).map(|v| v / stride[0] + 1);
-                            let cols = (size.1 + pads[1] + pads[3]).checked_sub(kernel.1).map(|v| v / stride[1] + 1);
-                            rows.zip(cols)
-                        }
-                        LayerKind::ConvTranspose => {
-                            let rows = ((size.0 - 1) * stride[0] + kernel.0 + output_padding[0]).checked_sub(pads[0] + pads[2]);
-                            let cols = ((size.1 - 1) * stride[1] + kernel.1 + output_padding[1]).checked_sub(pads[1] + pads[3]);
-                            rows.zip(cols)
-                        }
-                    }
-                    .filter(|&(r, c)| r > 0 && c > 0)
-                    .ok_or_else(|| model_error(format_args!("{} {} gives an empty output", node.op_type, node.name)))?;
-                    layers.push(Layer {
-                        kind,
-                        in_channels: in_c,
-                        out_channels: out_c,
-                        kernel,
-                        stride: (stride[0], stride[1]),
-                        pads: [pads[0], pads[1], pads[2], pads[3]],
-                        output_padding: (output_padding[0], output_padding[1]),
-                        weights,
-                        bias,
-                        quantize_conv: None,
-                        activation: Activation::Identity,
-                        quantize_output: None,
-                        in_size: size,
-                        out_size,
-                    });
-                    size = out_size;
-                    channels = out_c;
+                    layers[later - 1].post.push(PostOp::Add(earlier));
+                    values.insert(output, Value::Tensor(later));
                 }
-                "Relu" | "LeakyRelu" | "Sigmoid" => {
-                    let layer = layers
-                        .last_mut()
-                        .filter(|l| l.activation == Activation::Identity && l.quantize_output.is_none())
-                        .ok_or_else(|| model_error(format_args!("{} {} does not follow a convolution", node.op_type, node.name)))?;
-                    layer.activation = match node.op_type.as_str() {
-                        "Relu" => Activation::Relu,
-                        "Sigmoid" => Activation::Sigmoid,
-                        _ => Activation::LeakyRelu(attribute(node, "alpha").map(|a| a.f).unwrap_or(0.01)),
-                    };
-                }
-                "Identity" => {}
-                "QuantizeLinear" => {
-                    let q = quantization_of(node)?;
-                    let dq = consumers
-                        .get(node.output[0].as_str())
-                        .and_then(|c| c.first().copied())
-                        .filter(|c| c.op_type == "DequantizeLinear")
-                        .ok_or_else(|| model_error(format_args!("QuantizeLinear {} is not followed by DequantizeLinear", node.name)))?;
-                    match layers.last_mut() {
-                        Some(layer) if layer.quantize_output.is_some() || (layer.quantize_conv.is_some() && layer.activation == Activation::Identity) => {
-                            return Err(model_error(format_args!("QuantizeLinear {} quantises a tensor twice", node.name)));
-                        }
-                        Some(layer) if layer.activation == Activation::Identity => layer.quantize_conv = Some(q),
-                        Some(layer) => layer.quantize_output = Some(q),
-                        None => quantize_input = Some(q),
+                "Concat" => {
+                    let axis = attribute(node, "axis").map(|a| a.i);
+                    if axis != Some(1) && axis != Some(-3) {
+                        return Err(model_error(format_args!(
+                            "Concat {name} must join channels (axis 1), not axis {axis:?}"
+                        )));
                     }
-                    current = dq.output[0].clone();
-                    continue;
+                    let mut parts = Vec::new();
+                    for input in &node.input {
+                        match value_of(input)? {
+                            Value::Tensor(t) => parts.push(t),
+                            Value::Concat(inner, None) => parts.extend(inner),
+                            Value::Concat(_, Some(_)) => {
+                                return Err(model_error(format_args!(
+                                    "Concat {name} joins a quantised Concat"
+                                )))
+                            }
+                        }
+                    }
+                    if parts.is_empty() {
+                        return Err(model_error(format_args!("Concat {name} has no inputs")));
+                    }
+                    values.insert(output, Value::Concat(parts, None));
                 }
                 other => {
                     return Err(model_error(format_args!(
-                        "operator {other} ({}) is outside the supported family \
-                         (Conv, ConvTranspose, Relu, LeakyRelu, Sigmoid, Identity, QuantizeLinear/DequantizeLinear)",
-                        node.name
+                        "operator {other} ({name}) is outside the supported family \
+                         (Conv, ConvTranspose, Relu, LeakyRelu, Sigmoid, Identity, Add, Concat, \
+                         QuantizeLinear/DequantizeLinear)"
                     )))
                 }
             }
-            current = node.output[0].clone();
         }
-        if current != "prediction" {
-            return Err(model_error(format_args!(
-                "the chain from \"frames\" ends at {current}, not at \"prediction\""
-            )));
-        }
+        let last = match values.get("prediction") {
+            Some(Value::Tensor(t)) if *t == layers.len() && *t > 0 => *t,
+            _ => {
+                return Err(model_error(format_args!(
+                    "\"prediction\" is not the output of the graph's last layer"
+                )))
+            }
+        };
+        let (channels, size) = shape_of(&layers, last);
         let expected = info.output_channels();
-        if layers.is_empty() || channels != expected || size != (info.height, info.width) {
+        if channels != expected || size != (info.height, info.width) {
             return Err(model_error(format_args!(
                 "model predicts {channels} channels of {}x{}, the contract needs {expected} channels of {}x{}",
                 size.1, size.0, info.width, info.height
@@ -738,6 +816,125 @@ impl Network {
     pub fn macs(&self) -> usize {
         self.layers.iter().map(Layer::macs).sum()
     }
+
+    /// Channels of tensor `t` (numbered as [`Layer::inputs`]).
+    pub fn tensor_channels(&self, t: usize) -> usize {
+        match t {
+            0 => self.info.history * self.info.channels,
+            t => self.layers[t - 1].out_channels,
+        }
+    }
+}
+
+/// The layer of a `Conv` or `ConvTranspose` node reading `channels` channels of
+/// `size` (rows, columns) from `inputs`.
+fn convolution(
+    node: &pb::NodeProto,
+    inputs: Vec<usize>,
+    quantize_read: Option<Quantization>,
+    channels: usize,
+    size: (usize, usize),
+    dims_of: &dyn Fn(&str) -> Option<Vec<usize>>,
+    weight_of: &dyn Fn(&str) -> Result<Vec<f32>>,
+) -> Result<Layer> {
+    let (op, name) = (node.op_type.as_str(), node.name.as_str());
+    let fail = |what: std::fmt::Arguments<'_>| model_error(format_args!("{op} {name}: {what}"));
+    let kind = if op == "Conv" {
+        LayerKind::Conv
+    } else {
+        LayerKind::ConvTranspose
+    };
+    let dims =
+        dims_of(&node.input[1]).ok_or_else(|| fail(format_args!("weights are not constant")))?;
+    if dims.len() != 4 {
+        return Err(fail(format_args!("not 2-D")));
+    }
+    let group = attribute(node, "group").map(|a| a.i).unwrap_or(1);
+    let dilations = ints(node, "dilations").unwrap_or_else(|| vec![1, 1]);
+    if group != 1 || dilations.iter().any(|&d| d != 1) {
+        return Err(fail(format_args!("groups and dilations are not supported")));
+    }
+    if attribute(node, "auto_pad").is_some_and(|a| !a.s.is_empty() && a.s != b"NOTSET") {
+        return Err(fail(format_args!("auto_pad is not supported, use pads")));
+    }
+    let (in_c, out_c) = match kind {
+        LayerKind::Conv => (dims[1], dims[0]),
+        LayerKind::ConvTranspose => (dims[0], dims[1]),
+    };
+    if in_c != channels {
+        return Err(fail(format_args!(
+            "takes {in_c} channels, its input has {channels}"
+        )));
+    }
+    let kernel = (dims[2], dims[3]);
+    let stride = ints(node, "strides").unwrap_or_else(|| vec![1, 1]);
+    let pads = ints(node, "pads").unwrap_or_else(|| vec![0, 0, 0, 0]);
+    let output_padding = ints(node, "output_padding").unwrap_or_else(|| vec![0, 0]);
+    if stride.len() != 2 || pads.len() != 4 || output_padding.len() != 2 || stride.contains(&0) {
+        return Err(fail(format_args!("bad strides or pads")));
+    }
+    let raw = weight_of(&node.input[1])?;
+    let taps = kernel.0 * kernel.1;
+    if raw.len() != in_c * out_c * taps || taps == 0 {
+        return Err(fail(format_args!(
+            "{} weights for shape {dims:?}",
+            raw.len()
+        )));
+    }
+    let mut weights = vec![0.0f32; raw.len()];
+    for oc in 0..out_c {
+        for ic in 0..in_c {
+            let src = match kind {
+                LayerKind::Conv => (oc * in_c + ic) * taps,
+                LayerKind::ConvTranspose => (ic * out_c + oc) * taps,
+            };
+            let dst = (oc * in_c + ic) * taps;
+            weights[dst..dst + taps].copy_from_slice(&raw[src..src + taps]);
+        }
+    }
+    let bias = match node.input.get(2).filter(|b| !b.is_empty()) {
+        Some(b) => weight_of(b)?,
+        None => vec![0.0; out_c],
+    };
+    if bias.len() != out_c {
+        return Err(fail(format_args!("bias has {} values", bias.len())));
+    }
+    let out_size = match kind {
+        LayerKind::Conv => {
+            let rows = (size.0 + pads[0] + pads[2])
+                .checked_sub(kernel.0)
+                .map(|v| v / stride[0] + 1);
+            let cols = (size.1 + pads[1] + pads[3])
+                .checked_sub(kernel.1)
+                .map(|v| v / stride[1] + 1);
+            rows.zip(cols)
+        }
+        LayerKind::ConvTranspose => {
+            let rows = ((size.0 - 1) * stride[0] + kernel.0 + output_padding[0])
+                .checked_sub(pads[0] + pads[2]);
+            let cols = ((size.1 - 1) * stride[1] + kernel.1 + output_padding[1])
+                .checked_sub(pads[1] + pads[3]);
+            rows.zip(cols)
+        }
+    }
+    .filter(|&(r, c)| r > 0 && c > 0)
+    .ok_or_else(|| fail(format_args!("gives an empty output")))?;
+    Ok(Layer {
+        kind,
+        inputs,
+        quantize_read,
+        in_channels: in_c,
+        out_channels: out_c,
+        kernel,
+        stride: (stride[0], stride[1]),
+        pads: [pads[0], pads[1], pads[2], pads[3]],
+        output_padding: (output_padding[0], output_padding[1]),
+        weights,
+        bias,
+        post: Vec::new(),
+        in_size: size,
+        out_size,
+    })
 }
 
 /// Loads, type-checks and optimises the model with tract for the contract's input shape

@@ -107,6 +107,8 @@ def parse_args(argv=None):
     p.add_argument("--leaky-slope", type=float, default=0.1)
     p.add_argument("--reconstruct", action="store_true", help="reconstruct the newest frame instead of predicting the next (ablation)")
     p.add_argument("--scale", action="store_true", help="also predict each pixel's expected error; the library divides the error by it")
+    p.add_argument("--skips", choices=["none", "add", "concat"], default="none",
+                   help="U-Net skip connections from the encoder to the decoder")
     p.add_argument("--objective", choices=["l1", "naive", "adversarial"], default="naive")
     p.add_argument("--margin", type=float, default=0.1, help="adversarial: hinge margin of the in-box L1")
     p.add_argument("--adversarial-weight", type=float, default=1.0)
@@ -138,7 +140,8 @@ def main(argv=None):
     for path in args.data:
         sequences += data.load(path, factor, keep=lambda im: im["id"] not in held)
     arch = Arch(history=args.history, encoder=[int(c) for c in args.encoder.split(",")],
-                leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale)
+                leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale,
+                skips=args.skips)
     samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct)
     model = Autoencoder(arch)
     if args.start:

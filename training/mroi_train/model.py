@@ -24,6 +24,11 @@ class Arch:
     # True: also predict every pixel's expected absolute error (the output's second half,
     # `mroi.output = prediction_scale`); the library divides the error by it.
     scale: bool = False
+    # Skip connections from the encoder to the decoder (U-Net style, in the library's
+    # executor family): "none" (the paper's chain), "add" (a decoder layer adds the
+    # encoder output of its size after its activation) or "concat" (the next decoder
+    # layer reads both, joined on channels).
+    skips: str = "none"
 
     @property
     def outputs(self) -> int:
@@ -53,9 +58,12 @@ class Autoencoder(nn.Module):
         self.down = nn.ModuleList(
             nn.Conv2d(widths[i], widths[i + 1], 3, stride=2, padding=1) for i in range(len(arch.encoder))
         )
+        if arch.skips not in ("none", "add", "concat"):
+            raise ValueError(f"skips must be none, add or concat, not {arch.skips!r}")
         back = list(reversed(arch.encoder)) + [arch.outputs]
+        joined = [2 if arch.skips == "concat" and i > 0 else 1 for i in range(len(back) - 1)]
         self.up = nn.ModuleList(
-            nn.ConvTranspose2d(back[i], back[i + 1], 3, stride=2, padding=1, output_padding=1)
+            nn.ConvTranspose2d(joined[i] * back[i], back[i + 1], 3, stride=2, padding=1, output_padding=1)
             for i in range(len(arch.encoder))
         )
         self.act = nn.LeakyReLU(arch.leaky_slope)
@@ -71,11 +79,20 @@ class Autoencoder(nn.Module):
             layer.output_padding = (th - (2 * ih - 1), tw - (2 * iw - 1))
 
     def forward(self, x):
+        encoded = []
         for conv in self.down:
             x = self.act(conv(x))
+            encoded.append(x)
+        depth = len(self.up)
         for i, deconv in enumerate(self.up):
+            if self.arch.skips == "concat" and i > 0:
+                x = torch.cat([x, encoded[depth - 1 - i]], dim=1)
             x = deconv(x)
-            x = torch.sigmoid(x) if i + 1 == len(self.up) else self.act(x)
+            if i + 1 == depth:
+                return torch.sigmoid(x)
+            x = self.act(x)
+            if self.arch.skips == "add":
+                x = x + encoded[depth - 2 - i]
         return x
 
     def macs(self, height: int, width: int) -> int:

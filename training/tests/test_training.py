@@ -126,6 +126,15 @@ def test_y4m_reader(tmp_path):
 needs_mroi = pytest.mark.skipif(not os.path.exists(MROI), reason="build the workspace first (cargo build --release --workspace)")
 
 
+def run_in_library(tmp_path, model_path, x):
+    """The library's output for the float input `x` (`[n*C, H, W]`), by `mroi model-run`."""
+    x.astype("<f4").tofile(tmp_path / "in.f32")
+    result = subprocess.run([MROI, "model-run", "--model", str(model_path), "--input", str(tmp_path / "in.f32"),
+                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    return np.fromfile(tmp_path / "out.f32", "<f4"), result.stdout
+
+
 @needs_mroi
 @pytest.mark.parametrize("size", [(64, 96), (54, 75)])
 def test_export_loads_in_the_library_and_matches_pytorch(tmp_path, size):
@@ -140,12 +149,9 @@ def test_export_loads_in_the_library_and_matches_pytorch(tmp_path, size):
         fixed.load_state_dict(model.state_dict())
         fixed.set_size(h, w)
         reference = fixed(x)[0].numpy()
-    x[0].numpy().astype("<f4").tofile(tmp_path / "in.f32")
-    result = subprocess.run([MROI, "model-run", "--model", str(path), "--input", str(tmp_path / "in.f32"),
-                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
-    assert f"{w}x{h}" in result.stdout
-    ours = np.fromfile(tmp_path / "out.f32", "<f4").reshape(reference.shape)
+    ours, stdout = run_in_library(tmp_path, path, x[0].numpy())
+    assert f"{w}x{h}" in stdout
+    ours = ours.reshape(reference.shape)
     diff = float(np.abs(ours - reference).max())
     print(f"{w}x{h}: max |library - PyTorch| = {diff:.2e}")
     assert diff < 1e-4
@@ -159,15 +165,39 @@ def test_int8_export_loads_in_the_library(tmp_path):
     write_onnx(model, str(f32), h, w)
     stacks = [np.random.default_rng(i).random((4, h, w), dtype=np.float32) for i in range(4)]
     write_int8(str(f32), str(tmp_path / "m8.onnx"), stacks)
-    stacks[0].astype("<f4").tofile(tmp_path / "in.f32")
-    result = subprocess.run([MROI, "model-run", "--model", str(tmp_path / "m8.onnx"), "--input", str(tmp_path / "in.f32"),
-                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
     with torch.no_grad():
         model.set_size(h, w)
         reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
-    ours = np.fromfile(tmp_path / "out.f32", "<f4").reshape(reference.shape)
+    ours = run_in_library(tmp_path, tmp_path / "m8.onnx", stacks[0])[0].reshape(reference.shape)
     assert float(np.abs(ours - reference).max()) < 0.05  # int8 rounding, not a different model
+
+
+@needs_mroi
+@pytest.mark.parametrize("skips", ["add", "concat"])
+def test_skip_models_and_their_int8_versions_run_in_the_library(tmp_path, skips):
+    # U-Net skips as PyTorch exports them, and as onnxruntime's quantize_static wraps
+    # Add and Concat in QDQ pairs: both parse into the executor's family and agree.
+    h, w = 54, 75
+    torch.manual_seed(5)
+    arch = small_arch()
+    arch.skips = skips
+    model = Autoencoder(arch).eval()
+    f32 = tmp_path / "m.onnx"
+    write_onnx(model, str(f32), h, w)
+    import onnx
+
+    ops = {n.op_type for n in onnx.load(str(f32)).graph.node}
+    assert ("Add" if skips == "add" else "Concat") in ops
+    stacks = [np.random.default_rng(i).random((4, h, w), dtype=np.float32) for i in range(4)]
+    write_int8(str(f32), str(tmp_path / "m8.onnx"), stacks)
+    with torch.no_grad():
+        model.set_size(h, w)
+        reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
+    for path, tolerance in ((f32, 1e-4), (tmp_path / "m8.onnx", 0.05)):
+        ours = run_in_library(tmp_path, path, stacks[0])[0].reshape(reference.shape)
+        diff = float(np.abs(ours - reference).max())
+        print(f"{skips} {path.name}: max |library - PyTorch| = {diff:.2e}")
+        assert diff < tolerance
 
 
 def test_scale_objective_is_lowest_at_the_true_error_and_scales_the_error_map():
@@ -206,11 +236,7 @@ def test_scale_model_export_matches_pytorch_in_the_library(tmp_path):
         model.set_size(h, w)
         reference = model(x)[0].numpy()
     assert reference.shape == (2, h, w)
-    x[0].numpy().astype("<f4").tofile(tmp_path / "in.f32")
-    result = subprocess.run([MROI, "model-run", "--model", str(path), "--input", str(tmp_path / "in.f32"),
-                             "--output", str(tmp_path / "out.f32")], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
-    ours = np.fromfile(tmp_path / "out.f32", "<f4").reshape(reference.shape)
+    ours = run_in_library(tmp_path, path, x[0].numpy())[0].reshape(reference.shape)
     assert float(np.abs(ours - reference).max()) < 1e-4
 
 
