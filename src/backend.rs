@@ -4,7 +4,7 @@
 //! thread, and turns the output into the error map; it never frees the vendor's memory.
 
 use crate::error;
-use crate::model::network::{error_row, unit_row};
+use crate::model::network::{error_row, mean_of_channels, unit_row};
 use crate::status::{code, try_alloc, Result};
 use half::f16;
 
@@ -142,9 +142,11 @@ impl HookEngine {
         })
     }
 
-    /// Packs `frames` (8-bit luma, oldest first) into the input tensor, runs `infer`, and
-    /// writes `|target / 255 - prediction|` into `error` (divided by the scale plane's
-    /// `SCALE_FLOOR + scale` for a model that predicts it).
+    /// Packs `frames` (the 8-bit planes of the input frames, oldest first, each frame's
+    /// channels adjacent) into the input tensor, runs `infer`, and writes
+    /// `|target / 255 - prediction|` into `error` (divided by the scale plane's
+    /// `SCALE_FLOOR + scale` for a model that predicts it; for C channels, `target` holds
+    /// C planes and the error is the mean over them).
     #[inline(always)]
     pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
         let finite = match &mut self.tensors {
@@ -245,27 +247,39 @@ fn infer<T: Element>(
     Ok(())
 }
 
-/// Writes the error map of the hook's `output` against `target` (scaled by the output's
-/// second plane when the model predicts its scale); `false` if a value was not finite.
+/// Writes the error map of the hook's `output` against `target`'s C planes (scaled by
+/// the output's scale planes when the model predicts its scale; the mean over the
+/// channels); `false` if a value was not finite.
 #[inline(always)]
 fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scaled: bool) -> bool {
-    let pixels = target.len();
+    let pixels = error.len();
+    let channels = target.len() / pixels.max(1);
     let mut finite = true;
-    let (mean, scale) = output.split_at(pixels);
+    // The C prediction planes, then the C scale planes.
+    let (predictions, scales) = output.split_at(channels * pixels);
     let (mut p, mut s) = ([0.0f32; CHUNK], [0.0f32; CHUNK]);
     for start in (0..pixels).step_by(CHUNK) {
         let range = start..CHUNK.min(pixels - start) + start;
         let (p, s) = (&mut p[..range.len()], &mut s[..range.len()]);
         // Not `all`: it stops early, so it does not vectorise.
         let all_finite = |values: &[f32]| values.iter().fold(true, |ok, v| ok & v.is_finite());
-        T::to_f32_slice(&mean[range.clone()], p);
-        finite &= all_finite(p);
-        if scaled {
-            T::to_f32_slice(&scale[range.clone()], s);
-            finite &= all_finite(s);
+        let dst = &mut error[range.clone()];
+        for c in 0..channels {
+            let plane = c * pixels + range.start..c * pixels + range.end;
+            T::to_f32_slice(&predictions[plane.clone()], p);
+            finite &= all_finite(p);
+            if scaled {
+                T::to_f32_slice(&scales[plane.clone()], s);
+                finite &= all_finite(s);
+            }
+            let scale = scaled.then_some(&*s);
+            if c == 0 {
+                error_row::<false>(&target[plane], p, scale, dst);
+            } else {
+                error_row::<true>(&target[plane], p, scale, dst);
+            }
         }
-        let scale = scaled.then_some(&*s);
-        error_row(&target[range.clone()], p, scale, &mut error[range]);
+        mean_of_channels(channels, dst);
     }
     finite
 }

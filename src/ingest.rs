@@ -1,6 +1,12 @@
 //! Ingest: checks a frame against the configuration and turns it into the working
-//! representation, an 8-bit luma plane at the analysis resolution (the input
-//! averaged over `downscale x downscale` blocks).
+//! representation at the analysis resolution (the input averaged over
+//! `downscale x downscale` blocks): an 8-bit luma plane, or for an RGB model three
+//! 8-bit planes, red, green and blue.
+//!
+//! Colour conventions: luma is BT.601 `(77 R + 150 G + 29 B + 128) >> 8` of RGB24 and
+//! BGR24, and the Y plane of NV12 and I420 as it comes; RGB of NV12 and I420 is the
+//! inverse of the same BT.601 full-range (JFIF) transform, from the analysis luma and
+//! the chroma sample nearest each analysis pixel's block centre; RGB of GRAY8 is grey.
 
 use crate::config::{Config, Layout, PixelFormat};
 use crate::error;
@@ -111,8 +117,10 @@ impl<'a> FrameView<'a> {
     }
 }
 
-/// Converts frames to analysis-resolution luma with buffers reserved up front.
+/// Converts frames to analysis-resolution luma or RGB with buffers reserved up front.
 pub struct Ingest {
+    /// Planes written per frame: 1 (luma) or 3 (red, green, blue).
+    channels: usize,
     downscale: usize,
     analysis_width: usize,
     analysis_height: usize,
@@ -120,14 +128,27 @@ pub struct Ingest {
     column_sums: Vec<u16>,
     /// One input row converted to luma (packed RGB/BGR formats only).
     luma_row: Vec<u8>,
+    /// Column sums of green and blue (RGB output from packed RGB/BGR only; red uses
+    /// `column_sums`).
+    green_sums: Vec<u16>,
+    blue_sums: Vec<u16>,
 }
 
 impl Ingest {
-    /// Reserves the scratch rows for the configuration.
-    pub fn new(config: &Config, layout: &Layout) -> Result<Self> {
+    /// Reserves the scratch rows for the configuration, writing `channels` planes per
+    /// frame (1: luma, 3: red, green, blue).
+    pub fn new(config: &Config, layout: &Layout, channels: usize) -> Result<Self> {
         let packed_rgb = matches!(config.format, PixelFormat::Rgb24 | PixelFormat::Bgr24);
         let used_width = layout.analysis_width * layout.downscale as usize;
+        let rgb_sums = if packed_rgb && channels == 3 {
+            used_width
+        } else {
+            0
+        };
         Ok(Self {
+            channels: if channels == 3 { 3 } else { 1 },
+            green_sums: try_alloc(rgb_sums, "ingest column sums")?,
+            blue_sums: try_alloc(rgb_sums, "ingest column sums")?,
             downscale: layout.downscale as usize,
             analysis_width: layout.analysis_width,
             analysis_height: layout.analysis_height,
@@ -139,10 +160,91 @@ impl Ingest {
         })
     }
 
-    /// Writes the frame's analysis luma into `out` (`analysis_width * analysis_height`).
-    /// The frame must have passed [`FrameView::check`].
+    /// Writes the frame's analysis planes into `out`: its luma, or its red, green and
+    /// blue planes one after the other, each `analysis_width * analysis_height`. The
+    /// frame must have passed [`FrameView::check`].
     #[inline(always)]
     pub fn run(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
+        if self.channels == 1 {
+            return self.luma(frame, out);
+        }
+        let pixels = self.analysis_width * self.analysis_height;
+        let (red, rest) = out.split_at_mut(pixels);
+        let (green, blue) = rest.split_at_mut(pixels);
+        match frame.format {
+            PixelFormat::Rgb24 => self.packed_rgb(frame, [0, 1, 2], [red, green, blue]),
+            PixelFormat::Bgr24 => self.packed_rgb(frame, [2, 1, 0], [red, green, blue]),
+            PixelFormat::Gray8 => {
+                self.luma(frame, red);
+                green.copy_from_slice(red);
+                blue.copy_from_slice(red);
+            }
+            PixelFormat::Nv12 | PixelFormat::I420 => {
+                self.luma(frame, red);
+                self.yuv_to_rgb(frame, [red, green, blue]);
+            }
+        }
+    }
+
+    /// The analysis red, green and blue planes of a packed RGB24 or BGR24 frame whose
+    /// bytes `order` gives the offsets of R, G and B in.
+    #[inline(always)]
+    fn packed_rgb(&mut self, frame: &FrameView<'_>, order: [usize; 3], out: [&mut [u8]; 3]) {
+        let (width, d) = (self.analysis_width, self.downscale);
+        let used = width * d;
+        let (stride, plane) = (frame.strides[0], frame.planes[0]);
+        let [ro, go, bo] = order;
+        for (out_y, [r, g, b]) in rgb_rows(out, width, self.analysis_height).enumerate() {
+            for dy in 0..d {
+                let start = (out_y * d + dy) * stride;
+                let pixels = plane[start..start + 3 * used].chunks_exact(3);
+                let sums = self
+                    .column_sums
+                    .iter_mut()
+                    .zip(self.green_sums.iter_mut())
+                    .zip(self.blue_sums.iter_mut());
+                for (((sr, sg), sb), px) in sums.zip(pixels) {
+                    let keep = u16::from(dy > 0);
+                    *sr = *sr * keep + px[ro] as u16;
+                    *sg = *sg * keep + px[go] as u16;
+                    *sb = *sb * keep + px[bo] as u16;
+                }
+            }
+            block_means(&self.column_sums, d, r);
+            block_means(&self.green_sums, d, g);
+            block_means(&self.blue_sums, d, b);
+        }
+    }
+
+    /// Turns the analysis luma in `out[0]` into red, green and blue (in place for red),
+    /// with the chroma sample of NV12 or I420 nearest each block's centre.
+    #[inline(always)]
+    fn yuv_to_rgb(&self, frame: &FrameView<'_>, out: [&mut [u8]; 3]) {
+        let (width, d) = (self.analysis_width, self.downscale);
+        let chroma_cols = (frame.width as usize).div_ceil(2);
+        let chroma_rows = (frame.height as usize).div_ceil(2);
+        let nv12 = frame.format == PixelFormat::Nv12;
+        for (out_y, [r, g, b]) in rgb_rows(out, width, self.analysis_height).enumerate() {
+            let cy = ((out_y * d + d / 2) / 2).min(chroma_rows - 1);
+            for (x, ((r, g), b)) in r.iter_mut().zip(g.iter_mut()).zip(b.iter_mut()).enumerate() {
+                let cx = ((x * d + d / 2) / 2).min(chroma_cols - 1);
+                let (u, v) = if nv12 {
+                    let at = cy * frame.strides[1] + 2 * cx;
+                    (frame.planes[1][at], frame.planes[1][at + 1])
+                } else {
+                    (
+                        frame.planes[1][cy * frame.strides[1] + cx],
+                        frame.planes[2][cy * frame.strides[2] + cx],
+                    )
+                };
+                [*r, *g, *b] = yuv_to_rgb(*r, u, v);
+            }
+        }
+    }
+
+    /// Writes the frame's analysis luma into `out` (`analysis_width * analysis_height`).
+    #[inline(always)]
+    fn luma(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
         let (width, d) = (self.analysis_width, self.downscale);
         let used = width * d;
         let stride = frame.strides[0];
@@ -187,6 +289,19 @@ impl Ingest {
     }
 }
 
+/// The rows of three planes of `width` columns together, the first `rows` of them.
+fn rgb_rows(
+    [red, green, blue]: [&mut [u8]; 3],
+    width: usize,
+    rows: usize,
+) -> impl Iterator<Item = [&mut [u8]; 3]> {
+    red.chunks_exact_mut(width)
+        .zip(green.chunks_exact_mut(width))
+        .zip(blue.chunks_exact_mut(width))
+        .map(|((r, g), b)| [r, g, b])
+        .take(rows)
+}
+
 /// `out[x]` = rounded mean of the `d x d` block whose column sums are
 /// `column_sums[x d .. x d + d]`.
 fn block_means(column_sums: &[u16], d: usize, out: &mut [u8]) {
@@ -218,6 +333,20 @@ fn block_means(column_sums: &[u16], d: usize, out: &mut [u8]) {
     }
 }
 
+/// BT.601 full-range (JFIF) RGB of a luma and chroma sample, the inverse of
+/// [`rgb_to_luma`]'s weights: `R = Y + 1.402 V'`, `G = Y - 0.344 U' - 0.714 V'`,
+/// `B = Y + 1.772 U'` with `U' = U - 128`, `V' = V - 128`, in 8.8 fixed point, clamped.
+#[inline(always)]
+fn yuv_to_rgb(y: u8, u: u8, v: u8) -> [u8; 3] {
+    let (y, u, v) = (y as i32 * 256 + 128, u as i32 - 128, v as i32 - 128);
+    let clamp = |x: i32| (x >> 8).clamp(0, 255) as u8;
+    [
+        clamp(y + 359 * v),
+        clamp(y - 88 * u - 183 * v),
+        clamp(y + 454 * u),
+    ]
+}
+
 /// BT.601 luma of packed 8-bit pixels; `order` gives the byte offsets of R, G and B.
 fn rgb_to_luma(packed: &[u8], luma: &mut [u8], order: [usize; 3]) {
     let [r, g, b] = order;
@@ -231,13 +360,90 @@ fn rgb_to_luma(packed: &[u8], luma: &mut [u8], order: [usize; 3]) {
 mod tests {
     use super::*;
 
-    fn ingest(config: &Config, frame: &FrameView<'_>) -> Vec<u8> {
+    fn ingest_planes(config: &Config, frame: &FrameView<'_>, channels: usize) -> Vec<u8> {
         let layout = config.layout().unwrap();
         frame.check(config).unwrap();
-        let mut ingest = Ingest::new(config, &layout).unwrap();
-        let mut out = vec![0u8; layout.analysis_pixels()];
+        let mut ingest = Ingest::new(config, &layout, channels).unwrap();
+        let mut out = vec![0u8; channels * layout.analysis_pixels()];
         ingest.run(frame, &mut out);
         out
+    }
+
+    fn ingest(config: &Config, frame: &FrameView<'_>) -> Vec<u8> {
+        ingest_planes(config, frame, 1)
+    }
+
+    #[test]
+    fn rgb_planes_from_packed_formats_are_block_means_per_channel() {
+        // 6x4 pixels, downscale 2 -> 3x2; channel c of pixel i is 7 i (c + 3) mod 256.
+        let (w, h) = (6usize, 4usize);
+        let value = |i: usize, c: usize| ((i * (c + 3) * 7) % 256) as u8;
+        let rgb: Vec<u8> = (0..w * h)
+            .flat_map(|i| [0, 1, 2].map(|c| value(i, c)))
+            .collect();
+        let bgr: Vec<u8> = (0..w * h)
+            .flat_map(|i| [2, 1, 0].map(|c| value(i, c)))
+            .collect();
+        let mut expected = vec![0u8; 3 * 6];
+        for c in 0..3 {
+            for (y, x) in (0..2).flat_map(|y| (0..3).map(move |x| (y, x))) {
+                let sum: u32 = (0..4)
+                    .map(|k| value((2 * y + k / 2) * w + 2 * x + k % 2, c) as u32)
+                    .sum();
+                expected[c * 6 + y * 3 + x] = ((sum + 2) / 4) as u8;
+            }
+        }
+        for (format, data) in [(PixelFormat::Rgb24, &rgb), (PixelFormat::Bgr24, &bgr)] {
+            let mut cfg = config(6, 4, format, 2);
+            cfg.grid_cols = 3;
+            cfg.grid_rows = 2;
+            let frame = FrameView::packed(format, 6, 4, data).unwrap();
+            assert_eq!(ingest_planes(&cfg, &frame, 3), expected, "{format:?}");
+        }
+        // Downscale 1: the planes are the channels themselves.
+        let frame = FrameView::packed(PixelFormat::Rgb24, 6, 4, &rgb).unwrap();
+        let planes = ingest_planes(&config(6, 4, PixelFormat::Rgb24, 1), &frame, 3);
+        for (i, c) in (0..w * h).flat_map(|i| (0..3).map(move |c| (i, c))) {
+            assert_eq!(planes[c * w * h + i], value(i, c));
+        }
+    }
+
+    #[test]
+    fn rgb_planes_from_yuv_and_gray_invert_the_bt601_luma() {
+        let (w, h) = (8usize, 4usize);
+        // Grey (chroma 128) is R = G = B = Y; GRAY8 gives three copies of its plane.
+        let luma: Vec<u8> = (0..w * h).map(|i| (i * 7) as u8).collect();
+        let gray = FrameView::packed(PixelFormat::Gray8, 8, 4, &luma).unwrap();
+        let planes = ingest_planes(&config(8, 4, PixelFormat::Gray8, 1), &gray, 3);
+        assert_eq!(planes, luma.repeat(3));
+        // A colour: YUV of (200, 120, 40) in full-range BT.601 comes back within a level.
+        let (r, g, b) = (200.0f32, 120.0, 40.0);
+        let y = 0.299 * r + 0.587 * g + 0.114 * b;
+        let u = (b - y) / 1.772 + 128.0;
+        let v = (r - y) / 1.402 + 128.0;
+        let (y, u, v) = (y.round() as u8, u.round() as u8, v.round() as u8);
+        let mut nv12 = vec![y; w * h];
+        nv12.extend([u, v].repeat(w * h / 4));
+        let mut i420 = vec![y; w * h];
+        i420.extend(vec![u; w * h / 4]);
+        i420.extend(vec![v; w * h / 4]);
+        for (format, data) in [(PixelFormat::Nv12, &nv12), (PixelFormat::I420, &i420)] {
+            let frame = FrameView::packed(format, 8, 4, data).unwrap();
+            for d in [1, 2] {
+                let mut cfg = config(8, 4, format, d);
+                cfg.grid_cols = 2;
+                cfg.grid_rows = 2;
+                let planes = ingest_planes(&cfg, &frame, 3);
+                let pixels = w * h / (d * d) as usize;
+                for (c, want) in [r, g, b].into_iter().enumerate() {
+                    let plane = &planes[c * pixels..(c + 1) * pixels];
+                    assert!(
+                        plane.iter().all(|&p| (p as f32 - want).abs() <= 1.5),
+                        "{format:?} d={d} channel {c}: {plane:?} vs {want}"
+                    );
+                }
+            }
+        }
     }
 
     fn config(width: u32, height: u32, format: PixelFormat, downscale: u32) -> Config {

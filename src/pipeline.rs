@@ -45,6 +45,7 @@ impl Pipeline {
             crate::config::DetectorKind::Autoencoder => Some(crate::model::load(config, &layout)?),
             _ => None,
         };
+        let channels = model.as_ref().map_or(1, |m| m.info.channels);
         let detector = Detector::new(config, &layout, model)?;
         let skies = SkyHistory::new(w, detector.frames_compared())?;
         let mut rois = Vec::new();
@@ -55,7 +56,7 @@ impl Pipeline {
             )
         })?;
         Ok(Self {
-            ingest: Ingest::new(config, &layout)?,
+            ingest: Ingest::new(config, &layout, channels)?,
             detector,
             momentum: Momentum::new(pixels, config.momentum as usize)?,
             map: try_alloc(pixels, "error map")?,
@@ -256,7 +257,8 @@ impl Pipeline {
         self.detector.error_is_intensity()
     }
 
-    /// The newest analysis luma frame.
+    /// The newest analysis frame: luma, or for an RGB model its red, green and blue
+    /// planes one after the other.
     pub fn analysis_frame(&self) -> &[u8] {
         self.detector.newest_frame()
     }

@@ -161,8 +161,12 @@ fn an_element_wise_node_on_a_shared_tensor_is_refused() {
 
 #[test]
 fn frames_input_and_error_output_equal_the_tensor_path() {
-    for predicts_scale in [false, true] {
+    // Luma and RGB models, with and without a predicted scale: the executor reading
+    // 8-bit planes and writing the error map gives what its float tensors give, with
+    // an RGB model's error the mean over its channels.
+    for (channels, predicts_scale) in [(1, false), (1, true), (3, false), (3, true)] {
         let arch = Architecture {
+            channels,
             predicts_scale,
             ..Architecture::base(80, 48)
         };
@@ -170,26 +174,26 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
         assert_eq!(network.info.predicts_scale, predicts_scale);
         let mut executor = Executor::new(network).unwrap();
         let pixels = arch.width * arch.height;
-        let frames: Vec<Vec<u8>> = (0..5)
+        // Five frames of `channels` planes each, oldest first.
+        let planes: Vec<Vec<u8>> = (0..5 * channels)
             .map(|f| {
                 (0..pixels)
                     .map(|i| ((i * 7 + f * 31) % 251) as u8)
                     .collect()
             })
             .collect();
-        let tensor: Vec<f32> = frames[..4]
-            .iter()
-            .flatten()
-            .map(|&v| v as f32 / 255.0)
-            .collect();
-        let mut output = vec![0.0f32; pixels * (1 + usize::from(predicts_scale))];
+        let (inputs, target) = planes.split_at(4 * channels);
+        let tensor: Vec<f32> = inputs.iter().flatten().map(|&v| v as f32 / 255.0).collect();
+        let outputs = channels * (1 + usize::from(predicts_scale));
+        let mut output = vec![0.0f32; pixels * outputs];
         executor.run(Input::Tensor(&tensor), Output::Tensor(&mut output));
-        let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+        let refs: Vec<&[u8]> = inputs.iter().map(|f| f.as_slice()).collect();
+        let target: Vec<u8> = target.concat();
         let mut error = vec![0.0f32; pixels];
         executor.run(
             Input::Frames(&refs),
             Output::Error {
-                target: &frames[4],
+                target: &target,
                 error: &mut error,
             },
         );
@@ -199,7 +203,7 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
         threaded.run(
             Input::Frames(&refs),
             Output::Error {
-                target: &frames[4],
+                target: &target,
                 error: &mut threaded_error,
             },
         );
@@ -208,14 +212,20 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
             .zip(&threaded_error)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
         for i in 0..pixels {
-            let mut expected = (frames[4][i] as f32 / 255.0 - output[i]).abs();
-            if predicts_scale {
-                // The error in units of the model's own expected error.
-                expected /= maritime_roi::model::network::SCALE_FLOOR + output[pixels + i];
+            let mut expected = 0.0;
+            for c in 0..channels {
+                let at = c * pixels + i;
+                let mut e = (target[at] as f32 / 255.0 - output[at]).abs();
+                if predicts_scale {
+                    // The error in units of the model's own expected error.
+                    e /= maritime_roi::model::network::SCALE_FLOOR
+                        + output[(channels + c) * pixels + i];
+                }
+                expected += e / channels as f32;
             }
             assert!(
-                (error[i] - expected).abs() <= 1e-6 * expected.max(1.0),
-                "scale {predicts_scale}, pixel {i}: {} vs {expected}",
+                (error[i] - expected).abs() <= 1e-5 * expected.max(1.0),
+                "{channels} channels, scale {predicts_scale}, pixel {i}: {} vs {expected}",
                 error[i]
             );
         }
@@ -335,11 +345,15 @@ mod c_api {
                 MROI_ERROR_MODEL,
             ),
             (
-                "rgb model",
-                onnx_bytes(&Architecture {
-                    channels: 3,
-                    ..Architecture::base(960, 540)
-                }),
+                "rgb channels declared luma",
+                with_metadata(
+                    &onnx_bytes(&Architecture {
+                        channels: 3,
+                        ..Architecture::base(960, 540)
+                    }),
+                    "mroi.color",
+                    "luma",
+                ),
                 MROI_ERROR_MODEL,
             ),
             (

@@ -62,8 +62,9 @@ unsafe extern "C" fn infer_copy_newest(
     if state.calls == state.fail_at_call {
         return -5;
     }
+    // The newest frame's planes are the input's last (one for luma, three for RGB).
     let plane = state.output_len;
-    let offset = (state.channels - 1) * plane;
+    let offset = state.input_len - plane;
     unsafe {
         if state.element_type == MROI_TENSOR_F16 {
             let (src, dst) = (input as *const u16, output as *mut u16);
@@ -235,6 +236,72 @@ fn the_error_map_equals_frame_differencing_through_the_rust_api() {
                 }
             }
         }
+    }
+}
+
+#[test]
+fn an_rgb_model_sees_the_frames_colours_and_its_error_is_the_channel_mean() {
+    // With a backend that returns the newest input frame, an RGB model's error map is
+    // the mean over red, green and blue of |F_t - F_t-1|: the ingest's colour planes
+    // reach the model, channel by channel, from RGB24 and from BGR24.
+    use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
+    let arch = Architecture {
+        channels: 3,
+        ..Architecture::base(W as usize, H as usize)
+    };
+    let model = onnx_bytes(&arch);
+    let pixels = (W * H) as usize;
+    // A colour sea: each channel a different function of the synthetic luma.
+    let colour = |t: u32| -> Vec<[u8; 3]> {
+        let (luma, _) = sea_luma(W, H, t);
+        luma.iter().map(|&v| [v, v / 2 + 60, 255 - v / 3]).collect()
+    };
+    for (format, order) in [
+        (PixelFormat::Rgb24, [0, 1, 2]),
+        (PixelFormat::Bgr24, [2, 1, 0]),
+    ] {
+        let mut s = state(None);
+        let hook = backend(&mut s, MROI_TENSOR_F32, infer_copy_newest);
+        let mut cfg = Config::new(W, H, format);
+        cfg.detector = DetectorKind::Autoencoder;
+        cfg.model = Some(maritime_roi::config::ModelSource::Bytes(model.clone()));
+        cfg.momentum = 1;
+        cfg.backend = Some(maritime_roi::backend::Hook {
+            element_type: maritime_roi::backend::ElementType::F32,
+            user_data: hook.user_data,
+            init: hook.init.unwrap(),
+            infer: hook.infer.unwrap(),
+            destroy: hook.destroy,
+        });
+        let mut pipeline = Pipeline::new(&cfg).unwrap();
+        assert_eq!((s.channels, s.output_len), (12, 3 * pixels));
+        let mut previous: Option<Vec<[u8; 3]>> = None;
+        for t in 0..7 {
+            let rgb = colour(t);
+            let packed: Vec<u8> = rgb.iter().flat_map(|px| order.map(|c| px[c])).collect();
+            let view = FrameView::packed(format, W, H, &packed).unwrap();
+            pipeline.push_frame(&view, None).unwrap();
+            assert_eq!(pipeline.analysis_frame().len(), 3 * pixels);
+            assert_eq!(
+                pipeline.analysis_frame()[pixels + 7],
+                rgb[7][1],
+                "green plane"
+            );
+            if let (true, Some(before)) = (pipeline.is_ready(), &previous) {
+                for (i, &e) in pipeline.error_map().iter().enumerate() {
+                    let expected: f32 = (0..3)
+                        .map(|c| (rgb[i][c] as f32 / 255.0 - before[i][c] as f32 / 255.0).abs())
+                        .sum::<f32>()
+                        / 3.0;
+                    assert!(
+                        (e - expected).abs() <= 1e-6,
+                        "{format:?} pixel {i}: {e} vs {expected}"
+                    );
+                }
+            }
+            previous = Some(rgb);
+        }
+        assert!(pipeline.is_ready());
     }
 }
 

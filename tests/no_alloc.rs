@@ -104,6 +104,26 @@ fn main() {
         cfg.threads = threads;
         add_case(&cfg, &mut buffers, &mut cases);
     }
+    // An RGB model (the ingest writes red, green and blue planes), from every kind of
+    // pixel format.
+    let rgb_model =
+        maritime_roi::model::export::onnx_bytes(&maritime_roi::model::export::Architecture {
+            channels: 3,
+            predicts_scale: true,
+            ..maritime_roi::model::export::Architecture::base(w as usize, h as usize)
+        });
+    for (format, threads) in [
+        (MROI_PIXEL_RGB24, 2),
+        (MROI_PIXEL_BGR24, 1),
+        (MROI_PIXEL_NV12, 1),
+        (MROI_PIXEL_GRAY8, 1),
+    ] {
+        let mut cfg = config(w, h, format, MROI_DETECTOR_AUTOENCODER);
+        cfg.model_data = rgb_model.as_ptr();
+        cfg.model_size = rgb_model.len();
+        cfg.threads = threads;
+        add_case(&cfg, &mut buffers, &mut cases);
+    }
     // The built-in model (it predicts its scale), on three threads.
     let mut cfg = config(w, h, MROI_PIXEL_GRAY8, MROI_DETECTOR_AUTOENCODER);
     cfg.threads = 3;

@@ -19,10 +19,14 @@ pub enum Engine {
 
 /// The autoencoder detector.
 pub struct Autoencoder {
-    /// F_t and the n frames before it.
+    /// F_t and the n frames before it, each `channels` planes.
     frames: FrameRing,
     engine: Engine,
     history: usize,
+    /// Planes per frame: 1 (luma) or 3 (red, green, blue).
+    channels: usize,
+    /// Pixels per plane.
+    pixels: usize,
     /// The model reconstructs the newest frame from inputs that include it.
     reconstructs: bool,
     /// The model predicts its expected error too; the error map is scaled by it.
@@ -30,20 +34,24 @@ pub struct Autoencoder {
 }
 
 impl Autoencoder {
-    /// Reserves n + 1 frames for a model of `history` frames run by `engine` (n for a
-    /// model that `reconstructs` the newest of its inputs); `predicts_scale`: the model
-    /// writes its expected error beside the prediction.
+    /// Reserves n + 1 frames of `channels` planes of `pixels` for a model of `history`
+    /// frames run by `engine` (n for a model that `reconstructs` the newest of its
+    /// inputs); `predicts_scale`: the model writes its expected error beside the
+    /// prediction.
     pub fn new(
         pixels: usize,
+        channels: usize,
         history: usize,
         reconstructs: bool,
         predicts_scale: bool,
         engine: Engine,
     ) -> Result<Self> {
         Ok(Self {
-            frames: FrameRing::new(pixels, history + usize::from(!reconstructs))?,
+            frames: FrameRing::new(pixels * channels, history + usize::from(!reconstructs))?,
             engine,
             history,
+            channels,
+            pixels,
             reconstructs,
             predicts_scale,
         })
@@ -75,18 +83,19 @@ impl Autoencoder {
         self.history
     }
 
-    /// Where the next frame goes.
+    /// Where the next frame goes (its planes one after the other).
     pub fn next_frame_mut(&mut self) -> &mut [u8] {
         self.frames.next_mut()
     }
 
-    /// The newest frame.
+    /// The newest frame (its planes one after the other).
     pub fn newest_frame(&self) -> &[u8] {
         self.frames.frame(0)
     }
 
     /// Writes `|F_t - model(F_t-n .. F_t-1)|` (divided by the model's predicted scale
-    /// when it has one); `false` until n frames precede the newest.
+    /// when it has one; for RGB, the mean over the channels); `false` until n frames
+    /// precede the newest.
     /// When the backend fails, the frame is dropped from the history again.
     #[inline(always)]
     pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
@@ -94,25 +103,28 @@ impl Autoencoder {
         if self.frames.filled() < self.frames_compared() {
             return Ok(false);
         }
-        // Oldest first: ages n, n-1, ..., 1 (n-1, ..., 0 for a reconstruction; at most
-        // 64 frames, on the stack).
-        let mut inputs: [&[u8]; crate::config::MAX_HISTORY as usize] =
-            [&[]; crate::config::MAX_HISTORY as usize];
+        // The input planes, oldest frame first: ages n, n-1, ..., 1 (n-1, ..., 0 for a
+        // reconstruction), each frame's channels adjacent; at most 64 frames of 3
+        // planes, on the stack.
+        const MAX_PLANES: usize = crate::config::MAX_HISTORY as usize * 3;
+        let mut inputs: [&[u8]; MAX_PLANES] = [&[]; MAX_PLANES];
         let newest_input = usize::from(!self.reconstructs);
         let ages = (newest_input..self.history + newest_input).rev();
-        for (slot, age) in inputs.iter_mut().zip(ages) {
-            *slot = self.frames.frame(age);
+        let planes = ages.flat_map(|age| {
+            let frame = self.frames.frame(age);
+            frame.chunks_exact(self.pixels).take(self.channels)
+        });
+        for (slot, plane) in inputs.iter_mut().zip(planes) {
+            *slot = plane;
         }
+        let inputs = &inputs[..self.history * self.channels];
         let target = self.frames.frame(0);
         let result = match &mut self.engine {
             Engine::Cpu(executor) => {
-                executor.run(
-                    Input::Frames(&inputs[..self.history]),
-                    Output::Error { target, error },
-                );
+                executor.run(Input::Frames(inputs), Output::Error { target, error });
                 Ok(())
             }
-            Engine::Hook(hook) => hook.run(&inputs[..self.history], target, error),
+            Engine::Hook(hook) => hook.run(inputs, target, error),
         };
         if let Err(err) = result {
             self.frames.retreat(grew);

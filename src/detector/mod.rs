@@ -99,6 +99,7 @@ impl Detector {
                 };
                 Detector::Autoencoder(Autoencoder::new(
                     pixels,
+                    model.info.channels,
                     history,
                     reconstructs,
                     predicts_scale,
@@ -164,7 +165,8 @@ impl Detector {
         }
     }
 
-    /// The newest analysis frame (after [`Detector::process`]).
+    /// The newest analysis frame (after [`Detector::process`]): luma, or for an RGB
+    /// model its red, green and blue planes one after the other.
     pub fn newest_frame(&self) -> &[u8] {
         match self {
             Detector::FrameDiff(d) => d.newest_frame(),

@@ -22,7 +22,8 @@
 //! bit-identical results (no FMA).
 
 use super::network::{
-    error_row, unit_row, Activation, Layer, LayerKind, Network, PostOp, Quantization,
+    error_row, mean_of_channels, unit_row, Activation, Layer, LayerKind, Network, PostOp,
+    Quantization,
 };
 use crate::status::{try_alloc, Result};
 
@@ -30,7 +31,8 @@ use crate::status::{try_alloc, Result};
 pub enum Input<'a> {
     /// A `[n*C, H, W]` float tensor in [0, 1].
     Tensor(&'a [f32]),
-    /// `n` 8-bit luma frames of `H x W`, oldest first (scaled by 1/255).
+    /// `n * C` 8-bit planes of `H x W` (scaled by 1/255): the frames oldest first,
+    /// each frame's C channels adjacent.
     Frames(&'a [&'a [u8]]),
 }
 
@@ -40,9 +42,9 @@ pub enum Output<'a> {
     Tensor(&'a mut [f32]),
     /// `error[i] = |target[i] / 255 - prediction[i]|` for a one-channel model, divided by
     /// `SCALE_FLOOR + scale[i]` for a model that predicts its scale (see
-    /// [`super::network::scaled_error`]).
+    /// [`super::network::scaled_error`]); for C channels, the mean over them.
     Error {
-        /// The frame being predicted, 8-bit luma `H x W`.
+        /// The frame being predicted: C 8-bit planes of `H x W`, one after the other.
         target: &'a [u8],
         /// The error map, `H x W`.
         error: &'a mut [f32],
@@ -239,11 +241,13 @@ impl Source<'_> {
 enum Dest {
     /// An activation map or the caller's output tensor, `[channels][rows][columns]`.
     Tensor(*mut f32),
-    /// The error map `rows x columns` against the 8-bit `target` of the same size.
+    /// The error map `rows x columns` against the 8-bit `target`, `channels` planes
+    /// of the same size.
     Error {
         target: *const u8,
         error: *mut f32,
         scaled: bool,
+        channels: usize,
     },
 }
 
@@ -410,14 +414,16 @@ impl Executor {
                 Dest::Tensor(t.as_mut_ptr())
             }
             Output::Error { target, error } => {
+                let channels = self.network.info.channels;
                 assert!(
-                    target.len() >= oh * ow && error.len() >= oh * ow,
+                    target.len() >= channels * oh * ow && error.len() >= oh * ow,
                     "error map too small"
                 );
                 Dest::Error {
                     target: target.as_ptr(),
                     error: error.as_mut_ptr(),
                     scaled: self.network.info.predicts_scale,
+                    channels,
                 }
             }
         };
@@ -543,21 +549,31 @@ unsafe fn layer_rows<const W: usize>(
                 target,
                 error,
                 scaled,
+                channels,
             } => {
                 for oc in 0..layer.out_channels {
                     let dst = &mut buffers.last_rows[oc * ow..][..ow];
                     finish_row(job, &mut scratch, (oc, oy), dst);
                 }
-                // SAFETY: row `oy` of both maps is inside them (checked by `run_with`),
+                // SAFETY: row `oy` of the error map is inside it (checked by `run_with`),
                 // and only this thread writes it.
-                let (truth, dst) = unsafe {
-                    (
-                        core::slice::from_raw_parts(target.add(oy * ow), ow),
-                        core::slice::from_raw_parts_mut(error.add(oy * ow), ow),
-                    )
-                };
-                let (prediction, scale) = buffers.last_rows.split_at(ow);
-                error_row(truth, prediction, scaled.then(|| &scale[..ow]), dst);
+                let dst = unsafe { core::slice::from_raw_parts_mut(error.add(oy * ow), ow) };
+                // The channels' rows, then their scales' rows.
+                let (predictions, scales) = buffers.last_rows.split_at(channels * ow);
+                for c in 0..channels {
+                    // SAFETY: row `oy` of plane `c` is inside the target (checked by
+                    // `run_with`); it is only read.
+                    let truth =
+                        unsafe { core::slice::from_raw_parts(target.add((c * oh + oy) * ow), ow) };
+                    let prediction = &predictions[c * ow..][..ow];
+                    let scale = scaled.then(|| &scales[c * ow..][..ow]);
+                    if c == 0 {
+                        error_row::<false>(truth, prediction, scale, dst);
+                    } else {
+                        error_row::<true>(truth, prediction, scale, dst);
+                    }
+                }
+                mean_of_channels(channels, dst);
             }
         }
     }

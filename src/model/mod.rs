@@ -30,7 +30,8 @@ pub struct LoadedModel {
 }
 
 /// Reads, parses and checks the configured model: its metadata must match the
-/// configuration (history, luma, analysis resolution); for the CPU executor, tract must
+/// configuration (history, analysis resolution) and itself (1 channel is `luma`, 3 are
+/// `rgb`, which the ingest then feeds from any pixel format); for the CPU executor, tract must
 /// also load, type-check and optimise it for the contract's input shape and agree on
 /// the output shape.
 pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
@@ -51,12 +52,14 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
         }
     }
     let info = &network::metadata(&proto)?;
-    if info.channels != 1 {
+    let color = if info.channels == 3 { "rgb" } else { "luma" };
+    if info.color != color {
         return Err(error!(
             code::MODEL,
-            "the model predicts {} channels ({}); this version feeds luma models (mroi.channels = 1)",
+            "the model declares {} channels and colour {:?}; {} channels are {color:?}",
             info.channels,
-            info.color
+            info.color,
+            info.channels
         ));
     }
     if info.history != config.history as usize {

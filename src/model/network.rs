@@ -69,23 +69,41 @@ pub fn unit_row(src: &[u8], dst: &mut [f32]) {
 }
 
 /// One row of the error map: [`scaled_error`] of the 8-bit `truth` against `prediction`,
-/// with the model's `scale` row when it predicts one (the lengths are equal). Shared by
-/// the executor's last layer and the backend path.
+/// with the model's `scale` row when it predicts one (the lengths are equal); with
+/// `ADD`, added to `dst` instead of written (the further channels of an RGB model, see
+/// [`mean_of_channels`]). Shared by the executor's last layer and the backend path.
 #[inline(always)]
-pub fn error_row(truth: &[u8], prediction: &[f32], scale: Option<&[f32]>, dst: &mut [f32]) {
+pub fn error_row<const ADD: bool>(
+    truth: &[u8],
+    prediction: &[f32],
+    scale: Option<&[f32]>,
+    dst: &mut [f32],
+) {
     const SCALE: f32 = 1.0 / 255.0;
     let pixels = dst.iter_mut().zip(truth).zip(prediction);
+    let put = |e: &mut f32, value: f32| *e = if ADD { *e + value } else { value };
     match scale {
         Some(scale) => {
             for (((e, &t), &p), &s) in pixels.zip(scale) {
-                *e = scaled_error(t as f32 * SCALE, p, Some(s));
+                put(e, scaled_error(t as f32 * SCALE, p, Some(s)));
             }
         }
         None => {
             for ((e, &t), &p) in pixels {
-                *e = scaled_error(t as f32 * SCALE, p, None);
+                put(e, scaled_error(t as f32 * SCALE, p, None));
             }
         }
+    }
+}
+
+/// Turns the sum of `channels` channels' [`error_row`]s in `dst` into their mean: the
+/// error map of an RGB model is the mean of its channels' errors, in the same units as
+/// a luma model's.
+#[inline(always)]
+pub fn mean_of_channels(channels: usize, dst: &mut [f32]) {
+    if channels > 1 {
+        let inverse = 1.0 / channels as f32;
+        dst.iter_mut().for_each(|v| *v *= inverse);
     }
 }
 
