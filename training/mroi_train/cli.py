@@ -107,6 +107,8 @@ def parse_args(argv=None):
     p.add_argument("--leaky-slope", type=float, default=0.1)
     p.add_argument("--reconstruct", action="store_true", help="reconstruct the newest frame instead of predicting the next (ablation)")
     p.add_argument("--scale", action="store_true", help="also predict each pixel's expected error; the library divides the error by it")
+    p.add_argument("--color", choices=["luma", "rgb"], default="luma",
+                   help="what the model sees: luma (C = 1) or red, green and blue planes (C = 3)")
     p.add_argument("--skips", choices=["none", "add", "concat"], default="none",
                    help="U-Net skip connections from the encoder to the decoder")
     p.add_argument("--objective", choices=["l1", "naive", "adversarial"], default="naive")
@@ -138,8 +140,9 @@ def main(argv=None):
         held = holdout(args.data[0], args.holdout_last, val_dir)
     sequences = []
     for path in args.data:
-        sequences += data.load(path, factor, keep=lambda im: im["id"] not in held)
-    arch = Arch(history=args.history, encoder=[int(c) for c in args.encoder.split(",")],
+        sequences += data.load(path, factor, keep=lambda im: im["id"] not in held, color=args.color)
+    arch = Arch(history=args.history, channels=3 if args.color == "rgb" else 1,
+                encoder=[int(c) for c in args.encoder.split(",")],
                 leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale,
                 skips=args.skips)
     samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct)
@@ -163,7 +166,7 @@ def main(argv=None):
         if step % 25 == 0 or step == args.steps:
             with torch.no_grad():
                 l1 = float(objective(split(prediction, arch.channels)[0], target, boxes, kind="naive"))
-            copy, constant = baselines(inputs, target, boxes, arch.history)
+            copy, constant = baselines(inputs, target, boxes, arch.history, arch.channels)
             text = f"loss {float(loss):.4f} L1 {l1:.4f} (copy-last {copy:.4f}, 0.5 {constant:.4f})"
             progress(step, args.steps, text)
             log.write(json.dumps({"step": step, "loss": float(loss), "l1": l1, "copy_last": copy, "constant": constant}) + "\n")
@@ -205,14 +208,15 @@ def main(argv=None):
 
 
 def calibration_stacks(sequences, arch, height, width, count: int = 16):
-    """Input stacks `[n, H, W]` of whole training frames at the export size."""
+    """Input stacks `[n*C, H, W]` of whole training frames at the export size."""
     stacks = []
     for seq in sequences:
         for start in seq.windows(arch.history + 1):
             frames = seq.frames[start : start + arch.history]
-            if frames[0].shape != (height, width):
+            if frames[0].shape[-2:] != (height, width):
                 continue
-            stacks.append(np.stack(frames).astype(np.float32) / 255.0)
+            planes = [f.reshape(arch.channels, height, width) for f in frames]
+            stacks.append(np.concatenate(planes).astype(np.float32) / 255.0)
     step = max(1, len(stacks) // count)
     return stacks[::step][:count]
 

@@ -1,7 +1,8 @@
 """Training frames at the library's analysis scale.
 
 Frames are turned into what the library's ingest gives its detectors: BT.601 luma with
-the library's integer weights (77, 150, 29), then the rounded mean of each d x d block.
+the library's integer weights (77, 150, 29), or for an RGB model the red, green and blue
+planes (`3 x H x W`), then the rounded mean of each d x d block.
 A sequence is a list of consecutive frames of one video; a training sample is n + 1
 consecutive frames (n inputs, the frame after them as the target) with a mask of the
 annotated boxes at the same scale.
@@ -26,15 +27,16 @@ def luma_bt601(rgb: np.ndarray) -> np.ndarray:
     return ((77 * rgb[..., 0] + 150 * rgb[..., 1] + 29 * rgb[..., 2] + 128) >> 8).astype(np.uint8)
 
 
-def downscale(luma: np.ndarray, factor: int) -> np.ndarray:
-    """The rounded mean of each `factor x factor` block (edge rows/columns that do not
-    fill a block are dropped, as in the library's ingest)."""
+def downscale(planes: np.ndarray, factor: int) -> np.ndarray:
+    """The rounded mean of each `factor x factor` block of the last two axes (edge
+    rows/columns that do not fill a block are dropped, as in the library's ingest)."""
     if factor == 1:
-        return luma
-    h, w = luma.shape[0] // factor, luma.shape[1] // factor
-    blocks = luma[: h * factor, : w * factor].astype(np.uint32).reshape(h, factor, w, factor)
+        return planes
+    h, w = planes.shape[-2] // factor, planes.shape[-1] // factor
+    lead = planes.shape[:-2]
+    blocks = planes[..., : h * factor, : w * factor].astype(np.uint32).reshape(*lead, h, factor, w, factor)
     area = factor * factor
-    return ((blocks.sum(axis=(1, 3)) + area // 2) // area).astype(np.uint8)
+    return ((blocks.sum(axis=(-3, -1)) + area // 2) // area).astype(np.uint8)
 
 
 def auto_factor(width: int) -> int:
@@ -42,13 +44,16 @@ def auto_factor(width: int) -> int:
     return max(1, min(width // 960, 8))
 
 
-def read_image_luma(path: str) -> np.ndarray:
-    """Luma of an image file (JPEG, PNG), as the library computes it from RGB."""
+def read_image(path: str, color: str = "luma") -> np.ndarray:
+    """An image file (JPEG, PNG) as the library's ingest sees it from RGB: its luma
+    `H x W` (`color = "luma"`), or its red, green and blue planes `3 x H x W` ("rgb")."""
     if cv2 is None:
         raise RuntimeError("reading images needs opencv-python-headless")
     bgr = cv2.imread(path, cv2.IMREAD_COLOR)
     if bgr is None:
         raise FileNotFoundError(f"cannot read image {path}")
+    if color == "rgb":
+        return np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))
     return luma_bt601(bgr[..., ::-1])
 
 
@@ -57,7 +62,7 @@ class Sequence:
     """Consecutive analysis frames of one video, with box masks (1 inside a box)."""
 
     name: str
-    frames: list = field(default_factory=list)  # uint8 H x W
+    frames: list = field(default_factory=list)  # uint8 H x W (luma) or 3 x H x W (RGB)
     masks: list = field(default_factory=list)  # uint8 H x W (0 where no boxes are known)
     ids: list = field(default_factory=list)  # image ids (COCO) or indices
 
@@ -79,7 +84,7 @@ def box_mask(shape, boxes, factor: int, grow: int = 2) -> np.ndarray:
     return mask
 
 
-def load_coco(root: str, factor: int | None = None, keep=None) -> list[Sequence]:
+def load_coco(root: str, factor: int | None = None, keep=None, color: str = "luma") -> list[Sequence]:
     """Sequences of a SeaDronesSee-format folder (`annotations.json` + `images/`): one
     per `source.video`, ordered by `source.frame_no`; images without a video are
     single-frame sequences. `keep(image)` filters images."""
@@ -101,32 +106,33 @@ def load_coco(root: str, factor: int | None = None, keep=None) -> list[Sequence]
         images.sort(key=lambda im: ((im.get("source") or {}).get("frame_no", 0), im["id"]))
         seq = Sequence(video)
         for image in images:
-            luma = read_image_luma(os.path.join(root, "images", image["file_name"]))
-            d = factor or auto_factor(luma.shape[1])
-            frame = downscale(luma, d)
+            planes = read_image(os.path.join(root, "images", image["file_name"]), color)
+            d = factor or auto_factor(planes.shape[-1])
+            frame = downscale(planes, d)
             seq.frames.append(frame)
-            seq.masks.append(box_mask(frame.shape, boxes.get(image["id"], []), d))
+            seq.masks.append(box_mask(frame.shape[-2:], boxes.get(image["id"], []), d))
             seq.ids.append(image["id"])
         sequences.append(seq)
     return sequences
 
 
-def unlabelled_sequence(name: str, lumas, factor: int | None = None) -> Sequence:
-    """A sequence of full-resolution luma frames without boxes, at the analysis scale."""
+def unlabelled_sequence(name: str, frames, factor: int | None = None) -> Sequence:
+    """A sequence of full-resolution frames (luma or RGB planes) without boxes, at the
+    analysis scale."""
     seq = Sequence(name)
-    for i, luma in enumerate(lumas):
-        frame = downscale(luma, factor or auto_factor(luma.shape[1]))
+    for i, planes in enumerate(frames):
+        frame = downscale(planes, factor or auto_factor(planes.shape[-1]))
         seq.frames.append(frame)
-        seq.masks.append(np.zeros_like(frame))
+        seq.masks.append(np.zeros(frame.shape[-2:], np.uint8))
         seq.ids.append(i)
     return seq
 
 
-def load_image_folder(root: str, factor: int | None = None) -> list[Sequence]:
+def load_image_folder(root: str, factor: int | None = None, color: str = "luma") -> list[Sequence]:
     """One sequence of the folder's images in file-name order (no boxes)."""
     names = sorted(n for n in os.listdir(root) if n.lower().endswith((".jpg", ".jpeg", ".png")))
-    lumas = (read_image_luma(os.path.join(root, name)) for name in names)
-    return [unlabelled_sequence(os.path.basename(os.path.normpath(root)), lumas, factor)]
+    frames = (read_image(os.path.join(root, name), color) for name in names)
+    return [unlabelled_sequence(os.path.basename(os.path.normpath(root)), frames, factor)]
 
 
 def read_y4m_luma(path: str):
@@ -175,21 +181,24 @@ def load_y4m(path: str, factor: int | None = None) -> list[Sequence]:
     return [unlabelled_sequence(os.path.basename(path), read_y4m_luma(path), factor)]
 
 
-def load(path: str, factor: int | None = None, keep=None) -> list[Sequence]:
-    """A COCO folder, an image folder or a Y4M file."""
+def load(path: str, factor: int | None = None, keep=None, color: str = "luma") -> list[Sequence]:
+    """A COCO folder, an image folder or a Y4M file (luma only), as luma or RGB."""
     if os.path.isdir(path) and os.path.exists(os.path.join(path, "annotations.json")):
-        return load_coco(path, factor, keep)
+        return load_coco(path, factor, keep, color)
     if os.path.isdir(path):
-        return load_image_folder(path, factor)
+        return load_image_folder(path, factor, color)
     if path.endswith(".y4m"):
+        if color != "luma":
+            raise ValueError(f"{path}: RGB training reads image files, not Y4M")
         return load_y4m(path, factor)
     raise ValueError(f"{path}: not a COCO folder, an image folder or a .y4m file")
 
 
 class Samples:
     """Random training samples: n + 1 consecutive frames cropped to `crop` (h, w),
-    flipped left-right at random; inputs as float [0, 1] `(n, h, w)`, the target
-    `(1, h, w)` and the box mask `(1, h, w)`."""
+    flipped left-right at random; inputs as float [0, 1] `(n*C, h, w)` (each frame's C
+    channels adjacent, as the library packs them), the target `(C, h, w)` and the box
+    mask `(1, h, w)`."""
 
     def __init__(self, sequences, history: int, crop, seed: int = 0, reconstruct: bool = False):
         self.history = history
@@ -204,7 +213,9 @@ class Samples:
     def sample(self):
         seq, start = self.windows[self.rng.integers(len(self.windows))]
         n = self.history
-        stack = np.stack(seq.frames[start : start + n + (0 if self.reconstruct else 1)])
+        frames = seq.frames[start : start + n + (0 if self.reconstruct else 1)]
+        channels = 1 if frames[0].ndim == 2 else frames[0].shape[0]
+        stack = np.concatenate([f.reshape(channels, *f.shape[-2:]) for f in frames])
         mask = seq.masks[start + n - (1 if self.reconstruct else 0)]
         h, w = self.crop
         fh, fw = stack.shape[1:]
@@ -216,8 +227,9 @@ class Samples:
         if self.rng.random() < 0.5:
             stack, mask = stack[:, :, ::-1], mask[:, ::-1]
         stack = stack.astype(np.float32) / 255.0
-        inputs = stack[:n]
-        target = stack[n - 1 : n] if self.reconstruct else stack[n : n + 1]
+        c = channels
+        inputs = stack[: n * c]
+        target = stack[(n - 1) * c : n * c] if self.reconstruct else stack[n * c : (n + 1) * c]
         return inputs, target, mask[None].astype(np.float32)
 
     def batch(self, size: int):

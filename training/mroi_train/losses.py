@@ -13,6 +13,9 @@ import torch
 
 
 def _mean(values, weights):
+    """The weighted mean of `values`, with `weights` broadcast to their shape (a
+    one-channel mask weighs every channel of an RGB error), and the total weight."""
+    weights = weights.expand_as(values)
     total = weights.sum()
     return (values * weights).sum() / total.clamp_min(1.0), total
 

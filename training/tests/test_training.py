@@ -200,6 +200,45 @@ def test_skip_models_and_their_int8_versions_run_in_the_library(tmp_path, skips)
         assert diff < tolerance
 
 
+def test_rgb_samples_stack_each_frames_channels_as_the_library_packs_them():
+    seq = synthetic_sequence(frames=6, h=16, w=16)
+    # Colour frames: red = the luma, green and blue other functions of it.
+    seq.frames = [np.stack([f, f // 2 + 60, 255 - f // 3]) for f in seq.frames]
+    assert data.downscale(seq.frames[0], 2).shape == (3, 8, 8)
+    assert (data.downscale(seq.frames[0], 2)[1] == data.downscale(seq.frames[0][1], 2)).all()
+    samples = data.Samples([seq], 4, (16, 16), seed=1)
+    inputs, target, mask = samples.sample()
+    assert inputs.shape == (12, 16, 16) and target.shape == (3, 16, 16) and mask.shape == (1, 16, 16)
+    # Channel c of frame k is plane 3k + c; the target is the frame after the inputs.
+    assert np.allclose(inputs[4], inputs[3] / 2 + 60 / 255, atol=1 / 255)
+    assert np.allclose(target[2], 1 - target[0] / 3, atol=1 / 255)
+    # A one-channel box mask weighs every channel: the loss is the per-pixel mean.
+    target = torch.zeros(1, 3, 4, 4)
+    boxes = torch.zeros(1, 1, 4, 4)
+    boxes[..., :2, :] = 1
+    loss = objective(torch.full((1, 3, 4, 4), 0.1), target, boxes, kind="naive")
+    assert float(loss) == pytest.approx(0.1)
+    assert baselines(torch.full((1, 12, 4, 4), 0.3), target, boxes, 4, 3)[0] == pytest.approx(0.3)
+
+
+@needs_mroi
+def test_rgb_model_export_matches_pytorch_in_the_library(tmp_path):
+    h, w = 40, 56
+    torch.manual_seed(6)
+    arch = small_arch()
+    arch.channels = 3
+    model = Autoencoder(arch).eval()
+    path = tmp_path / "rgb.onnx"
+    write_onnx(model, str(path), h, w)
+    x = torch.rand(1, 12, h, w)
+    with torch.no_grad():
+        model.set_size(h, w)
+        reference = model(x)[0].numpy()
+    assert reference.shape == (3, h, w)
+    ours = run_in_library(tmp_path, path, x[0].numpy())[0].reshape(reference.shape)
+    assert float(np.abs(ours - reference).max()) < 1e-4
+
+
 def test_scale_objective_is_lowest_at_the_true_error_and_scales_the_error_map():
     target = torch.zeros(1, 1, 4, 4)
     losses = {}
