@@ -33,7 +33,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   The autoencoder's time in the library's executor and in tract's plan.
        mroi hook-bench [--runs 50]
   The GPU backend path's own work per 4K frame, with a hook whose infer does nothing
-  (and the same with the portable code paths, cfg.simd = off).
+  (and the same with the portable code paths, cfg.simd = off), for the built-in luma
+  model and an RGB model.
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
   The paper's base architecture (luma) with random weights, per the model contract.
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
@@ -365,13 +366,33 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     println!(
         "| input frame | backend tensors | hook path's own work, ms per frame | the same with simd off |\n|---|---|---:|---:|"
     );
-    for element in [
-        maritime_roi::backend::ElementType::F32,
-        maritime_roi::backend::ElementType::F16,
-    ] {
-        let time = |simd| mroi_tools::model_bench::hook_overhead(3840, 2160, element, simd, runs);
-        let (auto, off) = (time(Simd::Auto)?, time(Simd::Off)?);
-        println!("| 3840x2160 I420 (analysis 960x540) | {element:?} | {auto:.2} | {off:.2} |");
+    // The built-in (luma) model, and an RGB model of the same layers: the ingest then
+    // converts I420 to red, green and blue planes, and packs and compares three.
+    let rgb = maritime_roi::model::export::onnx_bytes(&maritime_roi::model::export::Architecture {
+        channels: 3,
+        predicts_scale: true,
+        ..maritime_roi::model::export::Architecture::base(960, 540)
+    });
+    for (model, name) in [(None, "luma"), (Some(rgb), "RGB")] {
+        for element in [
+            maritime_roi::backend::ElementType::F32,
+            maritime_roi::backend::ElementType::F16,
+        ] {
+            let time = |simd| {
+                mroi_tools::model_bench::hook_overhead(
+                    3840,
+                    2160,
+                    element,
+                    simd,
+                    model.clone(),
+                    runs,
+                )
+            };
+            let (auto, off) = (time(Simd::Auto)?, time(Simd::Off)?);
+            println!(
+                "| 3840x2160 I420 (analysis 960x540), {name} model | {element:?} | {auto:.2} | {off:.2} |"
+            );
+        }
     }
     Ok(())
 }

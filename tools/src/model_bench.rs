@@ -101,19 +101,22 @@ unsafe extern "C" fn noop_infer(
 
 /// Milliseconds per frame of the backend path's own work (ingest, packing the input
 /// tensor, the error map from the output tensor, and the post-processing) with a hook
-/// whose `infer` does nothing, for `width x height` 4:2:0 input frames.
+/// whose `infer` does nothing, for `width x height` 4:2:0 input frames and `model`'s
+/// tensors (`None`: the built-in model's).
 pub fn hook_overhead(
     width: u32,
     height: u32,
     element_type: maritime_roi::backend::ElementType,
     simd: maritime_roi::config::Simd,
+    model: Option<Vec<u8>>,
     runs: usize,
 ) -> Result<f64, String> {
     use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
     let mut config = Config::new(width, height, PixelFormat::I420);
     config.simd = simd;
-    // The built-in model's tensors (its output has the scale plane too).
+    // The built-in model's tensors (its output has the scale plane too), or `model`'s.
     config.detector = DetectorKind::Autoencoder;
+    config.model = model.map(maritime_roi::config::ModelSource::Bytes);
     config.backend = Some(maritime_roi::backend::Hook {
         element_type,
         user_data: core::ptr::null_mut(),
