@@ -42,24 +42,28 @@ def onnxruntime_ms(path, w, h, runs):
     options.intra_op_num_threads = 2
     options.inter_op_num_threads = 1
     session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
-    frames = np.random.default_rng(1).random((1, 4, h, w), dtype=np.float32)
+    planes = session.get_inputs()[0].shape[1]  # n * C
+    frames = np.random.default_rng(1).random((1, planes, h, w), dtype=np.float32)
     return median_ms(lambda: session.run(None, {"frames": frames}), runs)
 
 
-def library_pipeline_ms(lib, model, w, h, runs, threads=1):
-    """The whole pipeline through the C API (analysis = input size), model from memory."""
+def library_pipeline_ms(lib, model, w, h, runs, threads=1, rgb=False):
+    """The whole pipeline through the C API (analysis = input size), model from memory;
+    GRAY8 frames, or RGB24 for an RGB model (`rgb`)."""
     buffer = ctypes.create_string_buffer(model, len(model))
-    ctx = mroi.Context(lib, w, h, "gray8", "autoencoder", downscale=1, threads=threads,
+    format = "rgb24" if rgb else "gray8"
+    ctx = mroi.Context(lib, w, h, format, "autoencoder", downscale=1, threads=threads,
                        model_data=ctypes.addressof(buffer), model_size=len(model))
     rng = np.random.default_rng(2)
-    luma = [np.ascontiguousarray(rng.integers(90, 140, (h, w), dtype=np.uint8)) for _ in range(8)]
+    shape = (h, w, 3) if rgb else (h, w)
+    planes = [np.ascontiguousarray(rng.integers(90, 140, shape, dtype=np.uint8)) for _ in range(8)]
     descriptors = []
-    for plane in luma:
+    for plane in planes:
         frame = mroi.Frame()
-        frame.format = mroi.PIXEL["gray8"]
+        frame.format = mroi.PIXEL[format]
         frame.width, frame.height = w, h
         frame.planes[0] = plane.ctypes.data
-        frame.strides[0] = w
+        frame.strides[0] = w * (3 if rgb else 1)
         descriptors.append(frame)
     state = {"i": 0}
 
@@ -78,6 +82,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--sizes", default="960x544,1920x1088")
+    parser.add_argument("--models", nargs="*", default=[],
+                        help="more 960x540 model files to time beside the shipped ones (RGB ones on RGB24 frames)")
     args = parser.parse_args()
     lib = mroi.load()
     rows = []
@@ -105,12 +111,22 @@ def main():
     print()
     print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | (2 threads) | onnxruntime ms (2 threads) |")
     print("|---|---:|---:|---:|")
-    for name in ("default.onnx", "default-int8.onnx"):
-        path = os.path.join(mroi.ROOT, "models", name)
+    shipped = [os.path.join(mroi.ROOT, "models", name) for name in ("default.onnx", "default-int8.onnx")]
+    for path in shipped + args.models:
         model = open(path, "rb").read()
-        ours = library_pipeline_ms(lib, model, 960, 540, args.runs)
-        ours_2 = library_pipeline_ms(lib, model, 960, 540, args.runs, threads=2)
-        print(f"| models/{name} | {ours:.1f} | {ours_2:.1f} | {onnxruntime_ms(path, 960, 540, args.runs):.1f} |")
+        rgb = onnx_channels(path) == 3
+        ours = library_pipeline_ms(lib, model, 960, 540, args.runs, rgb=rgb)
+        ours_2 = library_pipeline_ms(lib, model, 960, 540, args.runs, threads=2, rgb=rgb)
+        name = os.path.relpath(path, mroi.ROOT)
+        print(f"| {name} | {ours:.1f} | {ours_2:.1f} | {onnxruntime_ms(path, 960, 540, args.runs):.1f} |")
+
+
+def onnx_channels(path):
+    """The model's `mroi.channels`."""
+    import onnx
+
+    props = {p.key: p.value for p in onnx.load(path).metadata_props}
+    return int(props.get("mroi.channels", "1"))
 
 
 if __name__ == "__main__":

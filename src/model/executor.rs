@@ -199,7 +199,7 @@ struct Source<'a> {
 impl Source<'_> {
     /// Writes input row `iy` of the layer's input channel `ic` (`dst.len()` columns)
     /// into `dst`: from the input tensor it falls in, through the layer's rounding.
-    #[inline]
+    #[inline(always)]
     fn row(&self, layer: &Layer, plan: &LayerPlan, ic: usize, iy: usize, dst: &mut [f32]) {
         let (mut tensor, mut channel) = (0, ic);
         for &(t, channels) in &plan.parts {
@@ -217,7 +217,7 @@ impl Source<'_> {
 
     /// Writes row `iy` of channel `c` of tensor `t` (`rows` rows of `dst.len()`
     /// columns) into `dst`.
-    #[inline]
+    #[inline(always)]
     fn tensor_row(&self, t: usize, c: usize, iy: usize, rows: usize, dst: &mut [f32]) {
         let width = dst.len();
         let at = (c * rows + iy) * width;

@@ -279,7 +279,11 @@ fn ints(node: &pb::NodeProto, name: &str) -> Option<Vec<usize>> {
 /// Reads a constant tensor as f32 (float, int8 or uint8 data, raw or typed).
 fn tensor_values(t: &pb::TensorProto) -> Result<Vec<f32>> {
     use pb::tensor_proto::DataType;
-    let count: usize = t.dims.iter().map(|&d| d.max(0) as usize).product();
+    let count = t
+        .dims
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d.max(0) as usize))
+        .ok_or_else(|| model_error(format_args!("tensor {} is too large", t.name)))?;
     let data_type = DataType::try_from(t.data_type)
         .map_err(|_| model_error(format_args!("tensor {} has an unknown type", t.name)))?;
     let values: Vec<f32> = match data_type {
@@ -568,8 +572,11 @@ impl Network {
             };
             let per_channel = scales.len() > 1;
             let axis = attribute(node, "axis").map(|a| a.i).unwrap_or(1);
-            let dims: Vec<usize> = q.dims.iter().map(|&d| d as usize).collect();
-            let inner: usize = dims.iter().skip(axis.max(0) as usize + 1).product();
+            let dims: Vec<usize> = q.dims.iter().map(|&d| d.max(0) as usize).collect();
+            let inner = dims
+                .iter()
+                .skip(axis.max(0) as usize + 1)
+                .fold(1usize, |n, &d| n.saturating_mul(d));
             Ok(values
                 .iter()
                 .enumerate()
@@ -893,7 +900,8 @@ fn convolution(
     }
     let raw = weight_of(&node.input[1])?;
     let taps = kernel.0 * kernel.1;
-    if raw.len() != in_c * out_c * taps || taps == 0 {
+    let expected = in_c.checked_mul(out_c).and_then(|n| n.checked_mul(taps));
+    if expected != Some(raw.len()) || taps == 0 {
         return Err(fail(format_args!(
             "{} weights for shape {dims:?}",
             raw.len()
@@ -917,22 +925,24 @@ fn convolution(
     if bias.len() != out_c {
         return Err(fail(format_args!("bias has {} values", bias.len())));
     }
+    let kernel_of = |a: usize| if a == 0 { kernel.0 } else { kernel.1 };
     let out_size = match kind {
         LayerKind::Conv => {
-            let rows = (size.0 + pads[0] + pads[2])
-                .checked_sub(kernel.0)
-                .map(|v| v / stride[0] + 1);
-            let cols = (size.1 + pads[1] + pads[3])
-                .checked_sub(kernel.1)
-                .map(|v| v / stride[1] + 1);
-            rows.zip(cols)
+            let extent = |a: usize, size: usize| {
+                let padded = size.checked_add(pads[a])?.checked_add(pads[a + 2])?;
+                Some(padded.checked_sub(kernel_of(a))? / stride[a] + 1)
+            };
+            extent(0, size.0).zip(extent(1, size.1))
         }
         LayerKind::ConvTranspose => {
-            let rows = ((size.0 - 1) * stride[0] + kernel.0 + output_padding[0])
-                .checked_sub(pads[0] + pads[2]);
-            let cols = ((size.1 - 1) * stride[1] + kernel.1 + output_padding[1])
-                .checked_sub(pads[1] + pads[3]);
-            rows.zip(cols)
+            let extent = |a: usize, size: usize| {
+                (size - 1)
+                    .checked_mul(stride[a])?
+                    .checked_add(kernel_of(a))?
+                    .checked_add(output_padding[a])?
+                    .checked_sub(pads[a].checked_add(pads[a + 2])?)
+            };
+            extent(0, size.0).zip(extent(1, size.1))
         }
     }
     .filter(|&(r, c)| r > 0 && c > 0)

@@ -36,7 +36,9 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   (and the same with the portable code paths, cfg.simd = off), for the built-in luma
   model and an RGB model.
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
-  The paper's base architecture (luma) with random weights, per the model contract.
+                         [--channels 1|3] [--skips none|add|add-before-activation|concat] [--int8 0|1] [--scale 0|1]
+  The paper's base architecture with random weights, per the model contract (luma or RGB,
+  optionally U-Net skips, an int8 QDQ graph, a predicted scale).
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
   Checks a model as mroi_create does and runs it in the library's executor on a raw
   little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction ([2C, H, W]:
@@ -422,6 +424,10 @@ fn export_model(args: &[String]) -> Result<(), String> {
             "seed",
             "history",
             "decoder-kernel",
+            "channels",
+            "skips",
+            "int8",
+            "scale",
         ],
     )?;
     let mut arch = maritime_roi::model::export::Architecture::base(
@@ -434,6 +440,24 @@ fn export_model(args: &[String]) -> Result<(), String> {
     if !matches!(arch.decoder_kernel, 2 | 3) {
         return Err("--decoder-kernel must be 2 or 3".into());
     }
+    arch.channels = options.get("channels", 1usize)?;
+    if !matches!(arch.channels, 1 | 3) {
+        return Err("--channels must be 1 (luma) or 3 (RGB)".into());
+    }
+    use maritime_roi::model::export::Skips;
+    arch.skips = match options.values.get("skips").map(String::as_str) {
+        None | Some("none") => Skips::None,
+        Some("add") => Skips::Add,
+        Some("add-before-activation") => Skips::AddBeforeActivation,
+        Some("concat") => Skips::Concat,
+        Some(other) => {
+            return Err(format!(
+                "--skips {other}: expected none, add, add-before-activation or concat"
+            ))
+        }
+    };
+    arch.int8 = options.get("int8", 0u8)? == 1;
+    arch.predicts_scale = options.get("scale", 0u8)? == 1;
     let out: PathBuf = options
         .values
         .get("out")
