@@ -351,12 +351,27 @@ fn score_frame(
             id: sample.id,
             size: (layout.analysis_width, layout.analysis_height),
             downscale: layout.downscale,
-            luma: headline.analysis_frame().to_vec(),
+            luma: analysis_luma(headline.analysis_frame(), layout.analysis_pixels()),
             error: headline.error_map().to_vec(),
             rects: headline.rois().to_vec(),
             boxes: sample.boxes.clone(),
         });
     }
+}
+
+/// The analysis frame's luma: the frame itself, or for an RGB model's three planes
+/// their BT.601 luma with the library's weights.
+fn analysis_luma(frame: &[u8], pixels: usize) -> Vec<u8> {
+    if frame.len() < 3 * pixels {
+        return frame[..pixels].to_vec();
+    }
+    let (r, rest) = frame.split_at(pixels);
+    let (g, b) = rest.split_at(pixels);
+    r.iter()
+        .zip(g)
+        .zip(b)
+        .map(|((&r, &g), &b)| ((77 * r as u32 + 150 * g as u32 + 29 * b as u32 + 128) >> 8) as u8)
+        .collect()
 }
 
 fn progress(done: usize, total: usize) {
@@ -450,5 +465,19 @@ impl Report {
             out.push('\n');
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::analysis_luma;
+
+    #[test]
+    fn pictures_of_an_rgb_model_show_its_frames_luma() {
+        // One luma plane passes through; three planes become BT.601 luma.
+        assert_eq!(analysis_luma(&[1, 2, 3], 3), [1, 2, 3]);
+        // Planes R, G, B of three pixels: red, green, blue.
+        let planes = [255, 0, 0, 0, 255, 0, 0, 0, 255];
+        assert_eq!(analysis_luma(&planes, 3), [77, 149, 29]);
     }
 }
