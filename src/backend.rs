@@ -272,12 +272,7 @@ fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scale
                 T::to_f32_slice(&scales[plane.clone()], s);
                 finite &= all_finite(s);
             }
-            let scale = scaled.then_some(&*s);
-            if c == 0 {
-                error_row::<false>(&target[plane], p, scale, dst);
-            } else {
-                error_row::<true>(&target[plane], p, scale, dst);
-            }
+            error_row(c, &target[plane], p, scaled.then_some(&*s), dst);
         }
         mean_of_channels(channels, dst);
     }

@@ -174,14 +174,18 @@ impl Ingest {
         match frame.format {
             PixelFormat::Rgb24 => self.packed_rgb(frame, [0, 1, 2], [red, green, blue]),
             PixelFormat::Bgr24 => self.packed_rgb(frame, [2, 1, 0], [red, green, blue]),
-            PixelFormat::Gray8 => {
-                self.luma(frame, red);
-                green.copy_from_slice(red);
-                blue.copy_from_slice(red);
-            }
-            PixelFormat::Nv12 | PixelFormat::I420 => {
-                self.luma(frame, red);
-                self.yuv_to_rgb(frame, [red, green, blue]);
+            // Row by row: the analysis luma, then (in the same pass) its colour.
+            PixelFormat::Gray8 | PixelFormat::Nv12 | PixelFormat::I420 => {
+                let (width, height) = (self.analysis_width, self.analysis_height);
+                for (out_y, [r, g, b]) in rgb_rows([red, green, blue], width, height).enumerate() {
+                    self.luma_row(frame, out_y, r);
+                    if frame.format == PixelFormat::Gray8 {
+                        g.copy_from_slice(r);
+                        b.copy_from_slice(r);
+                    } else {
+                        self.yuv_row_to_rgb(frame, out_y, [r, g, b]);
+                    }
+                }
             }
         }
     }
@@ -216,76 +220,80 @@ impl Ingest {
         }
     }
 
-    /// Turns the analysis luma in `out[0]` into red, green and blue (in place for red),
-    /// with the chroma sample of NV12 or I420 nearest each block's centre.
+    /// Turns analysis row `out_y` of luma in `out[0]` into red, green and blue (in place
+    /// for red), with the chroma sample of NV12 or I420 nearest each block's centre.
     #[inline(always)]
-    fn yuv_to_rgb(&self, frame: &FrameView<'_>, out: [&mut [u8]; 3]) {
-        let (width, d) = (self.analysis_width, self.downscale);
+    fn yuv_row_to_rgb(&self, frame: &FrameView<'_>, out_y: usize, out: [&mut [u8]; 3]) {
+        let d = self.downscale;
         let chroma_cols = (frame.width as usize).div_ceil(2);
         let chroma_rows = (frame.height as usize).div_ceil(2);
         let nv12 = frame.format == PixelFormat::Nv12;
-        for (out_y, [r, g, b]) in rgb_rows(out, width, self.analysis_height).enumerate() {
-            let cy = ((out_y * d + d / 2) / 2).min(chroma_rows - 1);
-            for (x, ((r, g), b)) in r.iter_mut().zip(g.iter_mut()).zip(b.iter_mut()).enumerate() {
-                let cx = ((x * d + d / 2) / 2).min(chroma_cols - 1);
-                let (u, v) = if nv12 {
-                    let at = cy * frame.strides[1] + 2 * cx;
-                    (frame.planes[1][at], frame.planes[1][at + 1])
-                } else {
-                    (
-                        frame.planes[1][cy * frame.strides[1] + cx],
-                        frame.planes[2][cy * frame.strides[2] + cx],
-                    )
-                };
-                [*r, *g, *b] = yuv_to_rgb(*r, u, v);
-            }
+        let cy = ((out_y * d + d / 2) / 2).min(chroma_rows - 1);
+        let [r, g, b] = out;
+        for (x, ((r, g), b)) in r.iter_mut().zip(g.iter_mut()).zip(b.iter_mut()).enumerate() {
+            let cx = ((x * d + d / 2) / 2).min(chroma_cols - 1);
+            let (u, v) = if nv12 {
+                let at = cy * frame.strides[1] + 2 * cx;
+                (frame.planes[1][at], frame.planes[1][at + 1])
+            } else {
+                (
+                    frame.planes[1][cy * frame.strides[1] + cx],
+                    frame.planes[2][cy * frame.strides[2] + cx],
+                )
+            };
+            [*r, *g, *b] = yuv_to_rgb(*r, u, v);
         }
     }
 
     /// Writes the frame's analysis luma into `out` (`analysis_width * analysis_height`).
     #[inline(always)]
     fn luma(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
+        let rows = out
+            .chunks_exact_mut(self.analysis_width)
+            .take(self.analysis_height);
+        for (out_y, out_row) in rows.enumerate() {
+            self.luma_row(frame, out_y, out_row);
+        }
+    }
+
+    /// Writes row `out_y` of the frame's analysis luma into `out_row`.
+    #[inline(always)]
+    fn luma_row(&mut self, frame: &FrameView<'_>, out_y: usize, out_row: &mut [u8]) {
         let (width, d) = (self.analysis_width, self.downscale);
         let used = width * d;
         let stride = frame.strides[0];
         let plane = frame.planes[0];
         let packed_rgb = matches!(frame.format, PixelFormat::Rgb24 | PixelFormat::Bgr24);
-        for (out_y, out_row) in out
-            .chunks_exact_mut(width)
-            .take(self.analysis_height)
-            .enumerate()
-        {
-            if d == 1 && !packed_rgb {
-                let start = out_y * stride;
-                out_row.copy_from_slice(&plane[start..start + width]);
-                continue;
-            }
-            // Vertical sums of the d input rows (whole rows: vectorises), then block sums.
-            for dy in 0..d {
-                let start = (out_y * d + dy) * stride;
-                let luma: &[u8] = match frame.format {
-                    PixelFormat::Rgb24 => {
-                        rgb_to_luma(&plane[start..], &mut self.luma_row, [0, 1, 2]);
-                        &self.luma_row[..used]
-                    }
-                    PixelFormat::Bgr24 => {
-                        rgb_to_luma(&plane[start..], &mut self.luma_row, [2, 1, 0]);
-                        &self.luma_row[..used]
-                    }
-                    _ => &plane[start..start + used],
-                };
-                if dy == 0 {
-                    for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
-                        *sum = v as u16;
-                    }
-                } else {
-                    for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
-                        *sum += v as u16;
-                    }
+        if d == 1 && !packed_rgb {
+            let start = out_y * stride;
+            out_row.copy_from_slice(&plane[start..start + width]);
+            return;
+        }
+        // Vertical sums of the d input rows (whole rows: vectorises), then block sums.
+        for dy in 0..d {
+            let start = (out_y * d + dy) * stride;
+            let luma: &[u8] = match frame.format {
+                PixelFormat::Rgb24 => {
+                    rgb_to_luma(&plane[start..], &mut self.luma_row, [0, 1, 2]);
+                    &self.luma_row[..used]
+                }
+                PixelFormat::Bgr24 => {
+                    rgb_to_luma(&plane[start..], &mut self.luma_row, [2, 1, 0]);
+                    &self.luma_row[..used]
+                }
+                _ => &plane[start..start + used],
+            };
+            if dy == 0 {
+                for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
+                    *sum = v as u16;
+                }
+            } else {
+                for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
+                    *sum += v as u16;
                 }
             }
-            block_means(&self.column_sums, d, out_row);
         }
+        block_means(&self.column_sums, d, out_row);
     }
 }
 

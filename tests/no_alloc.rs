@@ -87,40 +87,29 @@ fn main() {
             add_case(&cfg, &mut buffers, &mut cases);
         }
     }
-    // The autoencoder detector, with a model from memory.
-    let model = maritime_roi::model::export::onnx_bytes(
-        &maritime_roi::model::export::Architecture::base(w as usize, h as usize),
-    );
-    // With helper threads too (the counting allocator sees every thread).
-    for (format, threads) in [
-        (MROI_PIXEL_NV12, 1),
-        (MROI_PIXEL_RGB24, 1),
-        (MROI_PIXEL_I420, 2),
+    // The autoencoder detector, with models from memory: a luma one, with helper
+    // threads too (the counting allocator sees every thread), and an RGB one (the ingest
+    // writes red, green and blue planes) from every kind of pixel format.
+    use maritime_roi::model::export::{onnx_bytes, Architecture};
+    let luma_model = onnx_bytes(&Architecture::base(w as usize, h as usize));
+    let rgb_model = onnx_bytes(&Architecture {
+        channels: 3,
+        predicts_scale: true,
+        ..Architecture::base(w as usize, h as usize)
+    });
+    for (model, format, threads, merge) in [
+        (&luma_model, MROI_PIXEL_NV12, 1, 1),
+        (&luma_model, MROI_PIXEL_RGB24, 1, 1),
+        (&luma_model, MROI_PIXEL_I420, 2, 1),
+        (&rgb_model, MROI_PIXEL_RGB24, 2, 0),
+        (&rgb_model, MROI_PIXEL_BGR24, 1, 0),
+        (&rgb_model, MROI_PIXEL_NV12, 1, 0),
+        (&rgb_model, MROI_PIXEL_GRAY8, 1, 0),
     ] {
         let mut cfg = config(w, h, format, MROI_DETECTOR_AUTOENCODER);
         cfg.model_data = model.as_ptr();
         cfg.model_size = model.len();
-        cfg.merge = 1;
-        cfg.threads = threads;
-        add_case(&cfg, &mut buffers, &mut cases);
-    }
-    // An RGB model (the ingest writes red, green and blue planes), from every kind of
-    // pixel format.
-    let rgb_model =
-        maritime_roi::model::export::onnx_bytes(&maritime_roi::model::export::Architecture {
-            channels: 3,
-            predicts_scale: true,
-            ..maritime_roi::model::export::Architecture::base(w as usize, h as usize)
-        });
-    for (format, threads) in [
-        (MROI_PIXEL_RGB24, 2),
-        (MROI_PIXEL_BGR24, 1),
-        (MROI_PIXEL_NV12, 1),
-        (MROI_PIXEL_GRAY8, 1),
-    ] {
-        let mut cfg = config(w, h, format, MROI_DETECTOR_AUTOENCODER);
-        cfg.model_data = rgb_model.as_ptr();
-        cfg.model_size = rgb_model.len();
+        cfg.merge = merge;
         cfg.threads = threads;
         add_case(&cfg, &mut buffers, &mut cases);
     }

@@ -567,11 +567,7 @@ unsafe fn layer_rows<const W: usize>(
                         unsafe { core::slice::from_raw_parts(target.add((c * oh + oy) * ow), ow) };
                     let prediction = &predictions[c * ow..][..ow];
                     let scale = scaled.then(|| &scales[c * ow..][..ow]);
-                    if c == 0 {
-                        error_row::<false>(truth, prediction, scale, dst);
-                    } else {
-                        error_row::<true>(truth, prediction, scale, dst);
-                    }
+                    error_row(c, truth, prediction, scale, dst);
                 }
                 mean_of_channels(channels, dst);
             }

@@ -68,12 +68,30 @@ pub fn unit_row(src: &[u8], dst: &mut [f32]) {
     }
 }
 
-/// One row of the error map: [`scaled_error`] of the 8-bit `truth` against `prediction`,
-/// with the model's `scale` row when it predicts one (the lengths are equal); with
-/// `ADD`, added to `dst` instead of written (the further channels of an RGB model, see
-/// [`mean_of_channels`]). Shared by the executor's last layer and the backend path.
+/// One row of the error map for channel `channel` of the model: [`scaled_error`] of the
+/// 8-bit `truth` against `prediction`, with the model's `scale` row when it predicts one
+/// (the lengths are equal). Channel 0 writes `dst`; the further channels of an RGB model
+/// add to it (then [`mean_of_channels`]). Shared by the executor's last layer and the
+/// backend path.
 #[inline(always)]
-pub fn error_row<const ADD: bool>(
+pub fn error_row(
+    channel: usize,
+    truth: &[u8],
+    prediction: &[f32],
+    scale: Option<&[f32]>,
+    dst: &mut [f32],
+) {
+    if channel == 0 {
+        channel_error_row::<false>(truth, prediction, scale, dst);
+    } else {
+        channel_error_row::<true>(truth, prediction, scale, dst);
+    }
+}
+
+/// [`error_row`] with the choice between writing and adding made at compile time, so
+/// each loop vectorises.
+#[inline(always)]
+fn channel_error_row<const ADD: bool>(
     truth: &[u8],
     prediction: &[f32],
     scale: Option<&[f32]>,
@@ -262,6 +280,15 @@ enum Value {
     Tensor(usize),
     /// The channels of several tensors, concatenated, read through an optional rounding.
     Concat(Vec<usize>, Option<Quantization>),
+}
+
+/// Channels and size (rows, columns) of tensor `t` (numbered as [`Layer::inputs`]) of
+/// the network declared by `info` whose first layers are `layers`.
+fn tensor_shape(info: &ModelInfo, layers: &[Layer], t: usize) -> (usize, (usize, usize)) {
+    match t {
+        0 => (info.history * info.channels, (info.height, info.width)),
+        t => (layers[t - 1].out_channels, layers[t - 1].out_size),
+    }
 }
 
 fn model_error(args: std::fmt::Arguments<'_>) -> Error {
@@ -630,12 +657,7 @@ impl Network {
         let mut quantize_input = None;
         let mut values: HashMap<&str, Value> = HashMap::new();
         values.insert("frames", Value::Tensor(0));
-        let input_channels = info.history * info.channels;
-        // Channels and size of tensor `t`.
-        let shape_of = |layers: &[Layer], t: usize| match t {
-            0 => (input_channels, (info.height, info.width)),
-            t => (layers[t - 1].out_channels, layers[t - 1].out_size),
-        };
+        let shape_of = |layers: &[Layer], t: usize| tensor_shape(&info, layers, t);
         // Q outputs whose DequantizeLinear is folded into a rounding.
         let mut quantized: Vec<&str> = Vec::new();
         for node in &graph.node {
@@ -844,10 +866,7 @@ impl Network {
 
     /// Channels of tensor `t` (numbered as [`Layer::inputs`]).
     pub fn tensor_channels(&self, t: usize) -> usize {
-        match t {
-            0 => self.info.history * self.info.channels,
-            t => self.layers[t - 1].out_channels,
-        }
+        tensor_shape(&self.info, &self.layers, t).0
     }
 }
 

@@ -135,21 +135,26 @@ def run_in_library(tmp_path, model_path, x):
     return np.fromfile(tmp_path / "out.f32", "<f4"), result.stdout
 
 
+def exported_with_reference(tmp_path, arch, h, w, seed, name="model.onnx"):
+    """`arch` with weights drawn from `seed`, written at `h x w`; a random input
+    (`[n*C, H, W]`) and PyTorch's output for it."""
+    torch.manual_seed(seed)
+    model = Autoencoder(arch).eval()
+    path = tmp_path / name
+    write_onnx(model, str(path), h, w)
+    x = torch.rand(1, arch.history * arch.channels, h, w)
+    with torch.no_grad():
+        model.set_size(h, w)
+        reference = model(x)[0].numpy()
+    return path, x[0].numpy(), reference
+
+
 @needs_mroi
 @pytest.mark.parametrize("size", [(64, 96), (54, 75)])
 def test_export_loads_in_the_library_and_matches_pytorch(tmp_path, size):
     h, w = size
-    torch.manual_seed(3)
-    model = Autoencoder(small_arch()).eval()
-    path = tmp_path / "model.onnx"
-    write_onnx(model, str(path), h, w)
-    x = torch.rand(1, 4, h, w)
-    with torch.no_grad():
-        fixed = Autoencoder(small_arch())
-        fixed.load_state_dict(model.state_dict())
-        fixed.set_size(h, w)
-        reference = fixed(x)[0].numpy()
-    ours, stdout = run_in_library(tmp_path, path, x[0].numpy())
+    path, x, reference = exported_with_reference(tmp_path, small_arch(), h, w, seed=3)
+    ours, stdout = run_in_library(tmp_path, path, x)
     assert f"{w}x{h}" in stdout
     ours = ours.reshape(reference.shape)
     diff = float(np.abs(ours - reference).max())
@@ -224,18 +229,11 @@ def test_rgb_samples_stack_each_frames_channels_as_the_library_packs_them():
 @needs_mroi
 def test_rgb_model_export_matches_pytorch_in_the_library(tmp_path):
     h, w = 40, 56
-    torch.manual_seed(6)
     arch = small_arch()
     arch.channels = 3
-    model = Autoencoder(arch).eval()
-    path = tmp_path / "rgb.onnx"
-    write_onnx(model, str(path), h, w)
-    x = torch.rand(1, 12, h, w)
-    with torch.no_grad():
-        model.set_size(h, w)
-        reference = model(x)[0].numpy()
-    assert reference.shape == (3, h, w)
-    ours = run_in_library(tmp_path, path, x[0].numpy())[0].reshape(reference.shape)
+    path, x, reference = exported_with_reference(tmp_path, arch, h, w, seed=6, name="rgb.onnx")
+    assert x.shape == (12, h, w) and reference.shape == (3, h, w)
+    ours = run_in_library(tmp_path, path, x)[0].reshape(reference.shape)
     assert float(np.abs(ours - reference).max()) < 1e-4
 
 
@@ -262,20 +260,13 @@ def test_scale_model_export_matches_pytorch_in_the_library(tmp_path):
     import onnx
 
     h, w = 40, 56
-    torch.manual_seed(4)
     arch = small_arch()
     arch.scale = True
-    model = Autoencoder(arch).eval()
-    path = tmp_path / "scale.onnx"
-    write_onnx(model, str(path), h, w)
+    path, x, reference = exported_with_reference(tmp_path, arch, h, w, seed=4, name="scale.onnx")
     props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert props["mroi.output"] == "prediction_scale"
-    x = torch.rand(1, 4, h, w)
-    with torch.no_grad():
-        model.set_size(h, w)
-        reference = model(x)[0].numpy()
     assert reference.shape == (2, h, w)
-    ours = run_in_library(tmp_path, path, x[0].numpy())[0].reshape(reference.shape)
+    ours = run_in_library(tmp_path, path, x)[0].reshape(reference.shape)
     assert float(np.abs(ours - reference).max()) < 1e-4
 
 
