@@ -7,6 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/demo}
 shift || true
+scripts/install-deps.sh demo
 
 cargo build --release --workspace --locked --quiet
 make -s -C c_examples LIBDIR=../target/release >/dev/null

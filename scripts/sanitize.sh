@@ -11,6 +11,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/sanitize}
 mkdir -p "$out"
+scripts/install-deps.sh sanitize
 
 cargo build --workspace --locked --quiet   # the test build (the dev profile is optimised)
 cc=$(command -v clang || command -v gcc)

@@ -2,9 +2,11 @@
 # The project's whole test command: formatting, lints, and every test of the workspace
 # (Rust unit and integration tests, the header check, the C demo and the C++ example
 # built with -Werror and run, the no-allocation proof, the synthetic end-to-end test)
-# and the trainer's pytest suite.
+# and the trainer's pytest suite. Installs what it needs first (scripts/install-deps.sh
+# test: Debian packages and the trainer's Python packages), so it runs on a fresh machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+scripts/install-deps.sh test
 
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
@@ -24,7 +26,8 @@ if python3 -c "import torch, onnx, onnxruntime, cv2, pytest" 2>/dev/null; then
     passed=$((passed + ${py_passed:-0}))
     failed=$((failed + ${py_failed:-0}))
 else
-    echo "trainer tests need: pip install -r training/requirements.txt" >&2
+    echo "the trainer's Python packages did not import after scripts/install-deps.sh test:" >&2
+    python3 -c "import torch, onnx, onnxruntime, cv2, pytest" >&2 || true
     exit 1
 fi
 echo "all tests: ${passed} passed, ${failed} failed"

@@ -32,6 +32,11 @@ pub struct Pipeline {
     frames_pushed: u64,
     ready: bool,
     /// Run the per-frame stages compiled for AVX2 (same results, twice the lanes).
+    /// Never true off x86-64.
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", not(feature = "portable"))),
+        allow(dead_code)
+    )]
     avx2: bool,
 }
 

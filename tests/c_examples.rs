@@ -1,6 +1,11 @@
 //! Builds the C demo and the C++ example with -Wall -Wextra -Werror against the
 //! library cargo just built, and runs them: the demo on a Y4M clip with a moving object
-//! and an attitude CSV, the C++ example on its own frames.
+//! and an attitude CSV, the C++ example on its own frames. Checks what the shared
+//! library exports, and installs it into a temporary prefix (`make install`) to build
+//! the examples against the installed copy with pkg-config and with CMake.
+//!
+//! The C and C++ compilers are `$CC` and `$CXX` when set (a cross build runs these tests
+//! under qemu with the aarch64 cross compilers), else `cc` and `c++`.
 
 mod common;
 
@@ -22,6 +27,19 @@ fn library_dir() -> PathBuf {
         profile.display()
     );
     profile
+}
+
+/// The C compiler: `$CC`, else `cc`.
+fn c_compiler() -> String {
+    std::env::var("CC").unwrap_or_else(|_| "cc".into())
+}
+
+/// A fresh, empty folder under the system's temporary folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mroi-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
 }
 
 fn run(command: &mut Command) -> String {
@@ -71,8 +89,7 @@ fn write_y4m(path: &Path, width: u32, height: u32, frames: u32) -> Vec<(u32, u32
 
 #[test]
 fn c_demo_and_cpp_example_build_and_run() {
-    let dir = std::env::temp_dir().join(format!("mroi-c-examples-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("c-examples");
     let (demo, example) = build(&dir);
 
     let out = run(&mut Command::new(&example));
@@ -155,11 +172,10 @@ fn c_demo_and_cpp_example_build_and_run() {
 
 #[test]
 fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
-    let dir = std::env::temp_dir().join(format!("mroi-no-malloc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("no-malloc");
     let lib = library_dir();
     let exe = dir.join("no_malloc");
-    run(Command::new("cc")
+    run(Command::new(c_compiler())
         .args(["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"])
         .arg("-I")
         .arg(root().join("include"))
@@ -177,5 +193,161 @@ fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
         out.contains("(autoencoder, 3 threads): 0 allocator calls"),
         "{out}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The names of the functions that `include/maritime_roi.h` declares.
+fn header_functions() -> Vec<String> {
+    let header = std::fs::read_to_string(root().join("include/maritime_roi.h")).unwrap();
+    let mut names: Vec<String> = header
+        .lines()
+        .filter(|line| !line.starts_with([' ', '*', '#', '/', '}']) && !line.starts_with("typedef"))
+        .filter_map(|line| {
+            let before = line.split_once('(')?.0;
+            let name = before.rsplit([' ', '*']).next()?;
+            name.starts_with("mroi_").then(|| name.to_string())
+        })
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn the_shared_library_exports_only_the_c_api_under_its_soname() {
+    let library = library_dir().join("libmaritime_roi.so");
+    let dynamic = run(Command::new("readelf").args(["-d", "-W"]).arg(&library));
+    let soname = format!(
+        "Library soname: [libmaritime_roi.so.{}]",
+        env!("CARGO_PKG_VERSION_MAJOR")
+    );
+    assert!(dynamic.contains(&soname), "no `{soname}` in:\n{dynamic}");
+
+    // readelf --dyn-syms: Num: Value Size Type Bind Vis Ndx Name
+    let table = run(Command::new("readelf")
+        .args(["--dyn-syms", "-W"])
+        .arg(&library));
+    let mut exported: Vec<String> = table
+        .lines()
+        .filter_map(|line| {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            let defined = fields.len() >= 8 && fields[6] != "UND" && fields[6] != "Ndx";
+            let global = fields
+                .get(4)
+                .is_some_and(|bind| *bind == "GLOBAL" || *bind == "WEAK");
+            (defined && global).then(|| fields[7].split('@').next().unwrap().to_string())
+        })
+        .collect();
+    exported.sort();
+    let declared = header_functions();
+    assert_eq!(declared.len(), 9, "{declared:?}");
+    assert_eq!(
+        exported, declared,
+        "the .so must export exactly the header's functions:\n{table}"
+    );
+}
+
+/// `make install` of the library this test run built into `prefix`.
+fn install(prefix: &Path) {
+    let lib = library_dir();
+    run(Command::new("make")
+        .arg("-s")
+        .arg("-C")
+        .arg(root())
+        .arg("install")
+        .arg(format!("PREFIX={}", prefix.display()))
+        .arg(format!("BUILD_DIR={}", lib.display())));
+}
+
+#[test]
+fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
+    let dir = scratch("install");
+    let prefix = dir.join("prefix");
+    install(&prefix);
+    let libdir = prefix.join("lib");
+    let version = env!("CARGO_PKG_VERSION");
+    let major = env!("CARGO_PKG_VERSION_MAJOR");
+    let real = format!("libmaritime_roi.so.{version}");
+    assert!(libdir.join(&real).is_file());
+    assert_eq!(
+        std::fs::read_link(libdir.join(format!("libmaritime_roi.so.{major}"))).unwrap(),
+        PathBuf::from(&real)
+    );
+    assert_eq!(
+        std::fs::read_link(libdir.join("libmaritime_roi.so")).unwrap(),
+        PathBuf::from(format!("libmaritime_roi.so.{major}"))
+    );
+    assert!(libdir.join("libmaritime_roi.a").is_file());
+    assert_eq!(
+        std::fs::read(prefix.join("include/maritime_roi.h")).unwrap(),
+        std::fs::read(root().join("include/maritime_roi.h")).unwrap()
+    );
+
+    // pkg-config finds it, and the examples' Makefile builds against it.
+    let pkg_config_path = libdir.join("pkgconfig");
+    let flags = run(Command::new("pkg-config")
+        .env("PKG_CONFIG_PATH", &pkg_config_path)
+        .args(["--cflags", "--libs", "maritime_roi"]));
+    assert!(
+        flags.contains(&format!("-I{}", prefix.join("include").display()))
+            && flags.contains(&format!("-L{}", libdir.display()))
+            && flags.contains("-lmaritime_roi"),
+        "{flags}"
+    );
+    let reported = run(Command::new("pkg-config")
+        .env("PKG_CONFIG_PATH", &pkg_config_path)
+        .args(["--modversion", "maritime_roi"]));
+    assert_eq!(reported.trim(), version);
+    let built = dir.join("make");
+    std::fs::create_dir_all(&built).unwrap();
+    run(Command::new("make")
+        .arg("-s")
+        .arg("-B")
+        .arg("-C")
+        .arg(root().join("c_examples"))
+        .arg("USE_PKG_CONFIG=1")
+        .env("PKG_CONFIG_PATH", &pkg_config_path)
+        .arg(format!("DEMO={}", built.join("demo").display()))
+        .arg(format!(
+            "EXAMPLE_CPP={}",
+            built.join("example_cpp").display()
+        )));
+    let out = run(Command::new(built.join("example_cpp")).env("LD_LIBRARY_PATH", &libdir));
+    assert!(out.contains("frame 4: "), "{out}");
+    let usage = Command::new(built.join("demo"))
+        .env("LD_LIBRARY_PATH", &libdir)
+        .output()
+        .unwrap();
+    assert_eq!(
+        usage.status.code(),
+        Some(2),
+        "the demo without arguments prints its usage"
+    );
+
+    // CMake: find_package(maritime_roi) with the shared and the static imported target.
+    let cmake_build = dir.join("cmake");
+    run(Command::new("cmake")
+        .arg("-S")
+        .arg(root().join("tests/cmake_consumer"))
+        .arg("-B")
+        .arg(&cmake_build)
+        .arg(format!("-DCMAKE_PREFIX_PATH={}", prefix.display())));
+    run(Command::new("cmake").arg("--build").arg(&cmake_build));
+    let shared =
+        run(Command::new(cmake_build.join("example_shared")).env("LD_LIBRARY_PATH", &libdir));
+    assert!(shared.contains("frame 4: "), "{shared}");
+    let needed = run(Command::new("readelf")
+        .arg("-d")
+        .arg(cmake_build.join("example_shared")));
+    assert!(
+        needed.contains(&format!("[libmaritime_roi.so.{major}]")),
+        "{needed}"
+    );
+    // The static one runs without the shared library anywhere on its path.
+    let static_out = run(&mut Command::new(cmake_build.join("example_static")));
+    assert_eq!(static_out, shared);
+    let needed = run(Command::new("readelf")
+        .arg("-d")
+        .arg(cmake_build.join("example_static")));
+    assert!(!needed.contains("libmaritime_roi"), "{needed}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -239,8 +239,21 @@ fn main() {
         std::process::exit(1);
     }
     println!("no_alloc: 0 heap events during {pushes} pushes and {rejected} rejected calls");
-    soak(100_000);
+    soak(soak_frames());
     println!("test result: ok. 2 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out");
+}
+
+/// The soak's length: 100,000 frames, or `MROI_SOAK_FRAMES` (the aarch64 run under
+/// qemu, about 30 times slower, sets a smaller count: scripts/cross-aarch64.sh).
+fn soak_frames() -> usize {
+    match std::env::var("MROI_SOAK_FRAMES") {
+        Ok(value) => value
+            .parse()
+            .ok()
+            .filter(|&frames| frames >= 10)
+            .unwrap_or_else(|| panic!("MROI_SOAK_FRAMES={value} is not a count of at least 10")),
+        Err(_) => 100_000,
+    }
 }
 
 /// Resident set size in KiB (from /proc; allocates, so called outside counting).

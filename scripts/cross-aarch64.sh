@@ -1,0 +1,134 @@
+#!/usr/bin/env bash
+# The Jetson Xavier's CPU (aarch64, ARMv8.2-A Carmel) in CI, under emulation (qemu-user):
+#  1. clippy -D warnings for the aarch64 target;
+#  2. the release library for aarch64, linked by GNU ld (BFD) through the cross gcc,
+#     and for x86-64 linked by GNU ld too (rustup's default is rust-lld); both checked
+#     to export exactly the mroi_* functions under the soname;
+#  3. the workspace's Rust tests for aarch64 (release profile) run under qemu, the C and
+#     C++ tests among them built with the aarch64 cross compilers;
+#  4. `make install` of the aarch64 build into a sysroot prefix, the C demo built
+#     against it with pkg-config, and its rectangles (and overlay) compared with the
+#     x86-64 build's for every detector, both simd settings, the f32 and int8 models:
+#     they must be byte-identical.
+# Emulation checks correctness, not speed. Installs what it needs
+# (scripts/install-deps.sh cross).
+#   scripts/cross-aarch64.sh [OUT_DIR]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-out/cross-aarch64}
+rm -rf "$out"
+mkdir -p "$out"
+scripts/install-deps.sh cross
+step() {
+    echo "cross-aarch64: $* (at ${SECONDS} s)"
+}
+
+target=aarch64-unknown-linux-gnu
+# Debian's Rust (rustc-web 1.96, with an aarch64 standard library; rustup cannot fetch
+# one here), in a target folder of its own so that it never invalidates rustup's builds.
+debian_cargo=/usr/bin/cargo
+export RUSTC=/usr/bin/rustc
+export CARGO_TARGET_DIR=target/cross
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
+# No `-L /usr/aarch64-linux-gnu`: with qemu 7.2 that sysroot's libc makes every
+# std::thread::spawn hang; the multiarch libc6:arm64 needs no -L.
+export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=qemu-aarch64
+export CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc
+export CXX_aarch64_unknown_linux_gnu=aarch64-linux-gnu-g++
+release_dir=$CARGO_TARGET_DIR/$target/release
+
+# Exactly the header's functions, under the soname; prints the linker that made it.
+check_exports() {  # LIBRARY NAME
+    local library=$1 name=$2
+    local declared exported
+    declared=$(grep -oE '^[a-z_ *]+ \**(mroi_[a-z_]+)\(' include/maritime_roi.h |
+        grep -oE 'mroi_[a-z_]+' | sort)
+    exported=$(readelf --dyn-syms -W "$library" |
+        awk '$7 != "UND" && $7 != "Ndx" && ($5 == "GLOBAL" || $5 == "WEAK") { sub(/@.*/, "", $8); print $8 }' | sort)
+    if [ "$declared" != "$exported" ]; then
+        echo "cross-aarch64: $name exports other symbols than the header's functions:" >&2
+        diff <(echo "$declared") <(echo "$exported") >&2 || true
+        exit 1
+    fi
+    readelf -d "$library" | grep -q 'Library soname: \[libmaritime_roi.so.0\]' ||
+        { echo "cross-aarch64: $name has no soname libmaritime_roi.so.0" >&2; exit 1; }
+    local linker="GNU ld (BFD)"
+    if readelf -p .comment "$library" 2>/dev/null | grep -q 'LLD'; then
+        linker="LLD"
+    fi
+    echo "cross-aarch64: $name: $(echo "$exported" | wc -l) exported functions, all mroi_*, soname libmaritime_roi.so.0, linked by $linker"
+    [ "$linker" = "GNU ld (BFD)" ] || { echo "cross-aarch64: $name was not linked by GNU ld" >&2; exit 1; }
+}
+
+step "clippy -D warnings for $target"
+PATH=/usr/bin:$PATH $debian_cargo clippy --workspace --all-targets --locked --target $target --quiet -- -D warnings
+
+step "release library for $target (GNU ld through aarch64-linux-gnu-gcc)"
+$debian_cargo build --release --locked --target $target -p maritime-roi --quiet
+check_exports "$release_dir/libmaritime_roi.so" "aarch64 release libmaritime_roi.so"
+
+step "release library for x86-64 with rustup's toolchain, linked by GNU ld instead of rust-lld"
+(
+    unset RUSTC CARGO_TARGET_DIR
+    cargo rustc --release --locked -p maritime-roi --lib --crate-type cdylib --quiet -- \
+        -Clinker-features=-lld -Clink-self-contained=-linker
+)
+check_exports target/release/libmaritime_roi.so "x86-64 release libmaritime_roi.so"
+
+step "Rust tests for $target under qemu"
+# The soak of tests/no_alloc.rs runs 100,000 frames natively; under emulation (about 30
+# times slower) 3,000 keep it under a minute. Everything else runs in full.
+log="$out/tests.log"
+MROI_SOAK_FRAMES=3000 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
+    $debian_cargo test --release --workspace --locked --target $target 2>&1 | tee "$log"
+passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
+failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
+echo "cross-aarch64: Rust tests under qemu: ${passed} passed, ${failed} failed"
+
+step "install into an aarch64 sysroot prefix; the C demo built against it with pkg-config"
+sysroot="$out/sysroot"
+make -s install TARGET=$target PREFIX=/usr DESTDIR="$sysroot" BUILD_DIR="$release_dir"
+PKG_CONFIG_SYSROOT_DIR="$sysroot" PKG_CONFIG_LIBDIR="$sysroot/usr/lib/pkgconfig" \
+    make -s -B -C c_examples USE_PKG_CONFIG=1 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
+    DEMO="$PWD/$out/demo-aarch64" EXAMPLE_CPP="$PWD/$out/example-aarch64"
+make -s -B -C c_examples LIBDIR="$PWD/target/release" \
+    DEMO="$PWD/$out/demo-x86_64" EXAMPLE_CPP="$PWD/$out/example-x86_64"
+readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }
+
+step "the demo's rectangles, aarch64 under qemu against x86-64"
+(unset RUSTC CARGO_TARGET_DIR; cargo build --release --locked -p mroi-tools --bin mroi --quiet)
+target/release/mroi synth --out "$out/clip" --width 480 --height 270 --frames 16 >/dev/null
+clip="$out/clip/clip.y4m"
+focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip/clip.json")
+differ=0
+compared=0
+for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
+    case "$run" in
+        autoencoder-int8) args=(--detector autoencoder --model models/default-int8.onnx) ;;
+        *) args=(--detector "$run") ;;
+    esac
+    for simd in auto off; do
+        for arch in x86_64 aarch64; do
+            demo_args=("$clip" --attitude "$out/clip/attitude.csv" --focal "$focal" "${args[@]}" --simd "$simd"
+                       --merge --out "$out/rois-$run-$simd-$arch.jsonl" --overlay "$out/overlay-$run-$simd-$arch.y4m")
+            if [ "$arch" = aarch64 ]; then
+                LD_LIBRARY_PATH="$sysroot/usr/lib" qemu-aarch64 "$out/demo-aarch64" "${demo_args[@]}" >/dev/null
+            else
+                "$out/demo-x86_64" "${demo_args[@]}" >/dev/null
+            fi
+        done
+        compared=$((compared + 1))
+        rects=$(grep -o '\[[0-9]*,[0-9]*,[0-9]*,[0-9]*,' "$out/rois-$run-$simd-x86_64.jsonl" | wc -l)
+        if cmp -s "$out/rois-$run-$simd-x86_64.jsonl" "$out/rois-$run-$simd-aarch64.jsonl" &&
+            cmp -s "$out/overlay-$run-$simd-x86_64.y4m" "$out/overlay-$run-$simd-aarch64.y4m"; then
+            echo "cross-aarch64: demo --detector $run --simd $simd: aarch64 = x86-64 ($rects rectangles in 16 frames, overlay identical)"
+        else
+            echo "cross-aarch64: demo --detector $run --simd $simd: aarch64 DIFFERS from x86-64" >&2
+            diff "$out/rois-$run-$simd-x86_64.jsonl" "$out/rois-$run-$simd-aarch64.jsonl" | head -n 6 >&2 || true
+            differ=$((differ + 1))
+        fi
+    done
+done
+echo "cross-aarch64: demo comparison: $((compared - differ)) identical, $differ different"
+step "done"
+[ "$failed" = 0 ] && [ "$differ" = 0 ]
