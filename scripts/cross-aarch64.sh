@@ -41,8 +41,8 @@ release_dir=$CARGO_TARGET_DIR/$target/release
 check_exports() {  # LIBRARY NAME
     local library=$1 name=$2
     local declared exported
-    declared=$(grep -oE '^[a-z_ *]+ \**(mroi_[a-z_]+)\(' include/maritime_roi.h |
-        grep -oE 'mroi_[a-z_]+' | sort)
+    declared=$(grep -E '^[^ */#].*\bmroi_[a-z_]+\(' include/maritime_roi.h |
+        grep -oE 'mroi_[a-z_]+\(' | tr -d '(' | sort -u)
     exported=$(readelf --dyn-syms -W "$library" |
         awk '$7 != "UND" && $7 != "Ndx" && ($5 == "GLOBAL" || $5 == "WEAK") { sub(/@.*/, "", $8); print $8 }' | sort)
     if [ "$declared" != "$exported" ]; then
