@@ -4,8 +4,9 @@
 #  2. the release library for aarch64, linked by GNU ld (BFD) through the cross gcc,
 #     and for x86-64 linked by GNU ld too (rustup's default is rust-lld); both checked
 #     to export exactly the mroi_* functions under the soname;
-#  3. the workspace's Rust tests for aarch64 (release profile) run under qemu, the C and
-#     C++ tests among them built with the aarch64 cross compilers;
+#  3. the workspace's Rust tests for aarch64 (the cross-test profile: release without
+#     LTO) run under qemu, the C and C++ tests among them built with the aarch64 cross
+#     compilers;
 #  4. `make install` of the aarch64 build into a sysroot prefix, the C demo built
 #     against it with pkg-config, and its rectangles (and overlay) compared with the
 #     x86-64 build's for every detector, both simd settings, the f32 and int8 models:
@@ -79,8 +80,10 @@ step "Rust tests for $target under qemu"
 # The soak of tests/no_alloc.rs runs 100,000 frames natively; under emulation (about 30
 # times slower) 3,000 keep it under a minute. Everything else runs in full.
 log="$out/tests.log"
+# The C tests link the cdylib beside the test programs: build it first.
+$debian_cargo build --profile cross-test --workspace --locked --target $target --quiet
 MROI_SOAK_FRAMES=3000 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
-    $debian_cargo test --release --workspace --locked --target $target 2>&1 | tee "$log"
+    $debian_cargo test --profile cross-test --workspace --locked --target $target 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
 echo "cross-aarch64: Rust tests under qemu: ${passed} passed, ${failed} failed"
