@@ -28,7 +28,7 @@ target=aarch64-unknown-linux-gnu
 # Debian's Rust (rustc-web 1.96, with an aarch64 standard library; rustup cannot fetch
 # one here), in a target folder of its own so that it never invalidates rustup's builds.
 debian_cargo=/usr/bin/cargo
-export RUSTC=/usr/bin/rustc
+export RUSTC=/usr/bin/rustc RUSTDOC=/usr/bin/rustdoc
 export CARGO_TARGET_DIR=target/cross
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
 # No `-L /usr/aarch64-linux-gnu`: with qemu 7.2 that sysroot's libc makes every
@@ -70,7 +70,7 @@ check_exports "$release_dir/libmaritime_roi.so" "aarch64 release libmaritime_roi
 
 step "release library for x86-64 with rustup's toolchain, linked by GNU ld instead of rust-lld"
 (
-    unset RUSTC CARGO_TARGET_DIR
+    unset RUSTC RUSTDOC CARGO_TARGET_DIR
     cargo rustc --release --locked -p maritime-roi --lib --crate-type cdylib --quiet -- \
         -Clinker-features=-lld -Clink-self-contained=-linker
 )
@@ -99,7 +99,7 @@ make -s -B -C c_examples LIBDIR="$PWD/target/release" \
 readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }
 
 step "the demo's rectangles, aarch64 under qemu against x86-64"
-(unset RUSTC CARGO_TARGET_DIR; cargo build --release --locked -p mroi-tools --bin mroi --quiet)
+(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --release --locked -p mroi-tools --bin mroi --quiet)
 target/release/mroi synth --out "$out/clip" --width 480 --height 270 --frames 16 >/dev/null
 clip="$out/clip/clip.y4m"
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip/clip.json")
