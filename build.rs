@@ -1,4 +1,4 @@
-//! Link settings for the shared library: a soname of `libmaritime_roi.so.MAJOR`. Also
+//! Kernel selection and link settings. Link settings for the shared library: a soname of `libmaritime_roi.so.MAJOR`. Also
 //! leaves the soname link `libmaritime_roi.so.MAJOR -> libmaritime_roi.so` beside the
 //! built library, so that programs linked against `target/<profile>` run with just
 //! `LD_LIBRARY_PATH` or an rpath pointing there.
@@ -16,6 +16,19 @@ use std::path::Path;
 fn main() {
     let target_os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();
     println!("cargo:rerun-if-changed=build.rs");
+    // The one place that decides which kernels the build has (see src/cpu.rs): the
+    // x86-64 ones (SSE2, AVX2, AVX-512) or the aarch64 ones (NEON), unless the
+    // `portable` feature is on.
+    println!("cargo::rustc-check-cfg=cfg(x86_kernels)");
+    println!("cargo::rustc-check-cfg=cfg(neon_kernels)");
+    let target_arch = std::env::var("CARGO_CFG_TARGET_ARCH").unwrap_or_default();
+    if std::env::var_os("CARGO_FEATURE_PORTABLE").is_none() {
+        match target_arch.as_str() {
+            "x86_64" => println!("cargo:rustc-cfg=x86_kernels"),
+            "aarch64" => println!("cargo:rustc-cfg=neon_kernels"),
+            _ => {}
+        }
+    }
     if target_os != "linux" && target_os != "android" {
         return;
     }

@@ -1,11 +1,12 @@
-//! The GPU backend hook: vendors run the autoencoder with their own engine (TensorRT on
-//! the Xavier) through three C function pointers. The library owns and reserves both
-//! tensors, fills the input from its ring of frames, calls the hook on the caller's
-//! thread, and turns the output into the error map; it never frees the vendor's memory.
+//! The GPU backend: vendors run the autoencoder with their own engine (TensorRT on the
+//! Xavier) behind the [`Backend`] trait (C callers give function pointers, which the C
+//! API wraps in it). The library owns and reserves both tensors, fills the input
+//! from its ring of frames, calls the backend on the caller's thread, and turns the
+//! output into the error map.
 
 use crate::error;
-use crate::model::network::{error_row, mean_of_channels, unit_row};
-use crate::status::{code, try_alloc, Result};
+use crate::error::{try_alloc, Result};
+use crate::model::error_map::{error_row, mean_of_channels, unit_row};
 use half::f16;
 
 /// Element type of the hook's tensors.
@@ -38,52 +39,38 @@ impl TensorDesc {
     }
 }
 
-/// `init(user_data, input, output, model, model_size)`: prepare the engine; may allocate.
-pub type InitFn = unsafe extern "C" fn(
-    *mut core::ffi::c_void,
-    *const TensorDescC,
-    *const TensorDescC,
-    *const u8,
-    usize,
-) -> i32;
-/// `infer(user_data, input, output)`: read the input tensor, write the output tensor.
-pub type InferFn = unsafe extern "C" fn(
-    *mut core::ffi::c_void,
-    *const core::ffi::c_void,
-    *mut core::ffi::c_void,
-) -> i32;
-/// `destroy(user_data)`: release the engine.
-pub type DestroyFn = unsafe extern "C" fn(*mut core::ffi::c_void);
-
-/// The C layout of a tensor description.
-pub use crate::ffi::mroi_tensor_desc as TensorDescC;
-
-impl From<TensorDesc> for TensorDescC {
-    fn from(desc: TensorDesc) -> Self {
-        Self {
-            element_type: match desc.element_type {
-                ElementType::F32 => crate::ffi::MROI_TENSOR_F32,
-                ElementType::F16 => crate::ffi::MROI_TENSOR_F16,
-            },
-            rank: 4,
-            shape: desc.shape,
-        }
-    }
+/// A tensor the library lends a [`Backend`] for one call: its input, read-only.
+#[derive(Debug)]
+pub enum Tensor<'a> {
+    /// 32-bit floats.
+    F32(&'a [f32]),
+    /// 16-bit floats.
+    F16(&'a [f16]),
 }
 
-/// The vendor's hook as the library holds it.
-#[derive(Clone, Copy, Debug)]
-pub struct Hook {
-    /// Element type of both tensors.
-    pub element_type: ElementType,
-    /// Passed back to every call.
-    pub user_data: *mut core::ffi::c_void,
-    /// Prepares the engine.
-    pub init: InitFn,
-    /// Runs the engine.
-    pub infer: InferFn,
-    /// Releases the engine (may be absent).
-    pub destroy: Option<DestroyFn>,
+/// A tensor the library lends a [`Backend`] for one call: its output, to be written.
+#[derive(Debug)]
+pub enum TensorMut<'a> {
+    /// 32-bit floats.
+    F32(&'a mut [f32]),
+    /// 16-bit floats.
+    F16(&'a mut [f16]),
+}
+
+/// An engine that runs the autoencoder's model instead of the built-in CPU executor (a
+/// vendor's GPU engine: TensorRT on the Xavier). The library owns both tensors and
+/// calls the backend on the thread that pushes the frame; a backend is dropped with
+/// its pipeline. The C API implements it over a C caller's function pointers.
+pub trait Backend {
+    /// Element type of both tensors (fixed for the backend's life).
+    fn element_type(&self) -> ElementType;
+    /// Prepares the engine for tensors of these descriptions and the model's ONNX
+    /// bytes; called once, when the pipeline is created; may allocate.
+    fn init(&mut self, input: &TensorDesc, output: &TensorDesc, model: &[u8]) -> Result<()>;
+    /// Reads `input` (the history of frames, values in [0, 1]) and writes the
+    /// prediction to `output`; called per frame. An error drops the frame (the pipeline
+    /// stays as it was before the push).
+    fn infer(&mut self, input: Tensor<'_>, output: TensorMut<'_>) -> Result<()>;
 }
 
 /// Reserved tensors of one element type.
@@ -92,26 +79,26 @@ enum Tensors {
     F16 { input: Vec<f16>, output: Vec<f16> },
 }
 
-/// A hook after a successful `init`, with its tensors; `destroy` runs on drop.
-pub struct HookEngine {
-    hook: Hook,
+/// A [`Backend`] after a successful `init`, with its tensors.
+pub struct BackendEngine {
+    backend: Box<dyn Backend + Send>,
     tensors: Tensors,
     /// The output holds a scale plane after the prediction (`mroi.output =
     /// prediction_scale`: two channels for a luma model).
     predicts_scale: bool,
 }
 
-impl HookEngine {
-    /// Reserves the tensors and calls the hook's `init` with their descriptions and the
-    /// model's bytes; `predicts_scale`: the output's second half is the model's scale.
+impl BackendEngine {
+    /// Reserves the tensors and calls the backend's `init` with their descriptions and
+    /// the model's bytes; `predicts_scale`: the output's second half is the model's scale.
     pub fn new(
-        hook: Hook,
+        mut backend: Box<dyn Backend + Send>,
         input: TensorDesc,
         output: TensorDesc,
         predicts_scale: bool,
         model: &[u8],
     ) -> Result<Self> {
-        let tensors = match hook.element_type {
+        let tensors = match backend.element_type() {
             ElementType::F32 => Tensors::F32 {
                 input: try_alloc(input.len(), "backend input tensor")?,
                 output: try_alloc(output.len(), "backend output tensor")?,
@@ -121,22 +108,9 @@ impl HookEngine {
                 output: try_alloc(output.len(), "backend output tensor")?,
             },
         };
-        let (input_c, output_c) = (TensorDescC::from(input), TensorDescC::from(output));
-        // SAFETY: the vendor's function; the descriptions and model outlive the call.
-        let status = unsafe {
-            (hook.init)(
-                hook.user_data,
-                &input_c,
-                &output_c,
-                model.as_ptr(),
-                model.len(),
-            )
-        };
-        if status != 0 {
-            return Err(error!(code::BACKEND, "backend init returned {status}"));
-        }
+        backend.init(&input, &output, model)?;
         Ok(Self {
-            hook,
+            backend,
             tensors,
             predicts_scale,
         })
@@ -151,17 +125,21 @@ impl HookEngine {
     pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
         let finite = match &mut self.tensors {
             Tensors::F32 { input, output } => {
-                infer(&self.hook, input, output, frames)?;
+                pack_frames(input, frames);
+                self.backend
+                    .infer(Tensor::F32(input), TensorMut::F32(output))?;
                 write_error(output, target, error, self.predicts_scale)
             }
             Tensors::F16 { input, output } => {
-                infer(&self.hook, input, output, frames)?;
+                pack_frames(input, frames);
+                self.backend
+                    .infer(Tensor::F16(input), TensorMut::F16(output))?;
                 write_error(output, target, error, self.predicts_scale)
             }
         };
         if !finite {
             return Err(error!(
-                code::BACKEND,
+                Backend,
                 "backend infer wrote a non-finite prediction; the frame was not taken"
             ));
         }
@@ -218,33 +196,13 @@ static F16_UNIT: [f16; 256] = {
     table
 };
 
-/// One call of the hook on tensors of element type `T`.
+/// Packs the frames' planes into the input tensor of element type `T`.
 #[inline(always)]
-fn infer<T: Element>(
-    hook: &Hook,
-    input: &mut [T],
-    output: &mut [T],
-    frames: &[&[u8]],
-) -> Result<()> {
+fn pack_frames<T: Element>(input: &mut [T], frames: &[&[u8]]) {
     let pixels = input.len() / frames.len().max(1);
     for (plane, frame) in input.chunks_exact_mut(pixels).zip(frames) {
         T::pack(&frame[..pixels], plane);
     }
-    // SAFETY: both tensors have the sizes given to init.
-    let status = unsafe {
-        (hook.infer)(
-            hook.user_data,
-            input.as_ptr().cast(),
-            output.as_mut_ptr().cast(),
-        )
-    };
-    if status != 0 {
-        return Err(error!(
-            code::BACKEND,
-            "backend infer returned {status}; the frame was not taken"
-        ));
-    }
-    Ok(())
 }
 
 /// Writes the error map of the hook's `output` against `target`'s C planes (scaled by
@@ -277,15 +235,6 @@ fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scale
         mean_of_channels(channels, dst);
     }
     finite
-}
-
-impl Drop for HookEngine {
-    fn drop(&mut self) {
-        if let Some(destroy) = self.hook.destroy {
-            // SAFETY: called once, after a successful init.
-            unsafe { destroy(self.hook.user_data) };
-        }
-    }
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! derived from it (analysis resolution, grid, number of cells to select).
 
 use crate::error;
-use crate::status::{code, Result};
+use crate::error::Result;
 
 /// Largest accepted frame width or height, in pixels.
 pub const MAX_FRAME_SIDE: u32 = 16384;
@@ -18,6 +18,8 @@ pub const MAX_NOISE_PASSES: u32 = 8;
 pub const MAX_HISTORY: u32 = 64;
 /// Largest accepted block alignment, in pixels.
 pub const MAX_ALIGN: u32 = 512;
+/// Most threads of the autoencoder's CPU executor, the caller's included.
+pub const MAX_THREADS: u32 = 8;
 /// Analysis width that the automatic downscale aims for.
 pub const AUTO_ANALYSIS_WIDTH: u32 = 960;
 
@@ -156,8 +158,6 @@ pub struct Config {
     pub gmm_history: u32,
     /// Autoencoder: the ONNX model (`None` = the built-in default model).
     pub model: Option<ModelSource>,
-    /// Autoencoder: a GPU backend hook instead of the CPU executor.
-    pub backend: Option<crate::backend::Hook>,
     /// Vector instructions of the kernels (the results are the same either way).
     pub simd: Simd,
     /// Threads of the autoencoder's CPU executor, the caller's included (1..=8).
@@ -206,7 +206,6 @@ impl Config {
             align_px: 0,
             gmm_history: 500,
             model: None,
-            backend: None,
             simd: Simd::Auto,
             threads: 1,
         }
@@ -235,7 +234,7 @@ impl Config {
         let in_range = |name: &str, value: u32, low: u32, high: u32| {
             if value < low || value > high {
                 Err(error!(
-                    code::INVALID_ARGUMENT,
+                    InvalidArgument,
                     "{name} = {value} is outside [{low}, {high}]"
                 ))
             } else {
@@ -247,7 +246,7 @@ impl Config {
         if self.format.is_420() && (!self.width.is_multiple_of(2) || !self.height.is_multiple_of(2))
         {
             return Err(error!(
-                code::INVALID_ARGUMENT,
+                InvalidArgument,
                 "{:?} needs an even width and height, got {}x{}",
                 self.format,
                 self.width,
@@ -262,21 +261,16 @@ impl Config {
         in_range("history", self.history, 1, MAX_HISTORY)?;
         in_range("align_px", self.align_px, 0, MAX_ALIGN)?;
         in_range("gmm_history", self.gmm_history, 1, 1_000_000)?;
-        in_range(
-            "threads",
-            self.threads,
-            1,
-            crate::model::executor::MAX_THREADS as u32,
-        )?;
+        in_range("threads", self.threads, 1, MAX_THREADS)?;
         if !(self.bandwidth > 0.0 && self.bandwidth <= 1.0) {
             return Err(error!(
-                code::INVALID_ARGUMENT,
+                InvalidArgument,
                 "bandwidth = {} must be in (0, 1]", self.bandwidth
             ));
         }
         if !(self.focal_length_px.is_finite() && self.focal_length_px >= 0.0) {
             return Err(error!(
-                code::INVALID_ARGUMENT,
+                InvalidArgument,
                 "focal_length_px = {} must be finite and >= 0 (0 = unknown)", self.focal_length_px
             ));
         }
@@ -284,7 +278,7 @@ impl Config {
             && self.horizon_margin_px.abs() <= MAX_FRAME_SIDE as f32)
         {
             return Err(error!(
-                code::INVALID_ARGUMENT,
+                InvalidArgument,
                 "horizon_margin_px = {} must be finite and within +-{}",
                 self.horizon_margin_px,
                 MAX_FRAME_SIDE
@@ -295,7 +289,7 @@ impl Config {
         let analysis_height = self.height / downscale;
         if analysis_width < self.grid_cols || analysis_height < self.grid_rows {
             return Err(error!(
-                code::INVALID_ARGUMENT,
+                InvalidArgument,
                 "analysis resolution {analysis_width}x{analysis_height} (downscale {downscale}) \
                  is smaller than the {}x{} grid",
                 self.grid_cols,
@@ -339,6 +333,7 @@ impl Layout {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::ErrorKind;
 
     #[test]
     fn paper_defaults_select_65_cells() {
@@ -387,7 +382,7 @@ mod tests {
             let mut config = base.clone();
             mutate(&mut config);
             let err = config.layout().unwrap_err();
-            assert_eq!(err.status, code::INVALID_ARGUMENT, "case {index}: {err}");
+            assert_eq!(err.kind, ErrorKind::InvalidArgument, "case {index}: {err}");
         }
     }
 }

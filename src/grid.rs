@@ -1,10 +1,10 @@
 //! Grid and select: the mean error of every cell of an `m1 x m2` grid, and the `k`
 //! best cells for the bandwidth share, never a cell that lies wholly in the sky.
 
-use crate::denoise::fast_exp2;
-use crate::denoise::fast_log2;
+use crate::error::{try_alloc, Result};
+use crate::fastmath::fast_exp2;
+use crate::fastmath::fast_log2;
 use crate::horizon::SeaMask;
-use crate::status::{try_alloc, Result};
 use core::cmp::Ordering;
 
 /// Cell edges over the analysis frame and over the input frame.

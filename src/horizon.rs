@@ -196,10 +196,10 @@ pub struct SeaMask {
 
 impl SeaMask {
     /// Reserves the per-column bounds for `analysis_width` columns.
-    pub fn new(analysis_width: usize, analysis_height: usize) -> crate::status::Result<Self> {
+    pub fn new(analysis_width: usize, analysis_height: usize) -> crate::error::Result<Self> {
         let mut mask = Self {
-            start: crate::status::try_alloc(analysis_width, "sea mask")?,
-            end: crate::status::try_alloc(analysis_width, "sea mask")?,
+            start: crate::error::try_alloc(analysis_width, "sea mask")?,
+            end: crate::error::try_alloc(analysis_width, "sea mask")?,
             active: false,
             line: (f32::NAN, f32::NAN),
         };
@@ -279,11 +279,11 @@ pub struct SkyHistory {
 
 impl SkyHistory {
     /// Reserves the masks of `depth` frames of `analysis_width` columns.
-    pub fn new(analysis_width: usize, depth: usize) -> crate::status::Result<Self> {
+    pub fn new(analysis_width: usize, depth: usize) -> crate::error::Result<Self> {
         let depth = depth.max(1);
         Ok(Self {
-            starts: crate::status::try_alloc(analysis_width * depth, "sky history")?,
-            ends: crate::status::try_alloc(analysis_width * depth, "sky history")?,
+            starts: crate::error::try_alloc(analysis_width * depth, "sky history")?,
+            ends: crate::error::try_alloc(analysis_width * depth, "sky history")?,
             width: analysis_width,
             depth,
             filled: 0,

@@ -10,7 +10,7 @@
 
 use crate::config::{Config, Layout, PixelFormat};
 use crate::error;
-use crate::status::{code, try_alloc, Result};
+use crate::error::{try_alloc, Result};
 
 /// A borrowed input frame: planes with explicit strides, as the codec hands them over.
 #[derive(Clone, Copy, Debug)]
@@ -65,49 +65,55 @@ impl<'a> FrameView<'a> {
         })
     }
 
-    /// Checks the frame against the configuration: format, size, strides, plane lengths.
-    pub fn check(&self, config: &Config) -> Result<()> {
-        if self.format != config.format {
+    /// Checks that a frame of this format and size is what `config` takes.
+    pub fn check_size(format: PixelFormat, width: u32, height: u32, config: &Config) -> Result<()> {
+        if format != config.format {
             return Err(error!(
-                code::FRAME_MISMATCH,
-                "frame format {:?} differs from the configured {:?}", self.format, config.format
+                FrameMismatch,
+                "frame format {:?} differs from the configured {:?}", format, config.format
             ));
         }
-        if self.width != config.width || self.height != config.height {
+        if width != config.width || height != config.height {
             return Err(error!(
-                code::FRAME_MISMATCH,
+                FrameMismatch,
                 "frame is {}x{}, the context was created for {}x{}",
-                self.width,
-                self.height,
+                width,
+                height,
                 config.width,
                 config.height
             ));
         }
+        Ok(())
+    }
+
+    /// Checks the frame against the configuration: format, size, strides, plane lengths.
+    pub fn check(&self, config: &Config) -> Result<()> {
+        Self::check_size(self.format, self.width, self.height, config)?;
         for plane in 0..self.format.plane_count() {
             let row_bytes = self.format.row_bytes(plane, self.width as usize);
             let rows = self.format.plane_rows(plane, self.height as usize);
             let stride = self.strides[plane];
             if stride < row_bytes {
                 return Err(error!(
-                    code::BAD_STRIDE,
+                    BadStride,
                     "stride {stride} of plane {plane} is smaller than its row of {row_bytes} bytes"
                 ));
             }
             let span = plane_span(stride, rows, row_bytes).ok_or_else(|| {
                 error!(
-                    code::BAD_STRIDE,
+                    BadStride,
                     "plane {plane} with stride {stride} overflows memory"
                 )
             })?;
             if span > isize::MAX as usize {
                 return Err(error!(
-                    code::BAD_STRIDE,
+                    BadStride,
                     "plane {plane} spans more than isize::MAX"
                 ));
             }
             if self.planes[plane].len() < span {
                 return Err(error!(
-                    code::BAD_STRIDE,
+                    BadStride,
                     "plane {plane} holds {} bytes, {span} needed",
                     self.planes[plane].len()
                 ));
@@ -367,6 +373,7 @@ fn rgb_to_luma(packed: &[u8], luma: &mut [u8], order: [usize; 3]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::ErrorKind;
 
     fn ingest_planes(config: &Config, frame: &FrameView<'_>, channels: usize) -> Vec<u8> {
         let layout = config.layout().unwrap();
@@ -563,18 +570,24 @@ mod tests {
 
         let mut frame = good;
         frame.width = 10;
-        assert_eq!(frame.check(&cfg).unwrap_err().status, code::FRAME_MISMATCH);
+        assert_eq!(
+            frame.check(&cfg).unwrap_err().kind,
+            ErrorKind::FrameMismatch
+        );
         let mut frame = good;
         frame.format = PixelFormat::I420;
-        assert_eq!(frame.check(&cfg).unwrap_err().status, code::FRAME_MISMATCH);
+        assert_eq!(
+            frame.check(&cfg).unwrap_err().kind,
+            ErrorKind::FrameMismatch
+        );
         let mut frame = good;
         frame.strides[1] = 7;
-        assert_eq!(frame.check(&cfg).unwrap_err().status, code::BAD_STRIDE);
+        assert_eq!(frame.check(&cfg).unwrap_err().kind, ErrorKind::BadStride);
         let mut frame = good;
         frame.planes[0] = &data[..47];
-        assert_eq!(frame.check(&cfg).unwrap_err().status, code::BAD_STRIDE);
+        assert_eq!(frame.check(&cfg).unwrap_err().kind, ErrorKind::BadStride);
         let mut frame = good;
         frame.strides[0] = usize::MAX / 2;
-        assert_eq!(frame.check(&cfg).unwrap_err().status, code::BAD_STRIDE);
+        assert_eq!(frame.check(&cfg).unwrap_err().kind, ErrorKind::BadStride);
     }
 }

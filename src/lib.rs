@@ -37,9 +37,15 @@ pub mod backend;
 /// cbindgen:ignore
 pub mod config;
 /// cbindgen:ignore
+pub mod cpu;
+/// cbindgen:ignore
 pub mod denoise;
 /// cbindgen:ignore
 pub mod detector;
+/// cbindgen:ignore
+pub mod error;
+/// cbindgen:ignore
+pub mod fastmath;
 pub mod ffi;
 /// cbindgen:ignore
 pub mod grid;
@@ -57,12 +63,13 @@ pub mod momentum;
 pub mod pipeline;
 /// cbindgen:ignore
 pub mod simd;
-/// cbindgen:ignore
-pub mod status;
 
+pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
+pub use config::Simd;
 pub use config::{Config, DetectorKind, Layout, ModelSource, PixelFormat};
+pub use cpu::CpuLevel;
+pub use error::{Error, ErrorKind, Result};
 pub use horizon::Attitude;
 pub use ingest::FrameView;
 pub use merge::Rect;
 pub use pipeline::Pipeline;
-pub use status::{Error, Result};

@@ -10,9 +10,9 @@
 //! another would be a separate inner contour there; its rectangle lies within the outer
 //! one, so it is dropped here, as `RETR_EXTERNAL` does.
 
+use crate::error::{try_alloc, Result};
 use crate::grid::Grid;
 use crate::horizon::SeaMask;
-use crate::status::{try_alloc, Result};
 
 /// A proposed region in input pixels; `score` is the mean error of its cells.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -91,12 +91,7 @@ impl Merger {
             .stack
             .try_reserve_exact(cells)
             .and_then(|()| merger.boxes.try_reserve_exact(cells))
-            .map_err(|_| {
-                crate::error!(
-                    crate::status::code::OUT_OF_MEMORY,
-                    "cannot reserve merge buffers"
-                )
-            })?;
+            .map_err(|_| crate::error!(OutOfMemory, "cannot reserve merge buffers"))?;
         Ok(merger)
     }
 

@@ -1,7 +1,7 @@
 //! Frame momentum: the mean of the last `m` error maps, so that wave and glint errors,
 //! which flicker, fade against objects, which persist.
 
-use crate::status::{try_alloc, Result};
+use crate::error::{try_alloc, Result};
 
 /// A ring of the last `m` error maps.
 pub struct Momentum {

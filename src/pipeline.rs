@@ -2,16 +2,18 @@
 //! [`Pipeline::new`]): ingest -> detector -> momentum -> sky mask -> noise remover ->
 //! grid -> select -> merge / align. This is the safe Rust API; the C API wraps it.
 
-use crate::config::{Config, Layout};
+use crate::backend::Backend;
+use crate::config::{Config, DetectorKind, Layout};
+use crate::cpu::CpuLevel;
 use crate::denoise::NoiseRemover;
 use crate::detector::Detector;
 use crate::error;
+use crate::error::{try_alloc, Result};
 use crate::grid::Grid;
 use crate::horizon::{Attitude, Horizon, SeaMask, SkyHistory};
 use crate::ingest::{FrameView, Ingest};
 use crate::merge::{MergeOptions, Merger, Rect};
 use crate::momentum::Momentum;
-use crate::status::{code, try_alloc, Result};
 
 /// One region-of-interest proposer: feed it frames, read rectangles.
 pub struct Pipeline {
@@ -31,35 +33,46 @@ pub struct Pipeline {
     rois: Vec<Rect>,
     frames_pushed: u64,
     ready: bool,
-    /// Run the per-frame stages compiled for AVX2 (same results, twice the lanes).
-    /// Never true off x86-64.
-    #[cfg_attr(
-        not(all(target_arch = "x86_64", not(feature = "portable"))),
-        allow(dead_code)
-    )]
-    avx2: bool,
+    /// The vector level of every kernel (at [`CpuLevel::Avx2`] and above the per-frame
+    /// stages run compiled for AVX2: same results, twice the lanes).
+    cpu: CpuLevel,
 }
 
+// A pipeline may move between threads (a context is used by one thread at a time, not
+// always the same one): checked at compile time.
+const _: () = {
+    const fn assert_send<T: Send>() {}
+    assert_send::<Pipeline>()
+};
+
 impl Pipeline {
-    /// Validates the configuration and reserves every buffer.
+    /// Validates the configuration and reserves every buffer; the autoencoder runs on
+    /// the built-in CPU executor.
     pub fn new(config: &Config) -> Result<Self> {
+        Self::with_backend(config, None)
+    }
+
+    /// As [`Pipeline::new`], with the autoencoder's model run by `backend` instead of
+    /// the CPU executor (ignored by the other detectors). The backend's `init` is called
+    /// here; it is dropped with the pipeline.
+    pub fn with_backend(config: &Config, backend: Option<Box<dyn Backend + Send>>) -> Result<Self> {
         let layout = config.layout()?;
         let (w, h) = (layout.analysis_width, layout.analysis_height);
         let pixels = layout.analysis_pixels();
+        let cpu = CpuLevel::for_config(config.simd);
+        let backend = backend.filter(|_| config.detector == DetectorKind::Autoencoder);
         let model = match config.detector {
-            crate::config::DetectorKind::Autoencoder => Some(crate::model::load(config, &layout)?),
+            DetectorKind::Autoencoder => {
+                Some(crate::model::load(config, &layout, backend.is_some())?)
+            }
             _ => None,
         };
         let channels = model.as_ref().map_or(1, |m| m.info.channels);
-        let detector = Detector::new(config, &layout, model)?;
+        let detector = Detector::new(config, &layout, cpu, model, backend)?;
         let skies = SkyHistory::new(w, detector.frames_compared())?;
         let mut rois = Vec::new();
-        rois.try_reserve_exact(layout.cells).map_err(|_| {
-            error!(
-                code::OUT_OF_MEMORY,
-                "cannot reserve {} rectangles", layout.cells
-            )
-        })?;
+        rois.try_reserve_exact(layout.cells)
+            .map_err(|_| error!(OutOfMemory, "cannot reserve {} rectangles", layout.cells))?;
         Ok(Self {
             ingest: Ingest::new(config, &layout, channels)?,
             detector,
@@ -86,8 +99,7 @@ impl Pipeline {
             rois,
             frames_pushed: 0,
             ready: false,
-            avx2: config.simd == crate::config::Simd::Auto
-                && crate::model::Vectors::Avx2.available() == crate::model::Vectors::Avx2,
+            cpu,
             config: config.clone(),
             layout,
         })
@@ -108,7 +120,7 @@ impl Pipeline {
             let fields = [a.altitude_m, a.pitch_rad, a.roll_rad, a.yaw_rad];
             if fields.iter().any(|v| v.is_infinite()) {
                 return Err(error!(
-                    code::INVALID_ARGUMENT,
+                    InvalidArgument,
                     "attitude holds an infinite value (altitude {}, pitch {}, roll {}, yaw {}); \
                      use NaN for unknown",
                     a.altitude_m,
@@ -142,15 +154,15 @@ impl Pipeline {
         attitude: Option<&Attitude>,
         timer: &mut impl StageTimer,
     ) -> Result<()> {
-        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-        if self.avx2 {
-            // SAFETY: `avx2` is only set when the CPU has AVX2.
+        #[cfg(x86_kernels)]
+        if self.cpu >= CpuLevel::Avx2 {
+            // SAFETY: the level is only this high when the CPU has AVX2.
             return unsafe { self.run_stages_avx2(frame, attitude, timer) };
         }
         self.stages(frame, attitude, timer)
     }
 
-    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+    #[cfg(x86_kernels)]
     #[target_feature(enable = "avx2")]
     unsafe fn run_stages_avx2(
         &mut self,
@@ -204,9 +216,12 @@ impl Pipeline {
         self.mask
             .fill_sky(self.noise.log_map_mut(), analysis_width, f32::NEG_INFINITY);
         timer.lap(Stage::NoiseRemover);
-        let degree = 5f32.powi(self.config.noise_passes as i32);
-        self.grid
-            .compute_scores(self.noise.log_map(), analysis_width, degree, floor);
+        self.grid.compute_scores(
+            self.noise.log_map(),
+            analysis_width,
+            self.noise.degree(),
+            floor,
+        );
         self.grid.compute_eligibility(&self.mask);
         self.grid.select(self.layout.selected_cells);
         timer.lap(Stage::Grid);
@@ -282,6 +297,11 @@ impl Pipeline {
     pub fn layout(&self) -> &Layout {
         &self.layout
     }
+
+    /// The vector level its kernels run at.
+    pub fn cpu_level(&self) -> CpuLevel {
+        self.cpu
+    }
 }
 
 /// A stage of the per-frame pipeline, for [`StageTimes`].
@@ -304,7 +324,8 @@ pub enum Stage {
 }
 
 impl Stage {
-    /// Every stage in pipeline order.
+    /// Every stage, in the order the tables list them (the horizon first, though it
+    /// runs after the detector: see [`Pipeline::push_frame_timed`]).
     pub const ALL: [Stage; 7] = [
         Stage::Horizon,
         Stage::Ingest,

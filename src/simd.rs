@@ -1,11 +1,12 @@
 //! A four-lane f32 vector for the kernels that the compiler does not vectorise by itself
-//! (the Gaussian mixture's per-pixel update), behind the [`Lanes`] trait with two
-//! implementations: [`sse::F4`] on x86-64 (SSE2 is part of the baseline, so always
-//! present) and [`portable::F4`], a plain `[f32; 4]` whose per-lane loops the compiler
-//! maps to NEON or scalar code. Kernels are generic over [`Lanes`]; which one runs is
-//! chosen per context at run time ([`crate::config::Simd`]), and both give bit-identical
-//! results: every operation is a single IEEE-754 operation per lane (no fused
-//! multiply-add, no approximations), with SSE's semantics for `min` and `max`.
+//! (the Gaussian mixture's per-pixel update), behind the [`Lanes`] trait with three
+//! implementations: `sse::F4` on x86-64 (SSE2 is part of its baseline), `neon::F4` on
+//! aarch64 (NEON is part of its baseline), and [`portable::F4`], a plain `[f32; 4]` with
+//! per-lane loops, on every target. Kernels are generic over [`Lanes`]; which one runs
+//! is chosen per context at run time ([`crate::cpu::CpuLevel`]: the baseline level and
+//! above take the intrinsics), and all give bit-identical results: every operation is a
+//! single IEEE-754 operation per lane (no fused multiply-add, no approximations), with
+//! SSE's semantics for `min` and `max`.
 
 use core::ops::{Add, Div, Mul, Sub};
 
@@ -93,7 +94,7 @@ macro_rules! operators {
 }
 
 /// SSE2 lanes (x86-64 only).
-#[cfg(target_arch = "x86_64")]
+#[cfg(x86_kernels)]
 pub mod sse {
     use super::*;
     use core::arch::x86_64::*;
@@ -196,6 +197,118 @@ pub mod sse {
         #[inline(always)]
         fn select(self, a: F4, b: F4) -> F4 {
             F4(unsafe { _mm_or_ps(_mm_and_ps(self.0, a.0), _mm_andnot_ps(self.0, b.0)) })
+        }
+    }
+}
+
+/// NEON lanes (aarch64 only: NEON is part of its baseline). The same IEEE-754 operation
+/// per lane as SSE (FDIV and FSQRT are correctly rounded, no fused multiply-add), and
+/// `min`/`max` written as SSE defines them (the second operand unless the comparison
+/// holds), not as NEON's `fmin`/`fmax`, which treat NaN and signed zeros otherwise.
+#[cfg(neon_kernels)]
+pub mod neon {
+    use super::*;
+    use core::arch::aarch64::*;
+
+    /// Four f32 lanes in a NEON register.
+    #[derive(Clone, Copy, Debug)]
+    pub struct F4(float32x4_t);
+    /// Four lane masks (all bits set = true).
+    #[derive(Clone, Copy, Debug)]
+    pub struct M4(uint32x4_t);
+
+    // SAFETY (every `unsafe` below): NEON is part of the aarch64 baseline; loads and
+    // stores are preceded by a length check.
+    impl F4 {
+        #[inline(always)]
+        fn lane_add(self, o: Self) -> Self {
+            Self(unsafe { vaddq_f32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn lane_sub(self, o: Self) -> Self {
+            Self(unsafe { vsubq_f32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn lane_mul(self, o: Self) -> Self {
+            Self(unsafe { vmulq_f32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn lane_div(self, o: Self) -> Self {
+            Self(unsafe { vdivq_f32(self.0, o.0) })
+        }
+    }
+    operators!(F4);
+
+    impl Lanes for F4 {
+        type Mask = M4;
+        #[inline(always)]
+        fn splat(v: f32) -> Self {
+            Self(unsafe { vdupq_n_f32(v) })
+        }
+        #[inline(always)]
+        fn load(s: &[f32]) -> Self {
+            assert!(s.len() >= 4);
+            Self(unsafe { vld1q_f32(s.as_ptr()) })
+        }
+        #[inline(always)]
+        fn store(self, s: &mut [f32]) {
+            assert!(s.len() >= 4);
+            unsafe { vst1q_f32(s.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        fn min(self, o: Self) -> Self {
+            Self(unsafe { vbslq_f32(vcltq_f32(self.0, o.0), self.0, o.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            Self(unsafe { vbslq_f32(vcgtq_f32(self.0, o.0), self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sqrt(self) -> Self {
+            Self(unsafe { vsqrtq_f32(self.0) })
+        }
+        #[inline(always)]
+        fn lt(self, o: Self) -> M4 {
+            M4(unsafe { vcltq_f32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn gt(self, o: Self) -> M4 {
+            M4(unsafe { vcgtq_f32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn ge(self, o: Self) -> M4 {
+            M4(unsafe { vcgeq_f32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn eq(self, o: Self) -> M4 {
+            M4(unsafe { vceqq_f32(self.0, o.0) })
+        }
+    }
+
+    impl Mask<F4> for M4 {
+        #[inline(always)]
+        fn and(self, o: Self) -> Self {
+            Self(unsafe { vandq_u32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn or(self, o: Self) -> Self {
+            Self(unsafe { vorrq_u32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn and_not(self, o: Self) -> Self {
+            Self(unsafe { vbicq_u32(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn none() -> Self {
+            Self(unsafe { vdupq_n_u32(0) })
+        }
+        #[inline(always)]
+        fn all() -> Self {
+            Self(unsafe { vdupq_n_u32(u32::MAX) })
+        }
+        #[inline(always)]
+        fn select(self, a: F4, b: F4) -> F4 {
+            F4(unsafe { vbslq_f32(self.0, a.0, b.0) })
         }
     }
 }
@@ -318,10 +431,6 @@ pub mod portable {
     }
 }
 
-/// Whether this build has a SIMD implementation of [`Lanes`] (x86-64 without the
-/// `portable` feature).
-pub const ENABLED: bool = cfg!(all(target_arch = "x86_64", not(feature = "portable")));
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -356,9 +465,15 @@ mod tests {
         lanes_compute_ieee_results::<portable::F4>();
     }
 
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(x86_kernels)]
     #[test]
     fn sse_lanes_compute_ieee_results() {
         lanes_compute_ieee_results::<sse::F4>();
+    }
+
+    #[cfg(neon_kernels)]
+    #[test]
+    fn neon_lanes_compute_ieee_results() {
+        lanes_compute_ieee_results::<neon::F4>();
     }
 }

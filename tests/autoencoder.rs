@@ -5,7 +5,8 @@ mod common;
 
 use maritime_roi::model::export::{onnx_bytes, Architecture, Skips};
 use maritime_roi::model::network::{decode, tract_plan, Activation, PostOp};
-use maritime_roi::model::{Executor, Input, Network, Output, Vectors};
+use maritime_roi::model::{Executor, Input, Network, Output};
+use maritime_roi::CpuLevel;
 use tract_onnx::prelude::*;
 
 fn random_input(len: usize, seed: u64) -> Vec<f32> {
@@ -49,14 +50,19 @@ fn compare(arch: &Architecture) {
     eprintln!("{}x{} relative L2 {error:e}", arch.width, arch.height);
     assert!(error < 1e-5, "{arch:?}: relative L2 {error}");
     // Every vector width adds the same products in the same order: bit-identical.
-    for vectors in [Vectors::Baseline, Vectors::Avx2, Vectors::Avx512] {
+    for level in [
+        CpuLevel::Portable,
+        CpuLevel::Baseline,
+        CpuLevel::Avx2,
+        CpuLevel::Avx512,
+    ] {
         let mut again = vec![f32::NAN; ours.len()];
-        executor.run_with(vectors, Input::Tensor(&input), Output::Tensor(&mut again));
+        executor.run_with(level, Input::Tensor(&input), Output::Tensor(&mut again));
         let same = again
             .iter()
             .zip(&ours)
             .all(|(a, b)| a.to_bits() == b.to_bits());
-        assert!(same, "{vectors:?} differs from {:?}", Vectors::detect());
+        assert!(same, "{level:?} differs from {:?}", CpuLevel::detect());
     }
     // Every number of threads computes the same rows with the same arithmetic.
     for threads in [2, 3] {
@@ -218,7 +224,7 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
                 let mut e = (target[at] as f32 / 255.0 - output[at]).abs();
                 if predicts_scale {
                     // The error in units of the model's own expected error.
-                    e /= maritime_roi::model::network::SCALE_FLOOR
+                    e /= maritime_roi::model::error_map::SCALE_FLOOR
                         + output[(channels + c) * pixels + i];
                 }
                 expected += e / channels as f32;

@@ -205,20 +205,11 @@ fn the_error_map_equals_frame_differencing_through_the_rust_api() {
         ae_config.detector = DetectorKind::Autoencoder;
         ae_config.model = Some(maritime_roi::config::ModelSource::Bytes(model.clone()));
         ae_config.momentum = 1;
-        ae_config.backend = Some(maritime_roi::backend::Hook {
-            element_type: if element_type == MROI_TENSOR_F16 {
-                maritime_roi::backend::ElementType::F16
-            } else {
-                maritime_roi::backend::ElementType::F32
-            },
-            user_data: hook.user_data,
-            init: hook.init.unwrap(),
-            infer: hook.infer.unwrap(),
-            destroy: hook.destroy,
-        });
+        // The C hook through the C API's wrapper of it, as a Rust backend.
+        let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
         let mut fd_config = Config::new(W, H, PixelFormat::Gray8);
         fd_config.momentum = 1;
-        let mut ae = Pipeline::new(&ae_config).unwrap();
+        let mut ae = Pipeline::with_backend(&ae_config, Some(Box::new(backend))).unwrap();
         let mut fd = Pipeline::new(&fd_config).unwrap();
         for t in 0..8 {
             let (luma, _) = sea_luma(W, H, t);
@@ -266,14 +257,8 @@ fn an_rgb_model_sees_the_frames_colours_and_its_error_is_the_channel_mean() {
         cfg.detector = DetectorKind::Autoencoder;
         cfg.model = Some(maritime_roi::config::ModelSource::Bytes(model.clone()));
         cfg.momentum = 1;
-        cfg.backend = Some(maritime_roi::backend::Hook {
-            element_type: maritime_roi::backend::ElementType::F32,
-            user_data: hook.user_data,
-            init: hook.init.unwrap(),
-            infer: hook.infer.unwrap(),
-            destroy: hook.destroy,
-        });
-        let mut pipeline = Pipeline::new(&cfg).unwrap();
+        let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
+        let mut pipeline = Pipeline::with_backend(&cfg, Some(Box::new(backend))).unwrap();
         assert_eq!((s.channels, s.output_len), (12, 3 * pixels));
         let mut previous: Option<Vec<[u8; 3]>> = None;
         for t in 0..7 {

@@ -1,20 +1,61 @@
 //! The paper's main method: a shallow autoencoder predicts the newest frame from the
 //! n frames before it; the error map is `|F_t - prediction|`. The model runs in the
 //! allocation-free [`Executor`], which reads this detector's ring of frames directly and
-//! writes the error map directly, or in a vendor's GPU backend hook.
+//! writes the error map directly, or in a vendor's GPU [`Backend`].
 
 use super::FrameRing;
-use crate::backend::HookEngine;
-use crate::model::{Executor, Input, Output};
-use crate::status::Result;
+use crate::backend::{Backend, BackendEngine, TensorDesc};
+use crate::cpu::CpuLevel;
+use crate::error::Result;
+use crate::model::{Executor, Input, LoadedModel, Output};
 
 /// What runs the model (one per context: the variants' sizes do not matter).
 #[allow(clippy::large_enum_variant)]
 pub enum Engine {
     /// The built-in CPU executor.
     Cpu(Executor),
-    /// A vendor's backend hook.
-    Hook(HookEngine),
+    /// A vendor's backend.
+    Backend(BackendEngine),
+}
+
+impl Engine {
+    /// `backend` with the model's tensors (`[1, n*C, H, W]` in, `[1, C or 2C, H, W]`
+    /// out) after its `init`, or without one the CPU executor on `threads` threads with
+    /// its kernels at `cpu`.
+    fn new(
+        model: LoadedModel,
+        cpu: CpuLevel,
+        threads: u32,
+        backend: Option<Box<dyn Backend + Send>>,
+    ) -> Result<Self> {
+        let info = &model.info;
+        match (backend, model.network) {
+            (Some(backend), _) => {
+                let (h, w) = (info.height as u32, info.width as u32);
+                let desc = |channels: usize| TensorDesc {
+                    element_type: backend.element_type(),
+                    shape: [1, channels as u32, h, w],
+                };
+                let (input, output) = (
+                    desc(info.history * info.channels),
+                    desc(info.output_channels()),
+                );
+                Ok(Engine::Backend(BackendEngine::new(
+                    backend,
+                    input,
+                    output,
+                    info.predicts_scale,
+                    &model.bytes,
+                )?))
+            }
+            (None, Some(network)) => {
+                let mut executor = Executor::with_threads(network, threads as usize)?;
+                executor.set_cpu_level(cpu);
+                Ok(Engine::Cpu(executor))
+            }
+            (None, None) => Err(crate::error!(Model, "the model has no CPU plan")),
+        }
+    }
 }
 
 /// The autoencoder detector.
@@ -34,18 +75,19 @@ pub struct Autoencoder {
 }
 
 impl Autoencoder {
-    /// Reserves n + 1 frames of `channels` planes of `pixels` for a model of `history`
-    /// frames run by `engine` (n for a model that `reconstructs` the newest of its
-    /// inputs); `predicts_scale`: the model writes its expected error beside the
-    /// prediction.
+    /// Reserves n + 1 frames of the model's planes of `pixels` for its history of n
+    /// frames (n for a model that reconstructs the newest of its inputs), and the engine
+    /// that runs it: `backend`, or the CPU executor on `threads` threads at `cpu`.
     pub fn new(
         pixels: usize,
-        channels: usize,
-        history: usize,
-        reconstructs: bool,
-        predicts_scale: bool,
-        engine: Engine,
+        model: LoadedModel,
+        cpu: CpuLevel,
+        threads: u32,
+        backend: Option<Box<dyn Backend + Send>>,
     ) -> Result<Self> {
+        let (channels, history) = (model.info.channels, model.info.history);
+        let (reconstructs, predicts_scale) = (model.info.reconstructs, model.info.predicts_scale);
+        let engine = Engine::new(model, cpu, threads, backend)?;
         Ok(Self {
             frames: FrameRing::new(pixels * channels, history + usize::from(!reconstructs))?,
             engine,
@@ -62,7 +104,7 @@ impl Autoencoder {
     pub fn error_floor(&self) -> f32 {
         let half_level = 0.5 / 255.0;
         if self.predicts_scale {
-            half_level / (crate::model::network::SCALE_FLOOR + 1.0)
+            half_level / (crate::model::error_map::SCALE_FLOOR + 1.0)
         } else {
             half_level
         }
@@ -124,7 +166,7 @@ impl Autoencoder {
                 executor.run(Input::Frames(inputs), Output::Error { target, error });
                 Ok(())
             }
-            Engine::Hook(hook) => hook.run(inputs, target, error),
+            Engine::Backend(backend) => backend.run(inputs, target, error),
         };
         if let Err(err) = result {
             self.frames.retreat(grew);

@@ -1,7 +1,7 @@
 //! Frame differencing: `E = |F_t - F_{t-1}| / 255`.
 
 use super::FrameRing;
-use crate::status::Result;
+use crate::error::Result;
 
 /// Frame differencing over the last two analysis frames.
 pub struct FrameDiff {

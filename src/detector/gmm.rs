@@ -17,9 +17,9 @@
 //! background), so that threshold has no role here.
 
 use super::FrameRing;
-use crate::config::Simd;
+use crate::cpu::CpuLevel;
+use crate::error::{try_alloc, Result};
 use crate::simd::{Lanes, Mask};
-use crate::status::{try_alloc, Result};
 
 /// Gaussians per pixel.
 pub const MODES: usize = 3;
@@ -72,12 +72,13 @@ pub struct Gmm {
     params: GmmParams,
     frames_seen: u64,
     /// Run the SSE kernel (else the portable one; both give the same bits).
-    simd: bool,
+    /// Kernels: the intrinsics' four lanes at [`CpuLevel::Baseline`] and above.
+    cpu: CpuLevel,
 }
 
 impl Gmm {
-    /// Reserves one mixture per analysis pixel; `simd` chooses the kernel's vectors.
-    pub fn new(pixels: usize, params: GmmParams, simd: Simd) -> Result<Self> {
+    /// Reserves one mixture per analysis pixel; `cpu` chooses the kernel's vectors.
+    pub fn new(pixels: usize, params: GmmParams, cpu: CpuLevel) -> Result<Self> {
         let plane = || try_alloc::<f32>(pixels, "gaussian mixtures");
         let mut mixtures = Mixtures {
             weight: [plane()?, plane()?, plane()?],
@@ -92,7 +93,7 @@ impl Gmm {
             mixtures,
             params,
             frames_seen: 0,
-            simd: simd == Simd::Auto && crate::simd::ENABLED,
+            cpu: cpu.available(),
         })
     }
 
@@ -140,11 +141,16 @@ impl Gmm {
             &mut v2[..n],
         ];
         let error = &mut error[..n];
-        // `simd` is only ever true where the SSE kernel exists (`simd::ENABLED`).
-        if self.simd {
-            #[cfg(target_arch = "x86_64")]
+        // The baseline level is only available where the build has its kernel.
+        if self.cpu >= CpuLevel::Baseline {
+            #[cfg(x86_kernels)]
             {
                 step.frame::<crate::simd::sse::F4>(frame, &mut planes, error);
+                return self.frames_seen > 1;
+            }
+            #[cfg(neon_kernels)]
+            {
+                step.frame::<crate::simd::neon::F4>(frame, &mut planes, error);
                 return self.frames_seen > 1;
             }
         }
@@ -325,6 +331,7 @@ impl Step {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Simd;
 
     fn run(detector: &mut Gmm, value: u8, error: &mut [f32]) -> bool {
         detector.next_frame_mut().fill(value);
@@ -333,7 +340,7 @@ mod tests {
 
     #[test]
     fn stable_background_gives_no_error_and_a_new_object_stands_out() {
-        let mut detector = Gmm::new(4, GmmParams::default(), Simd::Auto).unwrap();
+        let mut detector = Gmm::new(4, GmmParams::default(), CpuLevel::detect()).unwrap();
         let mut error = [0.0f32; 4];
         assert!(!run(&mut detector, 100, &mut error));
         for _ in 0..50 {
@@ -348,10 +355,10 @@ mod tests {
     #[test]
     fn simd_off_selects_the_portable_kernel_with_the_same_results() {
         let params = GmmParams::default();
-        let mut fast = Gmm::new(7, params, Simd::Auto).unwrap();
-        let mut portable = Gmm::new(7, params, Simd::Off).unwrap();
-        assert_eq!(fast.simd, crate::simd::ENABLED);
-        assert!(!portable.simd);
+        let mut fast = Gmm::new(7, params, CpuLevel::for_config(Simd::Auto)).unwrap();
+        let mut portable = Gmm::new(7, params, CpuLevel::for_config(Simd::Off)).unwrap();
+        assert_eq!(fast.cpu, CpuLevel::detect());
+        assert_eq!(portable.cpu, CpuLevel::Portable);
         let (mut a, mut b) = ([0.0f32; 7], [0.0f32; 7]);
         let mut state = 99u32;
         for _ in 0..300 {
@@ -371,7 +378,7 @@ mod tests {
 
     #[test]
     fn weights_stay_normalised_and_sorted() {
-        let mut detector = Gmm::new(1, GmmParams::default(), Simd::Auto).unwrap();
+        let mut detector = Gmm::new(1, GmmParams::default(), CpuLevel::detect()).unwrap();
         let mut error = [0.0f32; 1];
         let mut state = 12345u32;
         for _ in 0..500 {
@@ -399,7 +406,7 @@ mod tests {
     #[test]
     fn a_value_seen_often_becomes_background() {
         // Alternating between two grey levels: both become background modes.
-        let mut detector = Gmm::new(1, GmmParams::default(), Simd::Auto).unwrap();
+        let mut detector = Gmm::new(1, GmmParams::default(), CpuLevel::detect()).unwrap();
         let mut error = [0.0f32; 1];
         for i in 0..200 {
             run(&mut detector, if i % 2 == 0 { 50 } else { 200 }, &mut error);

@@ -2,7 +2,7 @@
 //! so the cost per frame does not grow with k.
 
 use super::FrameRing;
-use crate::status::{try_alloc, Result};
+use crate::error::{try_alloc, Result};
 
 /// Mean filter over the previous `k` analysis frames.
 pub struct MeanFilter {

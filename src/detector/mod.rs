@@ -21,9 +21,11 @@ pub use gmm::{Gmm, GmmParams};
 pub use mean_filter::MeanFilter;
 pub use ring::FrameRing;
 
+use crate::backend::Backend;
 use crate::config::{Config, DetectorKind, Layout};
+use crate::cpu::CpuLevel;
+use crate::error::Result;
 use crate::model::LoadedModel;
-use crate::status::Result;
 
 /// The configured detector (static dispatch; no allocation per frame). It lives once
 /// per context, so the variants' different sizes cost nothing worth a box.
@@ -40,9 +42,16 @@ pub enum Detector {
 }
 
 impl Detector {
-    /// Creates the configured detector with all of its history reserved; `model` is
-    /// the loaded model of the autoencoder detector.
-    pub fn new(config: &Config, layout: &Layout, model: Option<LoadedModel>) -> Result<Self> {
+    /// Creates the configured detector with all of its history reserved, its kernels at
+    /// `cpu`; `model` is the loaded model of the autoencoder detector, run by `backend`
+    /// when there is one.
+    pub fn new(
+        config: &Config,
+        layout: &Layout,
+        cpu: CpuLevel,
+        model: Option<LoadedModel>,
+        backend: Option<Box<dyn Backend + Send>>,
+    ) -> Result<Self> {
         let pixels = layout.analysis_pixels();
         Ok(match config.detector {
             DetectorKind::FrameDiff => Detector::FrameDiff(FrameDiff::new(pixels)?),
@@ -55,55 +64,18 @@ impl Detector {
                     history: config.gmm_history,
                     ..GmmParams::default()
                 },
-                config.simd,
+                cpu,
             )?),
             DetectorKind::Autoencoder => {
                 let model = model.ok_or_else(|| {
-                    crate::error!(
-                        crate::status::code::MODEL,
-                        "the autoencoder detector needs a model"
-                    )
+                    crate::error!(Model, "the autoencoder detector needs a model")
                 })?;
-                let (history, reconstructs) = (model.info.history, model.info.reconstructs);
-                let predicts_scale = model.info.predicts_scale;
-                let engine = match (config.backend, model.network) {
-                    (Some(hook), _) => {
-                        let (h, w) = (model.info.height as u32, model.info.width as u32);
-                        let n = (model.info.history * model.info.channels) as u32;
-                        let desc = |channels: u32| crate::backend::TensorDesc {
-                            element_type: hook.element_type,
-                            shape: [1, channels, h, w],
-                        };
-                        Engine::Hook(crate::backend::HookEngine::new(
-                            hook,
-                            desc(n),
-                            desc(model.info.output_channels() as u32),
-                            model.info.predicts_scale,
-                            &model.bytes,
-                        )?)
-                    }
-                    (None, Some(network)) => {
-                        let threads = config.threads as usize;
-                        let mut executor = crate::model::Executor::with_threads(network, threads)?;
-                        if config.simd == crate::config::Simd::Off {
-                            executor.set_vectors(crate::model::Vectors::Baseline);
-                        }
-                        Engine::Cpu(executor)
-                    }
-                    (None, None) => {
-                        return Err(crate::error!(
-                            crate::status::code::MODEL,
-                            "the model has no CPU plan"
-                        ));
-                    }
-                };
                 Detector::Autoencoder(Autoencoder::new(
                     pixels,
-                    model.info.channels,
-                    history,
-                    reconstructs,
-                    predicts_scale,
-                    engine,
+                    model,
+                    cpu,
+                    config.threads,
+                    backend,
                 )?)
             }
         })

@@ -1,6 +1,6 @@
 //! A ring of the last few analysis frames, reserved once.
 
-use crate::status::{try_alloc, Result};
+use crate::error::{try_alloc, Result};
 
 /// The last `slots` analysis frames in one buffer; age 0 is the newest.
 pub struct FrameRing {

@@ -21,11 +21,10 @@
 //! same order whatever the vector width, so the AVX2 and the baseline builds give
 //! bit-identical results (no FMA).
 
-use super::network::{
-    error_row, mean_of_channels, unit_row, Activation, Layer, LayerKind, Network, PostOp,
-    Quantization,
-};
-use crate::status::{try_alloc, Result};
+use super::error_map::{error_row, mean_of_channels, unit_row};
+use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
+use crate::cpu::CpuLevel;
+use crate::error::{try_alloc, Result};
 
 /// Where the first layer's input comes from.
 pub enum Input<'a> {
@@ -42,7 +41,7 @@ pub enum Output<'a> {
     Tensor(&'a mut [f32]),
     /// `error[i] = |target[i] / 255 - prediction[i]|` for a one-channel model, divided by
     /// `SCALE_FLOOR + scale[i]` for a model that predicts its scale (see
-    /// [`super::network::scaled_error`]); for C channels, the mean over them.
+    /// [`super::error_map::scaled_error`]); for C channels, the mean over them.
     Error {
         /// The frame being predicted: C 8-bit planes of `H x W`, one after the other.
         target: &'a [u8],
@@ -138,39 +137,6 @@ impl LayerPlan {
     }
 }
 
-/// The vector instructions the executor uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Vectors {
-    /// The target's baseline (SSE2 on x86-64, NEON on aarch64), through code the
-    /// compiler vectorises.
-    Baseline,
-    /// AVX2, 8 lanes (x86-64, detected at run time).
-    Avx2,
-    /// AVX-512F, 16 lanes (x86-64, detected at run time).
-    Avx512,
-}
-
-impl Vectors {
-    /// This level if the CPU has it, else the baseline.
-    pub fn available(self) -> Self {
-        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-        match self {
-            Vectors::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => return self,
-            Vectors::Avx2 if std::arch::is_x86_feature_detected!("avx2") => return self,
-            _ => {}
-        }
-        Vectors::Baseline
-    }
-
-    /// The widest level this CPU has (the baseline with the `portable` feature).
-    pub fn detect() -> Self {
-        [Vectors::Avx512, Vectors::Avx2]
-            .into_iter()
-            .find(|&v| v.available() == v)
-            .unwrap_or(Vectors::Baseline)
-    }
-}
-
 /// A network with its reserved buffers.
 pub struct Executor {
     /// Threads beside the caller's that compute a share of every layer's rows. First,
@@ -178,7 +144,7 @@ pub struct Executor {
     helpers: Vec<Helper>,
     network: Network,
     /// What [`Executor::run`] uses.
-    vectors: Vectors,
+    cpu: CpuLevel,
     plans: Vec<LayerPlan>,
     /// Output of every layer but the last, `[channels][rows][columns]`.
     activations: Vec<Vec<f32>>,
@@ -308,7 +274,7 @@ struct Scratch<'a> {
 const MIN_ROWS_PER_THREAD: usize = 8;
 
 /// The most threads one executor uses.
-pub const MAX_THREADS: usize = 8;
+pub const MAX_THREADS: usize = crate::config::MAX_THREADS as usize;
 
 impl Executor {
     /// Reserves the buffers for the network; it runs on the caller's thread.
@@ -371,7 +337,7 @@ impl Executor {
             scratch: ScratchBuffers::new(sizes)?,
             helpers,
             network,
-            vectors: Vectors::detect(),
+            cpu: CpuLevel::detect(),
         })
     }
 
@@ -385,23 +351,24 @@ impl Executor {
         self.helpers.len() + 1
     }
 
-    /// Makes [`Executor::run`] use `vectors` (by default the widest the CPU has).
-    pub fn set_vectors(&mut self, vectors: Vectors) {
-        self.vectors = vectors;
+    /// Makes [`Executor::run`] use the kernels of `cpu` (by default the highest level
+    /// the CPU has).
+    pub fn set_cpu_level(&mut self, cpu: CpuLevel) {
+        self.cpu = cpu;
     }
 
-    /// Runs the network once with the vectors set (by default the widest the CPU has).
+    /// Runs the network once at the level set (by default the highest the CPU has).
     pub fn run(&mut self, input: Input<'_>, output: Output<'_>) {
-        self.run_with(self.vectors, input, output)
+        self.run_with(self.cpu, input, output)
     }
 
-    /// Runs the network once with the given vectors (a level the CPU lacks falls back
+    /// Runs the network once at the given level (a level the CPU lacks falls back
     /// to the baseline). Every level gives bit-identical results.
     ///
     /// # Panics
     /// If the input or the output is smaller than the network's shapes.
-    pub fn run_with(&mut self, vectors: Vectors, input: Input<'_>, output: Output<'_>) {
-        let vectors = vectors.available();
+    pub fn run_with(&mut self, cpu: CpuLevel, input: Input<'_>, output: Output<'_>) {
+        let cpu = cpu.available();
         let count = self.network.layers.len();
         let last = &self.network.layers[count - 1];
         let (oh, ow) = last.out_size;
@@ -453,14 +420,14 @@ impl Executor {
             let share = |k: usize| k * rows / threads..(k + 1) * rows / threads;
             let started = &self.helpers[..threads - 1];
             for (k, helper) in started.iter().enumerate() {
-                helper.start(&job, share(k + 1), vectors);
+                helper.start(&job, share(k + 1), cpu);
             }
             // Waits for the helpers even if this thread unwinds, so that no helper
             // outlives the job it reads or writes into freed buffers.
             let waiting = WaitOnDrop(started);
             // SAFETY: the destinations hold the layer's output (checked above and at
-            // create); the threads' row ranges are disjoint; `vectors` is available.
-            unsafe { run_rows(vectors, &job, share(0), &mut self.scratch) };
+            // create); the threads' row ranges are disjoint; `cpu` is available.
+            unsafe { run_rows(cpu, &job, share(0), &mut self.scratch) };
             drop(waiting);
             // A panic in a helper is a bug in the executor; report it on the caller's
             // thread (the C API turns it into an error status).
@@ -472,37 +439,37 @@ impl Executor {
     }
 }
 
-/// Computes output rows `rows` of `job` with the widest kernel `vectors` allows.
+/// Computes output rows `rows` of `job` with the widest kernel `cpu` allows.
 ///
 /// # Safety
 /// `job.dest` points to buffers of the layer's output size; no other thread writes the
-/// same rows; the CPU has `vectors` ([`Vectors::available`]).
+/// same rows; the CPU has `cpu` ([`CpuLevel::available`]).
 unsafe fn run_rows(
-    vectors: Vectors,
+    cpu: CpuLevel,
     job: &LayerJob<'_>,
     rows: core::ops::Range<usize>,
     buffers: &mut ScratchBuffers,
 ) {
-    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-    match vectors {
+    #[cfg(x86_kernels)]
+    match cpu {
         // SAFETY (both): the CPU has the level, by the caller's contract.
-        Vectors::Avx512 => return unsafe { rows_avx512(job, rows, buffers) },
-        Vectors::Avx2 => return unsafe { rows_avx2(job, rows, buffers) },
-        Vectors::Baseline => {}
+        CpuLevel::Avx512 => return unsafe { rows_avx512(job, rows, buffers) },
+        CpuLevel::Avx2 => return unsafe { rows_avx2(job, rows, buffers) },
+        CpuLevel::Portable | CpuLevel::Baseline => {}
     }
-    let _ = vectors;
+    let _ = cpu;
     // SAFETY: the caller's contract.
     unsafe { layer_rows::<8>(job, rows, buffers) }
 }
 
-#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[cfg(x86_kernels)]
 #[target_feature(enable = "avx2")]
 unsafe fn rows_avx2(job: &LayerJob<'_>, rows: core::ops::Range<usize>, b: &mut ScratchBuffers) {
     // SAFETY: the caller's contract (8 lanes; no FMA, so the baseline's values).
     unsafe { layer_rows::<16>(job, rows, b) }
 }
 
-#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[cfg(x86_kernels)]
 #[target_feature(enable = "avx512f")]
 unsafe fn rows_avx512(job: &LayerJob<'_>, rows: core::ops::Range<usize>, b: &mut ScratchBuffers) {
     // SAFETY: the caller's contract (AVX-512F; no FMA, as above).
@@ -615,7 +582,7 @@ struct Task {
     /// The caller's `LayerJob`, alive until the caller has seen `done`.
     job: *const LayerJob<'static>,
     rows: (usize, usize),
-    vectors: Vectors,
+    cpu: CpuLevel,
 }
 
 // SAFETY: the job behind the pointer is only read, and the caller keeps it alive and
@@ -637,12 +604,7 @@ impl Helper {
             // budgets stacks, so ask for 256 KiB, not the default 2 MiB.
             .stack_size(256 * 1024)
             .spawn(move || helper_loop(&theirs, buffers))
-            .map_err(|e| {
-                crate::error!(
-                    crate::status::code::OUT_OF_MEMORY,
-                    "cannot start an executor thread: {e}"
-                )
-            })?;
+            .map_err(|e| crate::error!(OutOfMemory, "cannot start an executor thread: {e}"))?;
         Ok(Self {
             shared,
             thread: Some(thread),
@@ -655,12 +617,12 @@ impl Helper {
 
     /// Hands rows `rows` of `job` to the helper; `job` must stay alive and unchanged
     /// until [`Helper::wait`] returns.
-    fn start(&self, job: &LayerJob<'_>, rows: core::ops::Range<usize>, vectors: Vectors) {
+    fn start(&self, job: &LayerJob<'_>, rows: core::ops::Range<usize>, cpu: CpuLevel) {
         let mut state = self.lock();
         state.task = Some(Task {
             job: (job as *const LayerJob<'_>).cast::<LayerJob<'static>>(),
             rows: (rows.start, rows.end),
-            vectors,
+            cpu,
         });
         state.done = false;
         drop(state);
@@ -702,14 +664,7 @@ fn helper_loop(shared: &Shared, mut buffers: ScratchBuffers) {
         };
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             // SAFETY: `Task`'s contract: the job is alive, its rows are this thread's.
-            unsafe {
-                run_rows(
-                    task.vectors,
-                    &*task.job,
-                    task.rows.0..task.rows.1,
-                    &mut buffers,
-                )
-            }
+            unsafe { run_rows(task.cpu, &*task.job, task.rows.0..task.rows.1, &mut buffers) }
         }));
         let mut state = lock();
         state.done = true;
@@ -858,7 +813,7 @@ fn accumulate<const W: usize>(
     assert!(columns.is_multiple_of(W));
     for oc0 in (0..plan.out_padded).step_by(plan.block) {
         for q0 in (0..columns).step_by(W) {
-            #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+            #[cfg(x86_kernels)]
             if W == avx512::COLUMNS && plan.block == BLOCK {
                 let start = (oc0 * plan.phases + phase) * columns + q0;
                 let stride = plan.phases * columns;
@@ -926,7 +881,7 @@ unsafe fn kernel<const B: usize, const W: usize>(
 
 /// The kernel for AVX-512: [`BLOCK`] channels times 32 columns in eight 16-lane
 /// registers (the compiler keeps `[f32; 32]` arrays in 8-lane halves, which spill).
-#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[cfg(x86_kernels)]
 mod avx512 {
     use super::{LayerPlan, Tap, BLOCK};
     use std::arch::x86_64::*;

@@ -1,17 +1,19 @@
 //! The autoencoder: the model contract, its parsing and checks ([`network`]), the
-//! allocation-free executor ([`executor`]), and an ONNX writer for the paper's
-//! architecture with random weights ([`export`]).
+//! allocation-free executor ([`executor`]), the error map's arithmetic shared with the
+//! backend path ([`error_map`]), and an ONNX writer for the paper's architecture with
+//! random weights ([`export`]).
 
+pub mod error_map;
 pub mod executor;
 pub mod export;
 pub mod network;
 
-pub use executor::{Executor, Input, Output, Vectors};
+pub use executor::{Executor, Input, Output};
 pub use network::{ModelInfo, Network};
 
 use crate::config::{Config, Layout, ModelSource};
 use crate::error;
-use crate::status::{code, Result};
+use crate::error::Result;
 
 /// The built-in default model (`models/default.onnx`, see its card in
 /// `models/README.md`), used when the configuration names none; re-targeted at create to
@@ -34,11 +36,11 @@ pub struct LoadedModel {
 /// `rgb`, which the ingest then feeds from any pixel format); for the CPU executor, tract must
 /// also load, type-check and optimise it for the contract's input shape and agree on
 /// the output shape.
-pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
+pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<LoadedModel> {
     let mut bytes: std::borrow::Cow<'_, [u8]> = match &config.model {
         Some(ModelSource::Bytes(bytes)) => bytes.as_slice().into(),
         Some(ModelSource::Path(path)) => std::fs::read(path)
-            .map_err(|e| error!(code::MODEL, "cannot read model {}: {e}", path.display()))?
+            .map_err(|e| error!(Model, "cannot read model {}: {e}", path.display()))?
             .into(),
         None => BUILT_IN_MODEL.into(),
     };
@@ -55,7 +57,7 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
     let color = if info.channels == 3 { "rgb" } else { "luma" };
     if info.color != color {
         return Err(error!(
-            code::MODEL,
+            Model,
             "the model declares {} channels and colour {:?}; {} channels are {color:?}",
             info.channels,
             info.color,
@@ -64,7 +66,7 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
     }
     if info.history != config.history as usize {
         return Err(error!(
-            code::MODEL,
+            Model,
             "the model was trained on {} frames of history, the config's history is {}",
             info.history,
             config.history
@@ -72,7 +74,7 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
     }
     if (info.width, info.height) != (layout.analysis_width, layout.analysis_height) {
         return Err(error!(
-            code::MODEL,
+            Model,
             "the model takes {}x{} frames, the analysis resolution is {}x{} ({}x{} / downscale {})",
             info.width,
             info.height,
@@ -83,7 +85,7 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
             layout.downscale
         ));
     }
-    if config.backend.is_some() {
+    if for_backend {
         return Ok(LoadedModel {
             info: info.clone(),
             network: None,
@@ -94,7 +96,7 @@ pub fn load(config: &Config, layout: &Layout) -> Result<LoadedModel> {
     let (_, shape) = network::tract_plan(&proto, info)?;
     if shape != [1, info.output_channels(), info.height, info.width] {
         return Err(error!(
-            code::MODEL,
+            Model,
             "tract infers an output of {shape:?}, the contract needs [1, {}, {}, {}]",
             info.output_channels(),
             info.height,

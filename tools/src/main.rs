@@ -1,10 +1,8 @@
-//! `mroi`: command-line tools around libmaritime_roi.
-//!
-//! ```text
-//! mroi synth --out DIR [--width W] [--height H] [--frames N] [--seed S]
-//!            [--altitude M] [--pitch-deg D] [--roll-deg R] [--focal PX]
-//!            [--swimmers N] [--boats N]
-//! ```
+//! `mroi`: command-line tools around libmaritime_roi, one subcommand each: `synth`
+//! (synthetic clips), `bench` (per-stage speed), `eval` (the paper's metrics on a
+//! labelled folder), `model-bench` and `hook-bench` (the autoencoder's executor and
+//! backend path), `export-model` and `model-run` (models per the contract). `mroi
+//! --help` prints every option.
 
 use maritime_roi::DetectorKind;
 use mroi_tools::synth::{Params, Synth};

@@ -117,14 +117,22 @@ pub fn hook_overhead(
     // The built-in model's tensors (its output has the scale plane too), or `model`'s.
     config.detector = DetectorKind::Autoencoder;
     config.model = model.map(maritime_roi::config::ModelSource::Bytes);
-    config.backend = Some(maritime_roi::backend::Hook {
-        element_type,
+    // The C API's own wrapper of a vendor's hook, with functions that do nothing.
+    let hook = maritime_roi::ffi::mroi_backend {
+        struct_size: core::mem::size_of::<maritime_roi::ffi::mroi_backend>() as u32,
+        element_type: match element_type {
+            maritime_roi::ElementType::F32 => maritime_roi::ffi::MROI_TENSOR_F32,
+            maritime_roi::ElementType::F16 => maritime_roi::ffi::MROI_TENSOR_F16,
+        },
         user_data: core::ptr::null_mut(),
-        init: noop_init,
-        infer: noop_infer,
+        init: Some(noop_init),
+        infer: Some(noop_infer),
         destroy: None,
-    });
-    let mut pipeline = Pipeline::new(&config).map_err(|e| e.to_string())?;
+    };
+    // SAFETY: the hook's functions ignore their arguments.
+    let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.map_err(|e| e.to_string())?;
+    let mut pipeline =
+        Pipeline::with_backend(&config, Some(Box::new(backend))).map_err(|e| e.to_string())?;
     let frames = crate::bench::frames(width, height, 6);
     let mut samples = Vec::new();
     for i in 0..runs + 6 {

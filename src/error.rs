@@ -1,8 +1,9 @@
-//! Status codes and error messages that never allocate.
+//! Errors that never allocate.
 //!
-//! Every failure in the library is an [`Error`]: a status code (one of the
-//! `MROI_ERROR_*` constants of the C API) and a message formatted into a fixed
-//! buffer, so that reporting an error on the per-frame path touches no heap.
+//! Every failure in the library is an [`Error`]: what kind of failure it is
+//! ([`ErrorKind`]; the C API turns each kind into its `MROI_ERROR_*` status) and a
+//! message formatted into a fixed buffer, so that reporting an error on the per-frame
+//! path touches no heap.
 
 use core::fmt;
 
@@ -74,27 +75,59 @@ impl fmt::Debug for MessageBuf {
     }
 }
 
-/// A failed call: the C status code and a human-readable message.
+/// What kind of failure an [`Error`] is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// A required pointer argument was NULL (C callers only).
+    NullPointer,
+    /// An argument or configuration value is out of its documented range.
+    InvalidArgument,
+    /// A structure's declared size is not one this library understands (C callers only).
+    StructSize,
+    /// A pixel format, detector or element type that this library does not know.
+    Unsupported,
+    /// The frame's format or size differs from the configuration.
+    FrameMismatch,
+    /// A stride is smaller than a row of the plane, or the plane is too large.
+    BadStride,
+    /// The caller's output array is too small.
+    Capacity,
+    /// The horizon of the last frame is unknown (no attitude or no focal length).
+    NoHorizon,
+    /// An earlier internal failure poisoned the context.
+    Poisoned,
+    /// An internal failure (a caught panic).
+    Internal,
+    /// Memory could not be reserved.
+    OutOfMemory,
+    /// The model is missing, unreadable, outside the supported family, or does not
+    /// match the configuration.
+    Model,
+    /// The GPU backend failed or broke its contract.
+    Backend,
+}
+
+/// A failed call: its kind and a human-readable message.
 #[derive(Clone, Copy)]
 pub struct Error {
-    /// One of the negative `MROI_ERROR_*` codes.
-    pub status: i32,
-    /// What went wrong, for `mroi_last_error`.
+    /// What kind of failure.
+    pub kind: ErrorKind,
+    /// What went wrong, for people (the C API keeps it for its last-error call).
     pub message: MessageBuf,
 }
 
 impl Error {
     /// An error with a formatted message.
-    pub fn new(status: i32, args: fmt::Arguments<'_>) -> Self {
+    pub fn new(kind: ErrorKind, args: fmt::Arguments<'_>) -> Self {
         let mut message = MessageBuf::new();
         message.set(args);
-        Self { status, message }
+        Self { kind, message }
     }
 }
 
 impl fmt::Debug for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "Error({}: {})", self.status, self.message.as_str())
+        write!(f, "Error({:?}: {})", self.kind, self.message.as_str())
     }
 }
 
@@ -106,60 +139,25 @@ impl fmt::Display for Error {
 
 impl std::error::Error for Error {}
 
-/// Builds an [`Error`] from a status code and a format string, without allocating.
+/// Builds an [`Error`] of an [`ErrorKind`] (named without its path) from a format
+/// string, without allocating: `error!(Model, "cannot read {path}")`.
 #[macro_export]
 #[doc(hidden)]
 macro_rules! error {
-    ($status:expr, $($arg:tt)+) => {
-        $crate::status::Error::new($status, format_args!($($arg)+))
+    ($kind:ident, $($arg:tt)+) => {
+        $crate::error::Error::new($crate::error::ErrorKind::$kind, format_args!($($arg)+))
     };
 }
 
 /// Result of a library operation.
 pub type Result<T> = core::result::Result<T, Error>;
 
-/// Status codes shared by the Rust core and the C API.
-pub mod code {
-    /// Success.
-    pub const OK: i32 = 0;
-    /// A required pointer argument was NULL.
-    pub const NULL_POINTER: i32 = -1;
-    /// An argument or configuration value is out of its documented range.
-    pub const INVALID_ARGUMENT: i32 = -2;
-    /// `struct_size` does not describe a structure this library understands.
-    pub const STRUCT_SIZE: i32 = -3;
-    /// A pixel format or detector value that this library does not know.
-    pub const UNSUPPORTED: i32 = -4;
-    /// The frame's format or size differs from the configuration.
-    pub const FRAME_MISMATCH: i32 = -5;
-    /// A stride is smaller than a row of the plane, or the plane is too large.
-    pub const BAD_STRIDE: i32 = -6;
-    /// The caller's output array is too small; the needed count was written.
-    pub const CAPACITY: i32 = -7;
-    /// The horizon of the last frame is unknown (no attitude or no focal length).
-    pub const NO_HORIZON: i32 = -8;
-    /// An earlier internal failure poisoned the context; destroy it.
-    pub const POISONED: i32 = -9;
-    /// An internal failure (a caught panic); the context is now poisoned.
-    pub const INTERNAL: i32 = -10;
-    /// Memory for the context could not be reserved.
-    pub const OUT_OF_MEMORY: i32 = -11;
-    /// The model is missing, unreadable, outside the supported family, or does not
-    /// match the configuration.
-    pub const MODEL: i32 = -12;
-    /// The GPU backend hook failed or broke its contract.
-    pub const BACKEND: i32 = -13;
-}
-
 /// Reserves a zero-filled vector of `len` elements, reporting failure instead of aborting.
 pub fn try_alloc<T: Clone + Default>(len: usize, what: &str) -> Result<Vec<T>> {
     let mut buffer = Vec::new();
-    buffer.try_reserve_exact(len).map_err(|_| {
-        error!(
-            code::OUT_OF_MEMORY,
-            "cannot reserve {len} elements for {what}"
-        )
-    })?;
+    buffer
+        .try_reserve_exact(len)
+        .map_err(|_| error!(OutOfMemory, "cannot reserve {len} elements for {what}"))?;
     buffer.resize(len, T::default());
     Ok(buffer)
 }
@@ -180,14 +178,14 @@ mod tests {
 
     #[test]
     fn error_macro_formats_arguments() {
-        let err = error!(code::INVALID_ARGUMENT, "width {} too small", 3);
-        assert_eq!(err.status, code::INVALID_ARGUMENT);
+        let err = error!(InvalidArgument, "width {} too small", 3);
+        assert_eq!(err.kind, ErrorKind::InvalidArgument);
         assert_eq!(err.message.as_str(), "width 3 too small");
     }
 
     #[test]
     fn try_alloc_reports_impossible_sizes() {
         let err = try_alloc::<u64>(usize::MAX / 4, "test").unwrap_err();
-        assert_eq!(err.status, code::OUT_OF_MEMORY);
+        assert_eq!(err.kind, ErrorKind::OutOfMemory);
     }
 }

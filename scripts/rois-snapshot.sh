@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# The rectangles of every detector, written to files that two builds can be compared
+# by: a refactor must leave them byte-identical.
+#   scripts/rois-snapshot.sh OUT_DIR          # this checkout's debug build
+#   scripts/rois-snapshot.sh --compare A B    # byte-compares two snapshots, prints each file
+# A snapshot holds, for frame_diff, mean_filter, gmm, the autoencoder (built-in model) and
+# its int8 model, and both simd settings: the C demo's rectangles on the demo clip
+# (`mroi synth`, 960x540, 24 frames, with attitude and merging), and, when
+# ../shared/data/seadronessee exists beside the checkout, `mroi eval --dump-rois` on its
+# labelled frames (the shared frames are not part of the repository).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if [ "${1:-}" = --compare ]; then
+    a=$2 b=$3
+    differ=0 same=0
+    for file in "$a"/*; do
+        name=$(basename "$file")
+        if cmp -s "$file" "$b/$name"; then
+            same=$((same + 1))
+            echo "identical: $name ($(wc -l < "$file") lines)"
+        else
+            differ=$((differ + 1))
+            echo "DIFFERENT: $name"
+        fi
+    done
+    [ "$(ls "$a" | wc -l)" = "$(ls "$b" | wc -l)" ] || { echo "the snapshots hold different files"; differ=$((differ + 1)); }
+    echo "rois-snapshot: $same identical, $differ different"
+    [ "$differ" = 0 ]
+    exit
+fi
+
+out=${1:?usage: scripts/rois-snapshot.sh OUT_DIR | --compare A B}
+mkdir -p "$out"
+out=$(cd "$out" && pwd)
+cargo build --workspace --locked --quiet
+build=$(cd "${CARGO_TARGET_DIR:-target}/debug" && pwd)
+make -s -B -C c_examples LIBDIR="$build" DEMO="$out/.demo" EXAMPLE_CPP="$out/.example"
+clip=$(mktemp -d)
+trap 'rm -rf "$clip"' EXIT
+"$build/mroi" synth --out "$clip" --width 960 --height 540 --frames 24 >/dev/null
+focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$clip/clip.json")
+for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
+    case "$run" in
+        autoencoder-int8) args=(--detector autoencoder --model models/default-int8.onnx) ;;
+        *) args=(--detector "$run") ;;
+    esac
+    for simd in auto off; do
+        "$out/.demo" "$clip/clip.y4m" --attitude "$clip/attitude.csv" --focal "$focal" "${args[@]}" \
+            --simd "$simd" --merge --out "$out/demo-$run-$simd.jsonl" >/dev/null 2>&1
+    done
+done
+rm -f "$out/.demo" "$out/.example"
+shared=../shared/data/seadronessee
+if [ -d "$shared" ]; then
+    "$build/mroi" eval --dataset "$shared" --detectors frame_diff,mean_filter,gmm,autoencoder \
+        --dump-rois "$out/seadronessee.jsonl" --json "$out/seadronessee-metrics.json" \
+        --plot /dev/null --progress false >/dev/null
+fi
+echo "rois-snapshot: $(ls "$out" | wc -l) files in $out"

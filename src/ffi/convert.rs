@@ -1,0 +1,252 @@
+//! From the C types to the core's: the configuration (enums, flags, reserved words,
+//! the model's source, a `struct_size` from a newer header), the frame's plane pointers
+//! as slices, the attitude and the rectangles.
+
+use super::backend::CBackend;
+use super::types::*;
+use crate::config::{Config, DetectorKind, ModelSource, PixelFormat, Simd};
+use crate::error::Error;
+use crate::horizon::Attitude;
+use crate::ingest::{plane_span, FrameView};
+use crate::{error, Rect};
+
+impl mroi_config {
+    /// The documented defaults.
+    pub(super) fn defaults() -> Self {
+        let rust = Config::new(1920, 1080, PixelFormat::Nv12);
+        mroi_config {
+            struct_size: core::mem::size_of::<mroi_config>() as u32,
+            width: rust.width,
+            height: rust.height,
+            format: MROI_PIXEL_NV12,
+            detector: MROI_DETECTOR_FRAME_DIFF,
+            downscale: rust.downscale,
+            grid_cols: rust.grid_cols,
+            grid_rows: rust.grid_rows,
+            bandwidth: rust.bandwidth,
+            max_rois: rust.max_rois,
+            merge: rust.merge as u32,
+            momentum: rust.momentum,
+            noise_passes: rust.noise_passes,
+            history: rust.history,
+            focal_length_px: rust.focal_length_px,
+            horizon_margin_px: rust.horizon_margin_px,
+            align_px: rust.align_px,
+            gmm_history: rust.gmm_history,
+            model_path: core::ptr::null(),
+            model_data: core::ptr::null(),
+            model_size: 0,
+            backend: core::ptr::null(),
+            simd: MROI_SIMD_AUTO,
+            threads: rust.threads,
+            reserved: [0; MROI_CONFIG_RESERVED_WORDS],
+        }
+    }
+
+    /// The Rust configuration, with the C-level checks (enums, flags, reserved words).
+    pub(super) fn to_config(self) -> Result<(Config, Option<CBackend>), Error> {
+        let format = pixel_format(self.format)?;
+        let detector = match self.detector {
+            MROI_DETECTOR_FRAME_DIFF => DetectorKind::FrameDiff,
+            MROI_DETECTOR_MEAN_FILTER => DetectorKind::MeanFilter,
+            MROI_DETECTOR_GMM => DetectorKind::Gmm,
+            MROI_DETECTOR_AUTOENCODER => DetectorKind::Autoencoder,
+            other => return Err(error!(Unsupported, "unknown detector {other}")),
+        };
+        if self.merge > 1 {
+            return Err(error!(
+                InvalidArgument,
+                "merge = {} must be 0 or 1", self.merge
+            ));
+        }
+        let simd = match self.simd {
+            MROI_SIMD_AUTO => Simd::Auto,
+            MROI_SIMD_OFF => Simd::Off,
+            other => {
+                return Err(error!(
+                    InvalidArgument,
+                    "simd = {other} must be MROI_SIMD_AUTO (0) or MROI_SIMD_OFF (1)"
+                ))
+            }
+        };
+        if self.reserved.iter().any(|&word| word != 0) {
+            return Err(error!(
+                InvalidArgument,
+                "reserved fields of mroi_config must be zero"
+            ));
+        }
+        let mut config = Config::new(self.width, self.height, format);
+        config.detector = detector;
+        config.downscale = self.downscale;
+        config.grid_cols = self.grid_cols;
+        config.grid_rows = self.grid_rows;
+        config.bandwidth = self.bandwidth;
+        config.max_rois = self.max_rois;
+        config.merge = self.merge == 1;
+        config.momentum = self.momentum;
+        config.noise_passes = self.noise_passes;
+        config.history = self.history;
+        config.focal_length_px = self.focal_length_px;
+        config.horizon_margin_px = self.horizon_margin_px;
+        config.align_px = self.align_px;
+        config.gmm_history = self.gmm_history;
+        config.simd = simd;
+        config.threads = self.threads.max(1);
+        let mut backend = None;
+        if detector == DetectorKind::Autoencoder {
+            config.model = unsafe { self.model_source() }?;
+            // SAFETY: the caller's contract for `mroi_create`.
+            if let Some(described) = unsafe { self.backend.as_ref() } {
+                backend = Some(unsafe { CBackend::new(described) }?);
+            }
+        }
+        config.layout()?;
+        Ok((config, backend))
+    }
+}
+
+impl mroi_config {
+    /// The model named by `model_path` or `model_data` (`None`: the built-in default).
+    ///
+    /// # Safety
+    /// `model_path` is NULL or NUL-terminated; `model_data` is NULL or `model_size` bytes.
+    unsafe fn model_source(&self) -> Result<Option<ModelSource>, Error> {
+        if !self.model_path.is_null() {
+            let path = unsafe { core::ffi::CStr::from_ptr(self.model_path) };
+            #[cfg(unix)]
+            let path = std::path::PathBuf::from(
+                <std::ffi::OsStr as std::os::unix::ffi::OsStrExt>::from_bytes(path.to_bytes()),
+            );
+            #[cfg(not(unix))]
+            let path = std::path::PathBuf::from(path.to_string_lossy().into_owned());
+            return Ok(Some(ModelSource::Path(path)));
+        }
+        if !self.model_data.is_null() {
+            if self.model_size == 0 || self.model_size > 1 << 30 {
+                return Err(error!(
+                    InvalidArgument,
+                    "model_size = {} must be in 1..2^30", self.model_size
+                ));
+            }
+            let bytes = unsafe { core::slice::from_raw_parts(self.model_data, self.model_size) };
+            return Ok(Some(ModelSource::Bytes(bytes.to_vec())));
+        }
+        if self.model_size != 0 {
+            return Err(error!(
+                NullPointer,
+                "model_size is {} but model_data is NULL", self.model_size
+            ));
+        }
+        Ok(None)
+    }
+}
+
+pub(super) fn pixel_format(value: mroi_pixel_format) -> Result<PixelFormat, Error> {
+    Ok(match value {
+        MROI_PIXEL_GRAY8 => PixelFormat::Gray8,
+        MROI_PIXEL_RGB24 => PixelFormat::Rgb24,
+        MROI_PIXEL_BGR24 => PixelFormat::Bgr24,
+        MROI_PIXEL_NV12 => PixelFormat::Nv12,
+        MROI_PIXEL_I420 => PixelFormat::I420,
+        other => return Err(error!(Unsupported, "unknown pixel format {other}")),
+    })
+}
+
+/// Largest `struct_size` accepted from a newer header (its extra bytes must be zero).
+const MAX_STRUCT_SIZE: u32 = 4096;
+
+/// Reads a caller's `mroi_config`, accepting a larger one from a newer header when the
+/// fields this version does not know are zero.
+///
+/// # Safety
+/// `cfg` must point to at least `struct_size` readable bytes.
+pub(super) unsafe fn read_config(cfg: *const mroi_config) -> Result<mroi_config, Error> {
+    let ours = core::mem::size_of::<mroi_config>() as u32;
+    // The first field is read alone: the struct may be shorter than ours.
+    let size = unsafe { core::ptr::read_unaligned(cfg.cast::<u32>()) };
+    if size < ours {
+        return Err(error!(
+            StructSize,
+            "mroi_config.struct_size = {size} is smaller than this library's {ours}; \
+             fill the struct with mroi_config_default"
+        ));
+    }
+    if size > MAX_STRUCT_SIZE {
+        return Err(error!(
+            StructSize,
+            "mroi_config.struct_size = {size} is implausibly large"
+        ));
+    }
+    if size > ours {
+        let tail = unsafe {
+            core::slice::from_raw_parts(cfg.cast::<u8>().add(ours as usize), (size - ours) as usize)
+        };
+        if tail.iter().any(|&b| b != 0) {
+            return Err(error!(
+                StructSize,
+                "mroi_config is {size} bytes with non-zero fields this library ({ours} bytes) does not know"
+            ));
+        }
+    }
+    Ok(unsafe { core::ptr::read_unaligned(cfg) })
+}
+
+/// The caller's frame as a view over its planes, after the checks needed to make the
+/// slices (a known format of the configured size, no NULL plane, a span inside the
+/// address space); the strides are checked with the rest of the frame by the pipeline
+/// ([`FrameView::check`]).
+///
+/// # Safety
+/// Each used plane pointer must point to `strides[i] * (rows - 1) + row_bytes` readable bytes.
+pub(super) unsafe fn frame_view<'a>(
+    frame: &mroi_frame,
+    config: &Config,
+) -> Result<FrameView<'a>, Error> {
+    let format = pixel_format(frame.format)?;
+    FrameView::check_size(format, frame.width, frame.height, config)?;
+    let mut view = FrameView {
+        format,
+        width: frame.width,
+        height: frame.height,
+        planes: [&[]; 3],
+        strides: [0; 3],
+        timestamp_us: frame.timestamp_us,
+    };
+    for plane in 0..format.plane_count() {
+        let pointer = frame.planes[plane];
+        if pointer.is_null() {
+            return Err(error!(NullPointer, "frame.planes[{plane}] is NULL"));
+        }
+        let stride = frame.strides[plane] as usize;
+        let row_bytes = format.row_bytes(plane, frame.width as usize);
+        let rows = format.plane_rows(plane, frame.height as usize);
+        let span = plane_span(stride, rows, row_bytes)
+            .filter(|&span| span <= isize::MAX as usize)
+            .ok_or_else(|| error!(BadStride, "plane {plane} spans more than the address space"))?;
+        // SAFETY: the caller's contract.
+        view.planes[plane] = unsafe { core::slice::from_raw_parts(pointer, span) };
+        view.strides[plane] = stride;
+    }
+    Ok(view)
+}
+
+/// The caller's attitude in the core's terms.
+pub(super) fn attitude(a: &mroi_attitude) -> Attitude {
+    Attitude {
+        altitude_m: a.altitude_m,
+        pitch_rad: a.pitch_rad,
+        roll_rad: a.roll_rad,
+        yaw_rad: a.yaw_rad,
+    }
+}
+
+/// A rectangle in the C layout.
+pub(super) fn c_rect(rect: &Rect) -> mroi_rect {
+    mroi_rect {
+        x: rect.x,
+        y: rect.y,
+        width: rect.width,
+        height: rect.height,
+        score: rect.score,
+    }
+}
