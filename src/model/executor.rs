@@ -23,6 +23,7 @@
 
 use super::error_map::{error_row, mean_of_channels, unit_row};
 use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
+use super::threads::{Helper, WaitOnDrop, Work};
 use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
 
@@ -141,7 +142,7 @@ impl LayerPlan {
 pub struct Executor {
     /// Threads beside the caller's that compute a share of every layer's rows. First,
     /// so that they are stopped and joined before the buffers they write are dropped.
-    helpers: Vec<Helper>,
+    helpers: Vec<Helper<ScratchBuffers>>,
     network: Network,
     /// What [`Executor::run`] uses.
     cpu: CpuLevel,
@@ -419,8 +420,11 @@ impl Executor {
                 .max(1);
             let share = |k: usize| k * rows / threads..(k + 1) * rows / threads;
             let started = &self.helpers[..threads - 1];
+            let erased = (&job as *const LayerJob<'_>).cast::<LayerJob<'static>>();
             for (k, helper) in started.iter().enumerate() {
-                helper.start(&job, share(k + 1), cpu);
+                // SAFETY: `waiting` below keeps the job alive until every helper is
+                // done; the shares are disjoint; `cpu` is available.
+                unsafe { helper.start(erased, share(k + 1), cpu) };
             }
             // Waits for the helpers even if this thread unwinds, so that no helper
             // outlives the job it reads or writes into freed buffers.
@@ -542,145 +546,12 @@ unsafe fn layer_rows<const W: usize>(
     }
 }
 
-/// Waits for the helpers' tasks when dropped (also while unwinding).
-struct WaitOnDrop<'a>(&'a [Helper]);
-
-impl Drop for WaitOnDrop<'_> {
-    fn drop(&mut self) {
-        for helper in self.0 {
-            helper.wait();
-        }
-    }
-}
-
-/// A helper thread and what it shares with the caller's.
-struct Helper {
-    shared: std::sync::Arc<Shared>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-/// The hand-over between the caller's thread and one helper.
-struct Shared {
-    state: std::sync::Mutex<HelperState>,
-    /// Signalled when a task or the request to quit arrives.
-    work: std::sync::Condvar,
-    /// Signalled when the task is done.
-    done: std::sync::Condvar,
-}
-
-#[derive(Default)]
-struct HelperState {
-    task: Option<Task>,
-    done: bool,
-    panicked: bool,
-    quit: bool,
-}
-
-/// A share of one layer's rows.
-#[derive(Clone, Copy)]
-struct Task {
-    /// The caller's `LayerJob`, alive until the caller has seen `done`.
-    job: *const LayerJob<'static>,
-    rows: (usize, usize),
-    cpu: CpuLevel,
-}
-
-// SAFETY: the job behind the pointer is only read, and the caller keeps it alive and
-// unchanged until the helper reports the task done; the rows it writes are its own.
-unsafe impl Send for Task {}
-
-impl Helper {
-    /// Starts the thread with its own scratch (allocates: called at create only).
-    fn spawn(buffers: ScratchBuffers) -> Result<Self> {
-        let shared = std::sync::Arc::new(Shared {
-            state: std::sync::Mutex::new(HelperState::default()),
-            work: std::sync::Condvar::new(),
-            done: std::sync::Condvar::new(),
-        });
-        let theirs = shared.clone();
-        let thread = std::thread::Builder::new()
-            .name("mroi-executor".into())
-            // Its frames are small (a kernel's registers, a few indices): firmware
-            // budgets stacks, so ask for 256 KiB, not the default 2 MiB.
-            .stack_size(256 * 1024)
-            .spawn(move || helper_loop(&theirs, buffers))
-            .map_err(|e| crate::error!(OutOfMemory, "cannot start an executor thread: {e}"))?;
-        Ok(Self {
-            shared,
-            thread: Some(thread),
-        })
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, HelperState> {
-        self.shared.state.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    /// Hands rows `rows` of `job` to the helper; `job` must stay alive and unchanged
-    /// until [`Helper::wait`] returns.
-    fn start(&self, job: &LayerJob<'_>, rows: core::ops::Range<usize>, cpu: CpuLevel) {
-        let mut state = self.lock();
-        state.task = Some(Task {
-            job: (job as *const LayerJob<'_>).cast::<LayerJob<'static>>(),
-            rows: (rows.start, rows.end),
-            cpu,
-        });
-        state.done = false;
-        drop(state);
-        self.shared.work.notify_one();
-    }
-
-    /// Waits until the helper has finished its task.
-    fn wait(&self) {
-        let mut state = self.lock();
-        while !state.done {
-            state = self
-                .shared
-                .done
-                .wait(state)
-                .unwrap_or_else(|e| e.into_inner());
-        }
-    }
-
-    /// Whether a task of this helper ever panicked.
-    fn panicked(&self) -> bool {
-        self.lock().panicked
-    }
-}
-
-fn helper_loop(shared: &Shared, mut buffers: ScratchBuffers) {
-    let lock = || shared.state.lock().unwrap_or_else(|e| e.into_inner());
-    loop {
-        let task = {
-            let mut state = lock();
-            loop {
-                if state.quit {
-                    return;
-                }
-                if let Some(task) = state.task.take() {
-                    break task;
-                }
-                state = shared.work.wait(state).unwrap_or_else(|e| e.into_inner());
-            }
-        };
-        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            // SAFETY: `Task`'s contract: the job is alive, its rows are this thread's.
-            unsafe { run_rows(task.cpu, &*task.job, task.rows.0..task.rows.1, &mut buffers) }
-        }));
-        let mut state = lock();
-        state.done = true;
-        state.panicked |= result.is_err();
-        drop(state);
-        shared.done.notify_one();
-    }
-}
-
-impl Drop for Helper {
-    fn drop(&mut self) {
-        self.lock().quit = true;
-        self.shared.work.notify_one();
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
-        }
+// SAFETY: `run_rows`'s contract is the one `Work::run` asks of its callers.
+unsafe impl Work for ScratchBuffers {
+    type Job = LayerJob<'static>;
+    unsafe fn run(&mut self, job: &LayerJob<'static>, rows: core::ops::Range<usize>, cpu: CpuLevel) {
+        // SAFETY: the caller's contract.
+        unsafe { run_rows(cpu, job, rows, self) }
     }
 }
 

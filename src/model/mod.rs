@@ -7,6 +7,7 @@ pub mod error_map;
 pub mod executor;
 pub mod export;
 pub mod network;
+mod threads;
 
 pub use executor::{Executor, Input, Output};
 pub use network::{ModelInfo, Network};
