@@ -6,13 +6,17 @@
 //! encoder can spend a thin radio link on them.
 //!
 //! The crate is a C library first (`libmaritime_roi.so`, see [`ffi`] and
-//! `include/maritime_roi.h`) and a safe Rust API second ([`Pipeline`]). One module per
-//! stage of the data flow:
+//! `include/maritime_roi.h`) over a safe Rust core ([`Pipeline`], [`Config`],
+//! [`Error`], [`Backend`]). The boundary is one-way: only [`ffi`] knows C types, raw C
+//! pointers and `extern "C"`, and no other module imports it. One module per stage of
+//! the data flow:
 //!
 //! | stage | module |
 //! |---|---|
-//! | checks, status codes, panics | [`ffi`], [`status`] |
+//! | C API: checks, status codes, panics | [`ffi`] |
+//! | errors that never allocate | [`error`] |
 //! | configuration | [`config`] |
+//! | the CPU's vector level | [`cpu`] |
 //! | frame ingest and downscale | [`ingest`] |
 //! | detectors (error maps) | [`detector`] |
 //! | frame momentum | [`momentum`] |
@@ -21,8 +25,9 @@
 //! | grid and select | [`grid`] |
 //! | merge and align | [`merge`] |
 //! | the autoencoder's model and executor | [`model`] |
-//! | the GPU backend hook | [`backend`] |
-//! | four-lane SIMD with a portable fallback | [`simd`] |
+//! | the GPU backend | [`backend`] |
+//! | four-lane SIMD (SSE2, NEON) with a portable fallback | [`simd`] |
+//! | fast log2 and exp2 | [`fastmath`] |
 //! | the whole frame | [`pipeline`] |
 //!
 //! Everything a frame needs is reserved when the pipeline is created; pushing frames and

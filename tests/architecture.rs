@@ -151,11 +151,10 @@ fn a_pipeline_can_move_to_another_thread() {
         let view =
             maritime_roi::FrameView::packed(maritime_roi::PixelFormat::Gray8, 96, 54, &frame)
                 .unwrap();
-        pipeline
-            .push_frame(&view, None)
-            .map(|()| pipeline.frames_pushed())
+        pipeline.push_frame(&view, None).unwrap();
+        pipeline.frames_pushed()
     })
     .join()
     .unwrap();
-    assert_eq!(pushed.unwrap(), 1);
+    assert_eq!(pushed, 1);
 }

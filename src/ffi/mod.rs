@@ -5,12 +5,12 @@
 //! cbindgen: the doc comments here and in `types.rs` are the header's documentation.
 //!
 //! - `types`: the C types and constants, and the one mapping from the core's
-//!   [`ErrorKind`] to the `MROI_ERROR_*` statuses;
+//!   [`crate::ErrorKind`] to the `MROI_ERROR_*` statuses;
 //! - `convert`: the configuration, the frame's planes, the attitude and the rectangles
 //!   between their C and Rust forms;
 //! - `backend`: the C backend hook as an implementation of the core's
 //!   [`crate::backend::Backend`];
-//! - here: the entry points, each behind one guard ([`with_context`] or [`guarded`])
+//! - here: the entry points, each behind one guard (`with_context` or `guarded`)
 //!   for the NULL context, poisoning and panics.
 //!
 //! Conventions: a context is used by one thread at a time; contexts are independent;

@@ -1,5 +1,5 @@
 //! The C types and constants of the API, the one definition of each status code, and
-//! the one mapping from the core's [`ErrorKind`] to them. The header's documentation is
+//! the one mapping from the core's [`crate::ErrorKind`] to them. The header's documentation is
 //! the doc comments here.
 
 use core::cell::{Cell, UnsafeCell};

@@ -549,7 +549,12 @@ unsafe fn layer_rows<const W: usize>(
 // SAFETY: `run_rows`'s contract is the one `Work::run` asks of its callers.
 unsafe impl Work for ScratchBuffers {
     type Job = LayerJob<'static>;
-    unsafe fn run(&mut self, job: &LayerJob<'static>, rows: core::ops::Range<usize>, cpu: CpuLevel) {
+    unsafe fn run(
+        &mut self,
+        job: &LayerJob<'static>,
+        rows: core::ops::Range<usize>,
+        cpu: CpuLevel,
+    ) {
         // SAFETY: the caller's contract.
         unsafe { run_rows(cpu, job, rows, self) }
     }

@@ -92,7 +92,12 @@ impl<W: Work> Helper<W> {
     /// # Safety
     /// `job` stays alive and unchanged until [`Helper::wait`] returns (see
     /// [`WaitOnDrop`]), and [`Work::run`]'s contract holds for these rows and `cpu`.
-    pub(super) unsafe fn start(&self, job: *const W::Job, rows: core::ops::Range<usize>, cpu: CpuLevel) {
+    pub(super) unsafe fn start(
+        &self,
+        job: *const W::Job,
+        rows: core::ops::Range<usize>,
+        cpu: CpuLevel,
+    ) {
         let mut state = self.lock();
         state.task = Some(Task {
             job,
