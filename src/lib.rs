@@ -8,7 +8,7 @@
 //! The crate is a C library first (`libmaritime_roi.so`, see [`ffi`] and
 //! `include/maritime_roi.h`) over a safe Rust core ([`Pipeline`], [`Config`],
 //! [`Error`], [`Backend`]). The boundary is one-way: only [`ffi`] knows C types, raw C
-//! pointers and `extern "C"`, and no other module imports it. One module per stage of
+//! pointers and the C calling convention, and no other module imports it. One module per stage of
 //! the data flow:
 //!
 //! | stage | module |
@@ -38,43 +38,43 @@
 #![allow(clippy::result_large_err)]
 
 /// cbindgen:ignore
-pub mod backend;
+mod backend;
 /// cbindgen:ignore
-pub mod config;
+mod config;
 /// cbindgen:ignore
-pub mod cpu;
+mod cpu;
 /// cbindgen:ignore
-pub mod denoise;
+mod denoise;
 /// cbindgen:ignore
-pub mod detector;
+mod detector;
 /// cbindgen:ignore
-pub mod error;
+mod error;
 /// cbindgen:ignore
-pub mod fastmath;
+mod fastmath;
 pub mod ffi;
 /// cbindgen:ignore
-pub mod grid;
+mod grid;
 /// cbindgen:ignore
-pub mod horizon;
+mod horizon;
 /// cbindgen:ignore
-pub mod ingest;
+mod ingest;
 /// cbindgen:ignore
-pub mod merge;
+mod merge;
 /// cbindgen:ignore
 pub mod model;
 /// cbindgen:ignore
-pub mod momentum;
+mod momentum;
 /// cbindgen:ignore
-pub mod pipeline;
+mod pipeline;
 /// cbindgen:ignore
-pub mod simd;
+mod simd;
 
 pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
 pub use config::Simd;
 pub use config::{Config, DetectorKind, Layout, ModelSource, PixelFormat};
 pub use cpu::CpuLevel;
 pub use error::{Error, ErrorKind, Result};
-pub use horizon::Attitude;
+pub use horizon::{Attitude, Horizon};
 pub use ingest::FrameView;
 pub use merge::Rect;
-pub use pipeline::Pipeline;
+pub use pipeline::{Pipeline, Stage, StageTimes};

@@ -203,7 +203,7 @@ fn the_error_map_equals_frame_differencing_through_the_rust_api() {
         let hook = backend(&mut s, element_type, infer_copy_newest);
         let mut ae_config = Config::new(W, H, PixelFormat::Gray8);
         ae_config.detector = DetectorKind::Autoencoder;
-        ae_config.model = Some(maritime_roi::config::ModelSource::Bytes(model.clone()));
+        ae_config.model = Some(maritime_roi::ModelSource::Bytes(model.clone()));
         ae_config.momentum = 1;
         // The C hook through the C API's wrapper of it, as a Rust backend.
         let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
@@ -255,7 +255,7 @@ fn an_rgb_model_sees_the_frames_colours_and_its_error_is_the_channel_mean() {
         let hook = backend(&mut s, MROI_TENSOR_F32, infer_copy_newest);
         let mut cfg = Config::new(W, H, format);
         cfg.detector = DetectorKind::Autoencoder;
-        cfg.model = Some(maritime_roi::config::ModelSource::Bytes(model.clone()));
+        cfg.model = Some(maritime_roi::ModelSource::Bytes(model.clone()));
         cfg.momentum = 1;
         let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
         let mut pipeline = Pipeline::with_backend(&cfg, Some(Box::new(backend))).unwrap();

@@ -120,11 +120,6 @@ impl Autoencoder {
         self.predicts_scale
     }
 
-    /// Frames of history n.
-    pub fn history(&self) -> usize {
-        self.history
-    }
-
     /// Where the next frame goes (its planes one after the other).
     pub fn next_frame_mut(&mut self) -> &mut [u8] {
         self.frames.next_mut()

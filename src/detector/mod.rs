@@ -15,7 +15,7 @@ mod gmm;
 mod mean_filter;
 mod ring;
 
-pub use autoencoder::{Autoencoder, Engine};
+pub use autoencoder::Autoencoder;
 pub use frame_diff::FrameDiff;
 pub use gmm::{Gmm, GmmParams};
 pub use mean_filter::MeanFilter;

@@ -2,8 +2,8 @@
 //! median over many frames after warm-up, next to one `memcpy` of the same frame.
 
 use crate::synth::{Params, Synth};
-use maritime_roi::pipeline::{Stage, StageTimes};
 use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
+use maritime_roi::{Stage, StageTimes};
 use std::time::Instant;
 
 /// One measured configuration.

@@ -360,7 +360,7 @@ fn model_bench(args: &[String]) -> Result<(), String> {
 }
 
 fn hook_bench(args: &[String]) -> Result<(), String> {
-    use maritime_roi::config::Simd;
+    use maritime_roi::Simd;
     let options = Options::parse(args, &["runs"])?;
     let runs = options.get("runs", 50usize)?;
     println!(
@@ -375,8 +375,8 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     });
     for (model, name) in [(None, "luma"), (Some(rgb), "RGB")] {
         for element in [
-            maritime_roi::backend::ElementType::F32,
-            maritime_roi::backend::ElementType::F16,
+            maritime_roi::ElementType::F32,
+            maritime_roi::ElementType::F16,
         ] {
             let time = |simd| {
                 mroi_tools::model_bench::hook_overhead(

@@ -106,8 +106,8 @@ unsafe extern "C" fn noop_infer(
 pub fn hook_overhead(
     width: u32,
     height: u32,
-    element_type: maritime_roi::backend::ElementType,
-    simd: maritime_roi::config::Simd,
+    element_type: maritime_roi::ElementType,
+    simd: maritime_roi::Simd,
     model: Option<Vec<u8>>,
     runs: usize,
 ) -> Result<f64, String> {
@@ -116,7 +116,7 @@ pub fn hook_overhead(
     config.simd = simd;
     // The built-in model's tensors (its output has the scale plane too), or `model`'s.
     config.detector = DetectorKind::Autoencoder;
-    config.model = model.map(maritime_roi::config::ModelSource::Bytes);
+    config.model = model.map(maritime_roi::ModelSource::Bytes);
     // The C API's own wrapper of a vendor's hook, with functions that do nothing.
     let hook = maritime_roi::ffi::mroi_backend {
         struct_size: core::mem::size_of::<maritime_roi::ffi::mroi_backend>() as u32,

@@ -3,8 +3,8 @@
 //! library's own horizon model computes for each frame's attitude, and swimmers and
 //! boats with ground-truth boxes. Same parameters, same pixels, on every machine.
 
-use maritime_roi::horizon::Horizon;
 use maritime_roi::Attitude;
+use maritime_roi::Horizon;
 
 /// Category of a ground-truth object (SeaDronesSee's numbering).
 pub const SWIMMER: u32 = 1;
