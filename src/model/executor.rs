@@ -21,11 +21,11 @@
 //! same order whatever the vector width, so the AVX2 and the baseline builds give
 //! bit-identical results (no FMA).
 
-use super::network::{
-    error_row, mean_of_channels, unit_row, Activation, Layer, LayerKind, Network, PostOp,
-    Quantization,
-};
-use crate::status::{try_alloc, Result};
+use super::error_map::{error_row, mean_of_channels, unit_row};
+use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
+use super::threads::{Helper, WaitOnDrop, Work};
+use crate::cpu::CpuLevel;
+use crate::error::{try_alloc, Result};
 
 /// Where the first layer's input comes from.
 pub enum Input<'a> {
@@ -42,7 +42,7 @@ pub enum Output<'a> {
     Tensor(&'a mut [f32]),
     /// `error[i] = |target[i] / 255 - prediction[i]|` for a one-channel model, divided by
     /// `SCALE_FLOOR + scale[i]` for a model that predicts its scale (see
-    /// [`super::network::scaled_error`]); for C channels, the mean over them.
+    /// [`super::error_map::scaled_error`]); for C channels, the mean over them.
     Error {
         /// The frame being predicted: C 8-bit planes of `H x W`, one after the other.
         target: &'a [u8],
@@ -138,47 +138,14 @@ impl LayerPlan {
     }
 }
 
-/// The vector instructions the executor uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Vectors {
-    /// The target's baseline (SSE2 on x86-64, NEON on aarch64), through code the
-    /// compiler vectorises.
-    Baseline,
-    /// AVX2, 8 lanes (x86-64, detected at run time).
-    Avx2,
-    /// AVX-512F, 16 lanes (x86-64, detected at run time).
-    Avx512,
-}
-
-impl Vectors {
-    /// This level if the CPU has it, else the baseline.
-    pub fn available(self) -> Self {
-        #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-        match self {
-            Vectors::Avx512 if std::arch::is_x86_feature_detected!("avx512f") => return self,
-            Vectors::Avx2 if std::arch::is_x86_feature_detected!("avx2") => return self,
-            _ => {}
-        }
-        Vectors::Baseline
-    }
-
-    /// The widest level this CPU has (the baseline with the `portable` feature).
-    pub fn detect() -> Self {
-        [Vectors::Avx512, Vectors::Avx2]
-            .into_iter()
-            .find(|&v| v.available() == v)
-            .unwrap_or(Vectors::Baseline)
-    }
-}
-
 /// A network with its reserved buffers.
 pub struct Executor {
     /// Threads beside the caller's that compute a share of every layer's rows. First,
     /// so that they are stopped and joined before the buffers they write are dropped.
-    helpers: Vec<Helper>,
+    helpers: Vec<Helper<ScratchBuffers>>,
     network: Network,
     /// What [`Executor::run`] uses.
-    vectors: Vectors,
+    cpu: CpuLevel,
     plans: Vec<LayerPlan>,
     /// Output of every layer but the last, `[channels][rows][columns]`.
     activations: Vec<Vec<f32>>,
@@ -308,7 +275,7 @@ struct Scratch<'a> {
 const MIN_ROWS_PER_THREAD: usize = 8;
 
 /// The most threads one executor uses.
-pub const MAX_THREADS: usize = 8;
+pub const MAX_THREADS: usize = crate::config::MAX_THREADS as usize;
 
 impl Executor {
     /// Reserves the buffers for the network; it runs on the caller's thread.
@@ -371,7 +338,7 @@ impl Executor {
             scratch: ScratchBuffers::new(sizes)?,
             helpers,
             network,
-            vectors: Vectors::detect(),
+            cpu: CpuLevel::detect(),
         })
     }
 
@@ -385,23 +352,24 @@ impl Executor {
         self.helpers.len() + 1
     }
 
-    /// Makes [`Executor::run`] use `vectors` (by default the widest the CPU has).
-    pub fn set_vectors(&mut self, vectors: Vectors) {
-        self.vectors = vectors;
+    /// Makes [`Executor::run`] use the kernels of `cpu` (by default the highest level
+    /// the CPU has).
+    pub fn set_cpu_level(&mut self, cpu: CpuLevel) {
+        self.cpu = cpu;
     }
 
-    /// Runs the network once with the vectors set (by default the widest the CPU has).
+    /// Runs the network once at the level set (by default the highest the CPU has).
     pub fn run(&mut self, input: Input<'_>, output: Output<'_>) {
-        self.run_with(self.vectors, input, output)
+        self.run_with(self.cpu, input, output)
     }
 
-    /// Runs the network once with the given vectors (a level the CPU lacks falls back
+    /// Runs the network once at the given level (a level the CPU lacks falls back
     /// to the baseline). Every level gives bit-identical results.
     ///
     /// # Panics
     /// If the input or the output is smaller than the network's shapes.
-    pub fn run_with(&mut self, vectors: Vectors, input: Input<'_>, output: Output<'_>) {
-        let vectors = vectors.available();
+    pub fn run_with(&mut self, cpu: CpuLevel, input: Input<'_>, output: Output<'_>) {
+        let cpu = cpu.available();
         let count = self.network.layers.len();
         let last = &self.network.layers[count - 1];
         let (oh, ow) = last.out_size;
@@ -452,15 +420,18 @@ impl Executor {
                 .max(1);
             let share = |k: usize| k * rows / threads..(k + 1) * rows / threads;
             let started = &self.helpers[..threads - 1];
+            let erased = (&job as *const LayerJob<'_>).cast::<LayerJob<'static>>();
             for (k, helper) in started.iter().enumerate() {
-                helper.start(&job, share(k + 1), vectors);
+                // SAFETY: `waiting` below keeps the job alive until every helper is
+                // done; the shares are disjoint; `cpu` is available.
+                unsafe { helper.start(erased, share(k + 1), cpu) };
             }
             // Waits for the helpers even if this thread unwinds, so that no helper
             // outlives the job it reads or writes into freed buffers.
             let waiting = WaitOnDrop(started);
             // SAFETY: the destinations hold the layer's output (checked above and at
-            // create); the threads' row ranges are disjoint; `vectors` is available.
-            unsafe { run_rows(vectors, &job, share(0), &mut self.scratch) };
+            // create); the threads' row ranges are disjoint; `cpu` is available.
+            unsafe { run_rows(cpu, &job, share(0), &mut self.scratch) };
             drop(waiting);
             // A panic in a helper is a bug in the executor; report it on the caller's
             // thread (the C API turns it into an error status).
@@ -472,37 +443,37 @@ impl Executor {
     }
 }
 
-/// Computes output rows `rows` of `job` with the widest kernel `vectors` allows.
+/// Computes output rows `rows` of `job` with the widest kernel `cpu` allows.
 ///
 /// # Safety
 /// `job.dest` points to buffers of the layer's output size; no other thread writes the
-/// same rows; the CPU has `vectors` ([`Vectors::available`]).
+/// same rows; the CPU has `cpu` ([`CpuLevel::available`]).
 unsafe fn run_rows(
-    vectors: Vectors,
+    cpu: CpuLevel,
     job: &LayerJob<'_>,
     rows: core::ops::Range<usize>,
     buffers: &mut ScratchBuffers,
 ) {
-    #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
-    match vectors {
+    #[cfg(x86_kernels)]
+    match cpu {
         // SAFETY (both): the CPU has the level, by the caller's contract.
-        Vectors::Avx512 => return unsafe { rows_avx512(job, rows, buffers) },
-        Vectors::Avx2 => return unsafe { rows_avx2(job, rows, buffers) },
-        Vectors::Baseline => {}
+        CpuLevel::Avx512 => return unsafe { rows_avx512(job, rows, buffers) },
+        CpuLevel::Avx2 => return unsafe { rows_avx2(job, rows, buffers) },
+        CpuLevel::Portable | CpuLevel::Baseline => {}
     }
-    let _ = vectors;
+    let _ = cpu;
     // SAFETY: the caller's contract.
     unsafe { layer_rows::<8>(job, rows, buffers) }
 }
 
-#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[cfg(x86_kernels)]
 #[target_feature(enable = "avx2")]
 unsafe fn rows_avx2(job: &LayerJob<'_>, rows: core::ops::Range<usize>, b: &mut ScratchBuffers) {
     // SAFETY: the caller's contract (8 lanes; no FMA, so the baseline's values).
     unsafe { layer_rows::<16>(job, rows, b) }
 }
 
-#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[cfg(x86_kernels)]
 #[target_feature(enable = "avx512f")]
 unsafe fn rows_avx512(job: &LayerJob<'_>, rows: core::ops::Range<usize>, b: &mut ScratchBuffers) {
     // SAFETY: the caller's contract (AVX-512F; no FMA, as above).
@@ -575,157 +546,17 @@ unsafe fn layer_rows<const W: usize>(
     }
 }
 
-/// Waits for the helpers' tasks when dropped (also while unwinding).
-struct WaitOnDrop<'a>(&'a [Helper]);
-
-impl Drop for WaitOnDrop<'_> {
-    fn drop(&mut self) {
-        for helper in self.0 {
-            helper.wait();
-        }
-    }
-}
-
-/// A helper thread and what it shares with the caller's.
-struct Helper {
-    shared: std::sync::Arc<Shared>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-/// The hand-over between the caller's thread and one helper.
-struct Shared {
-    state: std::sync::Mutex<HelperState>,
-    /// Signalled when a task or the request to quit arrives.
-    work: std::sync::Condvar,
-    /// Signalled when the task is done.
-    done: std::sync::Condvar,
-}
-
-#[derive(Default)]
-struct HelperState {
-    task: Option<Task>,
-    done: bool,
-    panicked: bool,
-    quit: bool,
-}
-
-/// A share of one layer's rows.
-#[derive(Clone, Copy)]
-struct Task {
-    /// The caller's `LayerJob`, alive until the caller has seen `done`.
-    job: *const LayerJob<'static>,
-    rows: (usize, usize),
-    vectors: Vectors,
-}
-
-// SAFETY: the job behind the pointer is only read, and the caller keeps it alive and
-// unchanged until the helper reports the task done; the rows it writes are its own.
-unsafe impl Send for Task {}
-
-impl Helper {
-    /// Starts the thread with its own scratch (allocates: called at create only).
-    fn spawn(buffers: ScratchBuffers) -> Result<Self> {
-        let shared = std::sync::Arc::new(Shared {
-            state: std::sync::Mutex::new(HelperState::default()),
-            work: std::sync::Condvar::new(),
-            done: std::sync::Condvar::new(),
-        });
-        let theirs = shared.clone();
-        let thread = std::thread::Builder::new()
-            .name("mroi-executor".into())
-            // Its frames are small (a kernel's registers, a few indices): firmware
-            // budgets stacks, so ask for 256 KiB, not the default 2 MiB.
-            .stack_size(256 * 1024)
-            .spawn(move || helper_loop(&theirs, buffers))
-            .map_err(|e| {
-                crate::error!(
-                    crate::status::code::OUT_OF_MEMORY,
-                    "cannot start an executor thread: {e}"
-                )
-            })?;
-        Ok(Self {
-            shared,
-            thread: Some(thread),
-        })
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, HelperState> {
-        self.shared.state.lock().unwrap_or_else(|e| e.into_inner())
-    }
-
-    /// Hands rows `rows` of `job` to the helper; `job` must stay alive and unchanged
-    /// until [`Helper::wait`] returns.
-    fn start(&self, job: &LayerJob<'_>, rows: core::ops::Range<usize>, vectors: Vectors) {
-        let mut state = self.lock();
-        state.task = Some(Task {
-            job: (job as *const LayerJob<'_>).cast::<LayerJob<'static>>(),
-            rows: (rows.start, rows.end),
-            vectors,
-        });
-        state.done = false;
-        drop(state);
-        self.shared.work.notify_one();
-    }
-
-    /// Waits until the helper has finished its task.
-    fn wait(&self) {
-        let mut state = self.lock();
-        while !state.done {
-            state = self
-                .shared
-                .done
-                .wait(state)
-                .unwrap_or_else(|e| e.into_inner());
-        }
-    }
-
-    /// Whether a task of this helper ever panicked.
-    fn panicked(&self) -> bool {
-        self.lock().panicked
-    }
-}
-
-fn helper_loop(shared: &Shared, mut buffers: ScratchBuffers) {
-    let lock = || shared.state.lock().unwrap_or_else(|e| e.into_inner());
-    loop {
-        let task = {
-            let mut state = lock();
-            loop {
-                if state.quit {
-                    return;
-                }
-                if let Some(task) = state.task.take() {
-                    break task;
-                }
-                state = shared.work.wait(state).unwrap_or_else(|e| e.into_inner());
-            }
-        };
-        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            // SAFETY: `Task`'s contract: the job is alive, its rows are this thread's.
-            unsafe {
-                run_rows(
-                    task.vectors,
-                    &*task.job,
-                    task.rows.0..task.rows.1,
-                    &mut buffers,
-                )
-            }
-        }));
-        let mut state = lock();
-        state.done = true;
-        state.panicked |= result.is_err();
-        drop(state);
-        shared.done.notify_one();
-    }
-}
-
-impl Drop for Helper {
-    fn drop(&mut self) {
-        self.lock().quit = true;
-        self.shared.work.notify_one();
-        if let Some(thread) = self.thread.take() {
-            let _ = thread.join();
-        }
+// SAFETY: `run_rows`'s contract is the one `Work::run` asks of its callers.
+unsafe impl Work for ScratchBuffers {
+    type Job = LayerJob<'static>;
+    unsafe fn run(
+        &mut self,
+        job: &LayerJob<'static>,
+        rows: core::ops::Range<usize>,
+        cpu: CpuLevel,
+    ) {
+        // SAFETY: the caller's contract.
+        unsafe { run_rows(cpu, job, rows, self) }
     }
 }
 
@@ -858,7 +689,7 @@ fn accumulate<const W: usize>(
     assert!(columns.is_multiple_of(W));
     for oc0 in (0..plan.out_padded).step_by(plan.block) {
         for q0 in (0..columns).step_by(W) {
-            #[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+            #[cfg(x86_kernels)]
             if W == avx512::COLUMNS && plan.block == BLOCK {
                 let start = (oc0 * plan.phases + phase) * columns + q0;
                 let stride = plan.phases * columns;
@@ -926,7 +757,7 @@ unsafe fn kernel<const B: usize, const W: usize>(
 
 /// The kernel for AVX-512: [`BLOCK`] channels times 32 columns in eight 16-lane
 /// registers (the compiler keeps `[f32; 32]` arrays in 8-lane halves, which spill).
-#[cfg(all(target_arch = "x86_64", not(feature = "portable")))]
+#[cfg(x86_kernels)]
 mod avx512 {
     use super::{LayerPlan, Tap, BLOCK};
     use std::arch::x86_64::*;

@@ -1,10 +1,8 @@
-//! `mroi`: command-line tools around libmaritime_roi.
-//!
-//! ```text
-//! mroi synth --out DIR [--width W] [--height H] [--frames N] [--seed S]
-//!            [--altitude M] [--pitch-deg D] [--roll-deg R] [--focal PX]
-//!            [--swimmers N] [--boats N]
-//! ```
+//! `mroi`: command-line tools around libmaritime_roi, one subcommand each: `synth`
+//! (synthetic clips), `bench` (per-stage speed), `eval` (the paper's metrics on a
+//! labelled folder), `model-bench` and `hook-bench` (the autoencoder's executor and
+//! backend path), `export-model` and `model-run` (models per the contract). `mroi
+//! --help` prints every option.
 
 use maritime_roi::DetectorKind;
 use mroi_tools::synth::{Params, Synth};
@@ -362,7 +360,7 @@ fn model_bench(args: &[String]) -> Result<(), String> {
 }
 
 fn hook_bench(args: &[String]) -> Result<(), String> {
-    use maritime_roi::config::Simd;
+    use maritime_roi::Simd;
     let options = Options::parse(args, &["runs"])?;
     let runs = options.get("runs", 50usize)?;
     println!(
@@ -377,8 +375,8 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     });
     for (model, name) in [(None, "luma"), (Some(rgb), "RGB")] {
         for element in [
-            maritime_roi::backend::ElementType::F32,
-            maritime_roi::backend::ElementType::F16,
+            maritime_roi::ElementType::F32,
+            maritime_roi::ElementType::F16,
         ] {
             let time = |simd| {
                 mroi_tools::model_bench::hook_overhead(
