@@ -6,8 +6,9 @@
 #   scripts/install-deps.sh test     # + C++, pkg-config, CMake, binutils, bc, clippy,
 #                                    #   rustfmt, the trainer's Python packages
 #   scripts/install-deps.sh sanitize # + Valgrind
-#   scripts/install-deps.sh cross    # + Debian's Rust with an aarch64 standard library,
-#                                    #   the aarch64 cross compilers, qemu-user, binfmt
+#   scripts/install-deps.sh cross    # Debian's Rust with an aarch64 standard library, the
+#                                    #   aarch64 cross compilers, qemu-user, binfmt, and
+#                                    #   the host tools the tests use (make, CMake, ...)
 # Debian packages come from apt-get (as root, or through sudo); Python packages from
 # pip (training/requirements.txt: PyTorch for the CPU, onnx, onnxruntime, OpenCV,
 # pytest; PyPI's torch wheel brings its CUDA libraries, about 2.8 GB).
@@ -70,7 +71,7 @@ case "$what" in
         # standard library. clippy for the aarch64 target comes with it.
         apt_install rustc-web cargo-web libstd-rust-web-dev libstd-rust-web-dev:arm64 rust-web-clippy \
             gcc-aarch64-linux-gnu g++-aarch64-linux-gnu libc6-dev-arm64-cross libc6:arm64 libstdc++6:arm64 \
-            libgcc-s1:arm64 qemu-user binfmt-support qemu-user-binfmt pkg-config make binutils
+            libgcc-s1:arm64 qemu-user binfmt-support qemu-user-binfmt gcc g++ make bc pkg-config cmake binutils
         # Programs that the tests start (the C demo, `mroi`) are aarch64 too: the kernel
         # hands them to qemu through binfmt_misc.
         if [ ! -e /proc/sys/fs/binfmt_misc/register ]; then
