@@ -21,8 +21,9 @@ failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | 
 # The trainer's tests (pytest): they run the library's debug build of `mroi`.
 if python3 -c "import torch, onnx, onnxruntime, cv2, pytest" 2>/dev/null; then
     MROI_BIN=target/debug/mroi python3 -m pytest -q -p no:cacheprovider -W ignore::DeprecationWarning training/tests 2>&1 | tee -a "$log"
-    py_passed=$(tail -n 1 "$log" | sed -nE 's/.* ([0-9]+) passed.*/\1/p')
-    py_failed=$(tail -n 1 "$log" | sed -nE 's/.* ([0-9]+) failed.*/\1/p')
+    # pytest's last line: "16 passed in 9.2s" or "1 failed, 15 passed in 9.4s".
+    py_passed=$(tail -n 1 "$log" | sed -nE 's/(^|.* )([0-9]+) passed.*/\2/p')
+    py_failed=$(tail -n 1 "$log" | sed -nE 's/(^|.* )([0-9]+) failed.*/\2/p')
     passed=$((passed + ${py_passed:-0}))
     failed=$((failed + ${py_failed:-0}))
 else
