@@ -19,6 +19,7 @@ cd "$(dirname "$0")/.."
 out=${1:-out/cross-aarch64}
 rm -rf "$out"
 mkdir -p "$out"
+out=$(cd "$out" && pwd)
 scripts/install-deps.sh cross
 step() {
     echo "cross-aarch64: $* (at ${SECONDS} s)"
@@ -93,14 +94,18 @@ sysroot="$out/sysroot"
 make -s install TARGET=$target PREFIX=/usr DESTDIR="$sysroot" BUILD_DIR="$release_dir"
 PKG_CONFIG_SYSROOT_DIR="$sysroot" PKG_CONFIG_LIBDIR="$sysroot/usr/lib/pkgconfig" \
     make -s -B -C c_examples USE_PKG_CONFIG=1 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
-    DEMO="$PWD/$out/demo-aarch64" EXAMPLE_CPP="$PWD/$out/example-aarch64"
-make -s -B -C c_examples LIBDIR="$PWD/target/release" \
-    DEMO="$PWD/$out/demo-x86_64" EXAMPLE_CPP="$PWD/$out/example-x86_64"
+    DEMO="$out/demo-aarch64" EXAMPLE_CPP="$out/example-aarch64"
+# The x86-64 side: the test build (scripts/test.sh made it; rectangles do not depend on
+# the optimisation level: the same operations in the same order).
+(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --locked -p maritime-roi -p mroi-tools --quiet)
+make -s -B -C c_examples LIBDIR="$PWD/target/debug" \
+    DEMO="$out/demo-x86_64" EXAMPLE_CPP="$out/example-x86_64"
 readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }
 
 step "the demo's rectangles, aarch64 under qemu against x86-64"
-(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --release --locked -p mroi-tools --bin mroi --quiet)
-target/release/mroi synth --out "$out/clip" --width 480 --height 270 --frames 16 >/dev/null
+# 960x540: the int8 model file is made for that analysis size (the built-in f32 model is
+# re-targeted to any).
+target/debug/mroi synth --out "$out/clip" --width 960 --height 540 --frames 12 >/dev/null
 clip="$out/clip/clip.y4m"
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip/clip.json")
 differ=0
@@ -115,16 +120,18 @@ for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
             demo_args=("$clip" --attitude "$out/clip/attitude.csv" --focal "$focal" "${args[@]}" --simd "$simd"
                        --merge --out "$out/rois-$run-$simd-$arch.jsonl" --overlay "$out/overlay-$run-$simd-$arch.y4m")
             if [ "$arch" = aarch64 ]; then
-                LD_LIBRARY_PATH="$sysroot/usr/lib" qemu-aarch64 "$out/demo-aarch64" "${demo_args[@]}" >/dev/null
+                LD_LIBRARY_PATH="$sysroot/usr/lib" qemu-aarch64 "$out/demo-aarch64" "${demo_args[@]}" \
+                    >/dev/null 2>"$out/demo.log" || { cat "$out/demo.log" >&2; exit 1; }
             else
-                "$out/demo-x86_64" "${demo_args[@]}" >/dev/null
+                "$out/demo-x86_64" "${demo_args[@]}" >/dev/null 2>"$out/demo.log" ||
+                    { cat "$out/demo.log" >&2; exit 1; }
             fi
         done
         compared=$((compared + 1))
         rects=$(grep -o '\[[0-9]*,[0-9]*,[0-9]*,[0-9]*,' "$out/rois-$run-$simd-x86_64.jsonl" | wc -l)
         if cmp -s "$out/rois-$run-$simd-x86_64.jsonl" "$out/rois-$run-$simd-aarch64.jsonl" &&
             cmp -s "$out/overlay-$run-$simd-x86_64.y4m" "$out/overlay-$run-$simd-aarch64.y4m"; then
-            echo "cross-aarch64: demo --detector $run --simd $simd: aarch64 = x86-64 ($rects rectangles in 16 frames, overlay identical)"
+            echo "cross-aarch64: demo --detector $run --simd $simd: aarch64 = x86-64 ($rects rectangles in 12 frames, overlay identical)"
         else
             echo "cross-aarch64: demo --detector $run --simd $simd: aarch64 DIFFERS from x86-64" >&2
             diff "$out/rois-$run-$simd-x86_64.jsonl" "$out/rois-$run-$simd-aarch64.jsonl" | head -n 6 >&2 || true
