@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 6
+#define MROI_CONFIG_RESERVED_WORDS 5
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -248,6 +248,12 @@ typedef struct mroi_config {
    */
   uint32_t threads;
   /**
+   * 1 = score every cell relative to the median of its row of grid cells, so that a
+   * score means the same near the camera (bottom rows, larger waves in pixels) and
+   * far away; 0 = the cells' error as measured. Default: 0.
+   */
+  uint32_t calibrate;
+  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
   uint32_t reserved[MROI_CONFIG_RESERVED_WORDS];
@@ -336,7 +342,9 @@ typedef struct mroi_rect {
    * sorted by it. A typical error level of its cells in the detector's units (for
    * frame differencing and the mean filter a share of full scale, 0..1; for the
    * mixture, standard deviations): the `5^noise_passes`-th root of the cells' mean
-   * noise-removed error. Merged rectangles get the mean of their cells.
+   * noise-removed error (with `calibrate`, divided first by how much rougher than the
+   * frame's typical water its row of cells is). Merged rectangles get the mean of their
+   * cells.
    */
   float score;
 } mroi_rect;

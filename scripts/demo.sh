@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # The main job on the bundled default: synthesize a maritime clip (sea, sky, swimmers,
 # a boat, a drifting and rolling camera), run the C demo on it with the clip's attitude,
-# and report where the rectangles and the overlay video went.
+# report where the rectangles and the overlay video went, and how many of the clip's
+# objects the rectangles found (5% of the frame, the paper's rule).
 #   scripts/demo.sh [OUT_DIR] [extra demo options, e.g. --detector gmm --merge]
+# The detector is the C demo's default, the autoencoder with the built-in model: on this
+# clip it finds all 280 objects of the frames it scores, as the mean filter does (the
+# mixture 293 of 295, frame differencing 248 of 295; BENCHMARKS.md, session 6).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/demo}
@@ -18,3 +22,4 @@ c_examples/demo "$out/clip.y4m" --attitude "$out/attitude.csv" --focal "$focal" 
 echo "rectangles: $out/rois.jsonl (one JSON line per frame: [x, y, width, height, score], best first)"
 echo "overlay:    $out/overlay.y4m (play with: ffplay $out/overlay.y4m)"
 echo "truth:      $out/truth.jsonl"
+target/release/mroi recall --truth "$out/truth.jsonl" --rois "$out/rois.jsonl"

@@ -162,6 +162,9 @@ pub struct Config {
     pub simd: Simd,
     /// Threads of the autoencoder's CPU executor, the caller's included (1..=8).
     pub threads: u32,
+    /// Score every cell relative to the median of its row of cells, so that a score
+    /// means the same near the camera and far away ([`crate::Grid`] calibration).
+    pub calibrate: bool,
 }
 
 /// Which vector instructions the kernels use; every choice gives bit-identical
@@ -208,6 +211,7 @@ impl Config {
             model: None,
             simd: Simd::Auto,
             threads: 1,
+            calibrate: false,
         }
     }
 

@@ -38,6 +38,14 @@ pub struct Grid {
     column_max: Vec<f32>,
     column_reference: Vec<f32>,
     column_sum: Vec<f32>,
+    /// Scale down rows of rougher water ([`Grid::compute_scores`]).
+    pub calibrate: bool,
+    /// One row's finite log scores, for its median.
+    row_values: Vec<f32>,
+    /// Per row of cells, the median log score (NaN: no sea in the row).
+    row_medians: Vec<f32>,
+    /// The finite row medians (reordered by the selection of their median).
+    median_values: Vec<f32>,
 }
 
 fn edges(count: usize, analysis: usize) -> impl Iterator<Item = u32> {
@@ -71,6 +79,10 @@ impl Grid {
             column_max: try_alloc(analysis_size.0, "grid sums")?,
             column_reference: try_alloc(analysis_size.0, "grid sums")?,
             column_sum: try_alloc(analysis_size.0, "grid sums")?,
+            calibrate: false,
+            row_values: try_alloc(cols, "grid calibration")?,
+            row_medians: try_alloc(rows, "grid calibration")?,
+            median_values: try_alloc(rows, "grid calibration")?,
         };
         for (dst, edge) in grid.x_edges.iter_mut().zip(edges(cols, analysis_size.0)) {
             *dst = edge;
@@ -147,9 +159,50 @@ impl Grid {
                 };
             }
         }
+        if self.calibrate {
+            self.calibrate_rows();
+        }
         let inv_degree = 1.0 / degree;
         for (score, &log_score) in self.scores.iter_mut().zip(&self.log_scores) {
             *score = (fast_exp2(log_score * inv_degree) - floor).max(0.0);
+        }
+    }
+
+    /// Scales down the rows of cells whose water is rougher than the frame's: every cell
+    /// of a row whose median cell error is above the median of the rows' medians is
+    /// divided by that excess (in log2 units, subtracted); calmer rows are left as they
+    /// are, so their small ripples are not blown up. Perspective makes waves near the
+    /// camera larger in pixels than far away and every detector's error grows with
+    /// them; a row of cells lies at one distance (for a level camera), and objects fill
+    /// few cells of a row, so its median is the typical error of the water there.
+    fn calibrate_rows(&mut self) {
+        let mut rows_with_sea = 0;
+        for (row, scores) in self.log_scores.chunks_exact(self.cols).enumerate() {
+            self.row_medians[row] = match median_of_finite(scores, &mut self.row_values) {
+                Some(median) => {
+                    self.median_values[rows_with_sea] = median;
+                    rows_with_sea += 1;
+                    median
+                }
+                None => f32::NAN,
+            };
+        }
+        if rows_with_sea == 0 {
+            return;
+        }
+        // The row medians are finite: their median is selected in place.
+        let (_, &mut frame_median, _) = self.median_values[..rows_with_sea]
+            .select_nth_unstable_by(rows_with_sea / 2, f32::total_cmp);
+        for (scores, &median) in self
+            .log_scores
+            .chunks_exact_mut(self.cols)
+            .zip(&self.row_medians)
+        {
+            if median > frame_median {
+                for score in scores {
+                    *score -= median - frame_median;
+                }
+            }
         }
     }
 
@@ -205,6 +258,23 @@ impl Grid {
     }
 }
 
+/// The median (the upper one of an even count) of the finite values, using `scratch`
+/// (at least as long as `values`); `None` when none is finite.
+fn median_of_finite(values: &[f32], scratch: &mut [f32]) -> Option<f32> {
+    let mut count = 0;
+    for &value in values {
+        if value.is_finite() {
+            scratch[count] = value;
+            count += 1;
+        }
+    }
+    if count == 0 {
+        return None;
+    }
+    let (_, &mut median, _) = scratch[..count].select_nth_unstable_by(count / 2, f32::total_cmp);
+    Some(median)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -212,6 +282,43 @@ mod tests {
 
     fn log2_map(values: &[f32]) -> Vec<f32> {
         values.iter().map(|v| v.log2()).collect()
+    }
+
+    #[test]
+    fn calibration_scales_down_rough_rows_and_leaves_calm_ones() {
+        // 4 x 3 cells of 2 x 2 pixels: a calm top row with one object (error 8), a middle
+        // row of 2, and rough water near the camera (bottom row, 16 everywhere).
+        let (cols, rows) = (4, 3);
+        let cell_errors = [
+            1.0, 8.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, 16.0, 16.0, 16.0, 16.0f32,
+        ];
+        let mut map = vec![0.0f32; 8 * 6];
+        for y in 0..6 {
+            for x in 0..8 {
+                map[y * 8 + x] = cell_errors[(y / 2) * cols + x / 2].log2();
+            }
+        }
+        let mut plain = Grid::new(cols, rows, (8, 6), (8, 6), 1).unwrap();
+        plain.compute_scores(&map, 8, 1.0, 0.0);
+        plain.eligible.fill(true);
+        assert_eq!(plain.select(1), [8], "rough water outranks the object");
+        let mut calibrated = Grid::new(cols, rows, (8, 6), (8, 6), 1).unwrap();
+        calibrated.calibrate = true;
+        calibrated.compute_scores(&map, 8, 1.0, 0.0);
+        calibrated.eligible.fill(true);
+        assert_eq!(calibrated.select(1), [1], "the object ranks first");
+        // The rows' medians are 1, 2 and 16; the frame's (the median of those) is 2: the
+        // calm rows keep their scores, the rough one comes down to 2.
+        for cell in 0..8 {
+            assert!((calibrated.scores[cell] - plain.scores[cell]).abs() < 1e-4);
+        }
+        for cell in 8..12 {
+            assert!(
+                (calibrated.scores[cell] - 2.0).abs() < 1e-4,
+                "{}",
+                calibrated.scores[cell]
+            );
+        }
     }
 
     #[test]

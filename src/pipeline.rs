@@ -70,6 +70,14 @@ impl Pipeline {
         let channels = model.as_ref().map_or(1, |m| m.info.channels);
         let detector = Detector::new(config, &layout, cpu, model, backend)?;
         let skies = SkyHistory::new(w, detector.frames_compared())?;
+        let mut grid = Grid::new(
+            config.grid_cols as usize,
+            config.grid_rows as usize,
+            (w, h),
+            (config.width, config.height),
+            layout.downscale,
+        )?;
+        grid.calibrate = config.calibrate;
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells)
             .map_err(|_| error!(OutOfMemory, "cannot reserve {} rectangles", layout.cells))?;
@@ -81,13 +89,7 @@ impl Pipeline {
             noise: NoiseRemover::new(w, h, config.noise_passes)?,
             mask: SeaMask::new(w, h)?,
             skies,
-            grid: Grid::new(
-                config.grid_cols as usize,
-                config.grid_rows as usize,
-                (w, h),
-                (config.width, config.height),
-                layout.downscale,
-            )?,
+            grid,
             merger: Merger::new(layout.cells)?,
             merge_options: MergeOptions {
                 merge: config.merge,

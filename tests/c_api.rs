@@ -394,6 +394,11 @@ fn bad_configurations_are_rejected_with_a_message() {
         ("history 0", |c| c.history = 0, MROI_ERROR_INVALID_ARGUMENT),
         ("merge 2", |c| c.merge = 2, MROI_ERROR_INVALID_ARGUMENT),
         (
+            "calibrate 2",
+            |c| c.calibrate = 2,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
             "focal inf",
             |c| c.focal_length_px = f32::INFINITY,
             MROI_ERROR_INVALID_ARGUMENT,
@@ -415,7 +420,7 @@ fn bad_configurations_are_rejected_with_a_message() {
         ),
         (
             "reserved set",
-            |c| c.reserved[5] = 1,
+            |c| c.reserved[MROI_CONFIG_RESERVED_WORDS - 1] = 1,
             MROI_ERROR_INVALID_ARGUMENT,
         ),
         (

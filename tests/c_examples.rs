@@ -351,3 +351,88 @@ fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
     assert!(!needed.contains("libmaritime_roi"), "{needed}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Every field of `mroi_config` in the header with the value its comment documents
+/// after "Default:", as a C expression that is true when the field holds it.
+fn documented_defaults() -> Vec<(String, String)> {
+    let header = std::fs::read_to_string(root().join("include/maritime_roi.h")).unwrap();
+    let body = header
+        .split("typedef struct mroi_config {")
+        .nth(1)
+        .and_then(|rest| rest.split("} mroi_config;").next())
+        .expect("mroi_config in the header");
+    let mut checks = Vec::new();
+    for field in body.split("/**").skip(1) {
+        let (comment, rest) = field.split_once("*/").expect("a closed comment");
+        let declaration = rest.split(';').next().unwrap().trim();
+        let comment = comment.replace(['*', '\n'], " ");
+        let name = declaration
+            .rsplit(' ')
+            .next()
+            .unwrap()
+            .trim_start_matches('*')
+            .split('[')
+            .next()
+            .unwrap()
+            .to_string();
+        let default = comment
+            .split("Default:")
+            .nth(1)
+            .unwrap_or_else(|| panic!("mroi_config.{name} documents no default"))
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .trim_end_matches('.')
+            .replace('`', "");
+        let field = format!("cfg.{name}");
+        let check = match default.as_str() {
+            "zeros" => format!("all_zero({field}, sizeof {field} / sizeof {field}[0])"),
+            "NULL" => format!("{field} == NULL"),
+            value if declaration.starts_with("float ") => format!("{field} == (float){value}"),
+            value => format!("{field} == {value}"),
+        };
+        checks.push((name, check));
+    }
+    checks
+}
+
+#[test]
+fn every_default_the_header_documents_is_what_mroi_config_default_gives() {
+    let checks = documented_defaults();
+    assert!(checks.len() >= 25, "{checks:?}");
+    let mut source = String::from(
+        "#include <maritime_roi.h>\n#include <stdio.h>\n#include <string.h>\n\
+         static int all_zero(const uint32_t *words, size_t count) {\n\
+           size_t i;\n  for (i = 0; i < count; i++) if (words[i] != 0) return 0;\n  return 1;\n}\n\
+         int main(void) {\n  mroi_config cfg;\n  int wrong = 0;\n\
+           memset(&cfg, 0xA5, sizeof cfg);\n  mroi_config_default(&cfg);\n",
+    );
+    for (name, check) in &checks {
+        source.push_str(&format!(
+            "  if (!({check})) {{ printf(\"{name}: not as documented ({check})\\n\"); wrong = 1; }}\n"
+        ));
+    }
+    source.push_str("  printf(\"%d fields checked\\n\", (int)");
+    source.push_str(&format!("{});\n  return wrong;\n}}\n", checks.len()));
+    let dir = scratch("defaults");
+    let (c_file, exe) = (dir.join("defaults.c"), dir.join("defaults"));
+    std::fs::write(&c_file, &source).unwrap();
+    let lib = library_dir();
+    run(Command::new(c_compiler())
+        .args(["-std=c99", "-Wall", "-Wextra", "-Werror"])
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(&c_file)
+        .arg("-o")
+        .arg(&exe)
+        .arg(format!("-L{}", lib.display()))
+        .arg("-lmaritime_roi")
+        .arg(format!("-Wl,-rpath,{}", lib.display())));
+    let out = run(&mut Command::new(&exe));
+    assert_eq!(
+        out.trim(),
+        format!("{} fields checked", checks.len()),
+        "{source}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -84,6 +84,7 @@ fn main() {
             cfg.merge = (index % 2) as u32;
             cfg.align_px = if format == MROI_PIXEL_NV12 { 16 } else { 0 };
             cfg.max_rois = if cfg.merge == 1 { 8 } else { 0 };
+            cfg.calibrate = u32::from(format == MROI_PIXEL_I420 || format == MROI_PIXEL_GRAY8);
             add_case(&cfg, &mut buffers, &mut cases);
         }
     }
@@ -111,6 +112,7 @@ fn main() {
         cfg.model_size = model.len();
         cfg.merge = merge;
         cfg.threads = threads;
+        cfg.calibrate = merge;
         add_case(&cfg, &mut buffers, &mut cases);
     }
     // The built-in model (it predicts its scale), on three threads.

@@ -10,98 +10,194 @@ use crate::horizon::Attitude;
 use crate::ingest::{plane_span, FrameView};
 use crate::{error, Rect};
 
+// Each setting is declared twice, as the C struct's field (`types.rs`, which the header
+// is generated from, with its C documentation) and as the core's (`Config`, with the
+// defaults in `Config::new`). The two conversions below name every field of both
+// structs, without `..`, so a field added to either is a compile error here until it is
+// converted both ways; `mroi_config_default` takes its values from `Config::new`, and a
+// test (`tests/c_examples.rs`) checks every "Default:" the header documents against it.
+
+/// The C value of every pixel format.
+const PIXEL_FORMATS: [(mroi_pixel_format, PixelFormat); 5] = [
+    (MROI_PIXEL_GRAY8, PixelFormat::Gray8),
+    (MROI_PIXEL_RGB24, PixelFormat::Rgb24),
+    (MROI_PIXEL_BGR24, PixelFormat::Bgr24),
+    (MROI_PIXEL_NV12, PixelFormat::Nv12),
+    (MROI_PIXEL_I420, PixelFormat::I420),
+];
+
+/// The C value of every detector.
+const DETECTORS: [(mroi_detector, DetectorKind); 4] = [
+    (MROI_DETECTOR_FRAME_DIFF, DetectorKind::FrameDiff),
+    (MROI_DETECTOR_MEAN_FILTER, DetectorKind::MeanFilter),
+    (MROI_DETECTOR_GMM, DetectorKind::Gmm),
+    (MROI_DETECTOR_AUTOENCODER, DetectorKind::Autoencoder),
+];
+
+/// The C value of every SIMD choice.
+const SIMD_CHOICES: [(mroi_simd, Simd); 2] =
+    [(MROI_SIMD_AUTO, Simd::Auto), (MROI_SIMD_OFF, Simd::Off)];
+
+/// The core's value of C value `value` in `table`.
+fn from_c<R: Copy>(table: &[(u32, R)], value: u32) -> Option<R> {
+    table.iter().find(|(c, _)| *c == value).map(|&(_, r)| r)
+}
+
+/// The C value of the core's `value` (every table lists every variant).
+fn to_c<R: Copy + PartialEq>(table: &[(u32, R)], value: R) -> u32 {
+    table
+        .iter()
+        .find(|(_, r)| *r == value)
+        .map_or(u32::MAX, |&(c, _)| c)
+}
+
 impl mroi_config {
-    /// The documented defaults.
+    /// The documented defaults: `Config::new`'s for a 1920x1080 NV12 frame.
     pub(super) fn defaults() -> Self {
-        let rust = Config::new(1920, 1080, PixelFormat::Nv12);
+        let Config {
+            width,
+            height,
+            format,
+            detector,
+            downscale,
+            grid_cols,
+            grid_rows,
+            bandwidth,
+            max_rois,
+            merge,
+            momentum,
+            noise_passes,
+            history,
+            focal_length_px,
+            horizon_margin_px,
+            align_px,
+            gmm_history,
+            model: _, // None: the built-in model, NULL `model_path` and `model_data`.
+            simd,
+            threads,
+            calibrate,
+        } = Config::new(1920, 1080, PixelFormat::Nv12);
         mroi_config {
             struct_size: core::mem::size_of::<mroi_config>() as u32,
-            width: rust.width,
-            height: rust.height,
-            format: MROI_PIXEL_NV12,
-            detector: MROI_DETECTOR_FRAME_DIFF,
-            downscale: rust.downscale,
-            grid_cols: rust.grid_cols,
-            grid_rows: rust.grid_rows,
-            bandwidth: rust.bandwidth,
-            max_rois: rust.max_rois,
-            merge: rust.merge as u32,
-            momentum: rust.momentum,
-            noise_passes: rust.noise_passes,
-            history: rust.history,
-            focal_length_px: rust.focal_length_px,
-            horizon_margin_px: rust.horizon_margin_px,
-            align_px: rust.align_px,
-            gmm_history: rust.gmm_history,
+            width,
+            height,
+            format: to_c(&PIXEL_FORMATS, format),
+            detector: to_c(&DETECTORS, detector),
+            downscale,
+            grid_cols,
+            grid_rows,
+            bandwidth,
+            max_rois,
+            merge: merge as u32,
+            momentum,
+            noise_passes,
+            history,
+            focal_length_px,
+            horizon_margin_px,
+            align_px,
+            gmm_history,
             model_path: core::ptr::null(),
             model_data: core::ptr::null(),
             model_size: 0,
             backend: core::ptr::null(),
-            simd: MROI_SIMD_AUTO,
-            threads: rust.threads,
+            simd: to_c(&SIMD_CHOICES, simd),
+            threads,
+            calibrate: calibrate as u32,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
 
     /// The Rust configuration, with the C-level checks (enums, flags, reserved words).
     pub(super) fn to_config(self) -> Result<(Config, Option<CBackend>), Error> {
-        let format = pixel_format(self.format)?;
-        let detector = match self.detector {
-            MROI_DETECTOR_FRAME_DIFF => DetectorKind::FrameDiff,
-            MROI_DETECTOR_MEAN_FILTER => DetectorKind::MeanFilter,
-            MROI_DETECTOR_GMM => DetectorKind::Gmm,
-            MROI_DETECTOR_AUTOENCODER => DetectorKind::Autoencoder,
-            other => return Err(error!(Unsupported, "unknown detector {other}")),
-        };
-        if self.merge > 1 {
+        let mroi_config {
+            struct_size: _, // checked by `read_config`
+            width,
+            height,
+            format,
+            detector,
+            downscale,
+            grid_cols,
+            grid_rows,
+            bandwidth,
+            max_rois,
+            merge,
+            momentum,
+            noise_passes,
+            history,
+            focal_length_px,
+            horizon_margin_px,
+            align_px,
+            gmm_history,
+            model_path: _, // with `model_data` and `model_size`, read by `model_source`
+            model_data: _,
+            model_size: _,
+            backend,
+            simd,
+            threads,
+            calibrate,
+            reserved,
+        } = self;
+        let format = pixel_format(format)?;
+        let detector = from_c(&DETECTORS, detector)
+            .ok_or_else(|| error!(Unsupported, "unknown detector {detector}"))?;
+        if merge > 1 {
+            return Err(error!(InvalidArgument, "merge = {merge} must be 0 or 1"));
+        }
+        if calibrate > 1 {
             return Err(error!(
                 InvalidArgument,
-                "merge = {} must be 0 or 1", self.merge
+                "calibrate = {calibrate} must be 0 or 1"
             ));
         }
-        let simd = match self.simd {
-            MROI_SIMD_AUTO => Simd::Auto,
-            MROI_SIMD_OFF => Simd::Off,
-            other => {
-                return Err(error!(
-                    InvalidArgument,
-                    "simd = {other} must be MROI_SIMD_AUTO (0) or MROI_SIMD_OFF (1)"
-                ))
-            }
-        };
-        if self.reserved.iter().any(|&word| word != 0) {
+        let simd = from_c(&SIMD_CHOICES, simd).ok_or_else(|| {
+            error!(
+                InvalidArgument,
+                "simd = {simd} must be MROI_SIMD_AUTO (0) or MROI_SIMD_OFF (1)"
+            )
+        })?;
+        if reserved.iter().any(|&word| word != 0) {
             return Err(error!(
                 InvalidArgument,
                 "reserved fields of mroi_config must be zero"
             ));
         }
-        let mut config = Config::new(self.width, self.height, format);
-        config.detector = detector;
-        config.downscale = self.downscale;
-        config.grid_cols = self.grid_cols;
-        config.grid_rows = self.grid_rows;
-        config.bandwidth = self.bandwidth;
-        config.max_rois = self.max_rois;
-        config.merge = self.merge == 1;
-        config.momentum = self.momentum;
-        config.noise_passes = self.noise_passes;
-        config.history = self.history;
-        config.focal_length_px = self.focal_length_px;
-        config.horizon_margin_px = self.horizon_margin_px;
-        config.align_px = self.align_px;
-        config.gmm_history = self.gmm_history;
-        config.simd = simd;
-        config.threads = self.threads.max(1);
-        let mut backend = None;
-        if detector == DetectorKind::Autoencoder {
-            config.model = unsafe { self.model_source() }?;
+        let autoencoder = detector == DetectorKind::Autoencoder;
+        let config = Config {
+            width,
+            height,
+            format,
+            detector,
+            downscale,
+            grid_cols,
+            grid_rows,
+            bandwidth,
+            max_rois,
+            merge: merge == 1,
+            momentum,
+            noise_passes,
+            history,
+            focal_length_px,
+            horizon_margin_px,
+            align_px,
+            gmm_history,
+            model: if autoencoder {
+                unsafe { self.model_source() }?
+            } else {
+                None
+            },
+            simd,
+            threads: threads.max(1),
+            calibrate: calibrate == 1,
+        };
+        let mut c_backend = None;
+        if autoencoder {
             // SAFETY: the caller's contract for `mroi_create`.
-            if let Some(described) = unsafe { self.backend.as_ref() } {
-                backend = Some(unsafe { CBackend::new(described) }?);
+            if let Some(described) = unsafe { backend.as_ref() } {
+                c_backend = Some(unsafe { CBackend::new(described) }?);
             }
         }
         config.layout()?;
-        Ok((config, backend))
+        Ok((config, c_backend))
     }
 }
 
@@ -141,15 +237,9 @@ impl mroi_config {
     }
 }
 
+/// The core's pixel format of a C `MROI_PIXEL_*` value.
 pub(super) fn pixel_format(value: mroi_pixel_format) -> Result<PixelFormat, Error> {
-    Ok(match value {
-        MROI_PIXEL_GRAY8 => PixelFormat::Gray8,
-        MROI_PIXEL_RGB24 => PixelFormat::Rgb24,
-        MROI_PIXEL_BGR24 => PixelFormat::Bgr24,
-        MROI_PIXEL_NV12 => PixelFormat::Nv12,
-        MROI_PIXEL_I420 => PixelFormat::I420,
-        other => return Err(error!(Unsupported, "unknown pixel format {other}")),
-    })
+    from_c(&PIXEL_FORMATS, value).ok_or_else(|| error!(Unsupported, "unknown pixel format {value}"))
 }
 
 /// Largest `struct_size` accepted from a newer header (its extra bytes must be zero).

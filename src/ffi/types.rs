@@ -88,7 +88,7 @@ pub const MROI_SIMD_AUTO: mroi_simd = 0;
 pub const MROI_SIMD_OFF: mroi_simd = 1;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 6;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 5;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -214,6 +214,10 @@ pub struct mroi_config {
     /// variable in between (nothing is allocated per frame; the rectangles are the same
     /// for every N). Default: 1.
     pub threads: u32,
+    /// 1 = score every cell relative to the median of its row of grid cells, so that a
+    /// score means the same near the camera (bottom rows, larger waves in pixels) and
+    /// far away; 0 = the cells' error as measured. Default: 0.
+    pub calibrate: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -272,7 +276,9 @@ pub struct mroi_rect {
     /// sorted by it. A typical error level of its cells in the detector's units (for
     /// frame differencing and the mean filter a share of full scale, 0..1; for the
     /// mixture, standard deviations): the `5^noise_passes`-th root of the cells' mean
-    /// noise-removed error. Merged rectangles get the mean of their cells.
+    /// noise-removed error (with `calibrate`, divided first by how much rougher than the
+    /// frame's typical water its row of cells is). Merged rectangles get the mean of their
+    /// cells.
     pub score: f32,
 }
 

@@ -1,12 +1,14 @@
 //! The autoencoder: the model contract, its parsing and checks ([`network`]), the
 //! allocation-free executor ([`executor`]), the error map's arithmetic shared with the
-//! backend path ([`error_map`]), and an ONNX writer for the paper's architecture with
-//! random weights ([`export`]).
+//! backend path ([`error_map`]), and, with the `model-export` feature (tests, tools), an
+//! ONNX writer for the paper's architecture with random weights (`export`).
 
 pub mod error_map;
 pub mod executor;
+#[cfg(feature = "model-export")]
 pub mod export;
 pub mod network;
+mod parse;
 mod threads;
 
 pub use executor::{Executor, Input, Output};

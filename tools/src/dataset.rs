@@ -299,7 +299,10 @@ impl Dataset {
         Ok(Self {
             root: root.to_path_buf(),
             sequences: vec![Sequence {
-                name: "clip.y4m".into(),
+                // The clip's folder names it (several clips are several sequences).
+                name: root
+                    .file_name()
+                    .map_or("clip.y4m".into(), |n| n.to_string_lossy().into_owned()),
                 samples,
             }],
             focal_length_px,
@@ -313,37 +316,15 @@ impl Dataset {
         match &sample.pixels {
             Pixels::Y4mFrame(index) => Ok((PixelFormat::I420, self.clip[*index].clone())),
             Pixels::Image(path) => {
-                let file = std::fs::File::open(path)
-                    .map_err(|e| format!("cannot open {}: {e}", path.display()))?;
-                let mut decoder = jpeg_decoder::Decoder::new(std::io::BufReader::new(file));
-                let pixels = decoder
-                    .decode()
-                    .map_err(|e| format!("cannot decode {}: {e}", path.display()))?;
-                let info = decoder
-                    .info()
-                    .ok_or_else(|| format!("{}: no image information", path.display()))?;
-                if (info.width as u32, info.height as u32) != (sample.width, sample.height) {
+                let (width, height, rgb) = read_jpeg(path)?;
+                if (width, height) != (sample.width, sample.height) {
                     return Err(format!(
-                        "{} is {}x{}, the annotations say {}x{}",
+                        "{} is {width}x{height}, the annotations say {}x{}",
                         path.display(),
-                        info.width,
-                        info.height,
                         sample.width,
                         sample.height
                     ));
                 }
-                let rgb = match info.pixel_format {
-                    jpeg_decoder::PixelFormat::RGB24 => pixels,
-                    jpeg_decoder::PixelFormat::L8 => {
-                        pixels.iter().flat_map(|&v| [v, v, v]).collect()
-                    }
-                    other => {
-                        return Err(format!(
-                            "{}: unsupported JPEG pixel format {other:?}",
-                            path.display()
-                        ))
-                    }
-                };
                 Ok((PixelFormat::Rgb24, rgb))
             }
         }
@@ -353,6 +334,30 @@ impl Dataset {
     pub fn frame_count(&self) -> usize {
         self.sequences.iter().map(|s| s.samples.len()).sum()
     }
+}
+
+/// Decodes a JPEG file to packed RGB24: (width, height, pixels).
+pub fn read_jpeg(path: &Path) -> Result<(u32, u32, Vec<u8>), String> {
+    let file =
+        std::fs::File::open(path).map_err(|e| format!("cannot open {}: {e}", path.display()))?;
+    let mut decoder = jpeg_decoder::Decoder::new(std::io::BufReader::new(file));
+    let pixels = decoder
+        .decode()
+        .map_err(|e| format!("cannot decode {}: {e}", path.display()))?;
+    let info = decoder
+        .info()
+        .ok_or_else(|| format!("{}: no image information", path.display()))?;
+    let rgb = match info.pixel_format {
+        jpeg_decoder::PixelFormat::RGB24 => pixels,
+        jpeg_decoder::PixelFormat::L8 => pixels.iter().flat_map(|&v| [v, v, v]).collect(),
+        other => {
+            return Err(format!(
+                "{}: unsupported JPEG pixel format {other:?}",
+                path.display()
+            ))
+        }
+    };
+    Ok((info.width as u32, info.height as u32, rgb))
 }
 
 #[cfg(test)]

@@ -36,6 +36,8 @@ pub struct Options {
     pub momentum: Option<u32>,
     /// Noise remover passes (`None`: the library's default, 3).
     pub noise_passes: Option<u32>,
+    /// The grid's per-row calibration (`None`: the library's default).
+    pub calibrate: Option<bool>,
     /// Frames at the start of every sequence that are pushed but not scored, so that
     /// detectors with different histories are scored on the same frames.
     pub warmup: usize,
@@ -43,6 +45,8 @@ pub struct Options {
 
 /// A frame kept for a picture: analysis luma, error map, rectangles and boxes.
 pub struct Picture {
+    /// The sequence it belongs to.
+    pub sequence: String,
     /// Image id.
     pub id: u64,
     /// Analysis width and height.
@@ -82,6 +86,46 @@ pub struct DetectorResult {
     pub found_merged: usize,
     /// Frames kept for pictures.
     pub pictures: Vec<Picture>,
+    /// The same counts per sequence, in dataset order (sequences with a scored frame).
+    pub sequences: Vec<SequenceResult>,
+}
+
+/// One detector's counts on one sequence.
+#[derive(Clone, Debug)]
+pub struct SequenceResult {
+    /// The sequence's name (its video, or its image for a single image).
+    pub name: String,
+    /// Objects found at each share of [`SHARES`].
+    pub found: [usize; SHARES.len()],
+    /// Objects counted.
+    pub objects: usize,
+    /// Frames evaluated.
+    pub frames: usize,
+}
+
+impl SequenceResult {
+    /// Recall at share index `i`.
+    pub fn recall(&self, i: usize) -> f64 {
+        recall(self.found[i], self.objects)
+    }
+
+    /// Mean recall over the paper's shares, 5% ... 95%.
+    pub fn average_recall(&self) -> f64 {
+        average_recall(|i| self.recall(i))
+    }
+}
+
+fn recall(found: usize, objects: usize) -> f64 {
+    if objects == 0 {
+        0.0
+    } else {
+        found as f64 / objects as f64
+    }
+}
+
+fn average_recall(recall: impl Fn(usize) -> f64) -> f64 {
+    let paper = HEADLINE..SHARES.len();
+    paper.clone().map(recall).sum::<f64>() / paper.len() as f64
 }
 
 impl DetectorResult {
@@ -98,31 +142,23 @@ impl DetectorResult {
             error_out: (0.0, 0),
             found_merged: 0,
             pictures: Vec::new(),
+            sequences: Vec::new(),
         }
     }
 
     /// Recall at share index `i`.
     pub fn recall(&self, i: usize) -> f64 {
-        if self.objects == 0 {
-            0.0
-        } else {
-            self.found[i] as f64 / self.objects as f64
-        }
+        recall(self.found[i], self.objects)
     }
 
     /// Mean recall over the paper's shares, 5% ... 95% (the paper's AR).
     pub fn average_recall(&self) -> f64 {
-        let paper = HEADLINE..SHARES.len();
-        paper.clone().map(|i| self.recall(i)).sum::<f64>() / paper.len() as f64
+        average_recall(|i| self.recall(i))
     }
 
     /// Recall at 5% with merging.
     pub fn recall_merged(&self) -> f64 {
-        if self.objects == 0 {
-            0.0
-        } else {
-            self.found_merged as f64 / self.objects as f64
-        }
+        recall(self.found_merged, self.objects)
     }
 
     /// Mean error inside boxes (err_b), elsewhere (err_r); grey levels for frame
@@ -188,6 +224,7 @@ fn config(
     }
     config.momentum = options.momentum.unwrap_or(config.momentum);
     config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
+    config.calibrate = options.calibrate.unwrap_or(config.calibrate);
     config
 }
 
@@ -265,7 +302,13 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                     results[index].skipped += 1;
                     continue;
                 }
-                score_frame(&mut results[index], run, sample, options.pictures);
+                score_frame(
+                    &mut results[index],
+                    run,
+                    &sequence.name,
+                    sample,
+                    options.pictures,
+                );
                 if run.by_share[HEADLINE].is_ready() {
                     let rois = run.by_share[HEADLINE].rois().to_vec();
                     dumped.push((sample.id, detector, rois));
@@ -290,6 +333,7 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
 fn score_frame(
     result: &mut DetectorResult,
     run: &Runs,
+    sequence: &str,
     sample: &crate::dataset::Sample,
     pictures: usize,
 ) {
@@ -306,9 +350,22 @@ fn score_frame(
         .map(|b| BoxF::new(b.x, b.y, b.w, b.h))
         .collect();
     result.objects += objects.len();
+    if result.sequences.last().is_none_or(|s| s.name != sequence) {
+        result.sequences.push(SequenceResult {
+            name: sequence.to_string(),
+            found: [0; SHARES.len()],
+            objects: 0,
+            frames: 0,
+        });
+    }
+    let by_sequence = result.sequences.last_mut().unwrap();
+    by_sequence.frames += 1;
+    by_sequence.objects += objects.len();
     for (i, pipeline) in run.by_share.iter().enumerate() {
         let proposals = to_boxes(pipeline.rois());
-        result.found[i] += objects.iter().filter(|o| is_found(o, &proposals)).count();
+        let found = objects.iter().filter(|o| is_found(o, &proposals)).count();
+        result.found[i] += found;
+        by_sequence.found[i] += found;
     }
     let merged = to_boxes(run.merged.rois());
     result.found_merged += objects.iter().filter(|o| is_found(o, &merged)).count();
@@ -348,6 +405,7 @@ fn score_frame(
     }
     if result.pictures.len() < pictures && result.frames % 7 == 1 {
         result.pictures.push(Picture {
+            sequence: sequence.to_string(),
             id: sample.id,
             size: (layout.analysis_width, layout.analysis_height),
             downscale: layout.downscale,
@@ -386,6 +444,30 @@ fn progress(done: usize, total: usize) {
 }
 
 impl Report {
+    /// Adds the results of `other`, an evaluation of another dataset with the same
+    /// detectors: counts are pooled, sequences and pictures appended.
+    pub fn absorb(&mut self, other: Report) {
+        for (mine, theirs) in self.results.iter_mut().zip(other.results) {
+            for (a, b) in mine.found.iter_mut().zip(theirs.found) {
+                *a += b;
+            }
+            mine.objects += theirs.objects;
+            mine.frames += theirs.frames;
+            mine.skipped += theirs.skipped;
+            mine.boxes_unmerged += theirs.boxes_unmerged;
+            mine.boxes_merged += theirs.boxes_merged;
+            mine.error_in.0 += theirs.error_in.0;
+            mine.error_in.1 += theirs.error_in.1;
+            mine.error_out.0 += theirs.error_out.0;
+            mine.error_out.1 += theirs.error_out.1;
+            mine.found_merged += theirs.found_merged;
+            mine.pictures.extend(theirs.pictures);
+            mine.sequences.extend(theirs.sequences);
+        }
+        self.frames += other.frames;
+        self.dumped.extend(other.dumped);
+    }
+
     /// The table of the paper's metrics, Markdown.
     pub fn table(&self) -> String {
         let mut out = String::from("| detector |");
@@ -420,6 +502,42 @@ impl Report {
         out
     }
 
+    /// The per-sequence table, Markdown: R@1, R@2, R@5 and AR of every detector on
+    /// every sequence that had a scored frame (single images, which fill no history,
+    /// have none), sequences in dataset order.
+    pub fn sequence_table(&self) -> String {
+        let mut out = String::from(
+            "| sequence | detector | R@1 | R@2 | R@5 | AR | frames | objects |\n|---|---|---:|---:|---:|---:|---:|---:|\n",
+        );
+        let mut names: Vec<&str> = Vec::new();
+        for r in &self.results {
+            for s in &r.sequences {
+                if !names.contains(&s.name.as_str()) {
+                    names.push(&s.name);
+                }
+            }
+        }
+        for name in names {
+            for r in &self.results {
+                let Some(s) = r.sequences.iter().find(|s| s.name == name) else {
+                    continue;
+                };
+                let _ = writeln!(
+                    out,
+                    "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                    r.detector.name(),
+                    100.0 * s.recall(0),
+                    100.0 * s.recall(1),
+                    100.0 * s.recall(HEADLINE),
+                    100.0 * s.average_recall(),
+                    s.frames,
+                    s.objects
+                );
+            }
+        }
+        out
+    }
+
     /// The machine-readable result: per detector `R@5` ... `R@95` and `AR` as fractions,
     /// box counts, errors and frame counts.
     pub fn json(&self, dataset: &str) -> serde_json::Value {
@@ -441,6 +559,21 @@ impl Report {
             entry.insert("objects".into(), r.objects.into());
             entry.insert("frames_evaluated".into(), r.frames.into());
             entry.insert("frames_skipped".into(), r.skipped.into());
+            let sequences: serde_json::Map<String, serde_json::Value> = r
+                .sequences
+                .iter()
+                .map(|s| {
+                    let mut by_share = serde_json::Map::new();
+                    for (i, p) in SHARES.iter().enumerate() {
+                        by_share.insert(format!("R@{}", (p * 100.0).round()), s.recall(i).into());
+                    }
+                    by_share.insert("AR".into(), s.average_recall().into());
+                    by_share.insert("objects".into(), s.objects.into());
+                    by_share.insert("frames_evaluated".into(), s.frames.into());
+                    (s.name.clone(), by_share.into())
+                })
+                .collect();
+            entry.insert("sequences".into(), sequences.into());
             detectors.insert(r.detector.name().into(), entry.into());
         }
         serde_json::json!({

@@ -1,8 +1,10 @@
-//! Tools around maritime-roi: a synthetic clip generator, Y4M and attitude-CSV I/O, and
-//! the paper's metric. The `mroi` binary puts them on the command line.
+//! Tools around maritime-roi: a synthetic clip generator, labelled sequences composited
+//! from real pixels, Y4M and attitude-CSV I/O, and the paper's metric. The `mroi` binary puts them on the command line.
 
 pub mod attitude_csv;
 pub mod bench;
+pub mod clip;
+pub mod composite;
 pub mod dataset;
 pub mod eval;
 pub mod metric;

@@ -1,14 +1,14 @@
 //! `mroi`: command-line tools around libmaritime_roi, one subcommand each: `synth`
-//! (synthetic clips), `bench` (per-stage speed), `eval` (the paper's metrics on a
-//! labelled folder), `model-bench` and `hook-bench` (the autoencoder's executor and
-//! backend path), `export-model` and `model-run` (models per the contract). `mroi
-//! --help` prints every option.
+//! (synthetic clips), `composite` (labelled clips from real pixels), `bench` (per-stage
+//! speed), `eval` (the paper's metrics on labelled folders), `recall` (the C demo's
+//! rectangles against a clip's truth), `model-bench` and `hook-bench` (the autoencoder's
+//! executor and backend path), `export-model` and `model-run` (models per the
+//! contract). `mroi --help` prints every option.
 
 use maritime_roi::DetectorKind;
+use mroi_tools::clip::ClipWriter;
 use mroi_tools::synth::{Params, Synth};
-use mroi_tools::{attitude_csv, y4m};
 use std::collections::HashMap;
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -17,13 +17,21 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                   [--swimmers N] [--boats N]
   Writes DIR/clip.y4m (I420), DIR/attitude.csv (one line per frame, SI units),
   DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).
+       mroi composite --dataset DIR --background FILE.jpg --window X,Y,W,H --out DIR
+                  [--frames 24] [--objects 14] [--seed 1] [--scale 0.5] [--pan 3,1.5]
+                  [--wave 1.5] [--holdout-last N]
+  A labelled clip from real pixels: the dataset's labelled objects (without the last N
+  frames of its longest video) pasted, drifting and bobbing, into an object-free window
+  of a real frame, with camera pan and moving water.
+       mroi recall --truth TRUTH.jsonl --rois ROIS.jsonl
+  How many of a clip's objects the C demo's rectangles found (the paper's rule).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
                   [--downscales 0] [--runs 100]
   Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--warmup 0]
+                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--warmup 0]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
@@ -126,56 +134,20 @@ fn synth(args: &[String]) -> Result<(), String> {
     if params.width > 8192 || params.height > 8192 || params.frames == 0 {
         return Err("--width/--height at most 8192, --frames at least 1".into());
     }
-    std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let synth = Synth::new(params.clone());
-    let header = y4m::Header {
-        width: params.width,
-        height: params.height,
-        chroma: y4m::Chroma::Yuv420,
-        fps: (30, 1),
-    };
-    let clip_path = out.join("clip.y4m");
-    let file = std::fs::File::create(&clip_path)
-        .map_err(|e| format!("cannot create {}: {e}", clip_path.display()))?;
-    let mut writer =
-        y4m::Writer::new(std::io::BufWriter::new(file), &header).map_err(|e| e.to_string())?;
-    let mut attitudes = Vec::new();
-    let mut truth = String::new();
-    let mut objects = 0;
+    let mut clip = ClipWriter::create(&out, params.width, params.height)?;
     for t in 0..params.frames {
         let frame = synth.frame(t);
-        writer.write_frame(&frame.yuv).map_err(|e| e.to_string())?;
-        attitudes.push(frame.attitude);
-        let boxes: Vec<String> = frame
-            .truth
-            .iter()
-            .map(|b| {
-                format!(
-                    "{{\"x\":{},\"y\":{},\"w\":{},\"h\":{},\"category\":{}}}",
-                    b.x, b.y, b.w, b.h, b.category
-                )
-            })
-            .collect();
-        objects += boxes.len();
-        let _ = writeln!(truth, "{{\"frame\":{t},\"boxes\":[{}]}}", boxes.join(","));
+        clip.push(&frame.yuv, &frame.truth, Some(frame.attitude))?;
     }
-    writer.finish().map_err(|e| e.to_string())?;
-    let write = |name: &str, text: &str| {
-        std::fs::write(out.join(name), text).map_err(|e| format!("cannot write {name}: {e}"))
-    };
-    write("attitude.csv", &attitude_csv::write(&attitudes))?;
-    write("truth.jsonl", &truth)?;
-    write(
-        "clip.json",
-        &format!(
-            "{{\"width\":{},\"height\":{},\"frames\":{},\"fps\":30,\"focal_length_px\":{},\"seed\":{}}}\n",
-            params.width,
-            params.height,
-            params.frames,
-            params.focal(),
-            params.seed
-        ),
-    )?;
+    let objects = clip.objects;
+    clip.finish(serde_json::json!({
+        "width": params.width,
+        "height": params.height,
+        "fps": 30,
+        "focal_length_px": params.focal(),
+        "seed": params.seed,
+    }))?;
     println!(
         "synth: {} frames of {}x{} with {objects} object boxes, focal length {} px -> {}",
         params.frames,
@@ -183,6 +155,143 @@ fn synth(args: &[String]) -> Result<(), String> {
         params.height,
         params.focal(),
         out.display()
+    );
+    Ok(())
+}
+
+/// Two comma-separated numbers.
+fn pair(text: &str, what: &str) -> Result<(f32, f32), String> {
+    let (a, b) = text
+        .split_once(',')
+        .ok_or_else(|| format!("--{what} {text:?}: expected A,B"))?;
+    let number = |t: &str| {
+        t.trim()
+            .parse::<f32>()
+            .map_err(|_| format!("--{what} {text:?}: {t:?} is not a number"))
+    };
+    Ok((number(a)?, number(b)?))
+}
+
+fn composite(args: &[String]) -> Result<(), String> {
+    use mroi_tools::composite::{patches, rgb_to_i420, Composite, Params, Rgb};
+    let options = Options::parse(
+        args,
+        &[
+            "dataset",
+            "background",
+            "window",
+            "out",
+            "frames",
+            "objects",
+            "seed",
+            "scale",
+            "pan",
+            "wave",
+            "holdout-last",
+        ],
+    )?;
+    let required = |key: &str| {
+        options
+            .values
+            .get(key)
+            .map(PathBuf::from)
+            .ok_or(format!("composite needs --{key}"))
+    };
+    let (dataset_dir, background_path, out) = (
+        required("dataset")?,
+        required("background")?,
+        required("out")?,
+    );
+    let window: Vec<usize> = options
+        .values
+        .get("window")
+        .ok_or("composite needs --window X,Y,W,H")?
+        .split(',')
+        .map(|v| {
+            v.trim()
+                .parse()
+                .map_err(|_| format!("--window: {v:?} is not a number"))
+        })
+        .collect::<Result<_, String>>()?;
+    let [x, y, w, h] = window[..] else {
+        return Err("--window needs four numbers X,Y,W,H".into());
+    };
+    let defaults = Params::default();
+    let params = Params {
+        frames: options.get("frames", defaults.frames)?,
+        objects: options.get("objects", defaults.objects)?,
+        seed: options.get("seed", defaults.seed)?,
+        scale: options.get("scale", defaults.scale)?,
+        pan_px: match options.values.get("pan") {
+            Some(text) => pair(text, "pan")?,
+            None => defaults.pan_px,
+        },
+        wave_px: options.get("wave", defaults.wave_px)?,
+        ..defaults
+    };
+    if !(params.scale > 0.05 && params.scale <= 2.0) || params.frames == 0 || params.frames > 1000 {
+        return Err("--scale must be in (0.05, 2], --frames in 1..1000".into());
+    }
+    let dataset = mroi_tools::dataset::Dataset::load(&dataset_dir)?;
+    let objects = patches(&dataset, options.get("holdout-last", 0usize)?)?;
+    let (bw, bh, pixels) = mroi_tools::dataset::read_jpeg(&background_path)?;
+    let background = Rgb {
+        width: bw as usize,
+        height: bh as usize,
+        pixels,
+    }
+    .crop((x, y, w, h))?;
+    let patch_count = objects.len();
+    let composite = Composite::new(params.clone(), background, objects)?;
+    let (width, height) = composite.size;
+    let mut clip = ClipWriter::create(&out, width as u32, height as u32)?;
+    for t in 0..params.frames {
+        let (frame, truth) = composite.frame(t);
+        clip.push(&rgb_to_i420(&frame), &truth, None)?;
+    }
+    let boxes = clip.objects;
+    clip.finish(serde_json::json!({
+        "width": width,
+        "height": height,
+        "fps": 30,
+        "composite": {
+            "background": background_path.display().to_string(),
+            "window": [x, y, w, h],
+            "objects_from": dataset_dir.display().to_string(),
+            "seed": params.seed,
+            "scale": params.scale,
+            "pan_px": [params.pan_px.0, params.pan_px.1],
+            "wave_px": params.wave_px,
+        },
+    }))?;
+    println!(
+        "composite: {} frames of {width}x{height}, {boxes} boxes of {} objects (from {patch_count} labelled boxes) -> {}",
+        params.frames,
+        params.objects,
+        out.display()
+    );
+    Ok(())
+}
+
+fn recall(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["truth", "rois"])?;
+    let read = |key: &str| {
+        let path = options
+            .values
+            .get(key)
+            .ok_or(format!("recall needs --{key} FILE"))?;
+        std::fs::read_to_string(path).map_err(|e| format!("cannot read {path}: {e}"))
+    };
+    let recall = mroi_tools::metric::clip_recall(&read("truth")?, &read("rois")?)?;
+    println!(
+        "recall: {} of {} objects found ({:.1}%) in the {} frames with rectangles \
+         (an object counts when the rectangles cover at least half of its box; \
+         {} first frames filled the detector's history)",
+        recall.found,
+        recall.objects,
+        100.0 * recall.found as f64 / recall.objects.max(1) as f64,
+        recall.frames,
+        recall.frames_without
     );
     Ok(())
 }
@@ -233,14 +342,17 @@ fn eval(args: &[String]) -> Result<(), String> {
             "model",
             "momentum",
             "noise-passes",
+            "calibrate",
             "warmup",
         ],
     )?;
-    let root: PathBuf = options
+    let roots: Vec<PathBuf> = options
         .values
         .get("dataset")
-        .ok_or("eval needs --dataset DIR")?
-        .into();
+        .ok_or("eval needs --dataset DIR[,DIR...]")?
+        .split(',')
+        .map(PathBuf::from)
+        .collect();
     let detectors: Vec<DetectorKind> = options
         .get("detectors", "frame_diff,mean_filter,gmm".to_string())?
         .split(',')
@@ -257,7 +369,6 @@ fn eval(args: &[String]) -> Result<(), String> {
         .transpose()
         .map_err(|_| "--focal-length-px: not a number")?;
     let pictures_dir = options.values.get("pictures").map(PathBuf::from);
-    let dataset = mroi_tools::dataset::Dataset::load(&root)?;
     let eval_options = mroi_tools::eval::Options {
         detectors,
         focal_length_px: focal,
@@ -275,15 +386,29 @@ fn eval(args: &[String]) -> Result<(), String> {
         warmup: options.get("warmup", 0usize)?,
         momentum: options.optional("momentum")?,
         noise_passes: options.optional("noise-passes")?,
+        calibrate: options.optional::<u8>("calibrate")?.map(|v| v == 1),
     };
-    let report = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
-    let name = root.display().to_string();
-    println!(
-        "{} frames in {} sequences of {name}\n",
-        dataset.frame_count(),
-        dataset.sequences.len()
-    );
+    let mut report: Option<mroi_tools::eval::Report> = None;
+    let (mut frames, mut sequences) = (0, 0);
+    for root in &roots {
+        let dataset = mroi_tools::dataset::Dataset::load(root)?;
+        frames += dataset.frame_count();
+        sequences += dataset.sequences.len();
+        let part = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
+        match &mut report {
+            Some(report) => report.absorb(part),
+            None => report = Some(part),
+        }
+    }
+    let report = report.ok_or("eval needs --dataset DIR[,DIR...]")?;
+    let name = roots
+        .iter()
+        .map(|r| r.display().to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    println!("{frames} frames in {sequences} sequences of {name}\n");
     println!("{}", report.table());
+    println!("Per sequence:\n\n{}", report.sequence_table());
     let json_path = options.values.get("json").map(PathBuf::from);
     if let Some(path) = &json_path {
         let text = serde_json::to_string_pretty(&report.json(&name)).map_err(|e| e.to_string())?;
@@ -301,9 +426,15 @@ fn eval(args: &[String]) -> Result<(), String> {
             &report,
             &format!(
                 "Area recall on {}",
-                root.file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or(name.clone())
+                roots
+                    .iter()
+                    .map(|r| {
+                        r.file_name().map_or(r.display().to_string(), |n| {
+                            n.to_string_lossy().into_owned()
+                        })
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
         );
         std::fs::write(&path, svg).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
@@ -319,7 +450,12 @@ fn eval(args: &[String]) -> Result<(), String> {
             .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
         for result in &report.results {
             for picture in &result.pictures {
-                let path = dir.join(format!("{}-{}.png", result.detector.name(), picture.id));
+                let path = dir.join(format!(
+                    "{}-{}-{}.png",
+                    result.detector.name(),
+                    picture.sequence,
+                    picture.id
+                ));
                 mroi_tools::plot::write_picture(&path, picture)?;
             }
         }
@@ -477,12 +613,14 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
         Some("synth") => synth(&args[1..]),
+        Some("composite") => composite(&args[1..]),
         Some("bench") => bench(&args[1..]),
         Some("eval") => eval(&args[1..]),
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
         Some("model-run") => model_run(&args[1..]),
         Some("hook-bench") => hook_bench(&args[1..]),
+        Some("recall") => recall(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

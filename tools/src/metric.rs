@@ -71,6 +71,76 @@ pub fn is_found(target: &BoxF, rects: &[BoxF]) -> bool {
     coverage(target, rects) >= 0.5
 }
 
+/// What a demo run's rectangles cover of a clip's ground truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ClipRecall {
+    /// Objects (boxes, category 0 ignored) in frames that got rectangles.
+    pub objects: usize,
+    /// Of those, found by the paper's rule.
+    pub found: usize,
+    /// Frames with rectangles.
+    pub frames: usize,
+    /// Frames without any (the detector filling its history).
+    pub frames_without: usize,
+}
+
+/// Scores the C demo's `rois.jsonl` (one line per frame: `frame`, `rois` as
+/// `[x, y, w, h, score]`) against a clip's `truth.jsonl` (`frame`, `boxes`).
+pub fn clip_recall(truth_jsonl: &str, rois_jsonl: &str) -> Result<ClipRecall, String> {
+    use serde_json::Value;
+    let parse = |text: &str, what: &str| -> Result<Vec<Value>, String> {
+        text.lines()
+            .filter(|l| !l.trim().is_empty())
+            .enumerate()
+            .map(|(i, l)| {
+                serde_json::from_str(l).map_err(|e| format!("{what} line {}: {e}", i + 1))
+            })
+            .collect()
+    };
+    let number = |v: &Value| v.as_f64().ok_or("a coordinate is not a number".to_string());
+    let truth = parse(truth_jsonl, "truth")?;
+    let mut result = ClipRecall::default();
+    for line in parse(rois_jsonl, "rois")? {
+        let frame = line["frame"].as_u64().ok_or("a rois line has no frame")?;
+        let rects = line["rois"]
+            .as_array()
+            .ok_or("a rois line has no rois")?
+            .iter()
+            .map(|r| {
+                Ok(BoxF::new(
+                    number(&r[0])?,
+                    number(&r[1])?,
+                    number(&r[2])?,
+                    number(&r[3])?,
+                ))
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        if rects.is_empty() {
+            result.frames_without += 1;
+            continue;
+        }
+        result.frames += 1;
+        let Some(boxes) = truth
+            .iter()
+            .find(|t| t["frame"].as_u64() == Some(frame))
+            .and_then(|t| t["boxes"].as_array())
+        else {
+            continue;
+        };
+        for b in boxes.iter().filter(|b| b["category"].as_u64() != Some(0)) {
+            let target = BoxF::new(
+                number(&b["x"])?,
+                number(&b["y"])?,
+                number(&b["w"])?,
+                number(&b["h"])?,
+            );
+            result.objects += 1;
+            result.found += usize::from(is_found(&target, &rects));
+        }
+    }
+    Ok(result)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,5 +179,26 @@ mod tests {
             ),
             0.0
         );
+    }
+
+    #[test]
+    fn clip_recall_counts_objects_in_frames_with_rectangles() {
+        let truth =
+            "{\"frame\":0,\"boxes\":[{\"x\":0,\"y\":0,\"w\":10,\"h\":10,\"category\":1}]}\n\
+                     {\"frame\":1,\"boxes\":[{\"x\":0,\"y\":0,\"w\":10,\"h\":10,\"category\":1},\
+                     {\"x\":50,\"y\":50,\"w\":10,\"h\":10,\"category\":2},\
+                     {\"x\":90,\"y\":90,\"w\":5,\"h\":5,\"category\":0}]}\n";
+        let rois = "{\"frame\":0,\"rois\":[]}\n{\"frame\":1,\"rois\":[[0,0,10,6,0.5],[200,200,4,4,0.1]]}\n";
+        let recall = clip_recall(truth, rois).unwrap();
+        assert_eq!(
+            recall,
+            ClipRecall {
+                objects: 2,
+                found: 1,
+                frames: 1,
+                frames_without: 1
+            }
+        );
+        assert!(clip_recall(truth, "{\"frame\":1}").is_err());
     }
 }

@@ -78,7 +78,7 @@ pub struct Truth {
     pub w: f32,
     /// Height.
     pub h: f32,
-    /// [`SWIMMER`] or [`BOAT`].
+    /// Category id (SeaDronesSee's numbering: [`SWIMMER`], [`BOAT`], ...).
     pub category: u32,
 }
 

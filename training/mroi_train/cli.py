@@ -89,6 +89,41 @@ def evaluate(dataset: str, detectors, model=None, momentum=None, noise_passes=No
             return json.load(f)["detectors"]
 
 
+def analysis_size(folder: str) -> tuple[int, int]:
+    """The analysis (width, height) the library gives a labelled folder's frames: a clip's
+    `clip.json` size, or a COCO folder's first image, over the automatic downscale."""
+    clip = os.path.join(folder, "clip.json")
+    if os.path.exists(clip):
+        with open(clip) as f:
+            meta = json.load(f)
+        width, height = meta["width"], meta["height"]
+    else:
+        with open(os.path.join(folder, "annotations.json")) as f:
+            image = json.load(f)["images"][0]
+        width, height = image["width"], image["height"]
+    factor = data.auto_factor(width)
+    return width // factor, height // factor
+
+
+def evaluate_pooled(folders, model, path_prefix: str, warmup: int) -> dict:
+    """The autoencoder's R@1, R@2, R@5 and AR over several labelled folders, pooled by
+    object: `model` is exported at each folder's analysis size (a file serves one
+    resolution), evaluated there through the library, and the counts summed."""
+    by_size: dict[tuple[int, int], list[str]] = {}
+    for folder in folders:
+        by_size.setdefault(analysis_size(folder), []).append(folder)
+    found = {"R@1": 0.0, "R@2": 0.0, "R@5": 0.0, "AR": 0.0}
+    objects = 0
+    for (width, height), group in sorted(by_size.items()):
+        path = f"{path_prefix}-{width}x{height}.onnx"
+        write_onnx(model, path, height, width)
+        result = evaluate(",".join(group), ["autoencoder"], model=path, warmup=warmup)["autoencoder"]
+        for key in found:
+            found[key] += result[key] * result["objects"]
+        objects += result["objects"]
+    return {key: value / max(objects, 1) for key, value in found.items()}
+
+
 def progress(step: int, steps: int, text: str):
     width = 30
     done = int(width * step / max(steps, 1))
@@ -101,6 +136,10 @@ def parse_args(argv=None):
     p.add_argument("--data", action="append", required=True, help="COCO folder, image folder or .y4m (repeatable)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, log)")
     p.add_argument("--holdout-last", type=int, default=0, help="hold out the last N frames of the longest video of the first --data")
+    p.add_argument("--val", action="append", default=[],
+                   help="a labelled folder the checkpoint is chosen on, besides the held-out frames (repeatable)")
+    p.add_argument("--augment", action="store_true",
+                   help="photometric (gain, offset, gamma, blur) and scale (half size) augmentation")
     p.add_argument("--downscale", type=int, default=0, help="analysis downscale (0 = the library's automatic one)")
     p.add_argument("--history", type=int, default=4)
     p.add_argument("--encoder", default="16,16,8,8,4,4", help="channels of the encoder's convolutions")
@@ -138,6 +177,8 @@ def main(argv=None):
     if args.holdout_last:
         val_dir = os.path.join(args.out, "val")
         held = holdout(args.data[0], args.holdout_last, val_dir)
+    # Every folder the checkpoint is chosen on, pooled by object.
+    val_folders = ([val_dir] if val_dir else []) + args.val
     sequences = []
     for path in args.data:
         sequences += data.load(path, factor, keep=lambda im: im["id"] not in held, color=args.color)
@@ -145,7 +186,8 @@ def main(argv=None):
                 encoder=[int(c) for c in args.encoder.split(",")],
                 leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale,
                 skips=args.skips)
-    samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct)
+    samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct,
+                           augment=args.augment)
     model = Autoencoder(arch)
     if args.start:
         model.load_state_dict(torch.load(args.start)["state"])
@@ -170,30 +212,27 @@ def main(argv=None):
             text = f"loss {float(loss):.4f} L1 {l1:.4f} (copy-last {copy:.4f}, 0.5 {constant:.4f})"
             progress(step, args.steps, text)
             log.write(json.dumps({"step": step, "loss": float(loss), "l1": l1, "copy_last": copy, "constant": constant}) + "\n")
-        if val_dir and (step % args.val_every == 0 or step == args.steps):
-            path = os.path.join(args.out, f"step{step}.onnx")
-            write_onnx(model, path, height, width)
-            result = evaluate(val_dir, ["autoencoder"], model=path, warmup=arch.history)["autoencoder"]
+        if val_folders and (step % args.val_every == 0 or step == args.steps):
+            result = evaluate_pooled(val_folders, model, os.path.join(args.out, f"step{step}"), arch.history)
             r1, r2, r5 = result["R@1"], result["R@2"], result["R@5"]
             sys.stderr.write(f"\n  step {step}: validation R@5 {100 * r5:.1f}% (R@2 {100 * r2:.1f}%, "
                              f"R@1 {100 * r1:.1f}%; {time.time() - started:.0f} s)\n")
             log.write(json.dumps({"step": step, "val_R@5": r5, "val_R@2": r2, "val_R@1": r1, "val_AR": result["AR"]}) + "\n")
             torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, f"step{step}.pt"))
-            # R@5 first; where it ties (it saturates), the smaller shares; then the later step.
-            key = (r5, r2, r1)
+            # R@2 and R@5 together (the budgets a radio link has); then R@1; then the
+            # later step.
+            key = (r2 + r5, r1)
             if best[1] is None or key >= best[0]:
                 best = (key, step)
         log.flush()
     sys.stderr.write("\n")
-    if val_dir and args.steps == 0:
-        path = os.path.join(args.out, "model.onnx")
-        write_onnx(model, path, height, width)
-        r5 = evaluate(val_dir, ["autoencoder"], model=path, warmup=arch.history)["autoencoder"]["R@5"]
+    if val_folders and args.steps == 0:
+        r5 = evaluate_pooled(val_folders, model, os.path.join(args.out, "model"), arch.history)["R@5"]
         print(f"validation R@5 {100 * r5:.1f}%")
     if best[1] is not None:
         state = torch.load(os.path.join(args.out, f"step{best[1]}.pt"))
         model.load_state_dict(state["state"])
-        print(f"chosen: step {best[1]}, validation R@5 {100 * best[0][0]:.1f}%")
+        print(f"chosen: step {best[1]}, validation R@2 + R@5 {100 * best[0][0]:.1f} points")
     torch.save({"arch": arch.to_dict(), "state": model.state_dict()}, os.path.join(args.out, "model.pt"))
     if args.export:
         write_onnx(model, args.export, height, width)
@@ -207,8 +246,9 @@ def main(argv=None):
         print(f"wrote {args.int8} (int8 QDQ, calibrated on {len(stacks)} training stacks)")
 
 
-def calibration_stacks(sequences, arch, height, width, count: int = 16):
-    """Input stacks `[n*C, H, W]` of whole training frames at the export size."""
+def calibration_stacks(sequences, arch, height, width, count: int | None = None):
+    """Input stacks `[n*C, H, W]` of whole training frames at the export size: every
+    window's, or `count` of them evenly spaced."""
     stacks = []
     for seq in sequences:
         for start in seq.windows(arch.history + 1):
@@ -217,6 +257,8 @@ def calibration_stacks(sequences, arch, height, width, count: int = 16):
                 continue
             planes = [f.reshape(arch.channels, height, width) for f in frames]
             stacks.append(np.concatenate(planes).astype(np.float32) / 255.0)
+    if count is None:
+        return stacks
     step = max(1, len(stacks) // count)
     return stacks[::step][:count]
 

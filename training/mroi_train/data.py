@@ -181,10 +181,36 @@ def load_y4m(path: str, factor: int | None = None) -> list[Sequence]:
     return [unlabelled_sequence(os.path.basename(path), read_y4m_luma(path), factor)]
 
 
+def load_clip(root: str, factor: int | None = None) -> list[Sequence]:
+    """A labelled clip folder (`mroi synth`, `mroi composite`: `clip.y4m` and
+    `truth.jsonl`), luma, with its boxes as masks."""
+    frames = read_y4m_luma(os.path.join(root, "clip.y4m"))
+    boxes: dict[int, list] = {}
+    with open(os.path.join(root, "truth.jsonl")) as f:
+        for line in f:
+            if line.strip():
+                entry = json.loads(line)
+                boxes[entry["frame"]] = [[b["x"], b["y"], b["w"], b["h"]] for b in entry["boxes"]
+                                         if b.get("category", 1) != 0]
+    seq = Sequence(os.path.basename(os.path.normpath(root)))
+    for i, planes in enumerate(frames):
+        d = factor or auto_factor(planes.shape[-1])
+        frame = downscale(planes, d)
+        seq.frames.append(frame)
+        seq.masks.append(box_mask(frame.shape[-2:], boxes.get(i, []), d))
+        seq.ids.append(i)
+    return [seq]
+
+
 def load(path: str, factor: int | None = None, keep=None, color: str = "luma") -> list[Sequence]:
-    """A COCO folder, an image folder or a Y4M file (luma only), as luma or RGB."""
+    """A COCO folder, a labelled clip folder, an image folder or a Y4M file (the last
+    three luma only), as luma or RGB."""
     if os.path.isdir(path) and os.path.exists(os.path.join(path, "annotations.json")):
         return load_coco(path, factor, keep, color)
+    if os.path.isdir(path) and os.path.exists(os.path.join(path, "clip.y4m")):
+        if color != "luma":
+            raise ValueError(f"{path}: RGB training reads image files, not Y4M")
+        return load_clip(path, factor)
     if os.path.isdir(path):
         return load_image_folder(path, factor, color)
     if path.endswith(".y4m"):
@@ -194,14 +220,32 @@ def load(path: str, factor: int | None = None, keep=None, color: str = "luma") -
     raise ValueError(f"{path}: not a COCO folder, an image folder or a .y4m file")
 
 
+def photometric(stack: np.ndarray, rng) -> np.ndarray:
+    """The same random change of light for every frame of a sample: gain, offset and
+    gamma (other water, sky and sun), and with probability 1/4 a 3x3 box blur (focus,
+    haze, compression); values stay in [0, 1]."""
+    gain = rng.uniform(0.6, 1.4)
+    offset = rng.uniform(-0.15, 0.15)
+    gamma = np.exp(rng.uniform(-0.4, 0.4))
+    out = np.clip(stack, 0.0, 1.0) ** gamma * gain + offset
+    if rng.random() < 0.25:
+        padded = np.pad(out, ((0, 0), (1, 1), (1, 1)), mode="edge")
+        h, w = out.shape[1:]
+        out = sum(padded[:, dy : dy + h, dx : dx + w] for dy in range(3) for dx in range(3)) / 9.0
+    # Back on the 8-bit grid the library's frames are on.
+    return (np.round(np.clip(out, 0.0, 1.0) * 255.0) / 255.0).astype(np.float32)
+
+
 class Samples:
     """Random training samples: n + 1 consecutive frames cropped to `crop` (h, w),
     flipped left-right at random; inputs as float [0, 1] `(n*C, h, w)` (each frame's C
     channels adjacent, as the library packs them), the target `(C, h, w)` and the box
     mask `(1, h, w)`."""
 
-    def __init__(self, sequences, history: int, crop, seed: int = 0, reconstruct: bool = False):
+    def __init__(self, sequences, history: int, crop, seed: int = 0, reconstruct: bool = False,
+                 augment: bool = False):
         self.history = history
+        self.augment = augment
         self.reconstruct = reconstruct
         length = history if reconstruct else history + 1
         self.windows = [(s, i) for s in sequences for i in s.windows(length)]
@@ -213,13 +257,22 @@ class Samples:
     def sample(self):
         seq, start = self.windows[self.rng.integers(len(self.windows))]
         n = self.history
-        frames = seq.frames[start : start + n + (0 if self.reconstruct else 1)]
+        length = n + (0 if self.reconstruct else 1)
+        # Time augmentation: a third of the samples take every second frame (twice the
+        # motion between frames) where the sequence is long enough.
+        stride = 1
+        if self.augment and self.rng.random() < 1 / 3 and start + 2 * (length - 1) < len(seq.frames):
+            stride = 2
+        frames = seq.frames[start : start + stride * (length - 1) + 1 : stride]
         channels = 1 if frames[0].ndim == 2 else frames[0].shape[0]
         stack = np.concatenate([f.reshape(channels, *f.shape[-2:]) for f in frames])
-        mask = seq.masks[start + n - (1 if self.reconstruct else 0)]
+        mask = seq.masks[start + stride * (n - (1 if self.reconstruct else 0))]
         h, w = self.crop
         fh, fw = stack.shape[1:]
-        h, w = min(h, fh), min(w, fw)
+        # Scale augmentation: a third of the samples see the scene at half the scale
+        # (a crop twice the size, 2x2 block means), as from twice the altitude.
+        zoom = 2 if self.augment and self.rng.random() < 1 / 3 and fh >= 2 * h and fw >= 2 * w else 1
+        h, w = min(h * zoom, fh), min(w * zoom, fw)
         y = self.rng.integers(fh - h + 1)
         x = self.rng.integers(fw - w + 1)
         stack = stack[:, y : y + h, x : x + w]
@@ -227,6 +280,11 @@ class Samples:
         if self.rng.random() < 0.5:
             stack, mask = stack[:, :, ::-1], mask[:, ::-1]
         stack = stack.astype(np.float32) / 255.0
+        if zoom == 2:
+            stack = stack.reshape(stack.shape[0], h // 2, 2, w // 2, 2).mean(axis=(2, 4))
+            mask = mask.reshape(h // 2, 2, w // 2, 2).max(axis=(1, 3))
+        if self.augment:
+            stack = photometric(stack, self.rng)
         c = channels
         inputs = stack[: n * c]
         target = stack[(n - 1) * c : n * c] if self.reconstruct else stack[n * c : (n + 1) * c]

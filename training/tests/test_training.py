@@ -123,6 +123,38 @@ def test_y4m_reader(tmp_path):
         data.read_y4m_luma(str(path))
 
 
+def test_labelled_clip_folders_load_with_their_boxes_as_masks(tmp_path):
+    w, h = 8, 4
+    raw = b"YUV4MPEG2 W8 H4 F30:1 C420jpeg\n"
+    for v in (10, 20):
+        raw += b"FRAME\n" + bytes([v]) * (w * h) + bytes(2 * 4 * 2)
+    (tmp_path / "clip.y4m").write_bytes(raw)
+    (tmp_path / "truth.jsonl").write_text(
+        '{"frame":0,"boxes":[{"x":4,"y":0,"w":2,"h":2,"category":1},{"x":0,"y":0,"w":1,"h":1,"category":0}]}\n'
+        '{"frame":1,"boxes":[]}\n')
+    [seq] = data.load(str(tmp_path))
+    assert seq.name == tmp_path.name
+    assert [f[0, 0] for f in seq.frames] == [10, 20]
+    # The box grown by 2 pixels; the ignored one (category 0) left out.
+    assert seq.masks[0][:, 2:8].all() and not seq.masks[0][:, :2].any()
+    assert not seq.masks[1].any()
+
+
+def test_augmented_samples_stay_on_the_8_bit_grid_and_keep_their_shapes():
+    seq = synthetic_sequence(frames=24, h=96, w=96)
+    samples = data.Samples([seq], 4, (32, 32), seed=3, augment=True)
+    plain = data.Samples([seq], 4, (32, 32), seed=3)
+    for _ in range(20):
+        inputs, target, mask = samples.sample()
+        assert inputs.shape == (4, 32, 32) and target.shape == (1, 32, 32) and mask.shape == (1, 32, 32)
+        assert inputs.min() >= 0.0 and inputs.max() <= 1.0
+        assert np.allclose(inputs * 255.0, np.round(inputs * 255.0), atol=1e-3)
+    # The augmentation changes the light: the samples differ from the plain ones.
+    a, _, _ = samples.sample()
+    b, _, _ = plain.sample()
+    assert not np.array_equal(a, b)
+
+
 needs_mroi = pytest.mark.skipif(not os.path.exists(MROI), reason="build the workspace first (cargo build --release --workspace)")
 
 

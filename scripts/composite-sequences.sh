@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Builds the labelled cross-video sequences of issue F from real pixels (`mroi composite`):
+# the SeaDronesSee objects of ../shared/data/seadronessee (North Sea video and nadir
+# images), cut out with soft edges, drifting and bobbing in object-free windows of the
+# unlabelled Lake Constance 4K frames (another lake, another camera, other light), with
+# camera pan and moving water. Nothing here is shipped: the frames stay in ../shared.
+#
+#   scripts/composite-sequences.sh OUT_DIR [MROI_BINARY]
+#
+# Three groups, each on its own background frames, so that nothing is trained or tuned
+# on what it is validated on:
+#   train-*  the trainer learns from these (with the North Sea frames);
+#   tune-*   settings (calibration, its variant, defaults) and the trainer's checkpoint
+#            are chosen on these;
+#   val-*    reported only.
+# Windows (x, y, w, h in 4K pixels) were picked by eye to hold no object of the frame.
+# The objects come from every labelled frame but the North Sea video's last 19, which
+# the trainer holds out (`--holdout-last 19`): those are validation frames too.
+set -euo pipefail
+out=${1:?usage: scripts/composite-sequences.sh OUT_DIR [MROI_BINARY]}
+mroi=${2:-target/release/mroi}
+shared=${MROI_SHARED:-../shared/data}
+objects=$shared/seadronessee
+lake=$shared/lake-constance-4k
+sequence() { # name background window seed [extra options]
+  local name=$1 background=$2 window=$3 seed=$4
+  shift 4
+  "$mroi" composite --dataset "$objects" --background "$lake/$background" --window "$window" \
+    --seed "$seed" --holdout-last 19 --out "$out/$name" "$@"
+}
+# Training: eight windows of six other frames, at two scales, more objects.
+sequence train-20442-right  20442.jpg 2400,0,1440,2160  31 --objects 18
+sequence train-47281-left   47281.jpg 0,0,1320,2160     32 --objects 18 --scale 0.35
+sequence train-11493-left   11493.jpg 0,0,1500,2160     33 --objects 18
+sequence train-11493-right  11493.jpg 2600,0,1240,2160  34 --objects 18 --scale 0.35 --pan -2,2
+sequence train-5042-bottom  5042.jpg  0,1250,3840,910   35 --objects 18 --pan 4,0.5
+sequence train-5042-right   5042.jpg  2500,0,1340,2160  36 --objects 18 --wave 2.5
+sequence train-27001-bottom 27001.jpg 0,1400,3840,760   37 --objects 18 --pan -3,1
+sequence train-34274-left   34274.jpg 0,0,1100,2160     38 --objects 18 --scale 0.35
+# Tuning: a near-nadir view, a slightly oblique one and an oblique one.
+sequence tune-4-right      4.jpg     2080,320,1760,1840 11
+sequence tune-11741-left   11741.jpg 0,0,1600,2160      12
+sequence tune-36210-right  36210.jpg 1600,880,2240,1280 22
+# Validation: an oblique view with a strong perspective (near field at the bottom), a view
+# towards the horizon, and a nadir view with sun glint.
+sequence val-852-left      852.jpg   0,0,2560,2160      21
+sequence val-16372-right   16372.jpg 2880,560,960,1600  23
+sequence val-18218-left    18218.jpg 0,0,1360,2160      24

@@ -1,0 +1,547 @@
+//! `mroi composite`: a labelled sequence built from real pixels, for validating on
+//! footage no model was trained on. The background is an object-free window of a real
+//! frame (for example one of the Lake Constance 4K frames, which carry no labels); the
+//! objects are the labelled boxes of a SeaDronesSee dataset, cut out with a margin and
+//! soft edges, their surrounding water matched to the background's. Between frames the
+//! camera pans over the background, the water moves (a smooth displacement field,
+//! larger near the camera, i.e. towards the bottom), and every object drifts on the
+//! water and bobs (size and brightness). Same arguments, same pixels.
+
+use crate::dataset::{Dataset, IGNORED};
+use crate::synth::Truth;
+
+/// What to build.
+#[derive(Clone, Debug)]
+pub struct Params {
+    /// Frames to render.
+    pub frames: u32,
+    /// Objects pasted into the scene.
+    pub objects: u32,
+    /// Seed of every random choice.
+    pub seed: u32,
+    /// Output pixels per background pixel (0.5 turns a 4K window into half size).
+    pub scale: f32,
+    /// Camera pan over the background, output pixels per frame (x, y).
+    pub pan_px: (f32, f32),
+    /// Amplitude of the water's displacement at the bottom row, output pixels (a third
+    /// of it at the top row).
+    pub wave_px: f32,
+    /// Object size multiplier at the top and at the bottom of the frame (perspective).
+    pub object_scale: (f32, f32),
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            frames: 24,
+            objects: 14,
+            seed: 1,
+            scale: 0.5,
+            pan_px: (3.0, 1.5),
+            wave_px: 1.5,
+            object_scale: (0.6, 1.2),
+        }
+    }
+}
+
+/// An RGB image, 8 bits per channel, packed.
+#[derive(Clone, Debug)]
+pub struct Rgb {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height * 3` bytes.
+    pub pixels: Vec<u8>,
+}
+
+impl Rgb {
+    /// Bilinear sample of channel `c` at (`x`, `y`), clamped to the image.
+    fn sample(&self, x: f32, y: f32, c: usize) -> f32 {
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let at = |x: usize, y: usize| self.pixels[(y * self.width + x) * 3 + c] as f32;
+        let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+        let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    }
+
+    /// The window (`x`, `y`, `w`, `h`) as a new image.
+    pub fn crop(&self, (x, y, w, h): (usize, usize, usize, usize)) -> Result<Rgb, String> {
+        if w == 0 || h == 0 || x + w > self.width || y + h > self.height {
+            return Err(format!(
+                "window {x},{y},{w},{h} is outside the {}x{} image",
+                self.width, self.height
+            ));
+        }
+        let mut pixels = Vec::with_capacity(w * h * 3);
+        for row in y..y + h {
+            let start = (row * self.width + x) * 3;
+            pixels.extend_from_slice(&self.pixels[start..start + w * 3]);
+        }
+        Ok(Rgb {
+            width: w,
+            height: h,
+            pixels,
+        })
+    }
+}
+
+/// A labelled object cut out of a frame: its pixels with a margin, and where its box
+/// lies in them.
+#[derive(Clone, Debug)]
+pub struct Patch {
+    /// The pixels, box plus margin.
+    pub image: Rgb,
+    /// The box inside `image`: left, top, width, height.
+    pub object: (f32, f32, f32, f32),
+    /// Mean colour of the patch's border (the water around the object).
+    pub water: [f32; 3],
+    /// Category id.
+    pub category: u32,
+}
+
+/// Every labelled, non-ignored box of the dataset's images that lies at least its
+/// margin inside its frame, cut out with a margin of half its size (at least 6 pixels);
+/// the last `holdout_last` frames of the longest sequence are left out (the frames a
+/// trainer holds out for validation).
+pub fn patches(dataset: &Dataset, holdout_last: usize) -> Result<Vec<Patch>, String> {
+    let mut out = Vec::new();
+    let longest = dataset
+        .sequences
+        .iter()
+        .map(|s| s.samples.len())
+        .max()
+        .unwrap_or(0);
+    let mut held_out = false;
+    for sequence in &dataset.sequences {
+        let mut count = sequence.samples.len();
+        if count == longest && !held_out {
+            held_out = true;
+            count = count.saturating_sub(holdout_last);
+        }
+        for sample in &sequence.samples[..count] {
+            let (_, rgb) = dataset.pixels(sample)?;
+            let frame = Rgb {
+                width: sample.width as usize,
+                height: sample.height as usize,
+                pixels: rgb,
+            };
+            for b in sample.boxes.iter().filter(|b| b.category != IGNORED) {
+                let margin = (0.5 * b.w.max(b.h)).max(6.0);
+                let x0 = (b.x - margin).floor();
+                let y0 = (b.y - margin).floor();
+                let x1 = (b.x + b.w + margin).ceil();
+                let y1 = (b.y + b.h + margin).ceil();
+                if x0 < 0.0 || y0 < 0.0 || x1 > frame.width as f64 || y1 > frame.height as f64 {
+                    continue;
+                }
+                let window = (
+                    x0 as usize,
+                    y0 as usize,
+                    (x1 - x0) as usize,
+                    (y1 - y0) as usize,
+                );
+                let image = frame.crop(window)?;
+                let water = border_mean(&image);
+                out.push(Patch {
+                    image,
+                    object: ((b.x - x0) as f32, (b.y - y0) as f32, b.w as f32, b.h as f32),
+                    water,
+                    category: b.category,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Mean colour of the outermost two pixels of an image.
+fn border_mean(image: &Rgb) -> [f32; 3] {
+    let mut sum = [0.0f64; 3];
+    let mut count = 0.0f64;
+    for y in 0..image.height {
+        for x in 0..image.width {
+            let border = x < 2 || y < 2 || x + 2 >= image.width || y + 2 >= image.height;
+            if border {
+                for (c, s) in sum.iter_mut().enumerate() {
+                    *s += image.pixels[(y * image.width + x) * 3 + c] as f64;
+                }
+                count += 1.0;
+            }
+        }
+    }
+    sum.map(|s| (s / count.max(1.0)) as f32)
+}
+
+/// Deterministic uniform values in [0, 1).
+struct Random(u64);
+
+impl Random {
+    fn next(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    fn range(&mut self, low: f32, high: f32) -> f32 {
+        low + (high - low) * self.next()
+    }
+}
+
+/// One object in the scene, in background (scene) output pixels.
+struct Placed {
+    patch: usize,
+    centre: (f32, f32),
+    drift: (f32, f32),
+    size: f32,
+    bob_phase: f32,
+}
+
+/// The sequence: background, objects and motion.
+pub struct Composite {
+    params: Params,
+    background: Rgb,
+    patches: Vec<Patch>,
+    placed: Vec<Placed>,
+    /// Output frame size.
+    pub size: (usize, usize),
+    waves: [(f32, f32, f32, f32); 3],
+}
+
+impl Composite {
+    /// Places `params.objects` objects (chosen from `patches`) over the background
+    /// window; the output frame is the window at `params.scale` less the pan's travel.
+    pub fn new(params: Params, background: Rgb, patches: Vec<Patch>) -> Result<Self, String> {
+        if patches.is_empty() {
+            return Err("no labelled object to paste".into());
+        }
+        let travel = (
+            params.pan_px.0.abs() * params.frames as f32,
+            params.pan_px.1.abs() * params.frames as f32,
+        );
+        let scene = (
+            background.width as f32 * params.scale,
+            background.height as f32 * params.scale,
+        );
+        let size = (
+            ((scene.0 - travel.0 - 4.0) as usize) & !1,
+            ((scene.1 - travel.1 - 4.0) as usize) & !1,
+        );
+        if size.0 < 64 || size.1 < 64 {
+            return Err(format!(
+                "the window at scale {} leaves a {}x{} frame after the pan",
+                params.scale, size.0, size.1
+            ));
+        }
+        let mut random = Random(params.seed as u64 ^ 0x5eed_c0de_1234_5678);
+        let mut placed = Vec::new();
+        for _ in 0..params.objects {
+            placed.push(Placed {
+                patch: (random.next() * patches.len() as f32) as usize % patches.len(),
+                centre: (
+                    random.range(0.05, 0.95) * scene.0,
+                    random.range(0.05, 0.95) * scene.1,
+                ),
+                drift: (random.range(-0.4, 0.4), random.range(-0.4, 0.4)),
+                size: random.range(0.85, 1.15),
+                bob_phase: random.range(0.0, std::f32::consts::TAU),
+            });
+        }
+        let mut wave = || {
+            (
+                random.range(0.004, 0.02),
+                random.range(0.004, 0.02),
+                random.range(0.3, 0.9),
+                random.range(0.0, std::f32::consts::TAU),
+            )
+        };
+        let waves = [wave(), wave(), wave()];
+        Ok(Self {
+            params,
+            background,
+            patches,
+            placed,
+            size,
+            waves,
+        })
+    }
+
+    /// The camera's offset over the scene at frame `t`, output pixels.
+    fn offset(&self, t: u32) -> (f32, f32) {
+        let (px, py) = self.params.pan_px;
+        let start = |p: f32| {
+            if p < 0.0 {
+                -p * self.params.frames as f32
+            } else {
+                0.0
+            }
+        };
+        (
+            start(px) + px * t as f32 + 2.0,
+            start(py) + py * t as f32 + 2.0,
+        )
+    }
+
+    /// Object size multiplier at output row `y` (perspective: smaller far away).
+    fn perspective(&self, y: f32) -> f32 {
+        let (top, bottom) = self.params.object_scale;
+        top + (bottom - top) * (y / self.size.1 as f32).clamp(0.0, 1.0)
+    }
+
+    /// Frame `t` as packed RGB, and its boxes.
+    pub fn frame(&self, t: u32) -> (Rgb, Vec<Truth>) {
+        let (width, height) = self.size;
+        let (ox, oy) = self.offset(t);
+        let inv = 1.0 / self.params.scale;
+        let mut pixels = vec![0u8; width * height * 3];
+        let time = t as f32;
+        for y in 0..height {
+            let amplitude = self.params.wave_px * (0.33 + 0.67 * y as f32 / height as f32);
+            for x in 0..width {
+                let (sx, sy) = (x as f32 + ox, y as f32 + oy);
+                let (mut dx, mut dy) = (0.0, 0.0);
+                for &(kx, ky, speed, phase) in &self.waves {
+                    let angle = kx * sx + ky * sy + speed * time + phase;
+                    dx += angle.sin();
+                    dy += angle.cos();
+                }
+                let (bx, by) = (
+                    (sx + amplitude * dx / 3.0) * inv,
+                    (sy + amplitude * dy / 3.0) * inv,
+                );
+                for c in 0..3 {
+                    pixels[(y * width + x) * 3 + c] =
+                        self.background.sample(bx, by, c).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        let mut frame = Rgb {
+            width,
+            height,
+            pixels,
+        };
+        let mut truth = Vec::new();
+        for object in &self.placed {
+            let centre = (
+                object.centre.0 + object.drift.0 * time - ox,
+                object.centre.1 + object.drift.1 * time - oy,
+            );
+            let bob = (0.9 * time + object.bob_phase).sin();
+            let zoom = object.size * self.perspective(centre.1) * (1.0 + 0.05 * bob);
+            if let Some(b) = self.paste(&mut frame, object.patch, centre, zoom, 1.0 + 0.04 * bob) {
+                truth.push(b);
+            }
+        }
+        (frame, truth)
+    }
+
+    /// Pastes patch `index` centred at `centre` (output pixels) scaled by `zoom`, its
+    /// brightness times `gain`, with a soft elliptical edge; returns the object's box
+    /// when at least half of it lies inside the frame.
+    fn paste(
+        &self,
+        frame: &mut Rgb,
+        index: usize,
+        centre: (f32, f32),
+        zoom: f32,
+        gain: f32,
+    ) -> Option<Truth> {
+        let patch = &self.patches[index];
+        let (ow, oh) = (
+            patch.image.width as f32 * zoom,
+            patch.image.height as f32 * zoom,
+        );
+        let (left, top) = (centre.0 - ow / 2.0, centre.1 - oh / 2.0);
+        // The water under the patch, to shift its colours onto.
+        let (cx, cy) = (
+            (centre.0.round() as isize).clamp(0, frame.width as isize - 1) as usize,
+            (centre.1.round() as isize).clamp(0, frame.height as isize - 1) as usize,
+        );
+        let local = local_mean(frame, cx, cy, (ow.max(oh) / 2.0) as usize + 2);
+        let (bx, by, bw, bh) = patch.object;
+        let (object_cx, object_cy) = (bx + bw / 2.0, by + bh / 2.0);
+        // The soft edge: 1 inside the object's ellipse (grown by a quarter), 0 at the
+        // patch's border.
+        let (rx, ry) = (0.5 * bw * 1.25 + 1.0, 0.5 * bh * 1.25 + 1.0);
+        let (edge_x, edge_y) = (
+            (patch.image.width as f32 / 2.0).max(rx + 1.0),
+            (patch.image.height as f32 / 2.0).max(ry + 1.0),
+        );
+        let x_range =
+            (left.floor().max(0.0) as usize)..((left + ow).ceil().min(frame.width as f32) as usize);
+        let y_range =
+            (top.floor().max(0.0) as usize)..((top + oh).ceil().min(frame.height as f32) as usize);
+        for y in y_range {
+            for x in x_range.clone() {
+                let (px, py) = ((x as f32 - left) / zoom, (y as f32 - top) / zoom);
+                let inner = ((px - object_cx) / rx).powi(2) + ((py - object_cy) / ry).powi(2);
+                let outer =
+                    ((px - object_cx) / edge_x).powi(2) + ((py - object_cy) / edge_y).powi(2);
+                let alpha = if inner <= 1.0 {
+                    1.0
+                } else if outer >= 1.0 {
+                    0.0
+                } else {
+                    // Smooth along the ray from the centre: 1 on the ellipse, 0 on the
+                    // border (the ratio of the two radii is constant along the ray).
+                    let (r_in, r_out) = (inner.sqrt(), outer.sqrt());
+                    let s = ((1.0 - r_out) / (1.0 - r_out / r_in)).clamp(0.0, 1.0);
+                    s * s * (3.0 - 2.0 * s)
+                };
+                if alpha <= 0.0 {
+                    continue;
+                }
+                let pixel = (y * frame.width + x) * 3;
+                for (c, (&water, &local)) in patch.water.iter().zip(&local).enumerate() {
+                    let value = (patch.image.sample(px, py, c) - water) * gain + local;
+                    let slot = &mut frame.pixels[pixel + c];
+                    *slot = (*slot as f32 * (1.0 - alpha) + value * alpha)
+                        .round()
+                        .clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        let b = Truth {
+            x: left + bx * zoom,
+            y: top + by * zoom,
+            w: bw * zoom,
+            h: bh * zoom,
+            category: patch.category,
+        };
+        let visible_w = (b.x + b.w).min(frame.width as f32) - b.x.max(0.0);
+        let visible_h = (b.y + b.h).min(frame.height as f32) - b.y.max(0.0);
+        if visible_w <= 0.0 || visible_h <= 0.0 || visible_w * visible_h < 0.5 * b.w * b.h {
+            return None;
+        }
+        let x0 = b.x.max(0.0);
+        let y0 = b.y.max(0.0);
+        Some(Truth {
+            x: x0,
+            y: y0,
+            w: visible_w,
+            h: visible_h,
+            ..b
+        })
+    }
+}
+
+/// Mean colour of the square of half-size `radius` around (`cx`, `cy`), clipped to the frame.
+fn local_mean(frame: &Rgb, cx: usize, cy: usize, radius: usize) -> [f32; 3] {
+    let mut sum = [0.0f64; 3];
+    let mut count = 0.0f64;
+    let step = (radius / 8).max(1);
+    for y in (cy.saturating_sub(radius)..(cy + radius + 1).min(frame.height)).step_by(step) {
+        for x in (cx.saturating_sub(radius)..(cx + radius + 1).min(frame.width)).step_by(step) {
+            for (c, s) in sum.iter_mut().enumerate() {
+                *s += frame.pixels[(y * frame.width + x) * 3 + c] as f64;
+            }
+            count += 1.0;
+        }
+    }
+    sum.map(|s| (s / count.max(1.0)) as f32)
+}
+
+/// Packed RGB to I420 with the BT.601 full-range (JFIF) transform, chroma averaged
+/// over 2x2 pixels (width and height even).
+pub fn rgb_to_i420(image: &Rgb) -> Vec<u8> {
+    let (w, h) = (image.width, image.height);
+    let mut out = vec![0u8; w * h + 2 * (w / 2) * (h / 2)];
+    let (luma, chroma) = out.split_at_mut(w * h);
+    let (u_plane, v_plane) = chroma.split_at_mut((w / 2) * (h / 2));
+    let rgb = |x: usize, y: usize| {
+        let i = (y * w + x) * 3;
+        (
+            image.pixels[i] as f32,
+            image.pixels[i + 1] as f32,
+            image.pixels[i + 2] as f32,
+        )
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let (r, g, b) = rgb(x, y);
+            luma[y * w + x] = (0.299 * r + 0.587 * g + 0.114 * b)
+                .round()
+                .clamp(0.0, 255.0) as u8;
+        }
+    }
+    for y in 0..h / 2 {
+        for x in 0..w / 2 {
+            let (mut u, mut v) = (0.0, 0.0);
+            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                let (r, g, b) = rgb(2 * x + dx, 2 * y + dy);
+                u += 128.0 - 0.168736 * r - 0.331264 * g + 0.5 * b;
+                v += 128.0 + 0.5 * r - 0.418688 * g - 0.081312 * b;
+            }
+            u_plane[y * (w / 2) + x] = (u / 4.0).round().clamp(0.0, 255.0) as u8;
+            v_plane[y * (w / 2) + x] = (v / 4.0).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat(width: usize, height: usize, value: u8) -> Rgb {
+        Rgb {
+            width,
+            height,
+            pixels: vec![value; width * height * 3],
+        }
+    }
+
+    #[test]
+    fn objects_are_pasted_where_their_boxes_say_and_move_with_the_camera() {
+        // A bright object on darker water, pasted on flat water of another tone.
+        let mut object = flat(30, 30, 60);
+        for y in 10..20 {
+            for x in 10..20 {
+                object.pixels[(y * 30 + x) * 3..(y * 30 + x) * 3 + 3].fill(250);
+            }
+        }
+        let patch = Patch {
+            water: border_mean(&object),
+            image: object,
+            object: (10.0, 10.0, 10.0, 10.0),
+            category: 1,
+        };
+        let params = Params {
+            frames: 4,
+            objects: 3,
+            wave_px: 0.0,
+            object_scale: (1.0, 1.0),
+            ..Params::default()
+        };
+        let composite = Composite::new(params, flat(800, 600, 100), vec![patch]).unwrap();
+        let (first, boxes) = composite.frame(0);
+        assert!(!boxes.is_empty());
+        for b in &boxes {
+            // The box's centre is bright, its surroundings are the background's water.
+            let (cx, cy) = ((b.x + b.w / 2.0) as usize, (b.y + b.h / 2.0) as usize);
+            let at = |x: usize, y: usize| first.pixels[(y * first.width + x) * 3];
+            assert!(at(cx, cy) > 200, "{b:?}: {}", at(cx, cy));
+            let outside = (b.x + b.w + 12.0) as usize;
+            if outside < first.width {
+                assert_eq!(at(outside, cy), 100, "{b:?}");
+            }
+        }
+        // The camera pans by (3, 1.5) px per frame: an object moves the other way, give or
+        // take its drift (at most 0.4 px per frame) and bobbing.
+        let (_, later) = composite.frame(2);
+        let shift = later[0].x - boxes[0].x;
+        assert!((-6.0 - 1.5..=-6.0 + 1.5).contains(&shift), "{shift}");
+    }
+
+    #[test]
+    fn i420_of_grey_is_grey_with_neutral_chroma() {
+        let yuv = rgb_to_i420(&flat(4, 2, 90));
+        assert_eq!(yuv, [90, 90, 90, 90, 90, 90, 90, 90, 128, 128, 128, 128]);
+    }
+}
