@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The Jetson Xavier's CPU (aarch64, ARMv8.2-A Carmel) in CI, under emulation (qemu-user):
-#  1. clippy -D warnings for the aarch64 target;
+#  1. clippy -D warnings for the aarch64 target (the library, its tests and examples:
+#     what runs on the drone; the tools are x86-64 workstation programs);
 #  2. the release library for aarch64, linked by GNU ld (BFD) through the cross gcc,
 #     and for x86-64 linked by GNU ld too (rustup's default is rust-lld); both checked
 #     to export exactly the mroi_* functions under the soname;
-#  3. the workspace's Rust tests for aarch64 (the cross-test profile: release without
+#  3. the library's Rust tests for aarch64 (the cross-test profile: release without
 #     LTO) run under qemu, the C and C++ tests among them built with the aarch64 cross
 #     compilers;
 #  4. `make install` of the aarch64 build into a sysroot prefix, the C demo built
@@ -63,7 +64,7 @@ check_exports() {  # LIBRARY NAME
 }
 
 step "clippy -D warnings for $target"
-PATH=/usr/bin:$PATH $debian_cargo clippy --workspace --all-targets --locked --target $target --quiet -- -D warnings
+PATH=/usr/bin:$PATH $debian_cargo clippy -p maritime-roi --all-targets --locked --target $target --quiet -- -D warnings
 
 step "release library for $target (GNU ld through aarch64-linux-gnu-gcc)"
 $debian_cargo build --release --locked --target $target -p maritime-roi --quiet
@@ -82,9 +83,9 @@ step "Rust tests for $target under qemu"
 # times slower) 3,000 keep it under a minute. Everything else runs in full.
 log="$out/tests.log"
 # The C tests link the cdylib beside the test programs: build it first.
-$debian_cargo build --profile cross-test --workspace --locked --target $target --quiet
+$debian_cargo build --profile cross-test -p maritime-roi --locked --target $target --quiet
 MROI_SOAK_FRAMES=3000 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
-    $debian_cargo test --profile cross-test --workspace --locked --target $target 2>&1 | tee "$log"
+    $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
 echo "cross-aarch64: Rust tests under qemu: ${passed} passed, ${failed} failed"

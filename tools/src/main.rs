@@ -29,7 +29,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                   [--downscales 0] [--runs 100]
   Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
-                 [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR]
+                 [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
                  [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--warmup 0]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
@@ -37,8 +37,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   folder from mroi synth. The plot defaults to the JSON path with .svg.
        mroi model-bench [--sizes 960x544,1920x1088] [--runs 10] [--decoder-kernel 3]
   The autoencoder's time in the library's executor and in tract's plan.
-       mroi hook-bench [--runs 50]
-  The GPU backend path's own work per 4K frame, with a hook whose infer does nothing
+       mroi hook-bench [--runs 50] [--size 3840x2160]
+  The GPU backend path's own work per frame (4K by default), with a hook whose infer does nothing
   (and the same with the portable code paths, cfg.simd = off), for the built-in luma
   model and an RGB model.
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
@@ -337,6 +337,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "plot",
             "dump-rois",
             "pictures",
+            "picture-frame",
             "focal-length-px",
             "progress",
             "model",
@@ -369,6 +370,9 @@ fn eval(args: &[String]) -> Result<(), String> {
         .transpose()
         .map_err(|_| "--focal-length-px: not a number")?;
     let pictures_dir = options.values.get("pictures").map(PathBuf::from);
+    // 0: the heat map on black, without the frame's pixels (for pictures published
+    // where the footage itself may not be).
+    let picture_frame = options.get("picture-frame", 1u8)? == 1;
     let eval_options = mroi_tools::eval::Options {
         detectors,
         focal_length_px: focal,
@@ -456,7 +460,7 @@ fn eval(args: &[String]) -> Result<(), String> {
                     picture.sequence,
                     picture.id
                 ));
-                mroi_tools::plot::write_picture(&path, picture)?;
+                mroi_tools::plot::write_picture(&path, picture, picture_frame)?;
             }
         }
         println!("pictures: {}", dir.display());
@@ -497,8 +501,12 @@ fn model_bench(args: &[String]) -> Result<(), String> {
 
 fn hook_bench(args: &[String]) -> Result<(), String> {
     use maritime_roi::Simd;
-    let options = Options::parse(args, &["runs"])?;
+    let options = Options::parse(args, &["runs", "size"])?;
     let runs = options.get("runs", 50usize)?;
+    let (width, height) = match parse_sizes(&options.get("size", "3840x2160".to_string())?)?[..] {
+        [size] => size,
+        _ => return Err("hook-bench takes one --size WxH".into()),
+    };
     println!(
         "| input frame | backend tensors | hook path's own work, ms per frame | the same with simd off |\n|---|---|---:|---:|"
     );
@@ -507,7 +515,7 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     let rgb = maritime_roi::model::export::onnx_bytes(&maritime_roi::model::export::Architecture {
         channels: 3,
         predicts_scale: true,
-        ..maritime_roi::model::export::Architecture::base(960, 540)
+        ..maritime_roi::model::export::Architecture::base(width as usize / 4, height as usize / 4)
     });
     for (model, name) in [(None, "luma"), (Some(rgb), "RGB")] {
         for element in [
@@ -516,8 +524,8 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
         ] {
             let time = |simd| {
                 mroi_tools::model_bench::hook_overhead(
-                    3840,
-                    2160,
+                    width,
+                    height,
                     element,
                     simd,
                     model.clone(),
@@ -526,7 +534,9 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
             };
             let (auto, off) = (time(Simd::Auto)?, time(Simd::Off)?);
             println!(
-                "| 3840x2160 I420 (analysis 960x540), {name} model | {element:?} | {auto:.2} | {off:.2} |"
+                "| {width}x{height} I420 (analysis {}x{}), {name} model | {element:?} | {auto:.2} | {off:.2} |",
+                width / 4,
+                height / 4
             );
         }
     }

@@ -122,17 +122,22 @@ fn escape(text: &str) -> String {
         .replace('>', "&gt;")
 }
 
-/// Writes a picture as an RGB PNG at the analysis resolution: the luma in grey, the
-/// error as a red heat map (scaled to its 99.5th percentile), proposals in green and
-/// ground-truth boxes in yellow (ignored areas in blue).
-pub fn write_picture(path: &Path, picture: &Picture) -> Result<(), String> {
+/// Writes a picture as an RGB PNG at the analysis resolution: the luma in grey (black
+/// without `show_frame`), the error as a red heat map (scaled to its 99.5th
+/// percentile), proposals in green and ground-truth boxes in yellow (ignored areas in
+/// blue).
+pub fn write_picture(path: &Path, picture: &Picture, show_frame: bool) -> Result<(), String> {
     let (w, h) = picture.size;
     let mut sorted: Vec<f32> = picture.error.clone();
     sorted.sort_by(f32::total_cmp);
     let high = sorted[(sorted.len() * 995 / 1000).min(sorted.len() - 1)].max(1e-6);
     let mut rgb = vec![0u8; w * h * 3];
     for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
-        let grey = picture.luma[i] as f32 * 0.6;
+        let grey = if show_frame {
+            picture.luma[i] as f32 * 0.6
+        } else {
+            0.0
+        };
         let heat = (picture.error[i] / high).min(1.0);
         px[0] = (grey + heat * (255.0 - grey)) as u8;
         px[1] = (grey * (1.0 - heat)) as u8;
