@@ -507,6 +507,8 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
         [size] => size,
         _ => return Err("hook-bench takes one --size WxH".into()),
     };
+    let downscale = maritime_roi::Config::new(width, height, maritime_roi::PixelFormat::I420)
+        .downscale_factor();
     println!(
         "| input frame | backend tensors | hook path's own work, ms per frame | the same with simd off |\n|---|---|---:|---:|"
     );
@@ -515,7 +517,10 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     let rgb = maritime_roi::model::export::onnx_bytes(&maritime_roi::model::export::Architecture {
         channels: 3,
         predicts_scale: true,
-        ..maritime_roi::model::export::Architecture::base(width as usize / 4, height as usize / 4)
+        ..maritime_roi::model::export::Architecture::base(
+            (width / downscale) as usize,
+            (height / downscale) as usize,
+        )
     });
     for (model, name) in [(None, "luma"), (Some(rgb), "RGB")] {
         for element in [
@@ -535,8 +540,8 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
             let (auto, off) = (time(Simd::Auto)?, time(Simd::Off)?);
             println!(
                 "| {width}x{height} I420 (analysis {}x{}), {name} model | {element:?} | {auto:.2} | {off:.2} |",
-                width / 4,
-                height / 4
+                width / downscale,
+                height / downscale
             );
         }
     }
