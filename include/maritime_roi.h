@@ -248,9 +248,10 @@ typedef struct mroi_config {
    */
   uint32_t threads;
   /**
-   * 1 = score every cell relative to the median of its row of grid cells, so that a
-   * score means the same near the camera (bottom rows, larger waves in pixels) and
-   * far away; 0 = the cells' error as measured. Default: 0.
+   * 1 = scale down the rows of grid cells whose median cell error is above the
+   * frame's median row (rougher water, e.g. near the camera where waves are larger in
+   * pixels) to that median, so that a score means the same near and far; calmer rows
+   * stay as measured. 0 = the cells' error as measured. Default: 0.
    */
   uint32_t calibrate;
   /**

@@ -162,8 +162,8 @@ pub struct Config {
     pub simd: Simd,
     /// Threads of the autoencoder's CPU executor, the caller's included (1..=8).
     pub threads: u32,
-    /// Score every cell relative to the median of its row of cells, so that a score
-    /// means the same near the camera and far away ([`crate::Grid`] calibration).
+    /// Scale down the rows of cells rougher than the frame's median row to it, so that a
+    /// score means the same near the camera and far away ([`crate::Grid`] calibration).
     pub calibrate: bool,
 }
 

@@ -214,9 +214,10 @@ pub struct mroi_config {
     /// variable in between (nothing is allocated per frame; the rectangles are the same
     /// for every N). Default: 1.
     pub threads: u32,
-    /// 1 = score every cell relative to the median of its row of grid cells, so that a
-    /// score means the same near the camera (bottom rows, larger waves in pixels) and
-    /// far away; 0 = the cells' error as measured. Default: 0.
+    /// 1 = scale down the rows of grid cells whose median cell error is above the
+    /// frame's median row (rougher water, e.g. near the camera where waves are larger in
+    /// pixels) to that median, so that a score means the same near and far; calmer rows
+    /// stay as measured. 0 = the cells' error as measured. Default: 0.
     pub calibrate: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
