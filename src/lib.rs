@@ -24,6 +24,7 @@
 //! | local noise remover | [`denoise`] |
 //! | grid and select | [`grid`] |
 //! | merge and align | [`merge`] |
+//! | QP-offset map for encoders | [`qp_map`] |
 //! | the autoencoder's model and executor | [`model`] |
 //! | the GPU backend | [`backend`] |
 //! | four-lane SIMD (SSE2, NEON) with a portable fallback | [`simd`] |
@@ -67,6 +68,8 @@ mod momentum;
 /// cbindgen:ignore
 mod pipeline;
 /// cbindgen:ignore
+mod qp_map;
+/// cbindgen:ignore
 mod simd;
 
 pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
@@ -78,3 +81,4 @@ pub use horizon::{Attitude, Horizon};
 pub use ingest::FrameView;
 pub use merge::Rect;
 pub use pipeline::{Pipeline, Stage, StageTimes};
+pub use qp_map::{QpMapSpec, MAX_BLOCK_PX, MAX_QP_OFFSET};

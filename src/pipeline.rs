@@ -14,6 +14,7 @@ use crate::horizon::{Attitude, Horizon, SeaMask, SkyHistory};
 use crate::ingest::{FrameView, Ingest};
 use crate::merge::{MergeOptions, Merger, Rect};
 use crate::momentum::Momentum;
+use crate::qp_map::{self, QpMapSpec};
 
 /// One region-of-interest proposer: feed it frames, read rectangles.
 pub struct Pipeline {
@@ -242,6 +243,16 @@ impl Pipeline {
     /// detector fills its history).
     pub fn rois(&self) -> &[Rect] {
         &self.rois
+    }
+
+    /// The last frame's rectangles as a map of QP offsets, one per block of the encoder's
+    /// grid ([`qp_map::write`]: blocks a rectangle overlaps get its offset, others 0;
+    /// all 0 while the detector fills its history). A spec that does not fit the frame or
+    /// `map` is rejected before anything is written. Never allocates.
+    pub fn qp_map(&self, spec: &QpMapSpec, map: &mut [i8]) -> Result<()> {
+        spec.check((self.config.width, self.config.height), map.len())?;
+        qp_map::write(&self.rois, spec, map);
+        Ok(())
     }
 
     /// The last frame's horizon, input rows at x = 0 and x = width, if it was known.

@@ -668,3 +668,122 @@ fn null_contexts_and_double_destroy_are_safe() {
         assert_eq!(mroi_version(), MROI_VERSION);
     }
 }
+
+/// The QP map the test computes itself: for every 16-pixel block, the offset of the first
+/// rectangle that overlaps it (`offsets[i]` for rectangle i), 0 where none does.
+fn expected_qp_map(rects: &[mroi_rect], offsets: &[i8], block: u32) -> Vec<i8> {
+    let (cols, rows) = (W.div_ceil(block), H.div_ceil(block));
+    let mut map = vec![0i8; (cols * rows) as usize];
+    for row in 0..rows {
+        for col in 0..cols {
+            let (bx0, by0) = (col * block, row * block);
+            let (bx1, by1) = (bx0 + block, by0 + block);
+            let first = rects.iter().position(|r| {
+                let (x, y) = (r.x as u32, r.y as u32);
+                x < bx1 && bx0 < x + r.width && y < by1 && by0 < y + r.height
+            });
+            if let Some(index) = first {
+                map[(row * cols + col) as usize] = offsets[index];
+            }
+        }
+    }
+    map
+}
+
+#[test]
+fn qp_map_marks_exactly_the_rectangles_blocks_with_offsets_by_score() {
+    let mut cfg = config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF);
+    cfg.bandwidth = 0.1;
+    let mut ctx = create(&cfg);
+    let (cols, rows) = (W.div_ceil(16), H.div_ceil(16));
+    let mut map = vec![99i8; (cols * rows) as usize];
+    // While the detector fills its history: no rectangle, an all-zero map.
+    push(
+        ctx,
+        &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, 0).0),
+        None,
+    );
+    let status = unsafe { mroi_get_qp_map(ctx, 16, map.as_mut_ptr(), cols, rows, -10, -10) };
+    assert_eq!(status, MROI_OK);
+    assert!(map.iter().all(|&v| v == 0));
+    for t in 1..4 {
+        push(
+            ctx,
+            &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, t).0),
+            None,
+        );
+    }
+    let rects = rois(ctx);
+    assert!(rects.len() > 3);
+    // One offset for every rectangle.
+    let status = unsafe { mroi_get_qp_map(ctx, 16, map.as_mut_ptr(), cols, rows, -10, -10) };
+    assert_eq!(status, MROI_OK);
+    assert_eq!(map, expected_qp_map(&rects, &vec![-10; rects.len()], 16));
+    // Offsets linear in the score, from the best rectangle's -12 to the weakest's -4.
+    let (best, weakest) = (rects[0].score, rects[rects.len() - 1].score);
+    assert!(best > weakest);
+    let offsets: Vec<i8> = rects
+        .iter()
+        .map(|r| (-4.0 + (r.score - weakest) / (best - weakest) * -8.0).round() as i8)
+        .collect();
+    let status = unsafe { mroi_get_qp_map(ctx, 16, map.as_mut_ptr(), cols, rows, -12, -4) };
+    assert_eq!(status, MROI_OK);
+    assert_eq!(map, expected_qp_map(&rects, &offsets, 16));
+    assert!(map.contains(&-12) && map.contains(&-4));
+    // Blocks as large as the frame's cells and larger: still the rectangles' blocks.
+    for block in [1, 7, 64, 512] {
+        let (c, r) = (W.div_ceil(block), H.div_ceil(block));
+        let mut other = vec![99i8; (c * r) as usize];
+        let status = unsafe { mroi_get_qp_map(ctx, block, other.as_mut_ptr(), c, r, -6, -6) };
+        assert_eq!(status, MROI_OK, "block {block}");
+        assert_eq!(
+            other,
+            expected_qp_map(&rects, &vec![-6; rects.len()], block)
+        );
+    }
+    unsafe { mroi_destroy(&mut ctx) };
+}
+
+#[test]
+fn qp_map_rejects_bad_arguments_and_writes_nothing() {
+    let mut ctx = create(&config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF));
+    for t in 0..4 {
+        push(
+            ctx,
+            &pack(MROI_PIXEL_GRAY8, W, H, &sea_luma(W, H, t).0),
+            None,
+        );
+    }
+    let (cols, rows) = (W.div_ceil(16), H.div_ceil(16));
+    let mut map = vec![99i8; 64 * 64];
+    // (block_px, cols, rows, best_offset, weakest_offset, what the message says)
+    let cases = [
+        (0, cols, rows, -8, -8, "block_px = 0"),
+        (513, 1, 1, -8, -8, "block_px = 513"),
+        (16, cols + 1, rows, -8, -8, "not 21 x 12"),
+        (16, cols, rows - 1, -8, -8, "not 20 x 11"),
+        (16, cols, rows, -52, -8, "best_offset = -52"),
+        (16, cols, rows, -8, 52, "weakest_offset = 52"),
+        (16, cols, rows, i8::MIN, -8, "best_offset = -128"),
+    ];
+    for (block, c, r, best, weakest, message) in cases {
+        let status = unsafe { mroi_get_qp_map(ctx, block, map.as_mut_ptr(), c, r, best, weakest) };
+        assert_eq!(status, MROI_ERROR_INVALID_ARGUMENT, "{message}");
+        assert!(last_error(ctx).contains(message), "{}", last_error(ctx));
+        assert!(
+            map.iter().all(|&v| v == 99),
+            "{message}: the map was written"
+        );
+    }
+    let status = unsafe { mroi_get_qp_map(ctx, 16, null_mut(), cols, rows, -8, -8) };
+    assert_eq!(status, MROI_ERROR_NULL_POINTER);
+    let status = unsafe { mroi_get_qp_map(null(), 16, map.as_mut_ptr(), cols, rows, -8, -8) };
+    assert_eq!(status, MROI_ERROR_NULL_POINTER);
+    assert!(map.iter().all(|&v| v == 99));
+    // A rejected call changes nothing of the context.
+    check_rejected("qp map with a wrong size", true, |ctx, _| {
+        let mut map = [0i8; 4];
+        unsafe { mroi_get_qp_map(ctx, 16, map.as_mut_ptr(), 2, 2, -8, -8) }
+    });
+    unsafe { mroi_destroy(&mut ctx) };
+}

@@ -1,6 +1,7 @@
 //! Proof of "no allocation after init": a counting global allocator (all threads) sees
 //! exactly zero allocations, reallocations and frees between the end of warm-up and the
-//! end of thousands of `mroi_push_frame` / `mroi_get_rois` / `mroi_get_horizon` calls
+//! end of thousands of `mroi_push_frame` / `mroi_get_rois` / `mroi_get_qp_map` /
+//! `mroi_get_horizon` calls
 //! with every detector (the autoencoder included), every pixel format, merging and
 //! alignment, the horizon cutter,
 //! and every error path.
@@ -151,6 +152,8 @@ fn main() {
     ];
     let mut out = vec![mroi_rect::default(); 2048];
     let mut count = 0u32;
+    // QP maps of 16-pixel blocks, for the largest frame.
+    let mut qp_map = vec![0i8; 1920usize.div_ceil(16) * 1080usize.div_ceil(16)];
     let (mut left, mut right) = (0.0f32, 0.0f32);
 
     // Warm up: every context past its history, every code path once.
@@ -185,6 +188,13 @@ fn main() {
                         r.x as u32 + r.width <= case.width && r.y as u32 + r.height <= case.height
                     );
                 }
+                let (cols, rows) = (case.width.div_ceil(16), case.height.div_ceil(16));
+                let (best, weakest) = (-12, (round % 8) as i8 - 8);
+                let status = unsafe {
+                    mroi_get_qp_map(case.ctx, 16, qp_map.as_mut_ptr(), cols, rows, best, weakest)
+                };
+                assert_eq!(status, MROI_OK);
+                assert!(qp_map.iter().any(|&v| v < 0));
                 unsafe { mroi_get_horizon(case.ctx, &mut left, &mut right) };
                 unsafe { mroi_last_error(case.ctx) };
 
@@ -216,6 +226,10 @@ fn main() {
                         mroi_get_rois(case.ctx, out.as_mut_ptr(), 4, null_mut()),
                         mroi_get_rois(null(), out.as_mut_ptr(), 4, &mut count),
                         mroi_get_horizon(case.ctx, null_mut(), &mut right),
+                        mroi_get_qp_map(case.ctx, 16, qp_map.as_mut_ptr(), 1, 1, -8, -8),
+                        mroi_get_qp_map(case.ctx, 0, qp_map.as_mut_ptr(), 1, 1, -8, -8),
+                        mroi_get_qp_map(case.ctx, 16, null_mut(), 1, 1, -8, -8),
+                        mroi_get_qp_map(case.ctx, 16, qp_map.as_mut_ptr(), 20, 12, -99, -8),
                     ]
                 };
                 for status in statuses {

@@ -32,7 +32,7 @@ use std::panic::catch_unwind;
 
 use crate::error::{Error, MessageBuf};
 use crate::pipeline::Pipeline;
-use crate::{error, Rect};
+use crate::{error, QpMapSpec, Rect};
 
 impl mroi_context {
     /// Keeps `err`'s message for `mroi_last_error` and returns its status.
@@ -220,6 +220,64 @@ pub unsafe extern "C" fn mroi_get_rois(
             }
             count.write(needed);
             Ok(())
+        })
+    }
+}
+
+/// Writes the last frame's rectangles as a map of QP offsets, one `int8_t` per block of
+/// `block_px x block_px` input pixels, row-major, `cols` per row: for encoders that take a
+/// map (NVENC's QP-delta map, a hardware encoder's block map) instead of a list of
+/// regions. `cols` must be `ceil(width / block_px)` and `rows` `ceil(height / block_px)`
+/// (1920x1080 in 16-pixel macroblocks: 120 x 68); `block_px` 1..=512.
+///
+/// Every block that a rectangle overlaps gets that rectangle's offset (rounded out to
+/// whole blocks, as libx264 treats an `AVRegionOfInterest`; the first, best rectangle
+/// wins where they overlap); every other block gets 0. The best rectangle's blocks get
+/// `best_offset`, the weakest's `weakest_offset`, those between an offset linear in
+/// their score (pass the same value twice for one offset). Offsets are QP steps,
+/// -51..=51, negative = better quality; what the encoder's rate control then does with
+/// the rest of the frame is its own (at constant bitrate it raises the others' QP).
+/// While the detector fills its history the map is all 0. On an error nothing is
+/// written. Never allocates.
+///
+/// The same rectangles for FFmpeg: one `AVRegionOfInterest` per `mroi_rect` (`left = x`,
+/// `right = x + width`, `top = y`, `bottom = y + height`, best first), `qoffset = offset
+/// / 51` for libx264 (it multiplies by its QP range, 51 at 8 bits). For the Jetson
+/// Multimedia API's `v4l2_enc_frame_ROI_params` (`num_ROI_regions` of at most
+/// `V4L2_MAX_ROI_REGIONS`): `mroi_get_rois` with `max_rois` set to that limit, each
+/// rectangle a `v4l2_enc_ROI_param` with `ROIRect` = the rectangle and `QPdelta` = its
+/// offset.
+///
+/// # Safety
+/// `ctx` comes from `mroi_create`; `map` has room for `cols * rows` bytes.
+#[no_mangle]
+pub unsafe extern "C" fn mroi_get_qp_map(
+    ctx: *const mroi_context,
+    block_px: u32,
+    map: *mut i8,
+    cols: u32,
+    rows: u32,
+    best_offset: i8,
+    weakest_offset: i8,
+) -> mroi_status {
+    // Only read through: the context's message buffer is an UnsafeCell.
+    unsafe {
+        with_context(ctx.cast_mut(), |context| {
+            if map.is_null() {
+                return Err(error!(NullPointer, "mroi_get_qp_map: map is NULL"));
+            }
+            let spec = QpMapSpec {
+                block_px,
+                cols,
+                rows,
+                best_offset,
+                weakest_offset,
+            };
+            let config = context.pipeline.config();
+            spec.check((config.width, config.height), usize::MAX)?;
+            // The check bounds cols * rows by the frame's pixels.
+            let map = core::slice::from_raw_parts_mut(map, cols as usize * rows as usize);
+            context.pipeline.qp_map(&spec, map)
         })
     }
 }
