@@ -1,4 +1,6 @@
-# Builds the C demo and the C++ example against libmaritime_roi.
+# Builds the C demo and the C++ example against libmaritime_roi, and, where FFmpeg's
+# development files are installed (Debian: libavcodec-dev libavformat-dev libavutil-dev)
+# and the C compiler links them, the encoder example roi_encode and its checker qp_dump.
 #   make                      # uses ../target/release (run `cargo build --release` first)
 #   make LIBDIR=../target/debug
 #   make USE_PKG_CONFIG=1     # against an installed copy (`make install` at the top):
@@ -31,16 +33,38 @@ endif
 # Output paths (the test suite builds into a temporary folder).
 DEMO ?= demo
 EXAMPLE_CPP ?= example_cpp
+ROI_ENCODE ?= roi_encode
+QP_DUMP ?= qp_dump
+# FFmpeg's libraries for roi_encode: WITH_LIBAV=auto builds it when pkg-config finds
+# them and $(CC) links them (not so in a cross build against the host's copies).
+WITH_LIBAV ?= auto
+LIBAV_CFLAGS := $(shell $(PKG_CONFIG) --cflags libavformat libavcodec libavutil 2>/dev/null)
+LIBAV_LIBS := $(shell $(PKG_CONFIG) --libs libavformat libavcodec libavutil 2>/dev/null)
+ifeq ($(WITH_LIBAV),auto)
+WITH_LIBAV := $(shell printf 'int main(void){return 0;}' | $(CC) -x c - $(LIBAV_LIBS) -o /dev/null 2>/dev/null && [ -n '$(LIBAV_LIBS)' ] && echo 1 || echo 0)
+endif
+ALL = $(DEMO) $(EXAMPLE_CPP)
+ifeq ($(WITH_LIBAV),1)
+ALL += $(ROI_ENCODE) $(QP_DUMP)
+endif
 
-all: $(DEMO) $(EXAMPLE_CPP)
+all: $(ALL)
 
-$(DEMO): demo.c $(HEADER)
+$(DEMO): demo.c y4m_io.h $(HEADER)
 	$(CC) $(WARN_C) $(CFLAGS) $(MROI_CFLAGS) -o $@ demo.c $(LDLIBS)
+
+$(ROI_ENCODE): roi_encode.c y4m_io.h $(HEADER)
+	@[ "$(WITH_LIBAV)" = 1 ] || { echo "roi_encode needs FFmpeg's development files (Debian: apt-get install libavcodec-dev libavformat-dev libavutil-dev)" >&2; exit 1; }
+	$(CC) $(WARN_C) $(CFLAGS) $(MROI_CFLAGS) $(LIBAV_CFLAGS) -o $@ roi_encode.c $(LIBAV_LIBS) $(LDLIBS)
+
+$(QP_DUMP): qp_dump.c
+	@[ "$(WITH_LIBAV)" = 1 ] || { echo "qp_dump needs FFmpeg's development files (Debian: apt-get install libavcodec-dev libavformat-dev libavutil-dev)" >&2; exit 1; }
+	$(CC) $(WARN_C) $(CFLAGS) $(LIBAV_CFLAGS) -o $@ qp_dump.c $(LIBAV_LIBS)
 
 $(EXAMPLE_CPP): example.cpp $(HEADER)
 	$(CXX) $(WARN_CXX) $(CXXFLAGS) $(MROI_CFLAGS) -o $@ example.cpp $(LDLIBS)
 
 clean:
-	rm -f demo example_cpp
+	rm -f demo example_cpp roi_encode qp_dump
 
 .PHONY: all clean

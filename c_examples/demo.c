@@ -22,79 +22,11 @@
  *
  * Input: 8-bit 4:2:0 (C420, C420jpeg, C420mpeg2, C420paldv) or mono (Cmono) Y4M.
  */
-#include <maritime_roi.h>
-
-#include <errno.h>
-#include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-typedef struct {
-    unsigned width, height;
-    int mono;
-    char header[512];
-} y4m_info;
+#include "y4m_io.h"
 
 static int fail(const char *what, const char *detail) {
     fprintf(stderr, "demo: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
     return 1;
-}
-
-/* Reads the stream header line; returns 0 on success. */
-static int y4m_read_header(FILE *in, y4m_info *info) {
-    if (!fgets(info->header, sizeof info->header, in)) return -1;
-    if (strncmp(info->header, "YUV4MPEG2 ", 10) != 0) return -1;
-    if (!strchr(info->header, '\n')) return -1;
-    info->width = info->height = 0;
-    info->mono = 0;
-    char copy[512];
-    memcpy(copy, info->header, sizeof copy);
-    for (char *tok = strtok(copy + 10, " \n"); tok; tok = strtok(NULL, " \n")) {
-        if (tok[0] == 'W') info->width = (unsigned)strtoul(tok + 1, NULL, 10);
-        else if (tok[0] == 'H') info->height = (unsigned)strtoul(tok + 1, NULL, 10);
-        else if (tok[0] == 'C') {
-            if (strncmp(tok, "Cmono", 5) == 0) info->mono = 1;
-            else if (strncmp(tok, "C420", 4) != 0) return -2;
-        }
-    }
-    if (info->width == 0 || info->height == 0 || info->width > 16384 || info->height > 16384) return -1;
-    if (!info->mono && (info->width % 2 || info->height % 2)) return -1;
-    return 0;
-}
-
-/* Reads one frame into buf; returns 1 on a frame, 0 at the end, -1 on a bad file. */
-static int y4m_read_frame(FILE *in, unsigned char *buf, size_t size) {
-    char line[256];
-    if (!fgets(line, sizeof line, in)) return 0;
-    if (strncmp(line, "FRAME", 5) != 0 || !strchr(line, '\n')) return -1;
-    return fread(buf, 1, size, in) == size ? 1 : -1;
-}
-
-/* Parses one CSV line of four numbers; empty or unparsable fields become NaN. */
-static int parse_attitude(const char *line, mroi_attitude *att) {
-    float values[4];
-    const char *p = line;
-    int digits = 0;
-    for (int i = 0; i < 4; i++) {
-        char *end = NULL;
-        errno = 0;
-        float v = strtof(p, &end);
-        if (end == p || errno) v = NAN;
-        else digits = 1;
-        values[i] = v;
-        p = strchr(end ? end : p, ',');
-        if (!p) {
-            for (int j = i + 1; j < 4; j++) values[j] = NAN;
-            break;
-        }
-        p++;
-    }
-    att->altitude_m = values[0];
-    att->pitch_rad = values[1];
-    att->roll_rad = values[2];
-    att->yaw_rad = values[3];
-    return digits;
 }
 
 /* Pixel formats the demo can push, by name. */
@@ -276,17 +208,12 @@ int main(int argc, char **argv) {
 
     int status = 0;
     long index = 0;
-    char line[512];
     for (;; index++) {
         int got = y4m_read_frame(in, buf, frame_size);
         if (got == 0) break;
         if (got < 0) { status = fail("truncated or malformed frame in", input); break; }
         mroi_attitude att;
-        const mroi_attitude *att_ptr = NULL;
-        while (att_file && fgets(line, sizeof line, att_file)) {
-            if (parse_attitude(line, &att) || line[0] == ',') { att_ptr = &att; break; }
-            /* a header or blank line: read the next one */
-        }
+        const mroi_attitude *att_ptr = read_attitude(att_file, &att);
         fill_frame(&frame, cfg.format, &info, buf, converted);
         frame.timestamp_us = index * 33333;
         mroi_status s = mroi_push_frame(ctx, &frame, att_ptr);

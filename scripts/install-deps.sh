@@ -3,7 +3,8 @@
 # missing (a second run does nothing). Called by scripts/demo.sh, scripts/test.sh,
 # scripts/sanitize.sh and scripts/cross-aarch64.sh; safe to run by hand.
 #   scripts/install-deps.sh demo     # C compiler and make (Rust comes with the machine)
-#   scripts/install-deps.sh test     # + C++, pkg-config, CMake, binutils, bc, clippy,
+#   scripts/install-deps.sh test     # + C++, pkg-config, CMake, binutils, bc, FFmpeg's
+#                                    #   development files (roi_encode), clippy,
 #                                    #   rustfmt, the trainer's Python packages
 #   scripts/install-deps.sh sanitize # + Valgrind
 #   scripts/install-deps.sh cross    # Debian's Rust with an aarch64 standard library, the
@@ -49,7 +50,8 @@ case "$what" in
         apt_install gcc libc6-dev make
         ;;
     test)
-        apt_install gcc g++ libc6-dev make bc pkg-config cmake binutils
+        apt_install gcc g++ libc6-dev make bc pkg-config cmake binutils \
+            libavcodec-dev libavformat-dev libavutil-dev
         if command -v rustup >/dev/null 2>&1; then
             rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy
             rustup component list --installed 2>/dev/null | grep -q '^rustfmt' || rustup component add rustfmt

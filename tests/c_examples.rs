@@ -2,7 +2,9 @@
 //! library cargo just built, and runs them: the demo on a Y4M clip with a moving object
 //! and an attitude CSV, the C++ example on its own frames. Checks what the shared
 //! library exports, and installs it into a temporary prefix (`make install`) to build
-//! the examples against the installed copy with pkg-config and with CMake.
+//! the examples against the installed copy with pkg-config and with CMake. Builds the
+//! encoder example `roi_encode` against FFmpeg's libraries and reads the QP of every
+//! macroblock of its stream back (`qp_dump`).
 //!
 //! The C and C++ compilers are `$CC` and `$CXX` when set (a cross build runs these tests
 //! under qemu with the aarch64 cross compilers), else `cc` and `c++`.
@@ -69,7 +71,12 @@ fn build(out_dir: &Path) -> (PathBuf, PathBuf) {
         .arg(format!(
             "EXAMPLE_CPP={}",
             out_dir.join("example_cpp").display()
-        )));
+        ))
+        .arg(format!(
+            "ROI_ENCODE={}",
+            out_dir.join("roi_encode").display()
+        ))
+        .arg(format!("QP_DUMP={}", out_dir.join("qp_dump").display())));
     (out_dir.join("demo"), out_dir.join("example_cpp"))
 }
 
@@ -239,7 +246,7 @@ fn the_shared_library_exports_only_the_c_api_under_its_soname() {
         .collect();
     exported.sort();
     let declared = header_functions();
-    assert_eq!(declared.len(), 9, "{declared:?}");
+    assert_eq!(declared.len(), 10, "{declared:?}");
     assert_eq!(
         exported, declared,
         "the .so must export exactly the header's functions:\n{table}"
@@ -305,6 +312,7 @@ fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
         .arg("-C")
         .arg(root().join("c_examples"))
         .arg("USE_PKG_CONFIG=1")
+        .arg("WITH_LIBAV=0")
         .env("PKG_CONFIG_PATH", &pkg_config_path)
         .arg(format!("DEMO={}", built.join("demo").display()))
         .arg(format!(
@@ -434,5 +442,163 @@ fn every_default_the_header_documents_is_what_mroi_config_default_gives() {
         format!("{} fields checked", checks.len()),
         "{source}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The numbers of a JSON array that follows `key` in `line` (flat, or nested one level:
+/// every number in order).
+fn numbers_after(line: &str, key: &str) -> Vec<i64> {
+    let start = line
+        .find(key)
+        .unwrap_or_else(|| panic!("no {key} in {line}"))
+        + key.len();
+    let mut depth = 0;
+    let mut end = start;
+    for (offset, c) in line[start..].char_indices() {
+        match c {
+            '[' => depth += 1,
+            ']' => depth -= 1,
+            _ => {}
+        }
+        if depth == 0 {
+            end = start + offset;
+            break;
+        }
+    }
+    line[start..end]
+        .split([',', '[', ']'])
+        .filter(|v| !v.is_empty())
+        .map(|v| v.parse().unwrap())
+        .collect()
+}
+
+/// One number after `key` (`"cols":40` -> 40).
+fn number_after(line: &str, key: &str) -> i64 {
+    let start = line.find(key).unwrap() + key.len();
+    let digits: String = line[start..]
+        .chars()
+        .take_while(|c| c.is_ascii_digit())
+        .collect();
+    digits.parse().unwrap()
+}
+
+#[test]
+fn roi_encode_lowers_the_qp_inside_the_rectangles_and_refuses_settings_that_drop_them() {
+    if cfg!(not(target_arch = "x86_64")) {
+        // The cross run has no FFmpeg development files for its target; x86-64 runs it.
+        eprintln!("roi_encode: skipped on this target (no FFmpeg libraries for it)");
+        return;
+    }
+    let dir = scratch("roi-encode");
+    let examples = root().join("c_examples");
+    let (encoder, dump) = (dir.join("roi_encode"), dir.join("qp_dump"));
+    run(Command::new("make")
+        .args(["-s", "-B", "-C"])
+        .arg(&examples)
+        .arg(format!("LIBDIR={}", library_dir().display()))
+        .arg(format!("INCLUDE={}", root().join("include").display()))
+        .arg("WITH_LIBAV=1")
+        .arg(format!("ROI_ENCODE={}", encoder.display()))
+        .arg(format!("QP_DUMP={}", dump.display()))
+        .arg(&encoder)
+        .arg(&dump));
+    let (w, h, frames) = (320u32, 192u32, 16u32);
+    let clip = dir.join("clip.y4m");
+    write_y4m(&clip, w, h, frames);
+    let (stream, rois) = (dir.join("out.h264"), dir.join("rois.jsonl"));
+    let output = Command::new(&encoder)
+        .arg(&clip)
+        .arg(&stream)
+        .args([
+            "--detector",
+            "frame_diff",
+            "--kbps",
+            "150",
+            "--qp-offset",
+            "-10",
+            "--bandwidth",
+            "0.01",
+        ])
+        .arg("--rois-out")
+        .arg(&rois)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(stderr.contains("16 frames"), "{stderr}");
+    assert!(stderr.contains("% of macroblocks offset"), "{stderr}");
+
+    let qps = run(Command::new(&dump).arg(&stream));
+    let qp_lines: Vec<&str> = qps.lines().collect();
+    let roi_text = std::fs::read_to_string(&rois).unwrap();
+    let roi_lines: Vec<&str> = roi_text.lines().collect();
+    assert_eq!((qp_lines.len(), roi_lines.len()), (16, 16));
+    let (mut inside_sum, mut inside_n, mut outside_sum, mut outside_n) = (0i64, 0i64, 0i64, 0i64);
+    let mut frames_with_rois = 0;
+    for (qp_line, roi_line) in qp_lines.iter().zip(&roi_lines) {
+        let (cols, rows) = (
+            number_after(qp_line, "\"cols\":"),
+            number_after(qp_line, "\"rows\":"),
+        );
+        assert_eq!(
+            (cols, rows, number_after(qp_line, "\"block\":")),
+            (20, 12, 16)
+        );
+        let qp = numbers_after(qp_line, "\"qp\":");
+        assert_eq!(qp.len() as i64, cols * rows);
+        let rects = numbers_after(roi_line, "\"rois\":");
+        if rects.is_empty() {
+            continue;
+        }
+        frames_with_rois += 1;
+        let mut offset_blocks = vec![false; qp.len()];
+        for r in rects.chunks_exact(5) {
+            let (x, y, rw, rh, offset) = (r[0], r[1], r[2], r[3], r[4]);
+            assert_eq!((x % 16, y % 16, offset), (0, 0, -10), "{roi_line}");
+            for row in y / 16..((y + rh + 15) / 16).min(rows) {
+                for col in x / 16..((x + rw + 15) / 16).min(cols) {
+                    offset_blocks[(row * cols + col) as usize] = true;
+                }
+            }
+        }
+        for (&q, &inside) in qp.iter().zip(&offset_blocks) {
+            if inside {
+                (inside_sum, inside_n) = (inside_sum + q, inside_n + 1);
+            } else {
+                (outside_sum, outside_n) = (outside_sum + q, outside_n + 1);
+            }
+        }
+    }
+    assert!(
+        frames_with_rois >= 12,
+        "{frames_with_rois} frames had rectangles"
+    );
+    let (inside, outside) = (
+        inside_sum as f64 / inside_n as f64,
+        outside_sum as f64 / outside_n as f64,
+    );
+    assert!(
+        inside + 4.0 < outside,
+        "mean QP {inside:.2} inside the rectangles, {outside:.2} elsewhere"
+    );
+
+    // Settings under which x264 drops the regions of interest silently are refused.
+    for (args, reason) in [
+        (&["--rc", "cqp"][..], "refused --rc cqp"),
+        (&["--aq-mode", "0"][..], "refused --aq-mode 0"),
+        (&["--aq-strength", "0"][..], "refused --aq-strength 0"),
+    ] {
+        let refused = dir.join("refused.h264");
+        let output = Command::new(&encoder)
+            .arg(&clip)
+            .arg(&refused)
+            .args(args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(reason), "{args:?}: {stderr}");
+        assert!(!refused.exists(), "{args:?} wrote a stream");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
