@@ -80,7 +80,7 @@ int main(int argc, char **argv) {
         }
         while (!status && (err = avcodec_receive_frame(dec, frame)) >= 0) {
             if (print_qps(frame, index++, qp, capacity))
-                status = fail("the decoder exports no block QPs", codec->name);
+                status = fail("the decoder exports no block QPs (libavcodec 59: H.264 only)", codec->name);
         }
         if (err == AVERROR_EOF) break;
     }

@@ -20,7 +20,8 @@
  *                           x264 and x265 drop the ROI in constant-QP mode)
  *     --buffer S            VBV buffer in seconds (default 0.5)
  *     --crf Q               quality for --rc crf (default 28)
- *     --qp-offset Q         QP offset of the best rectangle (default -12; -51..0)
+ *     --qp-offset Q         QP offset of the best rectangle (default -8; -51..0; chosen
+ *                           by `mroi encode-bench` on the tune-* composites, BENCHMARKS.md)
  *     --weakest-offset Q    QP offset of the weakest rectangle (default: --qp-offset);
  *                           rectangles between get offsets linear in their score, as
  *                           mroi_get_qp_map gives them
@@ -32,13 +33,19 @@
  *     --preset NAME         encoder preset (default veryfast; x264/x265)
  *     --threads N           encoder threads (default 1)
  *     --rois-out FILE       per frame one JSON line: {"frame":N,"rois":[[x,y,w,h,qp],...]}
+ *     --rois-from FILE      encode the regions of such a file instead of the library's
+ *                           (benchmarks: the ground-truth oracle; the library is not run)
+ *     --no-roi              encode without regions of interest (the library is not
+ *                           run, no side data is attached: the baseline of benchmarks)
+ *     --decoded FILE.y4m    also decode the stream as it is written, into a Y4M file
+ *                           (benchmarks: the quality the receiver sees)
  *
  * At the end it prints the frames, the bitrate, the share of 16x16 macroblocks that got
  * an offset (from mroi_get_qp_map) and the library's and the encoder's time per frame.
  *
  * How the rectangles become quantiser offsets: AVRegionOfInterest.qoffset is a share of
  * the codec's QP range; libx264 and libx265 multiply it by 51 (8-bit video), so a QP
- * offset of -12 is qoffset = -12/51. Rectangles are aligned to the 16-pixel macroblock
+ * offset of -8 is qoffset = -8/51. Rectangles are aligned to the 16-pixel macroblock
  * grid (cfg.align_px = 16), so the encoder's rounding out to whole macroblocks adds
  * nothing. Every frame carries the side data, a zero offset over the whole frame while
  * the library fills its history: libx265 crashes when ROI side data first appears
@@ -60,10 +67,10 @@
 #define MACROBLOCK 16
 
 typedef struct {
-    const char *input, *output, *attitude, *rois_out;
+    const char *input, *output, *attitude, *rois_out, *rois_from, *decoded;
     const char *encoder, *rc, *preset;
     double kbps, buffer_s, crf, aq_strength;
-    int qp_offset, weakest_offset, aq_mode, threads;
+    int qp_offset, weakest_offset, aq_mode, threads, no_roi;
 } options;
 
 static int fail(const char *what, const char *detail) {
@@ -141,7 +148,10 @@ static int open_encoder(const options *o, const y4m_info *info, int global_heade
     } else if (!strcmp(o->encoder, "libx265")) {
         av_opt_set(enc->priv_data, "tune", "zerolatency", 0);
     } else if (!strncmp(o->encoder, "libvpx", 6)) {
+        /* libvpx honours the ROI only in real-time mode, at cpu-used >= 5, without AQ. */
         av_opt_set(enc->priv_data, "deadline", "realtime", 0);
+        av_opt_set_int(enc->priv_data, "cpu-used", 5, 0);
+        av_opt_set_int(enc->priv_data, "aq-mode", 0, 0);
     }
     int err = avcodec_open2(enc, codec, NULL);
     if (err < 0) {
@@ -163,9 +173,9 @@ static int rect_offset(const options *o, float score, float weakest, float best)
 }
 
 /* Replaces the frame's regions of interest by the rectangles (a zero offset over the
- * whole frame when there are none). */
-static int attach_rois(AVFrame *frame, const options *o, const mroi_rect *rects, uint32_t count, FILE *log,
-                       long index) {
+ * whole frame when there are none); `given_offsets`: each rectangle's score is its offset. */
+static int attach_rois(AVFrame *frame, const options *o, const mroi_rect *rects, uint32_t count, int given_offsets,
+                       FILE *log, long index) {
     av_frame_remove_side_data(frame, AV_FRAME_DATA_REGIONS_OF_INTEREST);
     uint32_t regions = count ? count : 1;
     AVFrameSideData *sd =
@@ -178,7 +188,7 @@ static int attach_rois(AVFrame *frame, const options *o, const mroi_rect *rects,
     if (log) fprintf(log, "{\"frame\":%ld,\"rois\":[", index);
     for (uint32_t i = 0; i < count; i++) {
         const mroi_rect *r = &rects[i];
-        int offset = rect_offset(o, r->score, rects[count - 1].score, rects[0].score);
+        int offset = given_offsets ? (int)r->score : rect_offset(o, r->score, rects[count - 1].score, rects[0].score);
         roi[i].self_size = sizeof *roi;
         roi[i].left = r->x;
         roi[i].right = r->x + (int)r->width;
@@ -191,8 +201,90 @@ static int attach_rois(AVFrame *frame, const options *o, const mroi_rect *rects,
     return 0;
 }
 
+/* The next line of a --rois-from file as rectangles (the offset in place of the score):
+ * the count, or -1 at the end of the file or on a line that is not `{"frame":N,"rois":[...]}`. */
+static int read_regions(FILE *in, mroi_rect *rects, uint32_t capacity) {
+    static char line[1 << 16];
+    if (!fgets(line, sizeof line, in)) return -1;
+    const char *p = strstr(line, "\"rois\":[");
+    if (!p) return -1;
+    p += 8;
+    uint32_t count = 0;
+    int x, y, offset, used;
+    unsigned w, h;
+    while (count < capacity && sscanf(p, " [%d,%d,%u,%u,%d]%n", &x, &y, &w, &h, &offset, &used) == 5) {
+        rects[count++] = (mroi_rect){x, y, w, h, (float)offset};
+        p += used;
+        if (*p == ',') p++;
+    }
+    return (int)count;
+}
+
+/* Marks the macroblocks `r` overlaps in `map` (cleared first when `first`); returns how
+ * many it newly marked. */
+static unsigned macroblocks_of(const mroi_rect *r, uint32_t cols, uint32_t rows, int8_t *map, int first) {
+    if (first) memset(map, 0, (size_t)cols * rows);
+    unsigned marked = 0;
+    uint32_t x0 = (uint32_t)(r->x < 0 ? 0 : r->x) / MACROBLOCK, y0 = (uint32_t)(r->y < 0 ? 0 : r->y) / MACROBLOCK;
+    uint32_t x1 = ((uint32_t)r->x + r->width + MACROBLOCK - 1) / MACROBLOCK, y1 = ((uint32_t)r->y + r->height + MACROBLOCK - 1) / MACROBLOCK;
+    for (uint32_t y = y0; y < y1 && y < rows; y++)
+        for (uint32_t x = x0; x < x1 && x < cols; x++) {
+            marked += map[y * cols + x] == 0;
+            map[y * cols + x] = 1;
+        }
+    return marked;
+}
+
+/* The in-process decoder of --decoded: every packet written is decoded, every picture
+ * appended to a Y4M file. */
+typedef struct {
+    AVCodecContext *dec;
+    AVFrame *picture;
+    FILE *out;
+} decoder;
+
+static int open_decoder(decoder *d, const AVCodecContext *enc, const y4m_info *info, const char *path) {
+    const AVCodec *codec = avcodec_find_decoder(enc->codec_id);
+    if (!codec || !(d->dec = avcodec_alloc_context3(codec))) return fail("no decoder for the stream", NULL);
+    if (enc->extradata_size > 0) {
+        d->dec->extradata = av_mallocz((size_t)enc->extradata_size + AV_INPUT_BUFFER_PADDING_SIZE);
+        if (!d->dec->extradata) return fail("out of memory", NULL);
+        memcpy(d->dec->extradata, enc->extradata, (size_t)enc->extradata_size);
+        d->dec->extradata_size = enc->extradata_size;
+    }
+    d->dec->thread_count = 1;
+    if (avcodec_open2(d->dec, codec, NULL) < 0) return fail("cannot open the decoder", codec->name);
+    if (!(d->picture = av_frame_alloc())) return fail("out of memory", NULL);
+    if (!(d->out = fopen(path, "wb"))) return fail("cannot create", path);
+    fprintf(d->out, "YUV4MPEG2 W%u H%u F%d:%d Ip A1:1 C420jpeg\n", info->width, info->height, info->fps_num,
+            info->fps_den);
+    return 0;
+}
+
+/* Decodes `pkt` (NULL: flush) and writes the pictures it completes. */
+static int decode(decoder *d, const AVPacket *pkt) {
+    if (!d->dec) return 0;
+    int err = avcodec_send_packet(d->dec, pkt);
+    if (err < 0) return fail_av("decoding the stream", err);
+    while ((err = avcodec_receive_frame(d->dec, d->picture)) >= 0) {
+        fputs("FRAME\n", d->out);
+        for (int p = 0; p < 3; p++) {
+            int w = p ? d->picture->width / 2 : d->picture->width, h = p ? d->picture->height / 2 : d->picture->height;
+            for (int y = 0; y < h; y++) fwrite(d->picture->data[p] + (size_t)y * d->picture->linesize[p], 1, (size_t)w, d->out);
+        }
+    }
+    return err == AVERROR(EAGAIN) || err == AVERROR_EOF ? 0 : fail_av("decoding the stream", err);
+}
+
+static void close_decoder(decoder *d) {
+    avcodec_free_context(&d->dec);
+    av_frame_free(&d->picture);
+    if (d->out) fclose(d->out);
+}
+
 /* Sends `frame` (NULL: flush) and writes every packet the encoder gives back. */
-static int encode(AVCodecContext *enc, AVFrame *frame, AVFormatContext *mux, AVPacket *pkt, int64_t *bytes) {
+static int encode(AVCodecContext *enc, AVFrame *frame, AVFormatContext *mux, AVPacket *pkt, int64_t *bytes,
+                  decoder *dec) {
     int err = avcodec_send_frame(enc, frame);
     if (err < 0) return fail_av("avcodec_send_frame", err);
     for (;;) {
@@ -200,6 +292,7 @@ static int encode(AVCodecContext *enc, AVFrame *frame, AVFormatContext *mux, AVP
         if (err == AVERROR(EAGAIN) || err == AVERROR_EOF) return 0;
         if (err < 0) return fail_av("avcodec_receive_packet", err);
         *bytes += pkt->size;
+        if (decode(dec, pkt)) return 1;
         av_packet_rescale_ts(pkt, enc->time_base, mux->streams[0]->time_base);
         pkt->stream_index = 0;
         err = av_interleaved_write_frame(mux, pkt);
@@ -223,7 +316,7 @@ static int parse_detector(const char *name, mroi_detector *detector) {
 
 int main(int argc, char **argv) {
     options o = {.encoder = "libx264", .rc = "cbr", .preset = "veryfast", .kbps = 400, .buffer_s = 0.5,
-                 .crf = 28, .aq_strength = 0.01, .qp_offset = -12, .aq_mode = 1, .threads = 1};
+                 .crf = 28, .aq_strength = 0.01, .qp_offset = -8, .aq_mode = 1, .threads = 1};
     int weakest_given = 0;
     mroi_config cfg;
     mroi_config_default(&cfg);
@@ -232,6 +325,7 @@ int main(int argc, char **argv) {
     for (int i = 1; i < argc; i++) {
         const char *arg = argv[i], *value = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(arg, "--merge")) { cfg.merge = 1; continue; }
+        if (!strcmp(arg, "--no-roi")) { o.no_roi = 1; continue; }
         if (arg[0] != '-') {
             if (!o.input) o.input = arg;
             else if (!o.output) o.output = arg;
@@ -257,15 +351,18 @@ int main(int argc, char **argv) {
         else if (!strcmp(arg, "--preset")) o.preset = value;
         else if (!strcmp(arg, "--threads")) o.threads = atoi(value);
         else if (!strcmp(arg, "--rois-out")) o.rois_out = value;
+        else if (!strcmp(arg, "--rois-from")) o.rois_from = value;
+        else if (!strcmp(arg, "--decoded")) o.decoded = value;
         else return fail("unknown option", arg);
     }
     if (!weakest_given) o.weakest_offset = o.qp_offset;
     if (!o.input || !o.output) {
         fprintf(stderr, "usage: roi_encode INPUT.y4m OUTPUT [--attitude CSV] [--detector NAME] [--model ONNX]\n"
                         "        [--focal PX] [--bandwidth P] [--merge] [--encoder libx264|libx265|libvpx-vp9]\n"
-                        "        [--kbps 400] [--rc cbr|crf] [--buffer 0.5] [--crf 28] [--qp-offset -12]\n"
+                        "        [--kbps 400] [--rc cbr|crf] [--buffer 0.5] [--crf 28] [--qp-offset -8]\n"
                         "        [--weakest-offset Q] [--aq-mode 1] [--aq-strength 0.01] [--preset veryfast]\n"
-                        "        [--threads 1] [--rois-out ROIS.jsonl]\n");
+                        "        [--threads 1] [--rois-out ROIS.jsonl] [--rois-from ROIS.jsonl]\n"
+                        "        [--no-roi] [--decoded OUT.y4m]\n");
         return 2;
     }
     if (check_settings(&o)) return 1;
@@ -279,6 +376,8 @@ int main(int argc, char **argv) {
     if (o.attitude && !(att_file = fopen(o.attitude, "r"))) return fail("cannot open", o.attitude);
     FILE *log = NULL;
     if (o.rois_out && !(log = fopen(o.rois_out, "w"))) return fail("cannot create", o.rois_out);
+    FILE *regions = NULL;
+    if (o.rois_from && !(regions = fopen(o.rois_from, "r"))) return fail("cannot open", o.rois_from);
 
     cfg.width = info.width;
     cfg.height = info.height;
@@ -297,6 +396,8 @@ int main(int argc, char **argv) {
     if ((err = avcodec_parameters_from_context(stream->codecpar, enc)) < 0) return fail_av("stream parameters", err);
     if ((err = avio_open(&mux->pb, o.output, AVIO_FLAG_WRITE)) < 0) return fail_av("cannot create the output", err);
     if ((err = avformat_write_header(mux, NULL)) < 0) return fail_av("writing the header", err);
+    decoder dec = {NULL, NULL, NULL};
+    if (o.decoded && open_decoder(&dec, enc, &info, o.decoded)) return 1;
 
     size_t luma_size = (size_t)info.width * info.height, frame_size = luma_size * 3 / 2;
     unsigned char *buf = malloc(frame_size);
@@ -336,12 +437,21 @@ int main(int argc, char **argv) {
         double start = now_s();
         planes.timestamp_us = (int64_t)(index * 1e6 * info.fps_den / info.fps_num);
         uint32_t count = 0;
-        mroi_status s = mroi_push_frame(ctx, &planes, att_ptr);
-        if (s == MROI_OK) s = mroi_get_rois(ctx, rects, capacity, &count);
-        if (s == MROI_OK) s = mroi_get_qp_map(ctx, MACROBLOCK, qp_map, mb_cols, mb_rows, -1, -1);
-        if (s != MROI_OK) { status = fail("libmaritime_roi", mroi_last_error(ctx)); break; }
+        if (o.no_roi) {
+            /* the baseline: neither the library nor side data */
+        } else if (regions) {
+            int read = read_regions(regions, rects, capacity);
+            if (read < 0) { status = fail("too few or malformed lines in", o.rois_from); break; }
+            count = (uint32_t)read;
+            for (uint32_t i = 0; i < count; i++) offset_blocks += macroblocks_of(&rects[i], mb_cols, mb_rows, qp_map, i == 0);
+        } else {
+            mroi_status s = mroi_push_frame(ctx, &planes, att_ptr);
+            if (s == MROI_OK) s = mroi_get_rois(ctx, rects, capacity, &count);
+            if (s == MROI_OK) s = mroi_get_qp_map(ctx, MACROBLOCK, qp_map, mb_cols, mb_rows, -1, -1);
+            if (s != MROI_OK) { status = fail("libmaritime_roi", mroi_last_error(ctx)); break; }
+            for (size_t b = 0; b < (size_t)mb_cols * mb_rows; b++) offset_blocks += qp_map[b] != 0;
+        }
         library_s += now_s() - start;
-        for (size_t b = 0; b < (size_t)mb_cols * mb_rows; b++) offset_blocks += qp_map[b] != 0;
 
         start = now_s();
         if ((err = av_frame_make_writable(frame)) < 0) { status = fail_av("frame buffer", err); break; }
@@ -351,11 +461,12 @@ int main(int argc, char **argv) {
                 memcpy(frame->data[p] + (size_t)y * frame->linesize[p], planes.planes[p] + (size_t)y * w, w);
         }
         frame->pts = index;
-        if (attach_rois(frame, &o, rects, count, log, index)) { status = 1; break; }
-        if (encode(enc, frame, mux, pkt, &bytes)) { status = 1; break; }
+        if (!o.no_roi && attach_rois(frame, &o, rects, count, regions != NULL, log, index)) { status = 1; break; }
+        if (encode(enc, frame, mux, pkt, &bytes, &dec)) { status = 1; break; }
         encoder_s += now_s() - start;
     }
-    if (!status) status = encode(enc, NULL, mux, pkt, &bytes);
+    if (!status) status = encode(enc, NULL, mux, pkt, &bytes, &dec);
+    if (!status) status = decode(&dec, NULL);
     if (!status && (err = av_write_trailer(mux)) < 0) status = fail_av("writing the trailer", err);
     if (!status && index > 0) {
         double seconds = (double)index * info.fps_den / info.fps_num;
@@ -366,6 +477,7 @@ int main(int argc, char **argv) {
                 100.0 * offset_blocks / ((double)index * mb_cols * mb_rows), 1e3 * library_s / (double)index,
                 1e3 * encoder_s / (double)index, o.output);
     }
+    close_decoder(&dec);
     avio_closep(&mux->pb);
     avformat_free_context(mux);
     avcodec_free_context(&enc);
@@ -378,5 +490,6 @@ int main(int argc, char **argv) {
     fclose(in);
     if (att_file) fclose(att_file);
     if (log) fclose(log);
+    if (regions) fclose(regions);
     return status;
 }

@@ -14,7 +14,7 @@ shift || true
 scripts/install-deps.sh demo
 
 cargo build --release --workspace --locked --quiet
-make -s -C c_examples LIBDIR=../target/release >/dev/null
+make -s -C c_examples LIBDIR=../target/release demo >/dev/null
 target/release/mroi synth --out "$out"
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip.json")
 c_examples/demo "$out/clip.y4m" --attitude "$out/attitude.csv" --focal "$focal" \

@@ -6,6 +6,8 @@
 #   scripts/install-deps.sh test     # + C++, pkg-config, CMake, binutils, bc, FFmpeg's
 #                                    #   development files (roi_encode), clippy,
 #                                    #   rustfmt, the trainer's Python packages
+#   scripts/install-deps.sh encode   # C compiler, make, pkg-config and FFmpeg's
+#                                    #   development files (scripts/encode-bench.sh)
 #   scripts/install-deps.sh sanitize # + Valgrind
 #   scripts/install-deps.sh cross    # Debian's Rust with an aarch64 standard library, the
 #                                    #   aarch64 cross compilers, qemu-user, binfmt, and
@@ -48,6 +50,9 @@ apt_install() {  # PACKAGE...: installs those not installed yet
 case "$what" in
     demo)
         apt_install gcc libc6-dev make
+        ;;
+    encode)
+        apt_install gcc libc6-dev make pkg-config libavcodec-dev libavformat-dev libavutil-dev
         ;;
     test)
         apt_install gcc g++ libc6-dev make bc pkg-config cmake binutils \

@@ -582,6 +582,22 @@ fn roi_encode_lowers_the_qp_inside_the_rectangles_and_refuses_settings_that_drop
         "mean QP {inside:.2} inside the rectangles, {outside:.2} elsewhere"
     );
 
+    // The same regions replayed from the file (the benchmark's oracle path): the same
+    // stream, byte for byte; without regions: another one.
+    let replayed = dir.join("replayed.h264");
+    run(Command::new(&encoder)
+        .arg(&clip)
+        .arg(&replayed)
+        .args(["--kbps", "150", "--rois-from"])
+        .arg(&rois));
+    assert!(std::fs::read(&replayed).unwrap() == std::fs::read(&stream).unwrap());
+    let plain = dir.join("plain.h264");
+    run(Command::new(&encoder)
+        .arg(&clip)
+        .arg(&plain)
+        .args(["--kbps", "150", "--no-roi"]));
+    assert!(std::fs::read(&plain).unwrap() != std::fs::read(&stream).unwrap());
+
     // Settings under which x264 drops the regions of interest silently are refused.
     for (args, reason) in [
         (&["--rc", "cqp"][..], "refused --rc cqp"),

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod clip;
 pub mod composite;
 pub mod dataset;
+pub mod encode_bench;
 pub mod eval;
 pub mod metric;
 pub mod model_bench;

@@ -2,8 +2,8 @@
 //! (synthetic clips), `composite` (labelled clips from real pixels), `bench` (per-stage
 //! speed), `eval` (the paper's metrics on labelled folders), `recall` (the C demo's
 //! rectangles against a clip's truth), `model-bench` and `hook-bench` (the autoencoder's
-//! executor and backend path), `export-model` and `model-run` (models per the
-//! contract). `mroi --help` prints every option.
+//! executor and backend path), `encode-bench` (the rectangles' effect on an encoded
+//! stream), `export-model` and `model-run` (models per the contract). `mroi --help` prints every option.
 
 use maritime_roi::DetectorKind;
 use mroi_tools::clip::ClipWriter;
@@ -41,6 +41,14 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   The GPU backend path's own work per frame (4K by default), with a hook whose infer does nothing
   (and the same with the portable code paths, cfg.simd = off), for the built-in luma
   model and an RGB model.
+       mroi encode-bench --dataset DIR [--roi-encode c_examples/roi_encode] [--out out/encode-bench]
+                  [--kbps 200,400,800] [--ladder 100,...,6400] [--detectors frame_diff,mean_filter,gmm,autoencoder]
+                  [--frames 0..] [--fps 2] [--focal-length-px F] [--qp-offset -8] [--roi-args \"--bandwidth 0.05\"]
+  The rectangles' effect on an encoded stream (c_examples/roi_encode, libx264 CBR) on the
+  longest sequence (its frames START..END): bitrate,
+  whole-frame PSNR, PSNR and SSIM inside the truth boxes, macroblocks offset and time per
+  frame, for no ROI (a bitrate ladder), each detector and the ground-truth oracle, with the
+  equivalent no-ROI bitrate; writes OUT/encode-bench.md and OUT/rate-quality.svg.
        mroi export-model --out FILE.onnx [--width 960] [--height 540] [--seed 1] [--history 4] [--decoder-kernel 3]
                          [--channels 1|3] [--skips none|add|add-before-activation|concat] [--int8 0|1] [--scale 0|1]
   The paper's base architecture with random weights, per the model contract (luma or RGB,
@@ -548,6 +556,96 @@ fn hook_bench(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn encode_bench(args: &[String]) -> Result<(), String> {
+    use mroi_tools::encode_bench;
+    let options = Options::parse(
+        args,
+        &[
+            "dataset",
+            "roi-encode",
+            "out",
+            "kbps",
+            "ladder",
+            "detectors",
+            "fps",
+            "focal-length-px",
+            "frames",
+            "qp-offset",
+            "roi-args",
+        ],
+    )?;
+    let numbers = |key: &str, default: &str| -> Result<Vec<f64>, String> {
+        options
+            .get(key, default.to_string())?
+            .split(',')
+            .map(|v| v.parse().map_err(|e| format!("--{key} {v}: {e}")))
+            .collect()
+    };
+    let bench = encode_bench::EncodeBenchOptions {
+        dataset: options
+            .values
+            .get("dataset")
+            .ok_or("encode-bench needs --dataset")?
+            .into(),
+        roi_encode: options
+            .get("roi-encode", "c_examples/roi_encode".to_string())?
+            .into(),
+        out: options.get("out", "out/encode-bench".to_string())?.into(),
+        kbps: numbers("kbps", "200,400,800")?,
+        ladder_kbps: numbers(
+            "ladder",
+            "100,141,200,283,400,566,800,1131,1600,2263,3200,4525,6400",
+        )?,
+        detectors: options
+            .get(
+                "detectors",
+                "frame_diff,mean_filter,gmm,autoencoder".to_string(),
+            )?
+            .split(',')
+            .map(String::from)
+            .collect(),
+        frames: match options.get("frames", "0..".to_string())?.split_once("..") {
+            Some((start, end)) => {
+                let start = start
+                    .parse()
+                    .map_err(|e| format!("--frames {start}: {e}"))?;
+                let end = if end.is_empty() {
+                    usize::MAX
+                } else {
+                    end.parse().map_err(|e| format!("--frames {end}: {e}"))?
+                };
+                start..end
+            }
+            None => return Err("--frames takes START..END (END may be left out)".into()),
+        },
+        fps: (options.get("fps", 2u32)?, 1),
+        focal_length_px: options.get("focal-length-px", 0.0f32)?,
+        qp_offset: options.get("qp-offset", -8)?,
+        roi_args: options
+            .get("roi-args", String::new())?
+            .split_whitespace()
+            .map(String::from)
+            .collect(),
+    };
+    let results = encode_bench::run(&bench)?;
+    let table = encode_bench::markdown(&results);
+    println!("{table}");
+    std::fs::write(bench.out.join("encode-bench.md"), &table).map_err(|e| e.to_string())?;
+    let name = bench.dataset.file_name().map_or_else(
+        || bench.dataset.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let title = format!(
+        "{name}: libx264 CBR at {} fps, QP offset {}",
+        bench.fps.0, bench.qp_offset
+    );
+    std::fs::write(
+        bench.out.join("rate-quality.svg"),
+        encode_bench::rate_quality_svg(&results, &title),
+    )
+    .map_err(|e| e.to_string())
+}
+
 fn model_run(args: &[String]) -> Result<(), String> {
     let options = Options::parse(args, &["model", "input", "output"])?;
     let path = |key: &str| -> Result<PathBuf, String> {
@@ -636,6 +734,7 @@ fn main() -> ExitCode {
         Some("model-run") => model_run(&args[1..]),
         Some("hook-bench") => hook_bench(&args[1..]),
         Some("recall") => recall(&args[1..]),
+        Some("encode-bench") => encode_bench(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;
