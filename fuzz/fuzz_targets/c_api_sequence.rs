@@ -1,6 +1,6 @@
 //! Random sequences of C API calls: random configurations, frame descriptors (formats,
 //! sizes, strides, plane pointers into a real buffer), attitudes (NaN, inf, huge) and
-//! capacities. Invariants: no panic escapes, every status is a documented one, and
+//! capacities, QP-map block sizes and offsets. Invariants: no panic escapes, every status is a documented one, and
 //! every rectangle lies inside the frame.
 //!
 //!     cargo +nightly fuzz run c_api_sequence -- -max_total_time=60
@@ -84,11 +84,12 @@ fuzz_target!(|data: &[u8]| {
     }
     let buffer = vec![0x55u8; (cfg.width as usize * 3 + 64) * (cfg.height as usize + 4) * 2];
     let mut rects = vec![mroi_rect::default(); 4096];
+    let mut qp_map = vec![0i8; 1 << 16];
     for _ in 0..64 {
         if bytes.0.is_empty() {
             break;
         }
-        match bytes.u8() % 4 {
+        match bytes.u8() % 5 {
             0 | 1 => {
                 let mut frame = mroi_frame {
                     format: if bytes.u8() % 8 == 0 { bytes.u8() as u32 } else { cfg.format },
@@ -141,6 +142,32 @@ fuzz_target!(|data: &[u8]| {
                         assert!(r.x >= 0 && r.y >= 0 && r.width > 0 && r.height > 0);
                         assert!(r.x as u32 + r.width <= cfg.width && r.y as u32 + r.height <= cfg.height);
                         assert!(r.score.is_finite() && r.score >= 0.0);
+                    }
+                }
+            }
+            3 => {
+                // Block sizes in and out of range; the map's size right or wrong, always
+                // within the buffer (the call's contract).
+                let block = bytes.u16() as u32 % 600;
+                let (mut cols, mut rows) = match block {
+                    0 => (1, 1),
+                    b => (cfg.width.div_ceil(b), cfg.height.div_ceil(b)),
+                };
+                if bytes.u8() % 4 == 0 {
+                    cols = bytes.u16() as u32 % 300;
+                    rows = bytes.u16() as u32 % 300;
+                }
+                let (best, weakest) = (bytes.u8() as i8, bytes.u8() as i8);
+                if cols as usize * rows as usize > qp_map.len() {
+                    continue;
+                }
+                let status =
+                    unsafe { mroi_get_qp_map(ctx, block, qp_map.as_mut_ptr(), cols, rows, best, weakest) };
+                assert!(STATUSES.contains(&status));
+                if status == MROI_OK {
+                    let (low, high) = (best.min(weakest), best.max(weakest));
+                    for &offset in &qp_map[..(cols * rows) as usize] {
+                        assert!(offset == 0 || (low..=high).contains(&offset), "offset {offset}");
                     }
                 }
             }
