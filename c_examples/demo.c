@@ -12,6 +12,7 @@
  *     --bandwidth P         share of the frame to propose (default 0.05)
  *     --merge               merge touching cells; --max-rois N; --align PX
  *     --calibrate           scale down the rows of cells of rougher water
+ *     --motion              compensate the camera's motion (MROI_MOTION_ON)
  *     --out FILE.jsonl      rectangles (default: standard output)
  *     --overlay FILE.y4m    the input with the rectangles drawn into the luma
  *     --format NAME         pixel format the frames are pushed in: i420 (default for
@@ -130,6 +131,7 @@ int main(int argc, char **argv) {
         const char *value = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(arg, "--merge")) { cfg.merge = 1; continue; }
         if (!strcmp(arg, "--calibrate")) { cfg.calibrate = 1; continue; }
+        if (!strcmp(arg, "--motion")) { cfg.motion = MROI_MOTION_ON; continue; }
         if (arg[0] != '-') { input = arg; continue; }
         if (!value) return fail("missing value for", arg);
         i++;
@@ -157,7 +159,7 @@ int main(int argc, char **argv) {
     }
     if (!input) {
         fprintf(stderr, "usage: demo INPUT.y4m [--attitude CSV] [--detector NAME] [--model ONNX] [--focal PX]\n"
-                        "            [--bandwidth P] [--merge] [--calibrate] [--max-rois N] [--align PX]\n"
+                        "            [--bandwidth P] [--merge] [--calibrate] [--motion] [--max-rois N] [--align PX]\n"
                         "            [--out ROIS.jsonl] [--overlay OUT.y4m] [--format NAME] [--simd off]\n");
         return 2;
     }

@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 5
+#define MROI_CONFIG_RESERVED_WORDS 4
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -133,6 +133,11 @@ typedef struct mroi_backend {
  * Which vector instructions the kernels use (one of the `MROI_SIMD_*` values).
  */
 typedef uint32_t mroi_simd;
+
+/**
+ * Camera-motion compensation (`mroi_config.motion`).
+ */
+typedef uint32_t mroi_motion;
 
 /**
  * Settings of a context. Fill it with `mroi_config_default`, then change fields.
@@ -254,6 +259,10 @@ typedef struct mroi_config {
    * stay as measured. 0 = the cells' error as measured. Default: 0.
    */
   uint32_t calibrate;
+  /**
+   * Camera-motion compensation, `MROI_MOTION_*`. Default: `MROI_MOTION_AUTO`.
+   */
+  mroi_motion motion;
   /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
@@ -480,6 +489,26 @@ typedef struct mroi_rect {
  * checking a port or ruling out a vector-unit fault.
  */
 #define MROI_SIMD_OFF 1
+
+/**
+ * The library's default for the configured detector, chosen by measurement: off for
+ * every detector in this version (it may change with a later model or estimator).
+ */
+#define MROI_MOTION_AUTO 0
+
+/**
+ * Off: the history as captured (the paper).
+ */
+#define MROI_MOTION_OFF 1
+
+/**
+ * On: estimate the global translation of every analysis frame against the one before
+ * (block matching, coarse to fine, up to a quarter of the frame) and move the
+ * detector's history and the momentum's error maps with it, so that a panning or
+ * drifting camera does not make the whole frame look changed; the strip that entered
+ * the view reads as unchanged. Costs a few milliseconds per frame at 960x540.
+ */
+#define MROI_MOTION_ON 2
 
 /**
  * 32-bit IEEE floats.

@@ -144,6 +144,10 @@ pub struct Config {
     pub merge: bool,
     /// Error maps averaged by the frame momentum (paper: 2).
     pub momentum: u32,
+    /// Camera-motion compensation: move the detector's history (and the momentum's
+    /// maps) by the global translation estimated between consecutive frames
+    /// ([`crate::motion`]).
+    pub motion: Motion,
     /// Passes of the local noise remover (paper: 3).
     pub noise_passes: u32,
     /// Frames the mean filter averages (k); history of later detectors.
@@ -178,6 +182,30 @@ pub enum Simd {
     Off,
 }
 
+/// Whether the camera's motion is compensated.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Motion {
+    /// The library's default for the detector, chosen by measurement (`BENCHMARKS.md`,
+    /// session 9): off for every detector in this version.
+    #[default]
+    Auto,
+    /// The history as captured (the paper).
+    Off,
+    /// Compensated.
+    On,
+}
+
+impl Motion {
+    /// Whether `detector` runs with the compensation.
+    pub fn is_on_for(self, _detector: DetectorKind) -> bool {
+        match self {
+            Motion::Auto => false,
+            Motion::Off => false,
+            Motion::On => true,
+        }
+    }
+}
+
 /// Where the autoencoder's ONNX model comes from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ModelSource {
@@ -202,6 +230,7 @@ impl Config {
             max_rois: 0,
             merge: false,
             momentum: 2,
+            motion: Motion::Auto,
             noise_passes: 3,
             history: 4,
             focal_length_px: 0.0,

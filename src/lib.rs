@@ -18,6 +18,7 @@
 //! | configuration | [`config`] |
 //! | the CPU's vector level | [`cpu`] |
 //! | frame ingest and downscale | [`ingest`] |
+//! | camera-motion compensation | [`motion`] |
 //! | detectors (error maps) | [`detector`] |
 //! | frame momentum | [`momentum`] |
 //! | horizon cutter | [`horizon`] |
@@ -66,6 +67,8 @@ pub mod model;
 /// cbindgen:ignore
 mod momentum;
 /// cbindgen:ignore
+mod motion;
+/// cbindgen:ignore
 mod pipeline;
 /// cbindgen:ignore
 mod qp_map;
@@ -73,8 +76,8 @@ mod qp_map;
 mod simd;
 
 pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
-pub use config::Simd;
 pub use config::{Config, DetectorKind, Layout, ModelSource, PixelFormat};
+pub use config::{Motion, Simd};
 pub use cpu::CpuLevel;
 pub use error::{Error, ErrorKind, Result};
 pub use horizon::{Attitude, Horizon};

@@ -32,6 +32,26 @@ impl Momentum {
         &mut self.maps[start..start + self.pixels]
     }
 
+    /// Moves the stored maps (not the next one) by `shift` into the next map's
+    /// coordinates ([`crate::motion::shift_plane`], `width` wide); where the view
+    /// entered, they take the next map's values.
+    pub fn shift_history(&mut self, shift: (i32, i32), width: usize) {
+        if shift == (0, 0) {
+            return;
+        }
+        let pixels = self.pixels;
+        for age in 1..=self.filled.min(self.slots - 1) {
+            let slot = (self.next + self.slots - age) % self.slots;
+            let (low, high) = self.maps.split_at_mut(slot.max(self.next) * pixels);
+            let (old, new) = if slot < self.next {
+                (&mut low[slot * pixels..][..pixels], &high[..pixels])
+            } else {
+                (&mut high[..pixels], &low[self.next * pixels..][..pixels])
+            };
+            crate::motion::shift_plane(old, width, shift, |i| new[i]);
+        }
+    }
+
     /// Keeps the map written into [`Momentum::next_map_mut`] and writes the mean of the
     /// stored maps (up to `m`) into `out`.
     #[inline(always)]

@@ -1,5 +1,5 @@
 //! The whole per-frame pipeline, owning every buffer it needs (reserved in
-//! [`Pipeline::new`]): ingest -> detector -> momentum -> sky mask -> noise remover ->
+//! [`Pipeline::new`]): ingest -> camera-motion compensation -> detector -> momentum -> sky mask -> noise remover ->
 //! grid -> select -> merge / align. This is the safe Rust API; the C API wraps it.
 
 use crate::backend::Backend;
@@ -14,6 +14,7 @@ use crate::horizon::{Attitude, Horizon, SeaMask, SkyHistory};
 use crate::ingest::{FrameView, Ingest};
 use crate::merge::{MergeOptions, Merger, Rect};
 use crate::momentum::Momentum;
+use crate::motion::MotionEstimator;
 use crate::qp_map::{self, QpMapSpec};
 
 /// One region-of-interest proposer: feed it frames, read rectangles.
@@ -22,6 +23,10 @@ pub struct Pipeline {
     layout: Layout,
     ingest: Ingest,
     detector: Detector,
+    /// The camera-motion estimator, when `config.motion` is on.
+    motion: Option<MotionEstimator>,
+    /// Where the estimator's plane starts in an analysis frame (luma; green for RGB).
+    motion_plane: usize,
     momentum: Momentum,
     /// The final error map of the last frame (analysis resolution).
     map: Vec<f32>,
@@ -82,9 +87,15 @@ impl Pipeline {
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells)
             .map_err(|_| error!(OutOfMemory, "cannot reserve {} rectangles", layout.cells))?;
+        let motion = match config.motion.is_on_for(config.detector) {
+            true => Some(MotionEstimator::new(w, h)?),
+            false => None,
+        };
         Ok(Self {
             ingest: Ingest::new(config, &layout, channels)?,
             detector,
+            motion,
+            motion_plane: if channels == 3 { pixels } else { 0 },
             momentum: Momentum::new(pixels, config.momentum as usize)?,
             map: try_alloc(pixels, "error map")?,
             noise: NoiseRemover::new(w, h, config.noise_passes)?,
@@ -144,7 +155,7 @@ impl Pipeline {
         times: &mut StageTimes,
     ) -> Result<()> {
         self.check(frame, attitude)?;
-        times.seconds = [0.0; 7];
+        times.seconds = [0.0; 8];
         times.last = std::time::Instant::now();
         self.run_stages(frame, attitude, times)
     }
@@ -188,8 +199,19 @@ impl Pipeline {
     ) -> Result<()> {
         self.ingest.run(frame, self.detector.next_frame_mut());
         timer.lap(Stage::Ingest);
+        let (analysis_width, pixels) = (self.layout.analysis_width, self.layout.analysis_pixels());
+        let plane = self.motion_plane..self.motion_plane + pixels;
+        let mut shift = (0, 0);
+        if let Some(motion) = &mut self.motion {
+            shift = motion.estimate(&self.detector.next_frame_mut()[plane.clone()]);
+            self.detector.compensate(shift, analysis_width);
+        }
+        timer.lap(Stage::Motion);
         let error_map = self.momentum.next_map_mut();
         let ready = self.detector.process(error_map)?;
+        if let Some(motion) = &mut self.motion {
+            motion.commit(&self.detector.newest_frame()[plane]);
+        }
         timer.lap(Stage::Detector);
         self.frames_pushed += 1;
         self.ready = ready;
@@ -209,8 +231,8 @@ impl Pipeline {
         if !self.ready {
             return Ok(());
         }
-        let analysis_width = self.layout.analysis_width;
         self.skies.apply_union(self.momentum.next_map_mut());
+        self.momentum.shift_history(shift, analysis_width);
         self.momentum.push_and_average(&mut self.map);
         self.mask.apply(&mut self.map, analysis_width);
         timer.lap(Stage::Momentum);
@@ -324,6 +346,8 @@ pub enum Stage {
     Horizon,
     /// Frame ingest and downscale.
     Ingest,
+    /// Camera-motion estimate and the shift of the detector's history.
+    Motion,
     /// The detector's error map.
     Detector,
     /// Frame momentum and sky masking.
@@ -339,9 +363,10 @@ pub enum Stage {
 impl Stage {
     /// Every stage, in the order the tables list them (the horizon first, though it
     /// runs after the detector: see [`Pipeline::push_frame_timed`]).
-    pub const ALL: [Stage; 7] = [
+    pub const ALL: [Stage; 8] = [
         Stage::Horizon,
         Stage::Ingest,
+        Stage::Motion,
         Stage::Detector,
         Stage::Momentum,
         Stage::NoiseRemover,
@@ -354,6 +379,7 @@ impl Stage {
         match self {
             Stage::Horizon => "horizon",
             Stage::Ingest => "ingest",
+            Stage::Motion => "motion",
             Stage::Detector => "detector",
             Stage::Momentum => "momentum",
             Stage::NoiseRemover => "noise remover",
@@ -367,14 +393,14 @@ impl Stage {
 #[derive(Clone, Copy, Debug)]
 pub struct StageTimes {
     /// Seconds per stage, indexed like [`Stage::ALL`].
-    pub seconds: [f64; 7],
+    pub seconds: [f64; 8],
     last: std::time::Instant,
 }
 
 impl Default for StageTimes {
     fn default() -> Self {
         Self {
-            seconds: [0.0; 7],
+            seconds: [0.0; 8],
             last: std::time::Instant::now(),
         }
     }

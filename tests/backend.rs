@@ -325,15 +325,26 @@ fn a_backend_running_the_cpu_executor_gives_the_built_in_rectangles() {
 
 #[test]
 fn a_failing_backend_is_reported_and_the_frame_is_not_taken() {
+    // With the camera-motion compensation too: the history it moved is put back.
+    for motion in [MROI_MOTION_OFF, MROI_MOTION_ON] {
+        failing_backend_leaves_the_context_unchanged(motion);
+    }
+}
+
+fn failing_backend_leaves_the_context_unchanged(motion: mroi_motion) {
     let model = onnx_bytes(&Architecture::base(W as usize, H as usize));
     let frames = frames();
+    let config = |hook: &mroi_backend| mroi_config {
+        motion,
+        ..autoencoder_config(&model, Some(hook))
+    };
     let mut s = state(None);
     s.fail_at_call = 3;
     let hook = backend(&mut s, MROI_TENSOR_F32, infer_copy_newest);
-    let mut failing = create(&autoencoder_config(&model, Some(&hook)));
+    let mut failing = create(&config(&hook));
     let mut reference_state = state(None);
     let reference_hook = backend(&mut reference_state, MROI_TENSOR_F32, infer_copy_newest);
-    let mut reference = create(&autoencoder_config(&model, Some(&reference_hook)));
+    let mut reference = create(&config(&reference_hook));
     // The failing context sees frame 6 twice: rejected once, then taken.
     let mut order: Vec<usize> = (0..12).collect();
     order.insert(7, 6);
@@ -351,11 +362,11 @@ fn a_failing_backend_is_reported_and_the_frame_is_not_taken() {
             continue;
         }
         assert_eq!(status, MROI_OK, "{}", last_error(failing));
+        // After every frame taken, the same rectangles as a context that never failed.
+        push(reference, &frames[t], None);
+        assert_eq!(rois(failing), rois(reference), "motion {motion}, frame {t}");
     }
     assert_eq!(rejected, 1);
-    for frame in &frames {
-        push(reference, frame, None);
-    }
     assert_eq!(rois(failing), rois(reference));
     unsafe {
         mroi_destroy(&mut failing);

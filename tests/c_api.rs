@@ -398,6 +398,7 @@ fn bad_configurations_are_rejected_with_a_message() {
             |c| c.calibrate = 2,
             MROI_ERROR_INVALID_ARGUMENT,
         ),
+        ("motion 3", |c| c.motion = 3, MROI_ERROR_INVALID_ARGUMENT),
         (
             "focal inf",
             |c| c.focal_length_px = f32::INFINITY,

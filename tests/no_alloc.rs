@@ -86,6 +86,11 @@ fn main() {
             cfg.align_px = if format == MROI_PIXEL_NV12 { 16 } else { 0 };
             cfg.max_rois = if cfg.merge == 1 { 8 } else { 0 };
             cfg.calibrate = u32::from(format == MROI_PIXEL_I420 || format == MROI_PIXEL_GRAY8);
+            // The camera-motion compensation (off by default):
+            // the random frames move it by random shifts.
+            if format == MROI_PIXEL_NV12 || format == MROI_PIXEL_RGB24 {
+                cfg.motion = MROI_MOTION_ON;
+            }
             add_case(&cfg, &mut buffers, &mut cases);
         }
     }
@@ -119,6 +124,7 @@ fn main() {
     // The built-in model (it predicts its scale), on three threads.
     let mut cfg = config(w, h, MROI_PIXEL_GRAY8, MROI_DETECTOR_AUTOENCODER);
     cfg.threads = 3;
+    cfg.motion = MROI_MOTION_ON;
     add_case(&cfg, &mut buffers, &mut cases);
     // One full-HD context too, with a downscale.
     let big = pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, 0).0);

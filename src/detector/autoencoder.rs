@@ -88,8 +88,13 @@ impl Autoencoder {
         let (channels, history) = (model.info.channels, model.info.history);
         let (reconstructs, predicts_scale) = (model.info.reconstructs, model.info.predicts_scale);
         let engine = Engine::new(model, cpu, threads, backend)?;
+        let mut frames = FrameRing::new(pixels * channels, history + usize::from(!reconstructs))?;
+        if matches!(engine, Engine::Backend(_)) {
+            // A hook can fail after the history was moved: keep what undoes it.
+            frames.reserve_undo()?;
+        }
         Ok(Self {
-            frames: FrameRing::new(pixels * channels, history + usize::from(!reconstructs))?,
+            frames,
             engine,
             history,
             channels,
@@ -130,6 +135,12 @@ impl Autoencoder {
         self.frames.frame(0)
     }
 
+    /// Moves the history into the next frame's coordinates, each colour plane on its own
+    /// (see [`FrameRing::shift_history`]).
+    pub fn compensate(&mut self, shift: (i32, i32), width: usize) {
+        self.frames.shift_history(shift, width, self.pixels);
+    }
+
     /// Writes `|F_t - model(F_t-n .. F_t-1)|` (divided by the model's predicted scale
     /// when it has one; for RGB, the mean over the channels); `false` until n frames
     /// precede the newest.
@@ -138,6 +149,7 @@ impl Autoencoder {
     pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
         let grew = self.frames.advance();
         if self.frames.filled() < self.frames_compared() {
+            self.frames.keep_shift();
             return Ok(false);
         }
         // The input planes, oldest frame first: ages n, n-1, ..., 1 (n-1, ..., 0 for a
@@ -165,8 +177,10 @@ impl Autoencoder {
         };
         if let Err(err) = result {
             self.frames.retreat(grew);
+            self.frames.undo_shift();
             return Err(err);
         }
+        self.frames.keep_shift();
         Ok(true)
     }
 }

@@ -26,6 +26,12 @@ impl FrameDiff {
         self.frames.frame(0)
     }
 
+    /// Moves the history into the next frame's coordinates (see [`FrameRing::shift_history`]).
+    pub fn compensate(&mut self, shift: (i32, i32), width: usize) {
+        let pixels = self.frames.next_mut().len();
+        self.frames.shift_history(shift, width, pixels);
+    }
+
     /// Writes `|F_t - F_{t-1}| / 255`; `false` for the very first frame.
     #[inline(always)]
     pub fn process(&mut self, error: &mut [f32]) -> bool {

@@ -112,6 +112,36 @@ impl Gmm {
         self.frame.frame(0)
     }
 
+    /// Moves every pixel's mixture into the next frame's coordinates; where the view
+    /// entered, the pixel gets one mode of full weight at the next frame's value (so it
+    /// is background until it changes), as a fresh mode would be.
+    pub fn compensate(&mut self, shift: (i32, i32), width: usize) {
+        use crate::motion::shift_plane;
+        let frame = self.frame.next_mut();
+        let var_init = self.params.var_init;
+        let Mixtures {
+            weight,
+            mean,
+            variance,
+        } = &mut self.mixtures;
+        for (mode, plane) in weight.iter_mut().enumerate() {
+            let value = if mode == 0 { 1.0 } else { 0.0 };
+            shift_plane(plane, width, shift, |_| value);
+        }
+        for (mode, plane) in mean.iter_mut().enumerate() {
+            shift_plane(plane, width, shift, |i| {
+                if mode == 0 {
+                    frame[i] as f32
+                } else {
+                    0.0
+                }
+            });
+        }
+        for plane in variance.iter_mut() {
+            shift_plane(plane, width, shift, |_| var_init);
+        }
+    }
+
     /// Writes each pixel's distance to the background and updates the model;
     /// `false` for the first frame, which only initialises it.
     pub fn process(&mut self, error: &mut [f32]) -> bool {

@@ -38,6 +38,17 @@ impl MeanFilter {
         self.frames.frame(0)
     }
 
+    /// Moves the history and the running sums into the next frame's coordinates (see
+    /// [`FrameRing::shift_history`]); where the view entered, the k frames before are
+    /// taken to be the next frame, and their sum k times its pixel.
+    pub fn compensate(&mut self, shift: (i32, i32), width: usize) {
+        let pixels = self.sums.len();
+        self.frames.shift_history(shift, width, pixels);
+        let stored = self.frames.filled().min(self.k) as u16;
+        let next = self.frames.next_mut();
+        crate::motion::shift_plane(&mut self.sums, width, shift, |i| next[i] as u16 * stored);
+    }
+
     /// Writes the error against the mean of the previous k frames; `false` until
     /// k frames precede the newest one.
     #[inline(always)]

@@ -91,6 +91,22 @@ impl Detector {
         }
     }
 
+    /// Moves the detector's history into the coordinates of the frame written into
+    /// [`Detector::next_frame_mut`], which the camera's motion `shift` (analysis pixels,
+    /// [`crate::motion::MotionEstimator::estimate`]) carried it to; `width` is the
+    /// analysis width. Call before [`Detector::process`].
+    pub fn compensate(&mut self, shift: (i32, i32), width: usize) {
+        if shift == (0, 0) {
+            return;
+        }
+        match self {
+            Detector::FrameDiff(d) => d.compensate(shift, width),
+            Detector::MeanFilter(d) => d.compensate(shift, width),
+            Detector::Gmm(d) => d.compensate(shift, width),
+            Detector::Autoencoder(d) => d.compensate(shift, width),
+        }
+    }
+
     /// Consumes the frame written into [`Detector::next_frame_mut`]; writes `error`
     /// and returns `true` once the history is full, else returns `false`. Only a backend
     /// hook can fail; the detector's history is then as before the call.

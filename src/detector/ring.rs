@@ -1,6 +1,7 @@
 //! A ring of the last few analysis frames, reserved once.
 
 use crate::error::{try_alloc, Result};
+use crate::motion::shift_plane;
 
 /// The last `slots` analysis frames in one buffer; age 0 is the newest.
 pub struct FrameRing {
@@ -11,6 +12,11 @@ pub struct FrameRing {
     newest: usize,
     /// Frames stored so far, at most `slots`.
     filled: usize,
+    /// A copy of `pixels` from before the last [`FrameRing::shift_history`], for
+    /// [`FrameRing::undo_shift`]; empty unless [`FrameRing::reserve_undo`] was called.
+    before_shift: Vec<u8>,
+    /// Whether `before_shift` holds the history of a shift not yet undone or kept.
+    shifted: bool,
 }
 
 impl FrameRing {
@@ -23,7 +29,30 @@ impl FrameRing {
             slots,
             newest: slots - 1,
             filled: 0,
+            before_shift: Vec::new(),
+            shifted: false,
         })
+    }
+
+    /// Reserves the copy that lets [`FrameRing::undo_shift`] restore the history (for a
+    /// detector whose frame can still fail after the shift: a backend hook).
+    pub fn reserve_undo(&mut self) -> Result<()> {
+        self.before_shift = try_alloc(self.pixels.len(), "frame history before a shift")?;
+        Ok(())
+    }
+
+    /// Puts back the history as it was before the last [`FrameRing::shift_history`]
+    /// (when [`FrameRing::reserve_undo`] was called and no frame was kept since).
+    pub fn undo_shift(&mut self) {
+        if self.shifted {
+            self.pixels.copy_from_slice(&self.before_shift);
+            self.shifted = false;
+        }
+    }
+
+    /// Forgets the copy of the history before the last shift: the frame was kept.
+    pub fn keep_shift(&mut self) {
+        self.shifted = false;
     }
 
     fn slot(&self, index: usize) -> core::ops::Range<usize> {
@@ -64,6 +93,43 @@ impl FrameRing {
     /// Frames stored so far (at most the number of slots).
     pub fn filled(&self) -> usize {
         self.filled
+    }
+
+    /// Moves every stored frame but the one in [`FrameRing::next_mut`] by `shift`
+    /// ([`shift_plane`], each `plane_len`-pixel plane of a frame on its own, `width`
+    /// wide), so that the history is in the coordinates of the next frame; what entered
+    /// the view is taken from the next frame, the same pixel of the same plane.
+    pub fn shift_history(&mut self, shift: (i32, i32), width: usize, plane_len: usize) {
+        if shift == (0, 0) {
+            return;
+        }
+        if !self.before_shift.is_empty() {
+            self.before_shift.copy_from_slice(&self.pixels);
+            self.shifted = true;
+        }
+        let next = (self.newest + 1) % self.slots;
+        let history = self.filled.min(self.slots - 1);
+        for age in 0..history {
+            let index = (self.newest + self.slots - age) % self.slots;
+            let (low, high) = self.pixels.split_at_mut(index.max(next) * self.frame_len);
+            let (old, new) = if index < next {
+                (
+                    &mut low[index * self.frame_len..][..self.frame_len],
+                    &high[..self.frame_len],
+                )
+            } else {
+                (
+                    &mut high[..self.frame_len],
+                    &low[next * self.frame_len..][..self.frame_len],
+                )
+            };
+            for (old_plane, new_plane) in old
+                .chunks_exact_mut(plane_len)
+                .zip(new.chunks_exact(plane_len))
+            {
+                shift_plane(old_plane, width, shift, |i| new_plane[i]);
+            }
+        }
     }
 }
 

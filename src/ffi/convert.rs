@@ -4,7 +4,7 @@
 
 use super::backend::CBackend;
 use super::types::*;
-use crate::config::{Config, DetectorKind, ModelSource, PixelFormat, Simd};
+use crate::config::{Config, DetectorKind, ModelSource, Motion, PixelFormat, Simd};
 use crate::error::Error;
 use crate::horizon::Attitude;
 use crate::ingest::{plane_span, FrameView};
@@ -35,6 +35,11 @@ const DETECTORS: [(mroi_detector, DetectorKind); 4] = [
 ];
 
 /// The C value of every SIMD choice.
+const MOTION_CHOICES: [(mroi_motion, Motion); 3] = [
+    (MROI_MOTION_AUTO, Motion::Auto),
+    (MROI_MOTION_OFF, Motion::Off),
+    (MROI_MOTION_ON, Motion::On),
+];
 const SIMD_CHOICES: [(mroi_simd, Simd); 2] =
     [(MROI_SIMD_AUTO, Simd::Auto), (MROI_SIMD_OFF, Simd::Off)];
 
@@ -76,6 +81,7 @@ impl mroi_config {
             simd,
             threads,
             calibrate,
+            motion,
         } = Config::new(1920, 1080, PixelFormat::Nv12);
         mroi_config {
             struct_size: core::mem::size_of::<mroi_config>() as u32,
@@ -103,6 +109,7 @@ impl mroi_config {
             simd: to_c(&SIMD_CHOICES, simd),
             threads,
             calibrate: calibrate as u32,
+            motion: to_c(&MOTION_CHOICES, motion),
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -135,6 +142,7 @@ impl mroi_config {
             simd,
             threads,
             calibrate,
+            motion,
             reserved,
         } = self;
         let format = pixel_format(format)?;
@@ -149,6 +157,12 @@ impl mroi_config {
                 "calibrate = {calibrate} must be 0 or 1"
             ));
         }
+        let motion = from_c(&MOTION_CHOICES, motion).ok_or_else(|| {
+            error!(
+                InvalidArgument,
+                "motion = {motion} must be MROI_MOTION_AUTO (0), MROI_MOTION_OFF (1) or MROI_MOTION_ON (2)"
+            )
+        })?;
         let simd = from_c(&SIMD_CHOICES, simd).ok_or_else(|| {
             error!(
                 InvalidArgument,
@@ -188,6 +202,7 @@ impl mroi_config {
             simd,
             threads: threads.max(1),
             calibrate: calibrate == 1,
+            motion,
         };
         let mut c_backend = None;
         if autoencoder {

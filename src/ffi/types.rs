@@ -87,8 +87,22 @@ pub const MROI_SIMD_AUTO: mroi_simd = 0;
 /// checking a port or ruling out a vector-unit fault.
 pub const MROI_SIMD_OFF: mroi_simd = 1;
 
+/// Camera-motion compensation (`mroi_config.motion`).
+pub type mroi_motion = u32;
+/// The library's default for the configured detector, chosen by measurement: off for
+/// every detector in this version (it may change with a later model or estimator).
+pub const MROI_MOTION_AUTO: mroi_motion = 0;
+/// Off: the history as captured (the paper).
+pub const MROI_MOTION_OFF: mroi_motion = 1;
+/// On: estimate the global translation of every analysis frame against the one before
+/// (block matching, coarse to fine, up to a quarter of the frame) and move the
+/// detector's history and the momentum's error maps with it, so that a panning or
+/// drifting camera does not make the whole frame look changed; the strip that entered
+/// the view reads as unchanged. Costs a few milliseconds per frame at 960x540.
+pub const MROI_MOTION_ON: mroi_motion = 2;
+
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 5;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 4;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -219,6 +233,8 @@ pub struct mroi_config {
     /// pixels) to that median, so that a score means the same near and far; calmer rows
     /// stay as measured. 0 = the cells' error as measured. Default: 0.
     pub calibrate: u32,
+    /// Camera-motion compensation, `MROI_MOTION_*`. Default: `MROI_MOTION_AUTO`.
+    pub motion: mroi_motion,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }

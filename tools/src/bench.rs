@@ -13,7 +13,7 @@ pub struct Row {
     /// Median milliseconds of the whole push.
     pub total_ms: f64,
     /// Median milliseconds per stage, in [`Stage::ALL`] order.
-    pub stage_ms: [f64; 7],
+    pub stage_ms: [f64; 8],
 }
 
 fn median(values: &mut [f64]) -> f64 {
@@ -74,7 +74,7 @@ pub fn run(config: &Config, frames: &[Vec<u8>], warmup: usize, runs: usize) -> R
             }
         }
     }
-    let mut stage_ms = [0.0; 7];
+    let mut stage_ms = [0.0; 8];
     for (ms, samples) in stage_ms.iter_mut().zip(&mut stages) {
         *ms = median(samples);
     }

@@ -38,6 +38,8 @@ pub struct Options {
     pub noise_passes: Option<u32>,
     /// The grid's per-row calibration (`None`: the library's default).
     pub calibrate: Option<bool>,
+    /// Camera-motion compensation (`None`: the library's default).
+    pub motion: Option<maritime_roi::Motion>,
     /// Frames at the start of every sequence that are pushed but not scored, so that
     /// detectors with different histories are scored on the same frames.
     pub warmup: usize,
@@ -225,6 +227,7 @@ fn config(
     config.momentum = options.momentum.unwrap_or(config.momentum);
     config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
     config.calibrate = options.calibrate.unwrap_or(config.calibrate);
+    config.motion = options.motion.unwrap_or(config.motion);
     config
 }
 

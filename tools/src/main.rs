@@ -31,7 +31,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--warmup 0]
+                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--warmup 0]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
@@ -352,6 +352,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "momentum",
             "noise-passes",
             "calibrate",
+            "motion",
             "warmup",
         ],
     )?;
@@ -399,6 +400,13 @@ fn eval(args: &[String]) -> Result<(), String> {
         momentum: options.optional("momentum")?,
         noise_passes: options.optional("noise-passes")?,
         calibrate: options.optional::<u8>("calibrate")?.map(|v| v == 1),
+        motion: match options.optional::<String>("motion")?.as_deref() {
+            None => None,
+            Some("auto") => Some(maritime_roi::Motion::Auto),
+            Some("off" | "0") => Some(maritime_roi::Motion::Off),
+            Some("on" | "1") => Some(maritime_roi::Motion::On),
+            Some(other) => return Err(format!("--motion takes auto, on or off, not {other}")),
+        },
     };
     let mut report: Option<mroi_tools::eval::Report> = None;
     let (mut frames, mut sequences) = (0, 0);

@@ -1,0 +1,411 @@
+//! Camera-motion compensation: the global translation of the newest analysis frame
+//! against the one before it, and the in-place shift that moves a detector's history
+//! (frames, running sums, mixtures, error maps) into the newest frame's coordinates.
+//!
+//! A drone's camera pans, yaws and drifts: between frames 0.5 s apart the North Sea
+//! video of SeaDronesSee moves by up to 140 analysis pixels (960x540), and every
+//! detector that compares a pixel with its own past then sees the whole frame change
+//! and ranks objects below the water. Over open water a translation is most of that
+//! motion (the attitude's rotation at a distance), so one vector per frame is estimated
+//! by coarse-to-fine block matching: the mean absolute difference over the frames'
+//! overlap, searched exhaustively on 16x16 block means, refined on 4x4 block means and
+//! on the analysis pixels. Where the view moved, the strip that entered it has no past;
+//! the history there is filled from the newest frame, so it reads as "unchanged" (no
+//! alarm for new content) until the detector has seen it for a while.
+
+use crate::error::{try_alloc, Result};
+
+/// Factor between the pyramid's levels (block means of `LEVEL_FACTOR` x `LEVEL_FACTOR`).
+const LEVEL_FACTOR: usize = 4;
+/// Search radius on the coarsest level (16x16 block means), in its pixels: up to a
+/// quarter of its width (horizontally) and of its height (vertically), at most this
+/// many (192 analysis pixels).
+const COARSE_RADIUS: i32 = 12;
+/// Search radius of each refinement around the previous level's vector.
+const REFINE_RADIUS: i32 = 3;
+/// Row and column step of the samples compared on the analysis pixels.
+const FINE_STEP: usize = 2;
+/// A candidate's overlap with the frame must hold at least this share of its pixels.
+const MIN_OVERLAP: f32 = 0.5;
+
+/// One level of the pyramid: block means of the level below, `width` x `height`.
+struct Level {
+    pixels: Vec<u8>,
+    width: usize,
+    height: usize,
+}
+
+impl Level {
+    fn new(width: usize, height: usize) -> Result<Self> {
+        Ok(Self {
+            pixels: try_alloc(width * height, "motion pyramid")?,
+            width,
+            height,
+        })
+    }
+
+    /// Fills this level with the `LEVEL_FACTOR` x `LEVEL_FACTOR` block means of `source`
+    /// (`source_width` wide; blocks past this level's size are left out).
+    fn downsample(&mut self, source: &[u8], source_width: usize) {
+        let f = LEVEL_FACTOR;
+        let area = (f * f) as u32;
+        for y in 0..self.height {
+            let out = &mut self.pixels[y * self.width..(y + 1) * self.width];
+            for (x, value) in out.iter_mut().enumerate() {
+                let mut sum = 0u32;
+                for row in 0..f {
+                    let start = (y * f + row) * source_width + x * f;
+                    sum += source[start..start + f]
+                        .iter()
+                        .map(|&p| p as u32)
+                        .sum::<u32>();
+                }
+                *value = ((sum + area / 2) / area) as u8;
+            }
+        }
+    }
+}
+
+/// The mean absolute difference between `current(x, y)` and `previous(x - u, y - v)`
+/// over their overlap, sampling every `step`-th row and column; `None` when the
+/// overlap is below [`MIN_OVERLAP`] of the frame.
+fn cost(
+    current: &[u8],
+    previous: &[u8],
+    width: usize,
+    height: usize,
+    u: i32,
+    v: i32,
+    step: usize,
+) -> Option<f32> {
+    let (w, h) = (width as i32, height as i32);
+    let (x0, x1) = (u.max(0), (w + u).min(w));
+    let (y0, y1) = (v.max(0), (h + v).min(h));
+    if x1 <= x0 || y1 <= y0 {
+        return None;
+    }
+    let overlap = ((x1 - x0) * (y1 - y0)) as f32;
+    if overlap < MIN_OVERLAP * (w * h) as f32 {
+        return None;
+    }
+    let mut sum = 0u64;
+    let mut count = 0u64;
+    for y in (y0 as usize..y1 as usize).step_by(step) {
+        let row = &current[y * width + x0 as usize..y * width + x1 as usize];
+        let shifted_y = (y as i32 - v) as usize;
+        let start = shifted_y * width + (x0 - u) as usize;
+        let before = &previous[start..start + row.len()];
+        let mut row_sum = 0u32;
+        for (&a, &b) in row.iter().zip(before).step_by(step) {
+            row_sum += a.abs_diff(b) as u32;
+        }
+        sum += row_sum as u64;
+        count += row.len().div_ceil(step) as u64;
+    }
+    Some(sum as f32 / count.max(1) as f32)
+}
+
+/// The vector of smallest cost within `radius` of `center`; ties go to the vector
+/// nearest (0, 0), so a still camera keeps (0, 0).
+fn search(
+    current: &[u8],
+    previous: &[u8],
+    (width, height): (usize, usize),
+    center: (i32, i32),
+    (radius_x, radius_y): (i32, i32),
+    step: usize,
+) -> Option<(i32, i32)> {
+    let mut best: Option<(f32, i32, (i32, i32))> = None;
+    for v in center.1 - radius_y..=center.1 + radius_y {
+        for u in center.0 - radius_x..=center.0 + radius_x {
+            let Some(c) = cost(current, previous, width, height, u, v, step) else {
+                continue;
+            };
+            let distance = u.abs() + v.abs();
+            let better = match best {
+                None => true,
+                Some((best_cost, best_distance, _)) => {
+                    c < best_cost || (c == best_cost && distance < best_distance)
+                }
+            };
+            if better {
+                best = Some((c, distance, (u, v)));
+            }
+        }
+    }
+    best.map(|(_, _, vector)| vector)
+}
+
+/// Estimates the translation between consecutive analysis frames. Reserves its
+/// pyramid (the previous frame and two levels of block means of each) at creation.
+pub struct MotionEstimator {
+    width: usize,
+    height: usize,
+    previous: Vec<u8>,
+    levels: [Level; 2],
+    previous_levels: [Level; 2],
+    has_previous: bool,
+}
+
+impl MotionEstimator {
+    /// Reserves the buffers for `width` x `height` analysis frames.
+    pub fn new(width: usize, height: usize) -> Result<Self> {
+        let f = LEVEL_FACTOR;
+        let sizes = [(width / f, height / f), (width / (f * f), height / (f * f))];
+        let level = |i: usize| Level::new(sizes[i].0, sizes[i].1);
+        Ok(Self {
+            width,
+            height,
+            previous: try_alloc(width * height, "motion previous frame")?,
+            levels: [level(0)?, level(1)?],
+            previous_levels: [level(0)?, level(1)?],
+            has_previous: false,
+        })
+    }
+
+    /// The translation `(dx, dy)` in analysis pixels that carries the previous frame onto
+    /// `frame` (`frame(x, y)` matches `previous(x - dx, y - dy)`); (0, 0) for the first
+    /// frame and for frames too small to search. Call [`MotionEstimator::commit`] once
+    /// the frame has been accepted.
+    pub fn estimate(&mut self, frame: &[u8]) -> (i32, i32) {
+        let (w, h) = (self.width, self.height);
+        let [fine, coarse] = &mut self.levels;
+        fine.downsample(frame, w);
+        coarse.downsample(&fine.pixels, fine.width);
+        if !self.has_previous || coarse.width < 4 || coarse.height < 4 {
+            return (0, 0);
+        }
+        let [previous_fine, previous_coarse] = &self.previous_levels;
+        let radius = (
+            COARSE_RADIUS.min(coarse.width as i32 / 4),
+            COARSE_RADIUS.min(coarse.height as i32 / 4),
+        );
+        let f = LEVEL_FACTOR as i32;
+        let Some(v2) = search(
+            &coarse.pixels,
+            &previous_coarse.pixels,
+            (coarse.width, coarse.height),
+            (0, 0),
+            radius,
+            1,
+        ) else {
+            return (0, 0);
+        };
+        let Some(v1) = search(
+            &fine.pixels,
+            &previous_fine.pixels,
+            (fine.width, fine.height),
+            (v2.0 * f, v2.1 * f),
+            (REFINE_RADIUS, REFINE_RADIUS),
+            1,
+        ) else {
+            return (0, 0);
+        };
+        search(
+            frame,
+            &self.previous,
+            (w, h),
+            (v1.0 * f, v1.1 * f),
+            (REFINE_RADIUS, REFINE_RADIUS),
+            FINE_STEP,
+        )
+        .unwrap_or((0, 0))
+    }
+
+    /// Keeps `frame` (the one last passed to [`MotionEstimator::estimate`]) as the
+    /// previous frame of the next estimate.
+    pub fn commit(&mut self, frame: &[u8]) {
+        self.previous.copy_from_slice(frame);
+        for (kept, new) in self.previous_levels.iter_mut().zip(&self.levels) {
+            kept.pixels.copy_from_slice(&new.pixels);
+        }
+        self.has_previous = true;
+    }
+}
+
+/// Moves `plane` (`width` wide, row-major) by `(dx, dy)` in place: afterwards
+/// `plane(x, y)` holds what `plane(x - dx, y - dy)` held; the pixels that came from
+/// outside the plane are set by `fill(index)`.
+pub fn shift_plane<T: Copy>(
+    plane: &mut [T],
+    width: usize,
+    (dx, dy): (i32, i32),
+    mut fill: impl FnMut(usize) -> T,
+) {
+    let height = plane.len() / width.max(1);
+    let (w, h) = (width as i32, height as i32);
+    if (dx, dy) == (0, 0) || width == 0 {
+        return;
+    }
+    if dx.abs() >= w || dy.abs() >= h {
+        for (i, value) in plane.iter_mut().enumerate() {
+            *value = fill(i);
+        }
+        return;
+    }
+    let kept = (w - dx.abs()) as usize;
+    let (from_x, to_x) = if dx > 0 {
+        (0, dx as usize)
+    } else {
+        ((-dx) as usize, 0)
+    };
+    for i in 0..h {
+        // Rows in the order that never overwrites a source row before it is read.
+        let y = if dy > 0 { h - 1 - i } else { i };
+        let source_y = y - dy;
+        let row = y as usize * width;
+        if (0..h).contains(&source_y) {
+            let source = source_y as usize * width + from_x;
+            plane.copy_within(source..source + kept, row + to_x);
+            let exposed = if dx > 0 { 0..to_x } else { kept..width };
+            for x in exposed {
+                plane[row + x] = fill(row + x);
+            }
+        } else {
+            for x in 0..width {
+                plane[row + x] = fill(row + x);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Hashed value noise at `(x, y)`, 0..255.
+    fn hash(x: i32, y: i32) -> u32 {
+        let h = (x.wrapping_mul(73_856_093) ^ y.wrapping_mul(19_349_663)) as u32;
+        h.wrapping_mul(2_654_435_761) >> 24
+    }
+
+    /// A textured frame, shifted by `offset`: blocky noise at three scales (swells,
+    /// waves, ripples), not periodic.
+    fn texture(width: usize, height: usize, offset: (i32, i32)) -> Vec<u8> {
+        let mut frame = vec![0u8; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let (gx, gy) = (x as i32 - offset.0, y as i32 - offset.1);
+                let value = 60
+                    + hash(gx.div_euclid(16), gy.div_euclid(16)) / 4
+                    + hash(gx.div_euclid(4) + 7919, gy.div_euclid(4)) / 4
+                    + hash(gx, gy + 104_729) / 8;
+                frame[y * width + x] = value as u8;
+            }
+        }
+        frame
+    }
+
+    #[test]
+    fn finds_the_translation_of_a_panned_frame() {
+        let (w, h) = (480, 272);
+        let mut estimator = MotionEstimator::new(w, h).unwrap();
+        let first = texture(w, h, (0, 0));
+        assert_eq!(estimator.estimate(&first), (0, 0), "no previous frame");
+        estimator.commit(&first);
+        for shift in [(0, 0), (3, -2), (-37, 11), (70, 40), (-1, 0)] {
+            let mut estimator = MotionEstimator::new(w, h).unwrap();
+            estimator.estimate(&first);
+            estimator.commit(&first);
+            let moved = texture(w, h, shift);
+            assert_eq!(estimator.estimate(&moved), shift);
+        }
+    }
+
+    /// A panning camera over textured water with one object that appears in the last
+    /// frame: with the compensation every detector ranks the object first and sees
+    /// almost no change elsewhere; without it the water's texture changes everywhere.
+    #[test]
+    fn a_compensated_pipeline_finds_a_new_object_under_a_panning_camera() {
+        use crate::config::{Config, DetectorKind, Motion, PixelFormat};
+        use crate::ingest::FrameView;
+        use crate::pipeline::Pipeline;
+        let (w, h) = (480, 272);
+        let object = (300i32, 150i32); // where it appears in the last frame
+        let frames: Vec<Vec<u8>> = (0..8)
+            .map(|t| {
+                let mut frame = texture(w, h, (-9 * t, 4 * t));
+                if t == 7 {
+                    for y in object.1..object.1 + 10 {
+                        for x in object.0..object.0 + 10 {
+                            frame[y as usize * w + x as usize] = 250;
+                        }
+                    }
+                }
+                frame
+            })
+            .collect();
+        for detector in [
+            DetectorKind::FrameDiff,
+            DetectorKind::MeanFilter,
+            DetectorKind::Gmm,
+        ] {
+            let mean_error = |motion: Motion| {
+                let mut config = Config::new(w as u32, h as u32, PixelFormat::Gray8);
+                config.detector = detector;
+                config.downscale = 1;
+                config.motion = motion;
+                config.grid_cols = 24;
+                config.grid_rows = 17;
+                let mut pipeline = Pipeline::new(&config).unwrap();
+                for frame in &frames {
+                    let view =
+                        FrameView::packed(PixelFormat::Gray8, w as u32, h as u32, frame).unwrap();
+                    pipeline.push_frame(&view, None).unwrap();
+                }
+                let best = pipeline.rois()[0];
+                let inside = |r: &crate::merge::Rect| {
+                    let (right, bottom) = (r.x + r.width as i32, r.y + r.height as i32);
+                    r.x < object.0 + 10
+                        && right > object.0
+                        && r.y < object.1 + 10
+                        && bottom > object.1
+                };
+                let map = pipeline.error_map();
+                (map.iter().sum::<f32>() / map.len() as f32, inside(&best))
+            };
+            let (compensated, found) = mean_error(Motion::On);
+            let (raw, _) = mean_error(Motion::Off);
+            assert!(
+                found,
+                "{detector:?}: the object ranks first with the compensation"
+            );
+            assert!(
+                compensated < 0.25 * raw,
+                "{detector:?}: mean error {compensated} compensated, {raw} not"
+            );
+        }
+    }
+
+    #[test]
+    fn shifting_a_plane_moves_its_content_and_fills_what_entered() {
+        let width = 5;
+        let original: Vec<i32> = (0..20).collect();
+        for (dx, dy) in [
+            (0, 0),
+            (1, 0),
+            (-2, 0),
+            (0, 1),
+            (0, -3),
+            (2, -1),
+            (-1, 2),
+            (5, 0),
+            (0, -4),
+        ] {
+            let mut plane = original.clone();
+            shift_plane(&mut plane, width, (dx, dy), |i| -1 - i as i32);
+            for y in 0..4i32 {
+                for x in 0..5i32 {
+                    let i = (y * 5 + x) as usize;
+                    let (sx, sy) = (x - dx, y - dy);
+                    let expected = if (0..5).contains(&sx) && (0..4).contains(&sy) {
+                        original[(sy * 5 + sx) as usize]
+                    } else {
+                        -1 - i as i32
+                    };
+                    assert_eq!(plane[i], expected, "shift ({dx}, {dy}) at ({x}, {y})");
+                }
+            }
+        }
+    }
+}
