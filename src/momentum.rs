@@ -42,13 +42,8 @@ impl Momentum {
         let pixels = self.pixels;
         for age in 1..=self.filled.min(self.slots - 1) {
             let slot = (self.next + self.slots - age) % self.slots;
-            let (low, high) = self.maps.split_at_mut(slot.max(self.next) * pixels);
-            let (old, new) = if slot < self.next {
-                (&mut low[slot * pixels..][..pixels], &high[..pixels])
-            } else {
-                (&mut high[..pixels], &low[self.next * pixels..][..pixels])
-            };
-            crate::motion::shift_plane(old, width, shift, |i| new[i]);
+            let slots = (slot, self.next);
+            crate::motion::shift_slot(&mut self.maps, pixels, slots, pixels, width, shift);
         }
     }
 

@@ -216,9 +216,9 @@ impl MotionEstimator {
     /// previous frame of the next estimate.
     pub fn commit(&mut self, frame: &[u8]) {
         self.previous.copy_from_slice(frame);
-        for (kept, new) in self.previous_levels.iter_mut().zip(&self.levels) {
-            kept.pixels.copy_from_slice(&new.pixels);
-        }
+        // The levels of `frame` become the previous ones; the next estimate overwrites
+        // the others.
+        core::mem::swap(&mut self.levels, &mut self.previous_levels);
         self.has_previous = true;
     }
 }
@@ -266,6 +266,32 @@ pub fn shift_plane<T: Copy>(
                 plane[row + x] = fill(row + x);
             }
         }
+    }
+}
+
+/// [`shift_plane`] for slot `slot` of a ring of `slot_len`-element slots, each plane of
+/// `plane_len` elements on its own; what entered the view is taken from the same place
+/// of slot `source` (another slot of the ring: the newest frame or map).
+pub fn shift_slot<T: Copy>(
+    ring: &mut [T],
+    slot_len: usize,
+    (slot, source): (usize, usize),
+    plane_len: usize,
+    width: usize,
+    shift: (i32, i32),
+) {
+    debug_assert_ne!(slot, source);
+    let (low, high) = ring.split_at_mut(slot.max(source) * slot_len);
+    let (moved, from) = if slot < source {
+        (&mut low[slot * slot_len..][..slot_len], &high[..slot_len])
+    } else {
+        (&mut high[..slot_len], &low[source * slot_len..][..slot_len])
+    };
+    for (plane, fill) in moved
+        .chunks_exact_mut(plane_len)
+        .zip(from.chunks_exact(plane_len))
+    {
+        shift_plane(plane, width, shift, |i| fill[i]);
     }
 }
 

@@ -1,7 +1,7 @@
 //! A ring of the last few analysis frames, reserved once.
 
 use crate::error::{try_alloc, Result};
-use crate::motion::shift_plane;
+use crate::motion::shift_slot;
 
 /// The last `slots` analysis frames in one buffer; age 0 is the newest.
 pub struct FrameRing {
@@ -111,24 +111,14 @@ impl FrameRing {
         let history = self.filled.min(self.slots - 1);
         for age in 0..history {
             let index = (self.newest + self.slots - age) % self.slots;
-            let (low, high) = self.pixels.split_at_mut(index.max(next) * self.frame_len);
-            let (old, new) = if index < next {
-                (
-                    &mut low[index * self.frame_len..][..self.frame_len],
-                    &high[..self.frame_len],
-                )
-            } else {
-                (
-                    &mut high[..self.frame_len],
-                    &low[next * self.frame_len..][..self.frame_len],
-                )
-            };
-            for (old_plane, new_plane) in old
-                .chunks_exact_mut(plane_len)
-                .zip(new.chunks_exact(plane_len))
-            {
-                shift_plane(old_plane, width, shift, |i| new_plane[i]);
-            }
+            shift_slot(
+                &mut self.pixels,
+                self.frame_len,
+                (index, next),
+                plane_len,
+                width,
+                shift,
+            );
         }
     }
 }
