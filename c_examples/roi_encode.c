@@ -12,6 +12,8 @@
  *     --model FILE.onnx     the autoencoder's model instead of the built-in one
  *     --focal PX            focal length in pixels (turns the horizon cutter on)
  *     --bandwidth P         share of the frame to propose (default 0.05)
+ *     --motion MODE         camera-motion compensation: auto (default: the library's
+ *                           choice per detector), on or off
  *     --merge               merge touching cells into fewer, larger regions
  *     --encoder NAME        libx264 (default), libx265, libvpx-vp9
  *     --kbps N              target bitrate in kbit/s (default 400)
@@ -314,6 +316,14 @@ static int parse_detector(const char *name, mroi_detector *detector) {
     return -1;
 }
 
+static int parse_motion(const char *name, mroi_motion *motion) {
+    if (!strcmp(name, "auto")) *motion = MROI_MOTION_AUTO;
+    else if (!strcmp(name, "on")) *motion = MROI_MOTION_ON;
+    else if (!strcmp(name, "off")) *motion = MROI_MOTION_OFF;
+    else return -1;
+    return 0;
+}
+
 int main(int argc, char **argv) {
     options o = {.encoder = "libx264", .rc = "cbr", .preset = "veryfast", .kbps = 400, .buffer_s = 0.5,
                  .crf = 28, .aq_strength = 0.01, .qp_offset = -8, .aq_mode = 1, .threads = 1};
@@ -339,6 +349,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(arg, "--model")) cfg.model_path = value;
         else if (!strcmp(arg, "--focal")) cfg.focal_length_px = strtof(value, NULL);
         else if (!strcmp(arg, "--bandwidth")) cfg.bandwidth = strtof(value, NULL);
+        else if (!strcmp(arg, "--motion")) { if (parse_motion(value, &cfg.motion)) return fail("--motion takes auto, on or off, not", value); }
         else if (!strcmp(arg, "--encoder")) o.encoder = value;
         else if (!strcmp(arg, "--kbps")) o.kbps = strtod(value, NULL);
         else if (!strcmp(arg, "--rc")) o.rc = value;
@@ -358,7 +369,8 @@ int main(int argc, char **argv) {
     if (!weakest_given) o.weakest_offset = o.qp_offset;
     if (!o.input || !o.output) {
         fprintf(stderr, "usage: roi_encode INPUT.y4m OUTPUT [--attitude CSV] [--detector NAME] [--model ONNX]\n"
-                        "        [--focal PX] [--bandwidth P] [--merge] [--encoder libx264|libx265|libvpx-vp9]\n"
+                        "        [--focal PX] [--bandwidth P] [--motion auto|on|off] [--merge]\n"
+                        "        [--encoder libx264|libx265|libvpx-vp9]\n"
                         "        [--kbps 400] [--rc cbr|crf] [--buffer 0.5] [--crf 28] [--qp-offset -8]\n"
                         "        [--weakest-offset Q] [--aq-mode 1] [--aq-strength 0.01] [--preset veryfast]\n"
                         "        [--threads 1] [--rois-out ROIS.jsonl] [--rois-from ROIS.jsonl]\n"

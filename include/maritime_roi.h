@@ -491,8 +491,9 @@ typedef struct mroi_rect {
 #define MROI_SIMD_OFF 1
 
 /**
- * The library's default for the configured detector, chosen by measurement: off for
- * every detector in this version (it may change with a later model or estimator).
+ * The library's default for the configured detector, chosen by measurement on tuning
+ * footage: on for the autoencoder, off for frame differencing, the mean filter and
+ * the mixture (it may change with a later model or estimator).
  */
 #define MROI_MOTION_AUTO 0
 
@@ -506,7 +507,8 @@ typedef struct mroi_rect {
  * (block matching, coarse to fine, up to a quarter of the frame) and move the
  * detector's history and the momentum's error maps with it, so that a panning or
  * drifting camera does not make the whole frame look changed; the strip that entered
- * the view reads as unchanged. Costs a few milliseconds per frame at 960x540.
+ * the view reads as unchanged. Costs about 2 ms per frame at 960x540 on one core of
+ * the development machine (`BENCHMARKS.md`).
  */
 #define MROI_MOTION_ON 2
 

@@ -185,8 +185,9 @@ pub enum Simd {
 /// Whether the camera's motion is compensated.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Motion {
-    /// The library's default for the detector, chosen by measurement (`BENCHMARKS.md`,
-    /// session 9): off for every detector in this version.
+    /// The library's default for the detector, chosen by measurement on the tuning
+    /// sequences (`BENCHMARKS.md`, sessions 9 and 10): on for the autoencoder, off for
+    /// the classical detectors.
     #[default]
     Auto,
     /// The history as captured (the paper).
@@ -197,9 +198,9 @@ pub enum Motion {
 
 impl Motion {
     /// Whether `detector` runs with the compensation.
-    pub fn is_on_for(self, _detector: DetectorKind) -> bool {
+    pub fn is_on_for(self, detector: DetectorKind) -> bool {
         match self {
-            Motion::Auto => false,
+            Motion::Auto => detector == DetectorKind::Autoencoder,
             Motion::Off => false,
             Motion::On => true,
         }
@@ -375,6 +376,17 @@ mod tests {
         assert_eq!(layout.selected_cells, 65);
         assert_eq!(layout.downscale, 2);
         assert_eq!((layout.analysis_width, layout.analysis_height), (960, 540));
+    }
+
+    #[test]
+    fn auto_motion_compensates_for_the_autoencoder_only() {
+        assert!(Motion::Auto.is_on_for(DetectorKind::Autoencoder));
+        for detector in DetectorKind::CLASSICAL {
+            assert!(!Motion::Auto.is_on_for(detector), "{detector:?}");
+            assert!(Motion::On.is_on_for(detector), "{detector:?}");
+        }
+        assert!(!Motion::Off.is_on_for(DetectorKind::Autoencoder));
+        assert_eq!(Config::new(64, 64, PixelFormat::Gray8).motion, Motion::Auto);
     }
 
     #[test]

@@ -9,7 +9,8 @@
 //! motion (the attitude's rotation at a distance), so one vector per frame is estimated
 //! by coarse-to-fine block matching: the mean absolute difference over the frames'
 //! overlap, searched exhaustively on 16x16 block means, refined on 4x4 block means and
-//! on the analysis pixels. Where the view moved, the strip that entered it has no past;
+//! on the analysis pixels, and kept only where it beats standing still by a margin.
+//! Where the view moved, the strip that entered it has no past;
 //! the history there is filled from the newest frame, so it reads as "unchanged" (no
 //! alarm for new content) until the detector has seen it for a while.
 
@@ -23,10 +24,16 @@ const LEVEL_FACTOR: usize = 4;
 const COARSE_RADIUS: i32 = 12;
 /// Search radius of each refinement around the previous level's vector.
 const REFINE_RADIUS: i32 = 3;
-/// Row and column step of the samples compared on the analysis pixels.
-const FINE_STEP: usize = 2;
+/// Row step of the samples compared on the analysis pixels (every column).
+const FINE_ROW_STEP: usize = 2;
 /// A candidate's overlap with the frame must hold at least this share of its pixels.
 const MIN_OVERLAP: f32 = 0.5;
+/// A vector other than (0, 0) is taken only when its cost on the analysis pixels is at
+/// least this share below that of (0, 0), so that a still camera over moving water is
+/// not moved by the waves. Chosen on the tuning sequences (BENCHMARKS.md, session 10):
+/// 0.04 against 0, 0.08 and 0.15 on the North Sea frames 0-40; the composites' pans
+/// beat (0, 0) by more than half.
+const STILL_MARGIN: f32 = 0.04;
 
 /// One level of the pyramid: block means of the level below, `width` x `height`.
 struct Level {
@@ -67,16 +74,16 @@ impl Level {
 }
 
 /// The mean absolute difference between `current(x, y)` and `previous(x - u, y - v)`
-/// over their overlap, sampling every `step`-th row and column; `None` when the
-/// overlap is below [`MIN_OVERLAP`] of the frame.
+/// over their overlap, on every `row_step`-th row (every column: a row is one
+/// contiguous run, which the compiler vectorises); `None` when the overlap is below
+/// [`MIN_OVERLAP`] of the frame.
 fn cost(
     current: &[u8],
     previous: &[u8],
     width: usize,
     height: usize,
-    u: i32,
-    v: i32,
-    step: usize,
+    (u, v): (i32, i32),
+    row_step: usize,
 ) -> Option<f32> {
     let (w, h) = (width as i32, height as i32);
     let (x0, x1) = (u.max(0), (w + u).min(w));
@@ -90,35 +97,37 @@ fn cost(
     }
     let mut sum = 0u64;
     let mut count = 0u64;
-    for y in (y0 as usize..y1 as usize).step_by(step) {
+    for y in (y0 as usize..y1 as usize).step_by(row_step) {
         let row = &current[y * width + x0 as usize..y * width + x1 as usize];
         let shifted_y = (y as i32 - v) as usize;
         let start = shifted_y * width + (x0 - u) as usize;
         let before = &previous[start..start + row.len()];
-        let mut row_sum = 0u32;
-        for (&a, &b) in row.iter().zip(before).step_by(step) {
-            row_sum += a.abs_diff(b) as u32;
-        }
-        sum += row_sum as u64;
-        count += row.len().div_ceil(step) as u64;
+        sum += row_sad(row, before) as u64;
+        count += row.len() as u64;
     }
     Some(sum as f32 / count.max(1) as f32)
 }
 
-/// The vector of smallest cost within `radius` of `center`; ties go to the vector
-/// nearest (0, 0), so a still camera keeps (0, 0).
+/// The sum of absolute differences of two rows of equal length (at most 2^24 pixels).
+#[inline]
+fn row_sad(a: &[u8], b: &[u8]) -> u32 {
+    a.iter().zip(b).map(|(&p, &q)| p.abs_diff(q) as u32).sum()
+}
+
+/// The vector of smallest cost within `radius` of `center`, with its cost; ties go to
+/// the vector nearest (0, 0), so a still camera keeps (0, 0).
 fn search(
     current: &[u8],
     previous: &[u8],
     (width, height): (usize, usize),
     center: (i32, i32),
     (radius_x, radius_y): (i32, i32),
-    step: usize,
-) -> Option<(i32, i32)> {
+    row_step: usize,
+) -> Option<((i32, i32), f32)> {
     let mut best: Option<(f32, i32, (i32, i32))> = None;
     for v in center.1 - radius_y..=center.1 + radius_y {
         for u in center.0 - radius_x..=center.0 + radius_x {
-            let Some(c) = cost(current, previous, width, height, u, v, step) else {
+            let Some(c) = cost(current, previous, width, height, (u, v), row_step) else {
                 continue;
             };
             let distance = u.abs() + v.abs();
@@ -133,7 +142,7 @@ fn search(
             }
         }
     }
-    best.map(|(_, _, vector)| vector)
+    best.map(|(c, _, vector)| (vector, c))
 }
 
 /// Estimates the translation between consecutive analysis frames. Reserves its
@@ -165,7 +174,8 @@ impl MotionEstimator {
 
     /// The translation `(dx, dy)` in analysis pixels that carries the previous frame onto
     /// `frame` (`frame(x, y)` matches `previous(x - dx, y - dy)`); (0, 0) for the first
-    /// frame and for frames too small to search. Call [`MotionEstimator::commit`] once
+    /// frame, for frames too small to search and where no shift beats (0, 0) by
+    /// [`STILL_MARGIN`]. Call [`MotionEstimator::commit`] once
     /// the frame has been accepted.
     pub fn estimate(&mut self, frame: &[u8]) -> (i32, i32) {
         let (w, h) = (self.width, self.height);
@@ -181,7 +191,7 @@ impl MotionEstimator {
             COARSE_RADIUS.min(coarse.height as i32 / 4),
         );
         let f = LEVEL_FACTOR as i32;
-        let Some(v2) = search(
+        let Some((v2, _)) = search(
             &coarse.pixels,
             &previous_coarse.pixels,
             (coarse.width, coarse.height),
@@ -191,7 +201,7 @@ impl MotionEstimator {
         ) else {
             return (0, 0);
         };
-        let Some(v1) = search(
+        let Some((v1, _)) = search(
             &fine.pixels,
             &previous_fine.pixels,
             (fine.width, fine.height),
@@ -201,15 +211,20 @@ impl MotionEstimator {
         ) else {
             return (0, 0);
         };
-        search(
+        let Some((v0, moved)) = search(
             frame,
             &self.previous,
             (w, h),
             (v1.0 * f, v1.1 * f),
             (REFINE_RADIUS, REFINE_RADIUS),
-            FINE_STEP,
-        )
-        .unwrap_or((0, 0))
+            FINE_ROW_STEP,
+        ) else {
+            return (0, 0);
+        };
+        match cost(frame, &self.previous, w, h, (0, 0), FINE_ROW_STEP) {
+            Some(still) if moved < still * (1.0 - STILL_MARGIN) => v0,
+            _ => (0, 0),
+        }
     }
 
     /// Keeps `frame` (the one last passed to [`MotionEstimator::estimate`]) as the
@@ -336,6 +351,40 @@ mod tests {
             let moved = texture(w, h, shift);
             assert_eq!(estimator.estimate(&moved), shift);
         }
+    }
+
+    /// A still camera over water whose ripples changed (the swells and waves kept, the
+    /// finest texture drawn anew): a vector near (0, 0) matches a little better than
+    /// (0, 0) by chance, but not by the margin, so the camera stays put.
+    #[test]
+    fn a_still_camera_over_changing_water_keeps_zero() {
+        let (w, h) = (480, 272);
+        let first = texture(w, h, (0, 0));
+        let rippled = |seed: i32| -> Vec<u8> {
+            let mut frame = first.clone();
+            for (i, value) in frame.iter_mut().enumerate() {
+                let (x, y) = ((i % w) as i32, (i / w) as i32);
+                let old = hash(x, y + 104_729) / 8;
+                let new = hash(x + 31 * seed, y + 104_729 - 17 * seed) / 8;
+                *value = (*value as u32 - old + new) as u8;
+            }
+            frame
+        };
+        let mut chance_wins = 0;
+        for seed in 1..=6 {
+            let still = rippled(seed);
+            let still_cost = cost(&still, &first, w, h, (0, 0), FINE_ROW_STEP).unwrap();
+            let best = (-3..=3)
+                .flat_map(|v| (-3..=3).map(move |u| (u, v)))
+                .filter_map(|vector| cost(&still, &first, w, h, vector, FINE_ROW_STEP))
+                .fold(f32::INFINITY, f32::min);
+            chance_wins += usize::from(best < still_cost);
+            let mut estimator = MotionEstimator::new(w, h).unwrap();
+            estimator.estimate(&first);
+            estimator.commit(&first);
+            assert_eq!(estimator.estimate(&still), (0, 0), "seed {seed}");
+        }
+        assert!(chance_wins > 0, "no seed where (0, 0) is beaten by chance");
     }
 
     /// A panning camera over textured water with one object that appears in the last

@@ -148,11 +148,22 @@ fn frames() -> Vec<TestFrame> {
 #[test]
 fn a_backend_returning_the_newest_frame_turns_the_autoencoder_into_frame_differencing() {
     let model = onnx_bytes(&Architecture::base(W as usize, H as usize));
-    for element_type in [MROI_TENSOR_F32, MROI_TENSOR_F16] {
+    // The same camera-motion setting for both (the autoencoder's default has it on, the
+    // classical detectors' off): off, and on for both.
+    let settings = [MROI_TENSOR_F32, MROI_TENSOR_F16]
+        .into_iter()
+        .flat_map(|e| [(e, MROI_MOTION_OFF), (e, MROI_MOTION_ON)]);
+    for (element_type, motion) in settings {
         let mut s = state(None);
         let hook = backend(&mut s, element_type, infer_copy_newest);
-        let mut ae = create(&autoencoder_config(&model, Some(&hook)));
-        let mut fd = create(&config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF));
+        let mut ae = create(&mroi_config {
+            motion,
+            ..autoencoder_config(&model, Some(&hook))
+        });
+        let mut fd = create(&mroi_config {
+            motion,
+            ..config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF)
+        });
         for (t, frame) in frames().iter().enumerate() {
             push(ae, frame, None);
             push(fd, frame, None);
@@ -166,7 +177,7 @@ fn a_backend_returning_the_newest_frame_turns_the_autoencoder_into_frame_differe
                     assert_eq!(
                         (x.x, x.y, x.width, x.height),
                         (y.x, y.y, y.width, y.height),
-                        "frame {t}"
+                        "motion {motion}, frame {t}"
                     );
                     assert!(
                         (x.score - y.score).abs() <= 1e-5 * y.score.abs(),
@@ -209,6 +220,8 @@ fn the_error_map_equals_frame_differencing_through_the_rust_api() {
         let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
         let mut fd_config = Config::new(W, H, PixelFormat::Gray8);
         fd_config.momentum = 1;
+        // The autoencoder's default compensates the camera's motion: both alike.
+        fd_config.motion = maritime_roi::Motion::On;
         let mut ae = Pipeline::with_backend(&ae_config, Some(Box::new(backend))).unwrap();
         let mut fd = Pipeline::new(&fd_config).unwrap();
         for t in 0..8 {
@@ -257,6 +270,8 @@ fn an_rgb_model_sees_the_frames_colours_and_its_error_is_the_channel_mean() {
         cfg.detector = DetectorKind::Autoencoder;
         cfg.model = Some(maritime_roi::ModelSource::Bytes(model.clone()));
         cfg.momentum = 1;
+        // The error against the previous frame as captured.
+        cfg.motion = maritime_roi::Motion::Off;
         let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
         let mut pipeline = Pipeline::with_backend(&cfg, Some(Box::new(backend))).unwrap();
         assert_eq!((s.channels, s.output_len), (12, 3 * pixels));

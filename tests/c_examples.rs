@@ -598,11 +598,16 @@ fn roi_encode_lowers_the_qp_inside_the_rectangles_and_refuses_settings_that_drop
         .args(["--kbps", "150", "--no-roi"]));
     assert!(std::fs::read(&plain).unwrap() != std::fs::read(&stream).unwrap());
 
-    // Settings under which x264 drops the regions of interest silently are refused.
+    // Settings under which x264 drops the regions of interest silently are refused, as
+    // is an unknown option value.
     for (args, reason) in [
         (&["--rc", "cqp"][..], "refused --rc cqp"),
         (&["--aq-mode", "0"][..], "refused --aq-mode 0"),
         (&["--aq-strength", "0"][..], "refused --aq-strength 0"),
+        (
+            &["--motion", "sideways"][..],
+            "--motion takes auto, on or off",
+        ),
     ] {
         let refused = dir.join("refused.h264");
         let output = Command::new(&encoder)

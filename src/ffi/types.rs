@@ -89,8 +89,9 @@ pub const MROI_SIMD_OFF: mroi_simd = 1;
 
 /// Camera-motion compensation (`mroi_config.motion`).
 pub type mroi_motion = u32;
-/// The library's default for the configured detector, chosen by measurement: off for
-/// every detector in this version (it may change with a later model or estimator).
+/// The library's default for the configured detector, chosen by measurement on tuning
+/// footage: on for the autoencoder, off for frame differencing, the mean filter and
+/// the mixture (it may change with a later model or estimator).
 pub const MROI_MOTION_AUTO: mroi_motion = 0;
 /// Off: the history as captured (the paper).
 pub const MROI_MOTION_OFF: mroi_motion = 1;
@@ -98,7 +99,8 @@ pub const MROI_MOTION_OFF: mroi_motion = 1;
 /// (block matching, coarse to fine, up to a quarter of the frame) and move the
 /// detector's history and the momentum's error maps with it, so that a panning or
 /// drifting camera does not make the whole frame look changed; the strip that entered
-/// the view reads as unchanged. Costs a few milliseconds per frame at 960x540.
+/// the view reads as unchanged. Costs about 2 ms per frame at 960x540 on one core of
+/// the development machine (`BENCHMARKS.md`).
 pub const MROI_MOTION_ON: mroi_motion = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.

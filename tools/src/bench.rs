@@ -13,7 +13,7 @@ pub struct Row {
     /// Median milliseconds of the whole push.
     pub total_ms: f64,
     /// Median milliseconds per stage, in [`Stage::ALL`] order.
-    pub stage_ms: [f64; 8],
+    pub stage_ms: [f64; Stage::ALL.len()],
 }
 
 fn median(values: &mut [f64]) -> f64 {
@@ -58,7 +58,7 @@ pub fn run(config: &Config, frames: &[Vec<u8>], warmup: usize, runs: usize) -> R
         })
         .collect();
     let mut totals = Vec::with_capacity(runs);
-    let mut stages: Vec<Vec<f64>> = (0..7).map(|_| Vec::with_capacity(runs)).collect();
+    let mut stages: Vec<Vec<f64>> = Stage::ALL.map(|_| Vec::with_capacity(runs)).to_vec();
     let mut times = StageTimes::default();
     for i in 0..warmup + runs {
         let view = &views[i % views.len()];
@@ -74,7 +74,7 @@ pub fn run(config: &Config, frames: &[Vec<u8>], warmup: usize, runs: usize) -> R
             }
         }
     }
-    let mut stage_ms = [0.0; 8];
+    let mut stage_ms = [0.0; Stage::ALL.len()];
     for (ms, samples) in stage_ms.iter_mut().zip(&mut stages) {
         *ms = median(samples);
     }
@@ -112,7 +112,7 @@ pub fn table(
         let copy = memcpy_ms(&frames, runs.max(50));
         out += &format!(
             "| memcpy of one {width}x{height} 4:2:0 frame | {copy:.3} | 1.0 |{}\n",
-            " |".repeat(7)
+            " |".repeat(Stage::ALL.len())
         );
         for &detector in detectors {
             for &downscale in downscales {
@@ -134,4 +134,35 @@ pub fn table(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every detector's row has one time per stage, none negative, and the stages add
+    /// up to no more than the whole push (the table printed them shifted by one column
+    /// and panicked when a stage was added without this module following).
+    #[test]
+    fn the_table_has_a_column_per_stage_for_every_detector() {
+        let detectors = [DetectorKind::FrameDiff, DetectorKind::Autoencoder];
+        let table = table(&[(320, 180)], &detectors, &[0], 3).unwrap();
+        let lines: Vec<&str> = table.lines().collect();
+        let columns = lines[0].matches('|').count();
+        assert_eq!(columns, 3 + Stage::ALL.len() + 1, "{table}");
+        assert_eq!(lines.len(), 2 + 1 + detectors.len(), "{table}");
+        for line in &lines[2..] {
+            assert_eq!(line.matches('|').count(), columns, "{line}");
+        }
+        let frames = frames(320, 180, 12);
+        let mut config = Config::new(320, 180, PixelFormat::I420);
+        config.detector = DetectorKind::Autoencoder;
+        let row = run(&config, &frames, 4, 3).unwrap();
+        assert!(row.stage_ms.iter().all(|&ms| ms >= 0.0));
+        assert!(row.stage_ms.iter().sum::<f64>() <= row.total_ms * 1.01 + 0.01);
+        assert!(
+            row.stage_ms[Stage::Motion as usize] > 0.0,
+            "motion is on by default"
+        );
+    }
 }
