@@ -83,5 +83,6 @@ pub use error::{Error, ErrorKind, Result};
 pub use horizon::{Attitude, Horizon};
 pub use ingest::FrameView;
 pub use merge::Rect;
+pub use motion::MotionEstimator;
 pub use pipeline::{Pipeline, Stage, StageTimes};
 pub use qp_map::{QpMapSpec, MAX_BLOCK_PX, MAX_QP_OFFSET};

@@ -23,6 +23,10 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   A labelled clip from real pixels: the dataset's labelled objects (without the last N
   frames of its longest video) pasted, drifting and bobbing, into an object-free window
   of a real frame, with camera pan and moving water.
+       mroi motion --input CLIP.y4m
+  The camera-motion estimate of every frame's luma against the one before, as the
+  library makes it on analysis frames (dx and dy per line; the trainer's port is checked
+  against it).
        mroi recall --truth TRUTH.jsonl --rois ROIS.jsonl
   How many of a clip's objects the C demo's rectangles found (the paper's rule).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
@@ -669,6 +673,32 @@ fn model_run(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn motion(args: &[String]) -> Result<(), String> {
+    let options = Options::parse(args, &["input"])?;
+    let input: PathBuf = options
+        .values
+        .get("input")
+        .ok_or("motion needs --input")?
+        .into();
+    let file = std::fs::File::open(&input).map_err(|e| format!("{}: {e}", input.display()))?;
+    let mut reader = mroi_tools::y4m::Reader::new(std::io::BufReader::new(file))
+        .map_err(|e| format!("{}: {e}", input.display()))?;
+    let (width, height) = (
+        reader.header().width as usize,
+        reader.header().height as usize,
+    );
+    let mut estimator =
+        maritime_roi::MotionEstimator::new(width, height).map_err(|e| e.to_string())?;
+    let mut pixels = Vec::new();
+    while reader.read_frame(&mut pixels).map_err(|e| e.to_string())? {
+        let luma = &pixels[..width * height];
+        let (dx, dy) = estimator.estimate(luma);
+        estimator.commit(luma);
+        println!("{dx} {dy}");
+    }
+    Ok(())
+}
+
 fn export_model(args: &[String]) -> Result<(), String> {
     let options = Options::parse(
         args,
@@ -740,6 +770,7 @@ fn main() -> ExitCode {
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
         Some("model-run") => model_run(&args[1..]),
+        Some("motion") => motion(&args[1..]),
         Some("hook-bench") => hook_bench(&args[1..]),
         Some("recall") => recall(&args[1..]),
         Some("encode-bench") => encode_bench(&args[1..]),

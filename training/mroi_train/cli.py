@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from . import data
+from . import motion as mroi_motion
 from .export import write_int8, write_onnx
 from .losses import baselines, objective, split
 from .model import Arch, Autoencoder
@@ -157,6 +158,12 @@ def parse_args(argv=None):
     p.add_argument("--from", dest="start", help="start from this checkpoint (.pt); with --steps 0, only export")
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--crop", type=int, default=256)
+    p.add_argument("--motion", action="store_true",
+                   help="train on windows moved by the library's camera-motion compensation, as the "
+                        "autoencoder sees them with MROI_MOTION_ON (its default)")
+    p.add_argument("--odd-crops", action="store_true",
+                   help="half of the batches cropped to 3/4..1 of --crop per side, so that the model "
+                        "sees the right and bottom padding of sizes that are no multiple of 64")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1: OpenMP busy-waits on shared machines)")
@@ -187,7 +194,7 @@ def main(argv=None):
                 leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale,
                 skips=args.skips)
     samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct,
-                           augment=args.augment)
+                           augment=args.augment, odd_crops=args.odd_crops, motion=args.motion)
     model = Autoencoder(arch)
     if args.start:
         model.load_state_dict(torch.load(args.start)["state"])
@@ -199,6 +206,7 @@ def main(argv=None):
     started = time.time()
     for step in range(1, args.steps + 1):
         inputs, target, boxes = (torch.from_numpy(a) for a in samples.batch(args.batch))
+        model.set_size(*inputs.shape[-2:])
         prediction = model(inputs)
         loss = objective(prediction, target, boxes, kind=args.objective, margin=args.margin, weight=args.adversarial_weight)
         optimiser.zero_grad()
@@ -241,20 +249,25 @@ def main(argv=None):
         f32_path = args.export or os.path.join(args.out, "model.onnx")
         if not args.export:
             write_onnx(model, f32_path, height, width)
-        stacks = calibration_stacks(sequences, arch, height, width)
+        stacks = calibration_stacks(sequences, arch, height, width, motion=args.motion)
         write_int8(f32_path, args.int8, stacks)
         print(f"wrote {args.int8} (int8 QDQ, calibrated on {len(stacks)} training stacks)")
 
 
-def calibration_stacks(sequences, arch, height, width, count: int | None = None):
+def calibration_stacks(sequences, arch, height, width, count: int | None = None, motion: bool = False):
     """Input stacks `[n*C, H, W]` of whole training frames at the export size: every
-    window's, or `count` of them evenly spaced."""
+    window's, or `count` of them evenly spaced; with `motion`, as the compensation moved
+    them when the frame after them arrived."""
     stacks = []
     for seq in sequences:
+        if seq.frames and seq.frames[0].shape[-2:] != (height, width):
+            continue
+        shifts = data.motion_shifts(seq) if motion else None
         for start in seq.windows(arch.history + 1):
-            frames = seq.frames[start : start + arch.history]
-            if frames[0].shape[-2:] != (height, width):
-                continue
+            frames = seq.frames[start : start + arch.history + 1]
+            if shifts is not None:
+                frames = mroi_motion.compensated(frames, shifts[start : start + arch.history + 1])
+            frames = frames[: arch.history]
             planes = [f.reshape(arch.channels, height, width) for f in frames]
             stacks.append(np.concatenate(planes).astype(np.float32) / 255.0)
     if count is None:

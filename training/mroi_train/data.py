@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import motion
+
 try:  # opencv reads JPEG and PNG; imported lazily so tests on arrays need none
     import cv2
 except ImportError:  # pragma: no cover
@@ -243,8 +245,12 @@ class Samples:
     mask `(1, h, w)`."""
 
     def __init__(self, sequences, history: int, crop, seed: int = 0, reconstruct: bool = False,
-                 augment: bool = False):
+                 augment: bool = False, odd_crops: bool = False, motion: bool = False):
         self.history = history
+        self.odd_crops = odd_crops
+        # With `motion`, every window is the history as the library holds it with its
+        # camera-motion compensation on: moved into the newest frame's coordinates.
+        self.shifts = {id(s): motion_shifts(s) for s in sequences} if motion else None
         self.augment = augment
         self.reconstruct = reconstruct
         length = history if reconstruct else history + 1
@@ -254,7 +260,7 @@ class Samples:
         self.crop = crop
         self.rng = np.random.default_rng(seed)
 
-    def sample(self):
+    def sample(self, crop=None):
         seq, start = self.windows[self.rng.integers(len(self.windows))]
         n = self.history
         length = n + (0 if self.reconstruct else 1)
@@ -264,10 +270,18 @@ class Samples:
         if self.augment and self.rng.random() < 1 / 3 and start + 2 * (length - 1) < len(seq.frames):
             stride = 2
         frames = seq.frames[start : start + stride * (length - 1) + 1 : stride]
+        if self.shifts is not None:
+            shifts = self.shifts[id(seq)]
+            # A strided window's shifts: the sum of the skipped frames'.
+            steps = [(0, 0)] + [
+                tuple(np.sum(shifts[start + stride * (i - 1) + 1 : start + stride * i + 1], axis=0).astype(int))
+                for i in range(1, len(frames))
+            ]
+            frames = motion.compensated(frames, steps)
         channels = 1 if frames[0].ndim == 2 else frames[0].shape[0]
         stack = np.concatenate([f.reshape(channels, *f.shape[-2:]) for f in frames])
         mask = seq.masks[start + stride * (n - (1 if self.reconstruct else 0))]
-        h, w = self.crop
+        h, w = crop or self.crop
         fh, fw = stack.shape[1:]
         # Scale augmentation: a third of the samples see the scene at half the scale
         # (a crop twice the size, 2x2 block means), as from twice the altitude.
@@ -290,9 +304,29 @@ class Samples:
         target = stack[(n - 1) * c : n * c] if self.reconstruct else stack[n * c : (n + 1) * c]
         return inputs, target, mask[None].astype(np.float32)
 
+    def batch_crop(self):
+        """The crop of the next batch: `crop`, or with `odd_crops` for half of the
+        batches a height and width drawn from 3/4 of it to all of it. A frame whose size
+        is no multiple of 64 has odd sizes somewhere down the encoder, where a stride-2
+        convolution reads the zero padding past the right or bottom edge; crops of 256
+        never do, and a model trained on them alone mispredicts a band along the right
+        and bottom edges of such frames (960x540: the bottom 30 rows)."""
+        h, w = self.crop
+        if self.odd_crops and self.rng.random() < 0.5:
+            h = int(self.rng.integers(3 * h // 4, h + 1))
+            w = int(self.rng.integers(3 * w // 4, w + 1))
+        return h, w
+
     def batch(self, size: int):
-        items = [self.sample() for _ in range(size)]
+        crop = self.batch_crop()
+        items = [self.sample(crop) for _ in range(size)]
         return tuple(np.ascontiguousarray(np.stack(parts)) for parts in zip(*items))
+
+
+def motion_shifts(seq: Sequence):
+    """The library's motion estimate of each of `seq`'s frames against the one before,
+    on the plane it estimates on (luma, or the green plane of RGB)."""
+    return motion.sequence_shifts(seq.frames, lambda f: f if f.ndim == 2 else f[1])
 
 
 def horizon_mask(height: int, width: int, pitch_deg: float, altitude_m: float, focal_px: float) -> np.ndarray:

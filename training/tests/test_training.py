@@ -11,7 +11,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mroi_train import data  # noqa: E402
+from mroi_train import data, motion  # noqa: E402
 from mroi_train.cli import MROI  # noqa: E402
 from mroi_train.export import to_onnx, write_int8, write_onnx  # noqa: E402
 from mroi_train.losses import SCALE_FLOOR, baselines, objective, scaled_error  # noqa: E402
@@ -153,6 +153,29 @@ def test_augmented_samples_stay_on_the_8_bit_grid_and_keep_their_shapes():
     a, _, _ = samples.sample()
     b, _, _ = plain.sample()
     assert not np.array_equal(a, b)
+
+
+def test_odd_crops_vary_per_batch_and_the_model_keeps_their_size():
+    # Half of the batches get sizes that are no multiple of 8, down to 3/4 of the crop,
+    # every sample of a batch the same size, and the model's output matches each size
+    # (its transposed convolutions follow the batch).
+    seq = synthetic_sequence(frames=24, h=96, w=96)
+    samples = data.Samples([seq], 4, (64, 64), seed=5, odd_crops=True)
+    model = Autoencoder(small_arch())
+    sizes = set()
+    for _ in range(16):
+        inputs, target, mask = samples.batch(2)
+        h, w = inputs.shape[-2:]
+        assert 48 <= h <= 64 and 48 <= w <= 64
+        assert target.shape == (2, 1, h, w) and mask.shape == (2, 1, h, w)
+        sizes.add((h, w))
+        model.set_size(h, w)
+        with torch.no_grad():
+            assert model(torch.from_numpy(inputs)).shape[-2:] == (h, w)
+    assert (64, 64) in sizes
+    assert any(h % 8 or w % 8 for h, w in sizes)
+    plain = data.Samples([seq], 4, (64, 64), seed=5)
+    assert all(plain.batch(2)[0].shape[-2:] == (64, 64) for _ in range(8))
 
 
 needs_mroi = pytest.mark.skipif(not os.path.exists(MROI), reason="build the workspace first (cargo build --release --workspace)")
@@ -313,3 +336,53 @@ def test_onnx_metadata_follows_the_contract():
                      "mroi.height": "32", "mroi.target": "newest", "mroi.output": "prediction"}
     assert [i.name for i in proto.graph.input] == ["frames"]
     assert [o.name for o in proto.graph.output] == ["prediction"]
+
+
+def textured(h, w, offset, seed):
+    """Blocky value noise at two scales, moved by `offset`, plus fresh ripples."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:h, 0:w]
+    gx, gy = x - offset[0], y - offset[1]
+    base = np.random.default_rng(99).integers(0, 120, (64, 64))
+    fine = np.random.default_rng(98).integers(0, 60, (256, 256))
+    frame = 40 + base[(gy // 16) % 64, (gx // 16) % 64] + fine[(gy // 4) % 256, (gx // 4) % 256]
+    return np.clip(frame + rng.integers(0, 12, (h, w)), 0, 255).astype(np.uint8)
+
+
+@needs_mroi
+def test_the_motion_port_estimates_what_the_library_does(tmp_path):
+    # A camera that pans, jumps, holds still over changing ripples and drifts back:
+    # the trainer's estimate of every frame equals `mroi motion`'s (the library's).
+    h, w = 136, 240
+    path = [(0, 0), (3, -2), (3, -2), (40, 11), (40, 11), (39, 12), (10, 20), (9, 20)]
+    frames = [textured(h, w, offset, seed) for seed, offset in enumerate(path)]
+    clip = tmp_path / "clip.y4m"
+    with open(clip, "wb") as out:
+        out.write(f"YUV4MPEG2 W{w} H{h} F2:1 Ip A1:1 C420jpeg\n".encode())
+        for frame in frames:
+            out.write(b"FRAME\n" + frame.tobytes() + bytes([128]) * (2 * (h // 2) * (w // 2)))
+    result = subprocess.run([MROI, "motion", "--input", str(clip)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    library = [tuple(int(v) for v in line.split()) for line in result.stdout.splitlines()]
+    ours = motion.sequence_shifts(frames)
+    assert ours == library
+    # And it is the camera's motion, to a pixel (the ripples change between frames).
+    moves = [(b[0] - a[0], b[1] - a[1]) for a, b in zip(path, path[1:])]
+    assert all(abs(o[0] - m[0]) <= 1 and abs(o[1] - m[1]) <= 1 for o, m in zip(ours[1:], moves)), (ours, moves)
+
+
+def test_compensated_windows_hold_the_history_as_the_library_moves_it():
+    # Frame i is the scene moved by i * (2, 1): after compensation every older frame
+    # lines up with the newest where it has a past, and the strips that entered the
+    # view hold the pixels of the frame that arrived then.
+    h, w = 40, 60
+    scene = np.random.default_rng(1).integers(0, 255, (h + 20, w + 20)).astype(np.uint8)
+    frames = [scene[10 - i : 10 - i + h, 10 - 2 * i : 10 - 2 * i + w].copy() for i in range(4)]
+    held = motion.compensated(frames, [(0, 0)] + [(2, 1)] * 3)
+    newest = frames[-1]
+    for age, frame in enumerate(reversed(held)):
+        dx, dy = 2 * age, age
+        assert np.array_equal(frame[dy:, dx:], newest[dy:, dx:]), age
+    # Frame 0 moved by (2, 1) three times: its first column came from frame 1's first
+    # two columns moved twice, i.e. from frame 1 then shifted.
+    assert np.array_equal(held[0][:, :2], motion.shift(motion.shift(frames[1], (2, 1), frames[2]), (2, 1), frames[3])[:, :2])
