@@ -221,6 +221,10 @@ impl MotionEstimator {
         ) else {
             return (0, 0);
         };
+        if v0 == (0, 0) {
+            // Standing still won: no second pass over the frame for its cost.
+            return v0;
+        }
         match cost(frame, &self.previous, w, h, (0, 0), FINE_ROW_STEP) {
             Some(still) if moved < still * (1.0 - STILL_MARGIN) => v0,
             _ => (0, 0),
