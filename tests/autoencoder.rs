@@ -86,6 +86,20 @@ fn base_model_matches_tract_at_odd_and_even_sizes() {
 }
 
 #[test]
+fn narrow_last_layers_match_tract_in_wide_and_remaining_runs() {
+    // A last layer of 1, 2 or 3 output channels (luma; luma and its scale; RGB) is
+    // computed in calls 2 or 4 times as wide as the 4-channel layers': at 330 columns
+    // its phases' 166 columns take wide calls and narrower ones for what is left.
+    for (channels, predicts_scale) in [(1, false), (1, true), (3, false)] {
+        compare(&Architecture {
+            channels,
+            predicts_scale,
+            ..Architecture::base(330, 20)
+        });
+    }
+}
+
+#[test]
 fn two_by_two_decoder_matches_tract() {
     let mut arch = Architecture::base(75, 43);
     arch.decoder_kernel = 2;

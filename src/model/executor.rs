@@ -17,9 +17,12 @@
 //!   insert.
 //!
 //! The kernel keeps `BLOCK` output channels times `W` columns in registers (16 with
-//! AVX2, 32 with AVX-512, 8 otherwise) and walks the taps once. Every output value is `bias + sum` with the taps added in the
-//! same order whatever the vector width, so the AVX2 and the baseline builds give
-//! bit-identical results (no FMA).
+//! AVX2, 32 with AVX-512, 8 otherwise) and walks the taps once; a layer of 2 or 1
+//! output channels (the last: a prediction and its scale) takes 2 or 4 times the columns
+//! per call, so it keeps as many sums in flight. A stride-2 convolution splits each input
+//! row into its even and odd columns as it reads it. Every output value is `bias + sum`
+//! with the taps added in the same order whatever the vector width, so the AVX2 and the
+//! baseline builds give bit-identical results (no FMA).
 
 use super::error_map::{error_row, mean_of_channels, unit_row};
 use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
@@ -73,7 +76,8 @@ struct LayerPlan {
     packed: Vec<f32>,
     /// Output channels rounded up to the kernel's block.
     out_padded: usize,
-    /// Output channels per kernel call: [`BLOCK`] or 1.
+    /// Output channels per kernel call: [`BLOCK`], 2 or 1 (a narrower block spans more
+    /// columns per call, so every kernel keeps as many sums in registers).
     block: usize,
     /// Output phases: the column stride of a transposed convolution, 1 for a
     /// convolution.
@@ -93,11 +97,10 @@ impl LayerPlan {
         let sx = layer.stride.1;
         let (_, iw) = layer.in_size;
         let (_, ow) = layer.out_size;
-        let block = if layer.out_channels.is_multiple_of(BLOCK) {
-            BLOCK
-        } else {
-            1
-        };
+        let block = [BLOCK, 2, 1]
+            .into_iter()
+            .find(|&b| layer.out_channels.is_multiple_of(b))
+            .unwrap_or(1);
         let out_padded = layer.out_channels.div_ceil(block) * block;
         let taps = layer.in_channels * kh * kw;
         let mut packed = try_alloc(taps * out_padded, "autoencoder weights")?;
@@ -168,6 +171,16 @@ impl Source<'_> {
     /// into `dst`: from the input tensor it falls in, through the layer's rounding.
     #[inline(always)]
     fn row(&self, layer: &Layer, plan: &LayerPlan, ic: usize, iy: usize, dst: &mut [f32]) {
+        let (tensor, channel) = Self::part(plan, ic);
+        self.tensor_row(tensor, channel, iy, layer.in_size.0, dst);
+        if let Some(q) = layer.quantize_read {
+            dst.iter_mut().for_each(|v| *v = q.apply(*v));
+        }
+    }
+
+    /// The tensor channel `ic` of the layer's input comes from, and its channel there.
+    #[inline(always)]
+    fn part(plan: &LayerPlan, ic: usize) -> (usize, usize) {
         let (mut tensor, mut channel) = (0, ic);
         for &(t, channels) in &plan.parts {
             tensor = t;
@@ -176,9 +189,64 @@ impl Source<'_> {
             }
             channel -= channels;
         }
-        self.tensor_row(tensor, channel, iy, layer.in_size.0, dst);
+        (tensor, channel)
+    }
+
+    /// Whether [`Source::split_row`] reads input channel `ic` directly: a stored tensor
+    /// or a frame, not a float input tensor (which takes the general path).
+    #[inline(always)]
+    fn splits(&self, plan: &LayerPlan, ic: usize) -> bool {
+        Self::part(plan, ic).0 > 0 || matches!(self.input, Input::Frames(_))
+    }
+
+    /// For a stride-2 convolution: input row `iy` of channel `ic` (`at`), padded by `pl`
+    /// zeros on the left and by zeros to the end, split into its even columns (`even`)
+    /// and odd ones (`odd`) in one pass, through the layer's rounding: the values the
+    /// general path (pad, then [`deinterleave`]) writes. Only where
+    /// [`Source::splits`].
+    #[inline(always)]
+    fn split_row(
+        &self,
+        layer: &Layer,
+        plan: &LayerPlan,
+        at: (usize, usize),
+        pl: usize,
+        even: &mut [f32],
+        odd: &mut [f32],
+    ) {
+        let (ic, iy) = at;
+        let (t, c) = Self::part(plan, ic);
+        let (rows, width) = (layer.in_size.0, layer.in_size.1);
+        // Padded column e = pl + i holds input column i: phase e % 2, index e / 2. The
+        // input's even columns land in the phase of pl's parity from index pl / 2, its
+        // odd ones in the other phase from index (pl + 1) / 2.
+        let (evens, odds) = (width.div_ceil(2), width / 2);
+        let (first, second, a, b) = if pl.is_multiple_of(2) {
+            (even, odd, pl / 2, pl / 2)
+        } else {
+            (odd, even, pl / 2, pl / 2 + 1)
+        };
+        first[..a].fill(0.0);
+        first[a + evens..].fill(0.0);
+        second[..b].fill(0.0);
+        second[b + odds..].fill(0.0);
+        let (first, second) = (&mut first[a..a + evens], &mut second[b..b + odds]);
+        let at = (c * rows + iy) * width;
+        if t > 0 {
+            split_phases(&self.stored[t - 1][at..][..width], first, second, |v| v);
+        } else if let Input::Frames(frames) = self.input {
+            const SCALE: f32 = 1.0 / 255.0;
+            split_phases(&frames[c][iy * width..][..width], first, second, |v| {
+                v as f32 * SCALE
+            });
+            if let Some(q) = self.quantize_input {
+                first.iter_mut().for_each(|v| *v = q.apply(*v));
+                second.iter_mut().for_each(|v| *v = q.apply(*v));
+            }
+        }
         if let Some(q) = layer.quantize_read {
-            dst.iter_mut().for_each(|v| *v = q.apply(*v));
+            first.iter_mut().for_each(|v| *v = q.apply(*v));
+            second.iter_mut().for_each(|v| *v = q.apply(*v));
         }
     }
 
@@ -590,6 +658,9 @@ fn compute_row<const W: usize>(
                         prepared[..pl].fill(0.0);
                         prepared[pl + iw..].fill(0.0);
                         source.row(layer, plan, ic, iy, &mut prepared[pl..pl + iw]);
+                    } else if sx == 2 && source.splits(plan, ic) {
+                        let (even, odd) = prepared.split_at_mut(phase_len);
+                        source.split_row(layer, plan, (ic, iy), pl, even, &mut odd[..phase_len]);
                     } else {
                         // The padded row, then its phases: phase p holds the padded
                         // columns e = p, p + sx, ...
@@ -687,58 +758,103 @@ fn accumulate<const W: usize>(
         assert!((tap.weights + 1) * plan.out_padded <= plan.packed.len());
     }
     assert!(columns.is_multiple_of(W));
-    for oc0 in (0..plan.out_padded).step_by(plan.block) {
-        for q0 in (0..columns).step_by(W) {
+    match plan.block {
+        BLOCK => accumulate_block::<BLOCK, W, 1>(plan, prepared, taps, phase, stage),
+        2 => accumulate_block::<2, W, 2>(plan, prepared, taps, phase, stage),
+        _ => accumulate_block::<1, W, 4>(plan, prepared, taps, phase, stage),
+    }
+}
+
+/// [`accumulate`] for blocks of `B` output channels: `N` runs of `W` columns per kernel
+/// call (`B * N` = [`BLOCK`], the same number of sums in registers for every block),
+/// then single runs for the columns left.
+#[inline(always)]
+fn accumulate_block<const B: usize, const W: usize, const N: usize>(
+    plan: &LayerPlan,
+    prepared: &[f32],
+    taps: &[Tap],
+    phase: usize,
+    stage: &mut [f32],
+) {
+    let columns = plan.stage_columns;
+    let stride = plan.phases * columns;
+    for oc0 in (0..plan.out_padded).step_by(B) {
+        let first = oc0 * stride + phase * columns;
+        let mut q0 = 0;
+        while q0 < columns {
+            let wide = q0 + N * W <= columns;
             #[cfg(x86_kernels)]
-            if W == avx512::COLUMNS && plan.block == BLOCK {
-                let start = (oc0 * plan.phases + phase) * columns + q0;
-                let stride = plan.phases * columns;
-                assert!(start + (BLOCK - 1) * stride + W <= stage.len());
-                // SAFETY: reads checked above, writes just now; W = 32 is only run by
-                // `rows_avx512`, on a CPU with AVX-512F.
+            if W == avx512::COLUMNS {
+                // The AVX-512 kernel keeps B x 2N 16-lane sums (B * N = BLOCK).
+                let span = if wide { N * W } else { W };
+                assert!(first + q0 + (B - 1) * stride + span <= stage.len());
+                let at = &mut stage[first + q0..];
+                // SAFETY: reads checked by `accumulate`, writes just now; W = 32 is only
+                // run by `rows_avx512`, on a CPU with AVX-512F.
                 unsafe {
-                    avx512::kernel(prepared, taps, plan, oc0, q0, &mut stage[start..], stride)
+                    if wide {
+                        avx512::kernel::<B, N>(prepared, taps, plan, oc0, q0, at, stride)
+                    } else {
+                        avx512::kernel::<B, 1>(prepared, taps, plan, oc0, q0, at, stride)
+                    }
                 };
+                q0 += span;
                 continue;
             }
-            if plan.block == BLOCK {
-                // SAFETY: checked above (q0 + W <= columns, oc0 + BLOCK <= out_padded).
-                let sums = unsafe { kernel::<BLOCK, W>(prepared, taps, plan, oc0, q0) };
-                for (b, sum) in sums.iter().enumerate() {
-                    let start = ((oc0 + b) * plan.phases + phase) * columns + q0;
-                    stage[start..start + W].copy_from_slice(sum);
-                }
+            if wide {
+                // SAFETY: checked by `accumulate` (q0 + N * W <= columns, oc0 + B <=
+                // out_padded).
+                let sums = unsafe { kernel::<B, W, N>(prepared, taps, plan, oc0, q0) };
+                store(&sums, stage, first + q0, stride);
+                q0 += N * W;
             } else {
-                // SAFETY: as above, with one channel.
-                let [sum] = unsafe { kernel::<1, W>(prepared, taps, plan, oc0, q0) };
-                let start = (oc0 * plan.phases + phase) * columns + q0;
-                stage[start..start + W].copy_from_slice(&sum);
+                // SAFETY: as above, one run.
+                let sums = unsafe { kernel::<B, W, 1>(prepared, taps, plan, oc0, q0) };
+                store(&sums, stage, first + q0, stride);
+                q0 += W;
             }
         }
     }
 }
 
-/// The sums of `B` output channels from `oc0` over `W` columns from `q0`, kept in
-/// registers while the taps are walked once.
+/// Writes channel `b`'s runs of `sums` to `stage[start + b * stride..]`, one after the
+/// other.
+#[inline(always)]
+fn store<const B: usize, const W: usize, const N: usize>(
+    sums: &[[[f32; W]; N]; B],
+    stage: &mut [f32],
+    start: usize,
+    stride: usize,
+) {
+    for (b, runs) in sums.iter().enumerate() {
+        let dst = &mut stage[start + b * stride..][..N * W];
+        for (d, run) in dst.chunks_exact_mut(W).zip(runs) {
+            d.copy_from_slice(run);
+        }
+    }
+}
+
+/// The sums of `B` output channels from `oc0` over `N` runs of `W` columns from `q0`,
+/// kept in registers while the taps are walked once.
 ///
 /// # Safety
-/// For every tap, `tap.offset + q0 + W <= prepared.len()` and
+/// For every tap, `tap.offset + q0 + N * W <= prepared.len()` and
 /// `tap.weights * plan.out_padded + oc0 + B <= plan.packed.len()`.
 #[inline(always)]
-unsafe fn kernel<const B: usize, const W: usize>(
+unsafe fn kernel<const B: usize, const W: usize, const N: usize>(
     prepared: &[f32],
     taps: &[Tap],
     plan: &LayerPlan,
     oc0: usize,
     q0: usize,
-) -> [[f32; W]; B] {
-    let mut sums = [[0.0f32; W]; B];
+) -> [[[f32; W]; N]; B] {
+    let mut sums = [[[0.0f32; W]; N]; B];
     for tap in taps {
         // SAFETY: in bounds by the caller's contract; arrays of f32 need no alignment
         // beyond f32's.
         let (src, weights) = unsafe {
             (
-                &*(prepared.as_ptr().add(tap.offset + q0) as *const [f32; W]),
+                &*(prepared.as_ptr().add(tap.offset + q0) as *const [[f32; W]; N]),
                 &*(plan
                     .packed
                     .as_ptr()
@@ -746,35 +862,38 @@ unsafe fn kernel<const B: usize, const W: usize>(
                     as *const [f32; B]),
             )
         };
-        for (sum, &w) in sums.iter_mut().zip(weights) {
-            for (s, &x) in sum.iter_mut().zip(src) {
-                *s += w * x;
+        for (runs, &w) in sums.iter_mut().zip(weights) {
+            for (sum, run) in runs.iter_mut().zip(src) {
+                for (s, &x) in sum.iter_mut().zip(run) {
+                    *s += w * x;
+                }
             }
         }
     }
     sums
 }
 
-/// The kernel for AVX-512: [`BLOCK`] channels times 32 columns in eight 16-lane
-/// registers (the compiler keeps `[f32; 32]` arrays in 8-lane halves, which spill).
+/// The kernel for AVX-512: `B` channels times `N` runs of 32 columns in `2 * B * N`
+/// 16-lane registers (the compiler keeps `[f32; 32]` arrays in 8-lane halves, which
+/// spill).
 #[cfg(x86_kernels)]
 mod avx512 {
-    use super::{LayerPlan, Tap, BLOCK};
+    use super::{LayerPlan, Tap};
     use std::arch::x86_64::*;
 
-    /// Columns per call.
+    /// Columns per run.
     pub const COLUMNS: usize = 32;
 
-    /// Writes the sums of channels `oc0..oc0 + BLOCK` over columns `q0..q0 + 32` to
-    /// `stage[b * stride..][..32]` for channel `oc0 + b`; the same additions in the same
-    /// order as the portable kernel, so the same values.
+    /// Writes the sums of channels `oc0..oc0 + B` over columns `q0..q0 + 32 * N` to
+    /// `stage[b * stride..][..32 * N]` for channel `oc0 + b`; the same additions in the
+    /// same order as the portable kernel, so the same values.
     ///
     /// # Safety
     /// The CPU has AVX-512F; the reads are in bounds as for the portable kernel, and
-    /// `(BLOCK - 1) * stride + 32 <= stage.len()`.
+    /// `(B - 1) * stride + 32 * N <= stage.len()`.
     #[target_feature(enable = "avx512f")]
     #[inline]
-    pub unsafe fn kernel(
+    pub unsafe fn kernel<const B: usize, const N: usize>(
         prepared: &[f32],
         taps: &[Tap],
         plan: &LayerPlan,
@@ -783,29 +902,39 @@ mod avx512 {
         stage: &mut [f32],
         stride: usize,
     ) {
-        let mut sums = [_mm512_setzero_ps(); 2 * BLOCK];
+        let mut sums = [[[_mm512_setzero_ps(); 2]; N]; B];
         for tap in taps {
             // SAFETY: in bounds by the caller's contract.
             unsafe {
                 let src = prepared.as_ptr().add(tap.offset + q0);
-                let (low, high) = (_mm512_loadu_ps(src), _mm512_loadu_ps(src.add(16)));
+                let mut runs = [[_mm512_setzero_ps(); 2]; N];
+                for (n, run) in runs.iter_mut().enumerate() {
+                    *run = [
+                        _mm512_loadu_ps(src.add(32 * n)),
+                        _mm512_loadu_ps(src.add(32 * n + 16)),
+                    ];
+                }
                 let weights = plan
                     .packed
                     .as_ptr()
                     .add(tap.weights * plan.out_padded + oc0);
-                for b in 0..BLOCK {
+                for (b, channel) in sums.iter_mut().enumerate() {
                     let w = _mm512_set1_ps(*weights.add(b));
-                    sums[2 * b] = _mm512_add_ps(sums[2 * b], _mm512_mul_ps(w, low));
-                    sums[2 * b + 1] = _mm512_add_ps(sums[2 * b + 1], _mm512_mul_ps(w, high));
+                    for (sum, run) in channel.iter_mut().zip(&runs) {
+                        sum[0] = _mm512_add_ps(sum[0], _mm512_mul_ps(w, run[0]));
+                        sum[1] = _mm512_add_ps(sum[1], _mm512_mul_ps(w, run[1]));
+                    }
                 }
             }
         }
-        for b in 0..BLOCK {
-            // SAFETY: in bounds by the caller's contract.
-            unsafe {
-                let dst = stage.as_mut_ptr().add(b * stride);
-                _mm512_storeu_ps(dst, sums[2 * b]);
-                _mm512_storeu_ps(dst.add(16), sums[2 * b + 1]);
+        for (b, channel) in sums.iter().enumerate() {
+            for (n, sum) in channel.iter().enumerate() {
+                // SAFETY: in bounds by the caller's contract.
+                unsafe {
+                    let dst = stage.as_mut_ptr().add(b * stride + 32 * n);
+                    _mm512_storeu_ps(dst, sum[0]);
+                    _mm512_storeu_ps(dst.add(16), sum[1]);
+                }
             }
         }
     }
@@ -820,6 +949,21 @@ fn deinterleave(pairs: &[f32], even: &mut [f32], odd: &mut [f32]) {
     for j in 0..n {
         even[j] = pairs[2 * j];
         odd[j] = pairs[2 * j + 1];
+    }
+}
+
+/// `first[j] = f(src[2j])`, `second[j] = f(src[2j + 1])` (`first` holds
+/// `ceil(len / 2)` values, `second` `floor(len / 2)`).
+#[inline(always)]
+fn split_phases<T: Copy>(src: &[T], first: &mut [f32], second: &mut [f32], f: impl Fn(T) -> f32) {
+    let pairs = second.len().min(src.len() / 2).min(first.len());
+    let (head, tail) = src.split_at(2 * pairs);
+    for j in 0..pairs {
+        first[j] = f(head[2 * j]);
+        second[j] = f(head[2 * j + 1]);
+    }
+    if let (Some(&last), Some(slot)) = (tail.first(), first.get_mut(pairs)) {
+        *slot = f(last);
     }
 }
 

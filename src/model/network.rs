@@ -54,7 +54,8 @@ pub enum Activation {
     Relu,
     /// `x` for `x >= 0`, else `alpha * x`.
     LeakyRelu(f32),
-    /// `1 / (1 + exp(-x))`.
+    /// `1 / (1 + exp(-x))`, `exp` as [`crate::fastmath::fast_exp2`] (about 2e-7
+    /// relative; it vectorises, `f32::exp` is a library call per value).
     Sigmoid,
 }
 
@@ -72,7 +73,9 @@ impl Activation {
                     alpha * x
                 }
             }
-            Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+            Activation::Sigmoid => {
+                1.0 / (1.0 + crate::fastmath::fast_exp2(-x * core::f32::consts::LOG2_E))
+            }
         }
     }
 }
