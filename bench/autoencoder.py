@@ -1,7 +1,9 @@
 """The autoencoder's time per frame at 960x544 and 1920x1088, side by side in one run:
 the library's executor and tract's plain `run` (through `mroi model-bench`), onnxruntime
 with 2 threads on the same ONNX file, and the library's whole pipeline with the
-autoencoder detector through the C API (ctypes).
+autoencoder detector through the C API (ctypes); then each runtime's multiply-adds per
+second as a share of the cores' peak (`core_peak`: f32 lanes x 2 FMA ports x the clock
+in /proc/cpuinfo).
 
     cargo build --release --workspace
     pip install -r bench/requirements.txt
@@ -24,6 +26,34 @@ import onnxruntime as ort
 import mroi_ctypes as mroi
 
 MROI = os.path.join(mroi.ROOT, "target", "release", "mroi")
+
+
+def core_peak():
+    """(multiply-adds per second of one core with fused multiply-adds, how it was
+    computed), from /proc/cpuinfo: vector lanes of f32 (16 with AVX-512F, 8 with AVX2,
+    4 otherwise) x 2 FMA ports (what Skylake-SP and later Xeons and the Xavier's Carmel
+    cores issue per cycle) x the clock /proc/cpuinfo reports. The library's executor adds
+    a separate product and sum (bit-identical across levels), so its own limit is half."""
+    flags, mhz = set(), None
+    try:
+        for line in open("/proc/cpuinfo"):
+            key, _, value = line.partition(":")
+            if key.strip() in ("flags", "Features") and not flags:
+                flags = set(value.split())
+            if key.strip() == "cpu MHz" and mhz is None:
+                mhz = float(value)
+    except OSError:
+        pass
+    if mhz is None:
+        return None, "the clock is not in /proc/cpuinfo: no peak"
+    lanes = 16 if "avx512f" in flags else 8 if "avx2" in flags else 4
+    peak = lanes * 2 * mhz * 1e6
+    return peak, f"{lanes} f32 lanes x 2 FMA ports x {mhz / 1000:.2f} GHz = {peak / 1e9:.1f} G multiply-adds/s per core"
+
+
+def share(macs, ms, peak, threads):
+    """`macs` in `ms` as a percentage of `threads` cores' peak."""
+    return "–" if peak is None else f"{100 * macs / (ms * 1e-3) / (peak * threads):.0f}%"
 
 
 def median_ms(call, runs, warmup=2):
@@ -95,18 +125,29 @@ def main():
             # The library's executor and tract, in the mroi binary.
             out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs)], check=True, capture_output=True, text=True).stdout
             cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
+            macs = float(cells[1].split()[0]) * 1e6
             ours, ours_2, tract = float(cells[2]), float(cells[3]), float(cells[4])
             onnx_ms = onnxruntime_ms(path, w, h, args.runs)
             model = open(path, "rb").read()
             pipeline_ms = library_pipeline_ms(lib, model, w, h, args.runs)
             pipeline_2_ms = library_pipeline_ms(lib, model, w, h, args.runs, threads=2)
-            rows.append((size, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms))
+            rows.append((size, macs, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms))
     print(f"onnxruntime {ort.__version__} (2 threads), {os.cpu_count()} cores; median of {args.runs} runs")
     print()
     print("| size | maritime-roi executor ms (1 thread) | (2 threads) | tract run ms | onnxruntime ms (2 threads) | whole pipeline ms (C API, 1 thread) | (2 threads) |")
     print("|---|---:|---:|---:|---:|---:|---:|")
-    for size, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms in rows:
+    for size, _, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms in rows:
         print(f"| {size} | {ours:.1f} | {ours_2:.1f} | {tract:.1f} | {onnx_ms:.1f} | {pipeline_ms:.1f} | {pipeline_2_ms:.1f} |")
+    peak, how = core_peak()
+    print()
+    print(f"Share of the cores' peak ({how}; 2 threads: twice that):")
+    print()
+    print("| size | multiply-adds | ours, 1 thread | ours, 2 threads | tract, 1 thread | onnxruntime, 2 threads |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for size, macs, ours, ours_2, tract, onnx_ms, _, _ in rows:
+        cells = [share(macs, ours, peak, 1), share(macs, ours_2, peak, 2), share(macs, tract, peak, 1),
+                 share(macs, onnx_ms, peak, 2)]
+        print(f"| {size} | {macs / 1e6:.0f} M | " + " | ".join(cells) + " |")
     # The shipped model, f32 and int8 QDQ, at its 960x540.
     print()
     print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | (2 threads) | onnxruntime ms (2 threads) |")
