@@ -17,14 +17,21 @@ pub fn scaled_error(truth: f32, prediction: f32, scale: Option<f32>) -> f32 {
     }
 }
 
-/// One row of 8-bit pixels as the contract's floats: `dst[i] = src[i] / 255` (the
+/// One 8-bit pixel as the contract's float, `v / 255` (as a product by the rounded
+/// `1 / 255`).
+#[inline(always)]
+pub fn unit(v: u8) -> f32 {
+    const SCALE: f32 = 1.0 / 255.0;
+    v as f32 * SCALE
+}
+
+/// One row of 8-bit pixels as the contract's floats: `dst[i] = unit(src[i])` (the
 /// lengths are equal). The executor's first layer and the backend's input tensor both
-/// read frames through it, so they see the same values.
+/// read frames through [`unit`], so they see the same values.
 #[inline(always)]
 pub fn unit_row(src: &[u8], dst: &mut [f32]) {
-    const SCALE: f32 = 1.0 / 255.0;
     for (d, &v) in dst.iter_mut().zip(src) {
-        *d = v as f32 * SCALE;
+        *d = unit(v);
     }
 }
 

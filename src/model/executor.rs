@@ -24,7 +24,7 @@
 //! with the taps added in the same order whatever the vector width, so the AVX2 and the
 //! baseline builds give bit-identical results (no FMA).
 
-use super::error_map::{error_row, mean_of_channels, unit_row};
+use super::error_map::{error_row, mean_of_channels, unit, unit_row};
 use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
 use super::threads::{Helper, WaitOnDrop, Work};
 use crate::cpu::CpuLevel;
@@ -192,18 +192,11 @@ impl Source<'_> {
         (tensor, channel)
     }
 
-    /// Whether [`Source::split_row`] reads input channel `ic` directly: a stored tensor
-    /// or a frame, not a float input tensor (which takes the general path).
-    #[inline(always)]
-    fn splits(&self, plan: &LayerPlan, ic: usize) -> bool {
-        Self::part(plan, ic).0 > 0 || matches!(self.input, Input::Frames(_))
-    }
-
     /// For a stride-2 convolution: input row `iy` of channel `ic` (`at`), padded by `pl`
-    /// zeros on the left and by zeros to the end, split into its even columns (`even`)
-    /// and odd ones (`odd`) in one pass, through the layer's rounding: the values the
-    /// general path (pad, then [`deinterleave`]) writes. Only where
-    /// [`Source::splits`].
+    /// zeros on the left and by zeros to the end, split into its even columns (the first
+    /// `phase_len` values of `prepared`) and odd ones (the next) in one pass, through the layer's rounding: the values the
+    /// general path (pad, then [`split_phases`]) writes. Reads a stored tensor or a
+    /// frame; `false`, writing nothing, for a float input tensor (the general path's).
     #[inline(always)]
     fn split_row(
         &self,
@@ -211,11 +204,16 @@ impl Source<'_> {
         plan: &LayerPlan,
         at: (usize, usize),
         pl: usize,
-        even: &mut [f32],
-        odd: &mut [f32],
-    ) {
+        prepared: &mut [f32],
+        phase_len: usize,
+    ) -> bool {
         let (ic, iy) = at;
         let (t, c) = Self::part(plan, ic);
+        if t == 0 && matches!(self.input, Input::Tensor(_)) {
+            return false;
+        }
+        let (even, odd) = prepared.split_at_mut(phase_len);
+        let odd = &mut odd[..phase_len];
         let (rows, width) = (layer.in_size.0, layer.in_size.1);
         // Padded column e = pl + i holds input column i: phase e % 2, index e / 2. The
         // input's even columns land in the phase of pl's parity from index pl / 2, its
@@ -235,10 +233,7 @@ impl Source<'_> {
         if t > 0 {
             split_phases(&self.stored[t - 1][at..][..width], first, second, |v| v);
         } else if let Input::Frames(frames) = self.input {
-            const SCALE: f32 = 1.0 / 255.0;
-            split_phases(&frames[c][iy * width..][..width], first, second, |v| {
-                v as f32 * SCALE
-            });
+            split_phases(&frames[c][iy * width..][..width], first, second, unit);
             if let Some(q) = self.quantize_input {
                 first.iter_mut().for_each(|v| *v = q.apply(*v));
                 second.iter_mut().for_each(|v| *v = q.apply(*v));
@@ -248,6 +243,7 @@ impl Source<'_> {
             first.iter_mut().for_each(|v| *v = q.apply(*v));
             second.iter_mut().for_each(|v| *v = q.apply(*v));
         }
+        true
     }
 
     /// Writes row `iy` of channel `c` of tensor `t` (`rows` rows of `dst.len()`
@@ -658,10 +654,9 @@ fn compute_row<const W: usize>(
                         prepared[..pl].fill(0.0);
                         prepared[pl + iw..].fill(0.0);
                         source.row(layer, plan, ic, iy, &mut prepared[pl..pl + iw]);
-                    } else if sx == 2 && source.splits(plan, ic) {
-                        let (even, odd) = prepared.split_at_mut(phase_len);
-                        source.split_row(layer, plan, (ic, iy), pl, even, &mut odd[..phase_len]);
-                    } else {
+                    } else if sx != 2
+                        || !source.split_row(layer, plan, (ic, iy), pl, prepared, phase_len)
+                    {
                         // The padded row, then its phases: phase p holds the padded
                         // columns e = p, p + sx, ...
                         let padded = &mut scratch.row[..sx * phase_len];
@@ -670,7 +665,7 @@ fn compute_row<const W: usize>(
                         source.row(layer, plan, ic, iy, &mut padded[pl..pl + iw]);
                         if sx == 2 {
                             let (even, odd) = prepared.split_at_mut(phase_len);
-                            deinterleave(padded, &mut even[..phase_len], &mut odd[..phase_len]);
+                            split_phases(padded, even, &mut odd[..phase_len], |v| v);
                         } else {
                             for (j, group) in padded.chunks_exact(sx).enumerate() {
                                 for (phase, &v) in group.iter().enumerate() {
@@ -783,10 +778,10 @@ fn accumulate_block<const B: usize, const W: usize, const N: usize>(
         let mut q0 = 0;
         while q0 < columns {
             let wide = q0 + N * W <= columns;
+            let span = if wide { N * W } else { W };
             #[cfg(x86_kernels)]
             if W == avx512::COLUMNS {
                 // The AVX-512 kernel keeps B x 2N 16-lane sums (B * N = BLOCK).
-                let span = if wide { N * W } else { W };
                 assert!(first + q0 + (B - 1) * stride + span <= stage.len());
                 let at = &mut stage[first + q0..];
                 // SAFETY: reads checked by `accumulate`, writes just now; W = 32 is only
@@ -806,13 +801,12 @@ fn accumulate_block<const B: usize, const W: usize, const N: usize>(
                 // out_padded).
                 let sums = unsafe { kernel::<B, W, N>(prepared, taps, plan, oc0, q0) };
                 store(&sums, stage, first + q0, stride);
-                q0 += N * W;
             } else {
                 // SAFETY: as above, one run.
                 let sums = unsafe { kernel::<B, W, 1>(prepared, taps, plan, oc0, q0) };
                 store(&sums, stage, first + q0, stride);
-                q0 += W;
             }
+            q0 += span;
         }
     }
 }
@@ -940,20 +934,9 @@ mod avx512 {
     }
 }
 
-/// `even[j] = pairs[2j]`, `odd[j] = pairs[2j + 1]` (indexed loops of known length
-/// vectorise into shuffles; iterator chains did not).
-#[inline(always)]
-fn deinterleave(pairs: &[f32], even: &mut [f32], odd: &mut [f32]) {
-    let n = even.len().min(odd.len()).min(pairs.len() / 2);
-    let (pairs, even, odd) = (&pairs[..2 * n], &mut even[..n], &mut odd[..n]);
-    for j in 0..n {
-        even[j] = pairs[2 * j];
-        odd[j] = pairs[2 * j + 1];
-    }
-}
-
 /// `first[j] = f(src[2j])`, `second[j] = f(src[2j + 1])` (`first` holds
-/// `ceil(len / 2)` values, `second` `floor(len / 2)`).
+/// `ceil(len / 2)` values, `second` `floor(len / 2)`; indexed loops of known length
+/// vectorise into shuffles, iterator chains did not).
 #[inline(always)]
 fn split_phases<T: Copy>(src: &[T], first: &mut [f32], second: &mut [f32], f: impl Fn(T) -> f32) {
     let pairs = second.len().min(src.len() / 2).min(first.len());
