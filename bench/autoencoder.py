@@ -3,7 +3,10 @@ the library's executor and tract's plain `run` (through `mroi model-bench`), onn
 with 2 threads on the same ONNX file, and the library's whole pipeline with the
 autoencoder detector through the C API (ctypes); then each runtime's multiply-adds per
 second as a share of the cores' peak (`core_peak`: f32 lanes x 2 FMA ports x the clock
-in /proc/cpuinfo).
+in /proc/cpuinfo). Then the shipped model, f32 and int8 QDQ (`models/default*.onnx`,
+re-targeted to each size): ours (the int8 file on the integer path) and onnxruntime
+(its own QDQ kernels on the int8 file) on 1 and 2 threads, tract on 1, and shares of
+the f32 and of the int8 peak.
 
     cargo build --release --workspace
     pip install -r bench/requirements.txt
@@ -51,6 +54,24 @@ def core_peak():
     return peak, f"{lanes} f32 lanes x 2 FMA ports x {mhz / 1000:.2f} GHz = {peak / 1e9:.1f} G multiply-adds/s per core"
 
 
+def int8_peak(flags_peak):
+    """(multiply-adds per second of one core in int8, how): VNNI `vpdpbusd` adds 4 byte
+    products per 32-bit lane, on 2 ports: 4 times the f32 peak where the CPU has
+    AVX-512 VNNI or AVX-VNNI; without it, AVX2's `vpmaddwd` route gives 2 products per
+    lane (2 times)."""
+    peak, _ = flags_peak
+    if peak is None:
+        return None, "no clock: no peak"
+    flags = set()
+    for line in open("/proc/cpuinfo"):
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            flags = set(value.split())
+            break
+    factor = 4 if ("avx512_vnni" in flags or "avx_vnni" in flags) else 2
+    return peak * factor, f"{factor} x the f32 peak = {peak * factor / 1e9:.1f} G multiply-adds/s per core"
+
+
 def share(macs, ms, peak, threads):
     """`macs` in `ms` as a percentage of `threads` cores' peak."""
     return "–" if peak is None else f"{100 * macs / (ms * 1e-3) / (peak * threads):.0f}%"
@@ -66,10 +87,10 @@ def median_ms(call, runs, warmup=2):
     return statistics.median(samples) * 1e3
 
 
-def onnxruntime_ms(path, w, h, runs):
-    """onnxruntime with 2 threads on the file."""
+def onnxruntime_ms(path, w, h, runs, threads=2):
+    """onnxruntime with `threads` threads on the file."""
     options = ort.SessionOptions()
-    options.intra_op_num_threads = 2
+    options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
     session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
     planes = session.get_inputs()[0].shape[1]  # n * C
@@ -126,7 +147,7 @@ def main():
             out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs)], check=True, capture_output=True, text=True).stdout
             cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
             macs = float(cells[1].split()[0]) * 1e6
-            ours, ours_2, tract = float(cells[2]), float(cells[3]), float(cells[4])
+            ours, ours_2, tract = float(cells[3]), float(cells[4]), float(cells[5])
             onnx_ms = onnxruntime_ms(path, w, h, args.runs)
             model = open(path, "rb").read()
             pipeline_ms = library_pipeline_ms(lib, model, w, h, args.runs)
@@ -148,18 +169,52 @@ def main():
         cells = [share(macs, ours, peak, 1), share(macs, ours_2, peak, 2), share(macs, tract, peak, 1),
                  share(macs, onnx_ms, peak, 2)]
         print(f"| {size} | {macs / 1e6:.0f} M | " + " | ".join(cells) + " |")
-    # The shipped model, f32 and int8 QDQ, at its 960x540.
+    # The shipped model, f32 and int8 QDQ, re-targeted to each size: the executor
+    # alone (the int8 file on the integer path), onnxruntime, tract.
+    i8_peak, i8_how = int8_peak((peak, how))
+    shipped = {name: os.path.join(mroi.ROOT, "models", f"{name}.onnx") for name in ("default", "default-int8")}
+    table = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for size in args.sizes.split(","):
+            w, h = map(int, size.split("x"))
+            for name, path in shipped.items():
+                sized = os.path.join(tmp, f"{name}-{w}x{h}.onnx")
+                subprocess.run([MROI, "retarget-model", "--model", path, "--width", str(w), "--height", str(h), "--out", sized], check=True, capture_output=True)
+                out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs), "--model", sized], check=True, capture_output=True, text=True).stdout
+                cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
+                macs, arithmetic = float(cells[1].split()[0]) * 1e6, cells[2]
+                ours, ours_2, tract = float(cells[3]), float(cells[4]), float(cells[5])
+                ort_1, ort_2 = onnxruntime_ms(sized, w, h, args.runs, 1), onnxruntime_ms(sized, w, h, args.runs, 2)
+                table.append((size, name, arithmetic, macs, ours, ours_2, ort_1, ort_2, tract))
     print()
-    print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | (2 threads) | onnxruntime ms (2 threads) |")
-    print("|---|---:|---:|---:|")
-    shipped = [os.path.join(mroi.ROOT, "models", name) for name in ("default.onnx", "default-int8.onnx")]
-    for path in shipped + args.models:
+    print("The shipped model (`models/<name>.onnx`, re-targeted), the executor alone (frames in, error map out):")
+    print()
+    print("| size | model | ours | ours ms (1 thread) | (2 threads) | onnxruntime ms (1 thread) | (2 threads) | tract ms (1 thread) | ours / onnxruntime, 1 thread | 2 threads |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for size, name, arithmetic, _, ours, ours_2, ort_1, ort_2, tract in table:
+        print(f"| {size} | {name} | {arithmetic} | {ours:.1f} | {ours_2:.1f} | {ort_1:.1f} | {ort_2:.1f} | {tract:.1f} | {ort_1 / ours:.2f}x | {ort_2 / ours_2:.2f}x |")
+    print()
+    print(f"Shares of the peak (f32: {how}; int8: {i8_how}):")
+    print()
+    print("| size | model | ours, 1 thread | ours, 2 threads | onnxruntime, 1 thread | 2 threads | tract, 1 thread |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for size, name, arithmetic, macs, ours, ours_2, ort_1, ort_2, tract in table:
+        p = i8_peak if name.endswith("int8") else peak
+        mine = i8_peak if arithmetic == "int8" else peak
+        cells = [share(macs, ours, mine, 1), share(macs, ours_2, mine, 2), share(macs, ort_1, p, 1),
+                 share(macs, ort_2, p, 2), share(macs, tract, p, 1)]
+        print(f"| {size} | {name} | " + " | ".join(cells) + " |")
+    # The whole pipeline through the C API on the shipped files at their 960x540.
+    print()
+    print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | (2 threads) |")
+    print("|---|---:|---:|")
+    for path in list(shipped.values()) + args.models:
         model = open(path, "rb").read()
         rgb = onnx_channels(path) == 3
         ours = library_pipeline_ms(lib, model, 960, 540, args.runs, rgb=rgb)
         ours_2 = library_pipeline_ms(lib, model, 960, 540, args.runs, threads=2, rgb=rgb)
         name = os.path.relpath(path, mroi.ROOT)
-        print(f"| {name} | {ours:.1f} | {ours_2:.1f} | {onnxruntime_ms(path, 960, 540, args.runs):.1f} |")
+        print(f"| {name} | {ours:.1f} | {ours_2:.1f} |")
 
 
 def onnx_channels(path):

@@ -5,7 +5,7 @@ mod common;
 
 use maritime_roi::model::export::{onnx_bytes, Architecture, Skips};
 use maritime_roi::model::network::{decode, tract_plan, Activation, PostOp};
-use maritime_roi::model::{Executor, Input, Network, Output};
+use maritime_roi::model::{Arithmetic, Executor, Input, Network, Output};
 use maritime_roi::CpuLevel;
 use tract_onnx::prelude::*;
 
@@ -480,7 +480,7 @@ fn compare_int8(arch: &Architecture, tolerance: f64) {
         .iter()
         .copied()
         .collect();
-    let mut executor = Executor::new(network).unwrap();
+    let mut executor = Executor::build(network, 1, Arithmetic::Float).unwrap();
     let mut ours = vec![0.0f32; arch.height * arch.width];
     executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));
     let error = relative_l2(&ours, &reference);
@@ -493,6 +493,168 @@ fn compare_int8(arch: &Architecture, tolerance: f64) {
         "int8 {:?} relative L2 {error}",
         arch.skips
     );
+    // The integer path, where it runs the model: within a few quantisation steps of
+    // the same plan (a sum that lands one step apart moves the layers after it).
+    let network = Network::parse(&proto).unwrap();
+    let mut integer = Executor::build(network, 1, Arithmetic::Auto).unwrap();
+    assert_eq!(
+        integer.runs_int8(),
+        arch.skips == Skips::None,
+        "{:?}",
+        arch.skips
+    );
+    // (An identity output magnifies the early steps: measured only with the sigmoid.)
+    if integer.runs_int8() && arch.output == Activation::Sigmoid {
+        integer.run(Input::Tensor(&input), Output::Tensor(&mut ours));
+        let error = relative_l2(&ours, &reference);
+        eprintln!(
+            "int8 kernels {}x{} relative L2 {error:e}",
+            arch.width, arch.height
+        );
+        assert!(error < 1e-2, "int8 kernels: relative L2 {error}");
+    }
+}
+
+/// Each layer of `network` alone on the integer path against the same layer in f32
+/// (the roundings reproduced on dequantised weights), from random codes of the
+/// layer's input grid: every value within one step of the layer's first rounding
+/// (through the activation, slope at most 1) plus one of its last; returns the share
+/// of values that differ.
+fn int8_layers_within_one_step(network: &Network) -> f64 {
+    let mut grid = network.quantize_input.unwrap();
+    let (mut differing, mut total) = (0usize, 0usize);
+    for (index, layer) in network.layers.iter().enumerate() {
+        let mut single = network.clone();
+        single.info.history = layer.in_channels;
+        single.info.channels = 1;
+        single.layers = vec![maritime_roi::model::network::Layer {
+            inputs: vec![0],
+            ..layer.clone()
+        }];
+        single.quantize_input = Some(grid);
+        let (h, w) = layer.in_size;
+        let mut state = 7 + index as u64;
+        let input: Vec<f32> = (0..layer.in_channels * h * w)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                grid.value((state >> 56) as u8)
+            })
+            .collect();
+        let (oh, ow) = layer.out_size;
+        let mut outputs = [vec![0.0f32; layer.out_channels * oh * ow], vec![]];
+        outputs[1] = outputs[0].clone();
+        for (arithmetic, out) in [Arithmetic::Float, Arithmetic::Auto]
+            .into_iter()
+            .zip(&mut outputs)
+        {
+            let mut executor = Executor::build(single.clone(), 1, arithmetic).unwrap();
+            assert_eq!(
+                executor.runs_int8(),
+                arithmetic == Arithmetic::Auto,
+                "layer {index}"
+            );
+            executor.run(Input::Tensor(&input), Output::Tensor(out));
+        }
+        let step = |op: Option<&PostOp>| match op {
+            Some(PostOp::Quantize(q)) => q.scale,
+            _ => 0.0,
+        };
+        let bound = step(layer.post.first()) + step(layer.post.last()) + 1e-6;
+        for (a, b) in outputs[0].iter().zip(&outputs[1]) {
+            assert!(
+                (a - b).abs() <= bound,
+                "layer {index}: {a} against {b} (bound {bound})"
+            );
+            differing += usize::from(a != b);
+        }
+        total += outputs[0].len();
+
+        if let Some(&PostOp::Quantize(next)) = layer.post.last() {
+            grid = next;
+        }
+    }
+    differing as f64 / total as f64
+}
+
+#[test]
+fn int8_kernels_are_within_one_step_of_the_f32_reference_layer_by_layer() {
+    // The shipped int8 file (uint8 activations, per-channel weights, int32 biases, as
+    // onnxruntime writes them) at a small size, and an exported random QDQ model
+    // (int8 activations, per-tensor weights, float biases).
+    let mut proto = decode(include_bytes!("../models/default-int8.onnx")).unwrap();
+    maritime_roi::model::network::retarget(&mut proto, 160, 96).unwrap();
+    let shipped = Network::parse(&proto).unwrap();
+    let share = int8_layers_within_one_step(&shipped);
+    eprintln!(
+        "shipped int8 model: {:.3}% of values one step apart",
+        share * 100.0
+    );
+    assert!(share < 0.01, "{share}");
+    let random = Network::parse(
+        &decode(&onnx_bytes(&Architecture {
+            int8: true,
+            ..Architecture::base(330, 20)
+        }))
+        .unwrap(),
+    )
+    .unwrap();
+    let share = int8_layers_within_one_step(&random);
+    eprintln!(
+        "random int8 model: {:.3}% of values one step apart",
+        share * 100.0
+    );
+    assert!(share < 0.01, "{share}");
+}
+
+#[test]
+fn int8_kernels_give_the_same_codes_at_every_level_and_thread_count() {
+    let mut proto = decode(include_bytes!("../models/default-int8.onnx")).unwrap();
+    maritime_roi::model::network::retarget(&mut proto, 330, 64).unwrap();
+    let network = Network::parse(&proto).unwrap();
+    let (h, w) = (64, 330);
+    let frames: Vec<Vec<u8>> = (0..5)
+        .map(|f| {
+            (0..h * w)
+                .map(|i| ((i * 31 + f * 17 + i / w * 7) % 251) as u8)
+                .collect()
+        })
+        .collect();
+    let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+    let run = |threads: usize, level: CpuLevel| {
+        let mut executor = Executor::with_threads(network.clone(), threads).unwrap();
+        assert!(executor.runs_int8());
+        let mut error = vec![f32::NAN; h * w];
+        executor.run_with(
+            level,
+            Input::Frames(&refs),
+            Output::Error {
+                target: &frames[4],
+                error: &mut error,
+            },
+        );
+        error
+    };
+    let reference = run(1, CpuLevel::Portable);
+    assert!(reference.iter().all(|v| v.is_finite()));
+    for threads in [1, 2] {
+        for level in [
+            CpuLevel::Portable,
+            CpuLevel::Baseline,
+            CpuLevel::Avx2,
+            CpuLevel::Avx512,
+        ] {
+            let again = run(threads, level);
+            assert!(
+                again
+                    .iter()
+                    .zip(&reference)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{threads} threads at {level:?}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -104,7 +104,21 @@ fn main() {
         predicts_scale: true,
         ..Architecture::base(w as usize, h as usize)
     });
+    // QDQ int8 models, on the integer path: an exported one and the shipped file
+    // (re-targeted to this size).
+    let int8_model = onnx_bytes(&Architecture {
+        int8: true,
+        ..Architecture::base(w as usize, h as usize)
+    });
+    let shipped_int8 = {
+        use maritime_roi::model::network::{decode, retarget};
+        let mut proto = decode(include_bytes!("../models/default-int8.onnx")).unwrap();
+        retarget(&mut proto, w as usize, h as usize).unwrap();
+        prost::Message::encode_to_vec(&proto)
+    };
     for (model, format, threads, merge) in [
+        (&int8_model, MROI_PIXEL_GRAY8, 1, 1),
+        (&shipped_int8, MROI_PIXEL_NV12, 2, 1),
         (&luma_model, MROI_PIXEL_NV12, 1, 1),
         (&luma_model, MROI_PIXEL_RGB24, 1, 1),
         (&luma_model, MROI_PIXEL_I420, 2, 1),

@@ -7,7 +7,7 @@ use super::FrameRing;
 use crate::backend::{Backend, BackendEngine, TensorDesc};
 use crate::cpu::CpuLevel;
 use crate::error::Result;
-use crate::model::{Executor, Input, LoadedModel, Output};
+use crate::model::{Arithmetic, Executor, Input, LoadedModel, Output};
 
 /// What runs the model (one per context: the variants' sizes do not matter).
 #[allow(clippy::large_enum_variant)]
@@ -49,7 +49,8 @@ impl Engine {
                 )?))
             }
             (None, Some(network)) => {
-                let mut executor = Executor::with_threads(network, threads as usize)?;
+                let mut executor =
+                    Executor::build(network, threads as usize, Arithmetic::for_environment())?;
                 executor.set_cpu_level(cpu);
                 Ok(Engine::Cpu(executor))
             }

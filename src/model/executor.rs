@@ -25,6 +25,7 @@
 //! baseline builds give bit-identical results (no FMA).
 
 use super::error_map::{error_row, mean_of_channels, unit, unit_row};
+use super::int8::{self, InputCodes, IntLayer};
 use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
 use super::threads::{Helper, WaitOnDrop, Work};
 use crate::cpu::CpuLevel;
@@ -61,11 +62,36 @@ const BLOCK: usize = 4;
 
 /// One term of the kernel's sum.
 #[derive(Clone, Copy, Default)]
-struct Tap {
+pub(super) struct Tap {
     /// Start of the input run in the prepared rows.
-    offset: usize,
-    /// Row of the packed weights (`(ic * kh + ky) * kw + kx`).
-    weights: usize,
+    pub(super) offset: usize,
+    /// Row of the packed weights (`(ic * kh + ky) * kw + kx`, `ic` a channel group on
+    /// the int8 path).
+    pub(super) weights: usize,
+}
+
+/// Which arithmetic an [`Executor`] runs a QDQ int8 model with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Arithmetic {
+    /// Integer kernels for a QDQ int8 model the integer path covers (a chain of
+    /// layers, each rounded to an int8 grid: what onnxruntime's `quantize_static`
+    /// writes; see `int8.rs`), f32 for every other model.
+    Auto,
+    /// f32 always: a QDQ model's roundings reproduced in f32 on dequantised weights
+    /// (the reference the integer path is compared with).
+    Float,
+}
+
+impl Arithmetic {
+    /// What a pipeline uses: [`Arithmetic::Auto`], or [`Arithmetic::Float`] when the
+    /// `MROI_ARITHMETIC` environment variable is `float` (for measuring the integer
+    /// path against its reference, and for ruling out a fault in it).
+    pub fn for_environment() -> Self {
+        match std::env::var("MROI_ARITHMETIC").as_deref() {
+            Ok("float") => Arithmetic::Float,
+            _ => Arithmetic::Auto,
+        }
+    }
 }
 
 /// A layer's weights and scratch geometry, fixed at create.
@@ -154,6 +180,19 @@ pub struct Executor {
     activations: Vec<Vec<f32>>,
     /// The calling thread's scratch rows.
     scratch: ScratchBuffers,
+    /// The integer path's plans and tensors, when it runs the model.
+    int8: Option<Int8State>,
+}
+
+/// What the integer path keeps: every layer's integer plan, the input's codes, and
+/// every tensor but the output as codes, `[group][rows][columns]` (tensor `t`, as
+/// numbered in [`Layer::inputs`], is `codes[t]`).
+struct Int8State {
+    layers: Vec<IntLayer>,
+    input: InputCodes,
+    codes: Vec<Vec<u32>>,
+    /// Whether the CPU has AVX-512 VNNI (used at the AVX-512 level).
+    vnni: bool,
 }
 
 /// Read access to the tensors of one run: the network's input and the stored outputs
@@ -212,33 +251,22 @@ impl Source<'_> {
         if t == 0 && matches!(self.input, Input::Tensor(_)) {
             return false;
         }
-        let (even, odd) = prepared.split_at_mut(phase_len);
-        let odd = &mut odd[..phase_len];
         let (rows, width) = (layer.in_size.0, layer.in_size.1);
-        // Padded column e = pl + i holds input column i: phase e % 2, index e / 2. The
-        // input's even columns land in the phase of pl's parity from index pl / 2, its
-        // odd ones in the other phase from index (pl + 1) / 2.
-        let (evens, odds) = (width.div_ceil(2), width / 2);
-        let (first, second, a, b) = if pl.is_multiple_of(2) {
-            (even, odd, pl / 2, pl / 2)
-        } else {
-            (odd, even, pl / 2, pl / 2 + 1)
-        };
-        first[..a].fill(0.0);
-        first[a + evens..].fill(0.0);
-        second[..b].fill(0.0);
-        second[b + odds..].fill(0.0);
-        let (first, second) = (&mut first[a..a + evens], &mut second[b..b + odds]);
         let at = (c * rows + iy) * width;
-        if t > 0 {
-            split_phases(&self.stored[t - 1][at..][..width], first, second, |v| v);
+        let (first, second) = if t > 0 {
+            let src = &self.stored[t - 1][at..][..width];
+            split_padded(src, pl, prepared, phase_len, 0.0, |v| v)
         } else if let Input::Frames(frames) = self.input {
-            split_phases(&frames[c][iy * width..][..width], first, second, unit);
+            let src = &frames[c][iy * width..][..width];
+            let (first, second) = split_padded(src, pl, prepared, phase_len, 0.0, unit);
             if let Some(q) = self.quantize_input {
                 first.iter_mut().for_each(|v| *v = q.apply(*v));
                 second.iter_mut().for_each(|v| *v = q.apply(*v));
             }
-        }
+            (first, second)
+        } else {
+            return false;
+        };
         if let Some(q) = layer.quantize_read {
             first.iter_mut().for_each(|v| *v = q.apply(*v));
             second.iter_mut().for_each(|v| *v = q.apply(*v));
@@ -272,6 +300,8 @@ impl Source<'_> {
 enum Dest {
     /// An activation map or the caller's output tensor, `[channels][rows][columns]`.
     Tensor(*mut f32),
+    /// The integer path's codes, `[group][rows][columns]`.
+    Codes(*mut u32),
     /// The error map `rows x columns` against the 8-bit `target`, `channels` planes
     /// of the same size.
     Error {
@@ -288,6 +318,10 @@ struct LayerJob<'a> {
     plan: &'a LayerPlan,
     source: Source<'a>,
     dest: Dest,
+    /// On the integer path: the layer's integer plan and its input codes.
+    int8: Option<(&'a IntLayer, &'a [u32])>,
+    /// On the integer path at the AVX-512 level: whether the CPU has VNNI.
+    vnni: bool,
 }
 
 /// One thread's scratch rows, reserved at create.
@@ -302,6 +336,22 @@ struct ScratchBuffers {
     row: Vec<f32>,
     /// The last layer's output rows (all channels of one row), for the error map.
     last_rows: Vec<f32>,
+    /// The integer path's rows (empty on the f32 path).
+    codes: CodeScratch,
+}
+
+/// The integer path's scratch rows: as [`ScratchBuffers`]' in codes and sums.
+struct CodeScratch {
+    /// Prepared input rows, `[group][ky][prepared_len]`.
+    prepared: Vec<u32>,
+    /// One padded input row.
+    padded: Vec<u32>,
+    /// The exact sums of one output row, `[oc][phase][stage_columns]`.
+    stage: Vec<i32>,
+    /// One channel's sums with the phases joined.
+    joined: Vec<i32>,
+    /// One output row of one channel's values (inner layers).
+    values: Vec<f32>,
 }
 
 /// The sizes of [`ScratchBuffers`] for a network.
@@ -312,6 +362,10 @@ struct ScratchSizes {
     taps: usize,
     row: usize,
     last_rows: usize,
+    /// The integer path's row of values; 0 on the f32 path.
+    code_rows: usize,
+    /// Whether the integer path runs (its scratch is reserved).
+    int8: bool,
 }
 
 impl ScratchBuffers {
@@ -322,6 +376,16 @@ impl ScratchBuffers {
             taps: try_alloc(sizes.taps, "autoencoder rows")?,
             row: try_alloc(sizes.row, "autoencoder rows")?,
             last_rows: try_alloc(sizes.last_rows, "autoencoder rows")?,
+            codes: {
+                let n = |len: usize| if sizes.int8 { len } else { 0 };
+                CodeScratch {
+                    prepared: try_alloc(n(sizes.prepared), "autoencoder rows")?,
+                    padded: try_alloc(n(sizes.row), "autoencoder rows")?,
+                    stage: try_alloc(n(sizes.stage), "autoencoder rows")?,
+                    joined: try_alloc(n(sizes.row), "autoencoder rows")?,
+                    values: try_alloc(n(sizes.code_rows), "autoencoder rows")?,
+                }
+            },
         })
     }
 }
@@ -351,8 +415,14 @@ impl Executor {
     /// (1..=[`MAX_THREADS`]) that compute a share of every layer's rows while the
     /// caller's thread computes its own share; they wait on a condition variable
     /// between layers and frames, and nothing is allocated per run. The results are
-    /// bit-identical whatever the number of threads.
+    /// bit-identical whatever the number of threads. A QDQ int8 model runs on the
+    /// integer path where it can ([`Arithmetic::Auto`]).
     pub fn with_threads(network: Network, threads: usize) -> Result<Self> {
+        Self::build(network, threads, Arithmetic::Auto)
+    }
+
+    /// As [`Executor::with_threads`], with the arithmetic for a QDQ int8 model chosen.
+    pub fn build(network: Network, threads: usize, arithmetic: Arithmetic) -> Result<Self> {
         let mut activations = Vec::new();
         let mut plans = Vec::new();
         let mut sizes = ScratchSizes {
@@ -361,15 +431,12 @@ impl Executor {
             taps: 0,
             row: 0,
             last_rows: 0,
+            code_rows: 0,
+            int8: false,
         };
         for (index, layer) in network.layers.iter().enumerate() {
-            let (oh, ow) = layer.out_size;
-            if index + 1 < network.layers.len() {
-                activations.push(try_alloc(
-                    layer.out_channels * oh * ow,
-                    "autoencoder activations",
-                )?);
-            } else {
+            let (_, ow) = layer.out_size;
+            if index + 1 == network.layers.len() {
                 sizes.last_rows = layer.out_channels * ow;
             }
             let parts = layer
@@ -393,6 +460,30 @@ impl Executor {
                 .max(plan.phases * plan.stage_columns);
             plans.push(plan);
         }
+        let out_padded: Vec<usize> = plans.iter().map(|p| p.out_padded).collect();
+        let int8 = match arithmetic {
+            Arithmetic::Auto => int8::plans(&network, &out_padded)?,
+            Arithmetic::Float => None,
+        };
+        let mut codes = Vec::new();
+        for (index, layer) in network.layers.iter().enumerate() {
+            let (rows, columns) = layer.in_size;
+            let (oh, ow) = layer.out_size;
+            if int8.is_some() {
+                // Tensor `index` (the layer's input) as codes, 4 channels per word.
+                codes.push(try_alloc(
+                    layer.in_channels.div_ceil(4) * rows * columns,
+                    "autoencoder activations",
+                )?);
+                sizes.code_rows = sizes.code_rows.max(ow);
+            } else if index + 1 < network.layers.len() {
+                activations.push(try_alloc(
+                    layer.out_channels * oh * ow,
+                    "autoencoder activations",
+                )?);
+            }
+        }
+        sizes.int8 = int8.is_some();
         let helpers = (1..threads.clamp(1, MAX_THREADS))
             .map(|_| Helper::spawn(ScratchBuffers::new(sizes)?))
             .collect::<Result<Vec<_>>>()?;
@@ -403,7 +494,18 @@ impl Executor {
             helpers,
             network,
             cpu: CpuLevel::detect(),
+            int8: int8.map(|(layers, input)| Int8State {
+                layers,
+                input,
+                codes,
+                vnni: cpu_has_vnni(),
+            }),
         })
+    }
+
+    /// Whether the model runs on the integer path.
+    pub fn runs_int8(&self) -> bool {
+        self.int8.is_some()
     }
 
     /// The network it runs.
@@ -459,24 +561,41 @@ impl Executor {
                 }
             }
         };
+        if let Some(state) = self.int8.as_mut() {
+            let (rows, columns) = self.network.layers[0].in_size;
+            int8::pack_input(&input, &state.input, rows * columns, &mut state.codes[0]);
+        }
         for index in 0..count {
-            let (done, rest) = self.activations.split_at_mut(index.min(count - 1));
+            let stored = index.min(self.activations.len());
+            let (done, rest) = self.activations.split_at_mut(stored);
             let source = Source {
                 input: &input,
                 quantize_input: self.network.quantize_input,
                 stored: done,
             };
-            let dest = if index + 1 < count {
-                Dest::Tensor(rest[0].as_mut_ptr())
-            } else {
-                dest_last
+            // On the integer path: the layer's input codes and where its output goes.
+            let mut int8 = None;
+            let mut vnni = false;
+            let mut dest = match rest.first_mut() {
+                Some(activations) if index + 1 < count => Dest::Tensor(activations.as_mut_ptr()),
+                _ => dest_last,
             };
+            if let Some(state) = self.int8.as_mut() {
+                let (read, written) = state.codes.split_at_mut(index + 1);
+                int8 = Some((&state.layers[index], read[index].as_slice()));
+                vnni = state.vnni;
+                if let Some(codes) = written.first_mut() {
+                    dest = Dest::Codes(codes.as_mut_ptr());
+                }
+            }
             let layer = &self.network.layers[index];
             let job = LayerJob {
                 layer,
                 plan: &self.plans[index],
                 source,
                 dest,
+                int8,
+                vnni,
             };
             let rows = layer.out_size.0;
             let threads = (self.helpers.len() + 1)
@@ -518,6 +637,22 @@ unsafe fn run_rows(
     rows: core::ops::Range<usize>,
     buffers: &mut ScratchBuffers,
 ) {
+    if let Some((int, input)) = job.int8 {
+        #[cfg(x86_kernels)]
+        match cpu {
+            // SAFETY (all three): the CPU has the level (and VNNI where `vnni` says
+            // so), by the caller's contract.
+            CpuLevel::Avx512 if job.vnni => {
+                return unsafe { code_rows_vnni(job, int, input, rows, buffers) }
+            }
+            CpuLevel::Avx512 | CpuLevel::Avx2 => {
+                return unsafe { code_rows_avx2(job, int, input, rows, buffers) }
+            }
+            CpuLevel::Portable | CpuLevel::Baseline => {}
+        }
+        // SAFETY: the caller's contract.
+        return unsafe { code_rows::<int8::Portable>(job, int, input, rows, buffers) };
+    }
     #[cfg(x86_kernels)]
     match cpu {
         // SAFETY (both): the CPU has the level, by the caller's contract.
@@ -528,6 +663,177 @@ unsafe fn run_rows(
     let _ = cpu;
     // SAFETY: the caller's contract.
     unsafe { layer_rows::<8>(job, rows, buffers) }
+}
+
+/// Whether the CPU has AVX-512 VNNI.
+fn cpu_has_vnni() -> bool {
+    #[cfg(x86_kernels)]
+    {
+        std::arch::is_x86_feature_detected!("avx512vnni")
+    }
+    #[cfg(not(x86_kernels))]
+    {
+        false
+    }
+}
+
+#[cfg(x86_kernels)]
+#[target_feature(enable = "avx2")]
+unsafe fn code_rows_avx2(
+    job: &LayerJob<'_>,
+    int: &IntLayer,
+    input: &[u32],
+    rows: core::ops::Range<usize>,
+    b: &mut ScratchBuffers,
+) {
+    // SAFETY: the caller's contract.
+    unsafe { code_rows::<int8::Avx2>(job, int, input, rows, b) }
+}
+
+#[cfg(x86_kernels)]
+#[target_feature(enable = "avx512f,avx512vnni")]
+unsafe fn code_rows_vnni(
+    job: &LayerJob<'_>,
+    int: &IntLayer,
+    input: &[u32],
+    rows: core::ops::Range<usize>,
+    b: &mut ScratchBuffers,
+) {
+    // SAFETY: the caller's contract.
+    unsafe { code_rows::<int8::Vnni>(job, int, input, rows, b) }
+}
+
+/// The integer path's rows: from the input codes `input`.
+struct CodeRows<'a> {
+    codes: &'a [u32],
+    size: (usize, usize),
+    /// The input's zero code in every byte.
+    pad: u32,
+}
+
+impl Rows for CodeRows<'_> {
+    type Value = u32;
+    #[inline(always)]
+    fn pad(&self) -> u32 {
+        self.pad
+    }
+    #[inline(always)]
+    fn row(&self, group: usize, iy: usize, dst: &mut [u32]) {
+        let (rows, width) = self.size;
+        dst.copy_from_slice(&self.codes[(group * rows + iy) * width..][..width]);
+    }
+    #[inline(always)]
+    fn split_row(&self, at: (usize, usize), pl: usize, prepared: &mut [u32], len: usize) -> bool {
+        let (rows, width) = self.size;
+        let src = &self.codes[(at.0 * rows + at.1) * width..][..width];
+        split_padded(src, pl, prepared, len, self.pad, |v| v);
+        true
+    }
+}
+
+/// Computes output rows `rows` of `job` on the integer path with kernel family `K`.
+///
+/// # Safety
+/// As [`run_rows`], and the CPU has `K`'s instructions.
+#[inline(always)]
+unsafe fn code_rows<K: int8::Kernel>(
+    job: &LayerJob<'_>,
+    int: &IntLayer,
+    input: &[u32],
+    rows: core::ops::Range<usize>,
+    buffers: &mut ScratchBuffers,
+) {
+    let LayerJob {
+        layer, plan, dest, ..
+    } = job;
+    let (oh, ow) = layer.out_size;
+    let source = CodeRows {
+        codes: input,
+        size: layer.in_size,
+        pad: (int.input_zero as u32) * 0x0101_0101,
+    };
+    let geometry = (plan.stage_columns, plan.phases, plan.block);
+    let CodeScratch {
+        prepared,
+        padded,
+        stage,
+        joined,
+        values,
+    } = &mut buffers.codes;
+    for oy in rows {
+        compute_row(
+            layer,
+            plan,
+            int.in_groups,
+            &source,
+            oy,
+            (prepared, padded, &mut buffers.taps),
+            |prepared, taps, phase| {
+                int8::accumulate::<K>(int, geometry, prepared, taps, phase, stage)
+            },
+        );
+        for oc in 0..layer.out_channels {
+            let sums = &ordered_row(layer, plan, &stage[..], oc, joined)[..ow];
+            match *dest {
+                Dest::Codes(out) => {
+                    // SAFETY: row `oy` of group `oc / 4` is inside the next layer's
+                    // input codes, and only this thread writes it.
+                    let words = unsafe {
+                        core::slice::from_raw_parts_mut(out.add((oc / 4 * oh + oy) * ow), ow)
+                    };
+                    int8::finish_row(int, oc, sums, &mut values[..ow], Some(words));
+                }
+                Dest::Tensor(out) => {
+                    // SAFETY: row `oy` of channel `oc` is inside the destination, and
+                    // only this thread writes it.
+                    let dst = unsafe {
+                        core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
+                    };
+                    int8::finish_row(int, oc, sums, dst, None);
+                }
+                Dest::Error { .. } => {
+                    let dst = &mut buffers.last_rows[oc * ow..][..ow];
+                    int8::finish_row(int, oc, sums, dst, None);
+                }
+            }
+        }
+        if let Dest::Error { .. } = *dest {
+            // SAFETY: as `write_error_row` asks (checked by `run_with`).
+            unsafe { write_error_row(*dest, &buffers.last_rows, (oy, oh, ow)) }
+        }
+    }
+}
+
+/// Sums of channel `oc` of one output row in output column order: the stage's row, or
+/// (transposed convolutions) its phases joined into `joined` and cropped.
+#[inline(always)]
+fn ordered_row<'a, T: Copy>(
+    layer: &Layer,
+    plan: &LayerPlan,
+    stage: &'a [T],
+    oc: usize,
+    joined: &'a mut [T],
+) -> &'a [T] {
+    let columns = plan.stage_columns;
+    let sums = &stage[oc * plan.phases * columns..(oc + 1) * plan.phases * columns];
+    if plan.phases == 1 {
+        return sums;
+    }
+    // Column e of the uncropped output is column e / sx of phase e % sx; output
+    // column ox is e = ox + pl.
+    let sx = plan.phases;
+    let joined = &mut joined[..sx * columns];
+    if sx == 2 {
+        let (even, odd) = sums.split_at(columns);
+        interleave(&even[..columns], &odd[..columns], joined);
+    } else {
+        for (j, group) in joined.chunks_exact_mut(sx).enumerate() {
+            for (phase, v) in group.iter_mut().enumerate() {
+                *v = sums[phase * columns + j];
+            }
+        }
+    }
+    &joined[layer.pads[1]..]
 }
 
 #[cfg(x86_kernels)]
@@ -559,6 +865,7 @@ unsafe fn layer_rows<const W: usize>(
         plan,
         source,
         dest,
+        ..
     } = job;
     let (oh, ow) = layer.out_size;
     let mut scratch = Scratch {
@@ -568,7 +875,21 @@ unsafe fn layer_rows<const W: usize>(
         row: &mut buffers.row,
     };
     for oy in rows {
-        compute_row::<W>(layer, plan, source, oy, &mut scratch);
+        let rows = FloatRows {
+            layer,
+            plan,
+            source,
+        };
+        let stage = &mut *scratch.stage;
+        compute_row(
+            layer,
+            plan,
+            layer.in_channels,
+            &rows,
+            oy,
+            (scratch.prepared, scratch.row, scratch.taps),
+            |prepared, taps, phase| accumulate::<W>(plan, prepared, taps, phase, stage),
+        );
         match *dest {
             Dest::Tensor(out) => {
                 for oc in 0..layer.out_channels {
@@ -580,34 +901,49 @@ unsafe fn layer_rows<const W: usize>(
                     finish_row(job, &mut scratch, (oc, oy), dst);
                 }
             }
-            Dest::Error {
-                target,
-                error,
-                scaled,
-                channels,
-            } => {
+            Dest::Error { .. } => {
                 for oc in 0..layer.out_channels {
                     let dst = &mut buffers.last_rows[oc * ow..][..ow];
                     finish_row(job, &mut scratch, (oc, oy), dst);
                 }
-                // SAFETY: row `oy` of the error map is inside it (checked by `run_with`),
-                // and only this thread writes it.
-                let dst = unsafe { core::slice::from_raw_parts_mut(error.add(oy * ow), ow) };
-                // The channels' rows, then their scales' rows.
-                let (predictions, scales) = buffers.last_rows.split_at(channels * ow);
-                for c in 0..channels {
-                    // SAFETY: row `oy` of plane `c` is inside the target (checked by
-                    // `run_with`); it is only read.
-                    let truth =
-                        unsafe { core::slice::from_raw_parts(target.add((c * oh + oy) * ow), ow) };
-                    let prediction = &predictions[c * ow..][..ow];
-                    let scale = scaled.then(|| &scales[c * ow..][..ow]);
-                    error_row(c, truth, prediction, scale, dst);
-                }
-                mean_of_channels(channels, dst);
+                // SAFETY: as `write_error_row` asks (checked by `run_with`).
+                unsafe { write_error_row(*dest, &buffers.last_rows, (oy, oh, ow)) }
             }
+            Dest::Codes(_) => unreachable!("the f32 path writes no codes"),
         }
     }
+}
+
+/// Writes row `oy` of the error map of `dest` (a [`Dest::Error`]) from the last
+/// layer's output rows `last_rows` (`[channel][ow]`: the predictions, then their
+/// scales).
+///
+/// # Safety
+/// The error map and target of `dest` hold `oh x ow` pixels (C planes of the target),
+/// and no other thread writes row `oy`.
+#[inline(always)]
+unsafe fn write_error_row(dest: Dest, last_rows: &[f32], (oy, oh, ow): (usize, usize, usize)) {
+    let Dest::Error {
+        target,
+        error,
+        scaled,
+        channels,
+    } = dest
+    else {
+        return;
+    };
+    // SAFETY: row `oy` of the error map is inside it, and only this thread writes it.
+    let dst = unsafe { core::slice::from_raw_parts_mut(error.add(oy * ow), ow) };
+    // The channels' rows, then their scales' rows.
+    let (predictions, scales) = last_rows.split_at(channels * ow);
+    for c in 0..channels {
+        // SAFETY: row `oy` of plane `c` is inside the target; it is only read.
+        let truth = unsafe { core::slice::from_raw_parts(target.add((c * oh + oy) * ow), ow) };
+        let prediction = &predictions[c * ow..][..ow];
+        let scale = scaled.then(|| &scales[c * ow..][..ow]);
+        error_row(c, truth, prediction, scale, dst);
+    }
+    mean_of_channels(channels, dst);
 }
 
 // SAFETY: `run_rows`'s contract is the one `Work::run` asks of its callers.
@@ -624,20 +960,74 @@ unsafe impl Work for ScratchBuffers {
     }
 }
 
-/// Computes the sums of output row `oy` of every channel into `scratch.stage`.
+/// What [`compute_row`] reads: rows of one unit of a layer's input (a channel of
+/// floats, or the codes of 4 channels in one `u32` on the int8 path), and the value
+/// padding stands for.
+trait Rows {
+    /// One unit's value at one pixel.
+    type Value: Copy;
+    /// The value of a padded pixel (0.0, or the code of 0.0).
+    fn pad(&self) -> Self::Value;
+    /// Writes input row `iy` of unit `unit` (`dst.len()` columns) into `dst`.
+    fn row(&self, unit: usize, iy: usize, dst: &mut [Self::Value]);
+    /// For a stride-2 convolution: input row `at.1` of unit `at.0`, padded by `pl`
+    /// pixels on the left and to the end, split into its even columns (the first
+    /// `phase_len` values of `prepared`) and odd ones (the next) in one pass; `false`,
+    /// writing nothing, where only the general path (pad, then split) can.
+    fn split_row(
+        &self,
+        at: (usize, usize),
+        pl: usize,
+        prepared: &mut [Self::Value],
+        phase_len: usize,
+    ) -> bool;
+}
+
+/// The f32 path's rows: from the tensors of [`Source`], through the layer's roundings.
+struct FloatRows<'a> {
+    layer: &'a Layer,
+    plan: &'a LayerPlan,
+    source: &'a Source<'a>,
+}
+
+impl Rows for FloatRows<'_> {
+    type Value = f32;
+    #[inline(always)]
+    fn pad(&self) -> f32 {
+        0.0
+    }
+    #[inline(always)]
+    fn row(&self, unit: usize, iy: usize, dst: &mut [f32]) {
+        self.source.row(self.layer, self.plan, unit, iy, dst)
+    }
+    #[inline(always)]
+    fn split_row(&self, at: (usize, usize), pl: usize, prepared: &mut [f32], len: usize) -> bool {
+        self.source
+            .split_row(self.layer, self.plan, at, pl, prepared, len)
+    }
+}
+
+/// Computes the sums of output row `oy` of every output channel: prepares the input
+/// rows the row needs (`units` units of the input: channels, or channel groups), lists
+/// the taps, and hands each list (one per output phase) to `accumulate` with the
+/// phase's index.
 #[inline(always)]
-fn compute_row<const W: usize>(
+fn compute_row<R: Rows>(
     layer: &Layer,
     plan: &LayerPlan,
-    source: &Source<'_>,
+    units: usize,
+    rows: &R,
     oy: usize,
-    scratch: &mut Scratch<'_>,
+    scratch: (&mut [R::Value], &mut [R::Value], &mut [Tap]),
+    mut accumulate: impl FnMut(&[R::Value], &[Tap], usize),
 ) {
+    let (prepared_rows, padded_row, tap_list) = scratch;
     let (ih, iw) = layer.in_size;
     let (sy, sx) = layer.stride;
     let (kh, kw) = layer.kernel;
     let pt = layer.pads[0];
     let len = plan.prepared_len;
+    let pad = rows.pad();
     match layer.kind {
         LayerKind::Conv => {
             let pl = layer.pads[1];
@@ -647,22 +1037,20 @@ fn compute_row<const W: usize>(
                 let Some(iy) = (oy * sy + ky).checked_sub(pt).filter(|&iy| iy < ih) else {
                     continue;
                 };
-                for ic in 0..layer.in_channels {
-                    let base = (ic * kh + ky) * len;
-                    let prepared = &mut scratch.prepared[base..base + len];
+                for unit in 0..units {
+                    let base = (unit * kh + ky) * len;
+                    let prepared = &mut prepared_rows[base..base + len];
                     if sx == 1 {
-                        prepared[..pl].fill(0.0);
-                        prepared[pl + iw..].fill(0.0);
-                        source.row(layer, plan, ic, iy, &mut prepared[pl..pl + iw]);
-                    } else if sx != 2
-                        || !source.split_row(layer, plan, (ic, iy), pl, prepared, phase_len)
-                    {
+                        prepared[..pl].fill(pad);
+                        prepared[pl + iw..].fill(pad);
+                        rows.row(unit, iy, &mut prepared[pl..pl + iw]);
+                    } else if sx != 2 || !rows.split_row((unit, iy), pl, prepared, phase_len) {
                         // The padded row, then its phases: phase p holds the padded
                         // columns e = p, p + sx, ...
-                        let padded = &mut scratch.row[..sx * phase_len];
-                        padded[..pl].fill(0.0);
-                        padded[pl + iw..].fill(0.0);
-                        source.row(layer, plan, ic, iy, &mut padded[pl..pl + iw]);
+                        let padded = &mut padded_row[..sx * phase_len];
+                        padded[..pl].fill(pad);
+                        padded[pl + iw..].fill(pad);
+                        rows.row(unit, iy, &mut padded[pl..pl + iw]);
                         if sx == 2 {
                             let (even, odd) = prepared.split_at_mut(phase_len);
                             split_phases(padded, even, &mut odd[..phase_len], |v| v);
@@ -675,62 +1063,50 @@ fn compute_row<const W: usize>(
                         }
                     }
                     for kx in 0..kw {
-                        scratch.taps[count] = Tap {
+                        tap_list[count] = Tap {
                             offset: base + (kx % sx) * phase_len + kx / sx,
-                            weights: (ic * kh + ky) * kw + kx,
+                            weights: (unit * kh + ky) * kw + kx,
                         };
                         count += 1;
                     }
                 }
             }
-            accumulate::<W>(
-                plan,
-                scratch.prepared,
-                &scratch.taps[..count],
-                0,
-                scratch.stage,
-            );
+            accumulate(prepared_rows, &tap_list[..count], 0);
         }
         LayerKind::ConvTranspose => {
             let shift = plan.prepared_phase;
             let ext_oy = oy + pt;
-            let rows = |ky: usize| {
+            let input_row = |ky: usize| {
                 ext_oy
                     .checked_sub(ky)
                     .filter(|s| s % sy == 0 && s / sy < ih)
                     .map(|s| s / sy)
             };
             for ky in 0..kh {
-                let Some(iy) = rows(ky) else { continue };
-                for ic in 0..layer.in_channels {
-                    let base = (ic * kh + ky) * len;
-                    let prepared = &mut scratch.prepared[base..base + len];
-                    prepared[..shift].fill(0.0);
-                    prepared[shift + iw..].fill(0.0);
-                    source.row(layer, plan, ic, iy, &mut prepared[shift..shift + iw]);
+                let Some(iy) = input_row(ky) else { continue };
+                for unit in 0..units {
+                    let base = (unit * kh + ky) * len;
+                    let prepared = &mut prepared_rows[base..base + len];
+                    prepared[..shift].fill(pad);
+                    prepared[shift + iw..].fill(pad);
+                    rows.row(unit, iy, &mut prepared[shift..shift + iw]);
                 }
             }
             for phase in 0..sx {
                 let mut count = 0;
-                for ky in (0..kh).filter(|&ky| rows(ky).is_some()) {
-                    for ic in 0..layer.in_channels {
-                        let base = (ic * kh + ky) * len;
+                for ky in (0..kh).filter(|&ky| input_row(ky).is_some()) {
+                    for unit in 0..units {
+                        let base = (unit * kh + ky) * len;
                         for kx in (phase..kw).step_by(sx) {
-                            scratch.taps[count] = Tap {
+                            tap_list[count] = Tap {
                                 offset: base + shift - (kx - phase) / sx,
-                                weights: (ic * kh + ky) * kw + kx,
+                                weights: (unit * kh + ky) * kw + kx,
                             };
                             count += 1;
                         }
                     }
                 }
-                accumulate::<W>(
-                    plan,
-                    scratch.prepared,
-                    &scratch.taps[..count],
-                    phase,
-                    scratch.stage,
-                );
+                accumulate(prepared_rows, &tap_list[..count], phase);
             }
         }
     }
@@ -934,11 +1310,45 @@ mod avx512 {
     }
 }
 
+/// Input row `src` padded by `pl` values `pad` on the left and by `pad` to the end,
+/// split into its even columns (the first `phase_len` values of `prepared`) and odd
+/// ones (the next) in one pass, each value through `f`; returns the parts holding the
+/// input's even and odd columns (for roundings after).
+#[inline(always)]
+fn split_padded<'a, S: Copy, T: Copy>(
+    src: &[S],
+    pl: usize,
+    prepared: &'a mut [T],
+    phase_len: usize,
+    pad: T,
+    f: impl Fn(S) -> T,
+) -> (&'a mut [T], &'a mut [T]) {
+    let (even, odd) = prepared.split_at_mut(phase_len);
+    let odd = &mut odd[..phase_len];
+    let width = src.len();
+    // Padded column e = pl + i holds input column i: phase e % 2, index e / 2. The
+    // input's even columns land in the phase of pl's parity from index pl / 2, its
+    // odd ones in the other phase from index (pl + 1) / 2.
+    let (evens, odds) = (width.div_ceil(2), width / 2);
+    let (first, second, a, b) = if pl.is_multiple_of(2) {
+        (even, odd, pl / 2, pl / 2)
+    } else {
+        (odd, even, pl / 2, pl / 2 + 1)
+    };
+    first[..a].fill(pad);
+    first[a + evens..].fill(pad);
+    second[..b].fill(pad);
+    second[b + odds..].fill(pad);
+    let (first, second) = (&mut first[a..a + evens], &mut second[b..b + odds]);
+    split_phases(src, first, second, f);
+    (first, second)
+}
+
 /// `first[j] = f(src[2j])`, `second[j] = f(src[2j + 1])` (`first` holds
 /// `ceil(len / 2)` values, `second` `floor(len / 2)`; indexed loops of known length
 /// vectorise into shuffles, iterator chains did not).
 #[inline(always)]
-fn split_phases<T: Copy>(src: &[T], first: &mut [f32], second: &mut [f32], f: impl Fn(T) -> f32) {
+fn split_phases<S: Copy, T>(src: &[S], first: &mut [T], second: &mut [T], f: impl Fn(S) -> T) {
     let pairs = second.len().min(src.len() / 2).min(first.len());
     let (head, tail) = src.split_at(2 * pairs);
     for j in 0..pairs {
@@ -952,7 +1362,7 @@ fn split_phases<T: Copy>(src: &[T], first: &mut [f32], second: &mut [f32], f: im
 
 /// `pairs[2j] = even[j]`, `pairs[2j + 1] = odd[j]`.
 #[inline(always)]
-fn interleave(even: &[f32], odd: &[f32], pairs: &mut [f32]) {
+fn interleave<T: Copy>(even: &[T], odd: &[T], pairs: &mut [T]) {
     let n = even.len().min(odd.len()).min(pairs.len() / 2);
     let (pairs, even, odd) = (&mut pairs[..2 * n], &even[..n], &odd[..n]);
     for j in 0..n {
@@ -971,51 +1381,36 @@ fn finish_row(job: &LayerJob<'_>, scratch: &mut Scratch<'_>, at: (usize, usize),
         source,
         ..
     } = job;
-    let (stage, row) = (&*scratch.stage, &mut *scratch.row);
     let (oc, oy) = at;
     let bias = layer.bias[oc];
-    let columns = plan.stage_columns;
-    let sums = &stage[oc * plan.phases * columns..(oc + 1) * plan.phases * columns];
-    if plan.phases == 1 {
-        for (d, &s) in dst.iter_mut().zip(sums) {
-            *d = bias + s;
-        }
-    } else {
-        // Interleave the phases (column e of the uncropped output is column e / sx of
-        // phase e % sx), then crop: output column ox is e = ox + pl.
-        let (sx, pl) = (plan.phases, layer.pads[1]);
-        let joined = &mut row[..sx * columns];
-        if sx == 2 {
-            let (even, odd) = sums.split_at(columns);
-            interleave(&even[..columns], &odd[..columns], joined);
-        } else {
-            for (j, group) in joined.chunks_exact_mut(sx).enumerate() {
-                for (phase, v) in group.iter_mut().enumerate() {
-                    *v = sums[phase * columns + j];
-                }
-            }
-        }
-        for (d, &s) in dst.iter_mut().zip(&joined[pl..]) {
-            *d = bias + s;
-        }
+    let sums = ordered_row(layer, plan, scratch.stage, oc, scratch.row);
+    for (d, &s) in dst.iter_mut().zip(sums) {
+        *d = bias + s;
     }
     for op in &layer.post {
-        // One loop per operation, so each vectorises.
-        match *op {
-            PostOp::Quantize(q) => dst.iter_mut().for_each(|v| *v = q.apply(*v)),
-            PostOp::Activate(Activation::Identity) => {}
-            PostOp::Activate(Activation::Relu) => dst.iter_mut().for_each(|v| *v = v.max(0.0)),
-            PostOp::Activate(Activation::LeakyRelu(alpha)) => dst
-                .iter_mut()
-                .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
-            PostOp::Activate(Activation::Sigmoid) => dst
-                .iter_mut()
-                .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
-            PostOp::Add(t) => {
-                let (oh, ow) = layer.out_size;
-                let skip = &source.stored[t - 1][(oc * oh + oy) * ow..][..ow];
-                dst.iter_mut().zip(skip).for_each(|(v, &s)| *v += s);
-            }
+        if let PostOp::Add(t) = *op {
+            let (oh, ow) = layer.out_size;
+            let skip = &source.stored[t - 1][(oc * oh + oy) * ow..][..ow];
+            dst.iter_mut().zip(skip).for_each(|(v, &s)| *v += s);
+        } else {
+            apply_elementwise(*op, dst);
         }
+    }
+}
+
+/// Applies an activation or rounding to every value of `row`, one loop per operation
+/// so each vectorises (an `Add` needs its tensor: the caller's).
+#[inline(always)]
+pub(super) fn apply_elementwise(op: PostOp, row: &mut [f32]) {
+    match op {
+        PostOp::Quantize(q) => row.iter_mut().for_each(|v| *v = q.apply(*v)),
+        PostOp::Activate(Activation::Identity) | PostOp::Add(_) => {}
+        PostOp::Activate(Activation::Relu) => row.iter_mut().for_each(|v| *v = v.max(0.0)),
+        PostOp::Activate(Activation::LeakyRelu(alpha)) => row
+            .iter_mut()
+            .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
+        PostOp::Activate(Activation::Sigmoid) => row
+            .iter_mut()
+            .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
     }
 }

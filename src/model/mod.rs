@@ -7,11 +7,12 @@ pub mod error_map;
 pub mod executor;
 #[cfg(feature = "model-export")]
 pub mod export;
+mod int8;
 pub mod network;
 mod parse;
 mod threads;
 
-pub use executor::{Executor, Input, Output};
+pub use executor::{Arithmetic, Executor, Input, Output};
 pub use network::{ModelInfo, Network};
 
 use crate::config::{Config, Layout, ModelSource};

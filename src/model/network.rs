@@ -104,8 +104,32 @@ impl Quantization {
     /// The value after quantising and dequantising (round half to even, as ONNX).
     #[inline]
     pub fn apply(&self, x: f32) -> f32 {
+        (self.quantize(x) - self.zero_point) * self.scale
+    }
+
+    /// The quantised value of `x` (`QuantizeLinear`), in `range`.
+    #[inline]
+    pub fn quantize(&self, x: f32) -> f32 {
         let q = (x / self.scale).round_ties_even() + self.zero_point;
-        (q.clamp(self.range.0, self.range.1) - self.zero_point) * self.scale
+        q.clamp(self.range.0, self.range.1)
+    }
+
+    /// `x`'s code: its quantised value counted from the range's start, 0..=255 (the
+    /// int8 executor stores signed and unsigned grids alike as bytes).
+    #[inline]
+    pub fn code(&self, x: f32) -> u8 {
+        (self.quantize(x) - self.range.0) as u8
+    }
+
+    /// The code of 0.0 (the zero point counted from the range's start).
+    pub fn zero_code(&self) -> u8 {
+        (self.zero_point.clamp(self.range.0, self.range.1) - self.range.0) as u8
+    }
+
+    /// The value code `code` stands for.
+    #[inline]
+    pub fn value(&self, code: u8) -> f32 {
+        (f32::from(code) + self.range.0 - self.zero_point) * self.scale
     }
 }
 
@@ -148,6 +172,10 @@ pub struct Layer {
     pub output_padding: (usize, usize),
     /// Weights as `[out][in][ky][kx]` (transposed convolutions' `[in][out]` swapped).
     pub weights: Vec<f32>,
+    /// For int8 weights (a `DequantizeLinear` with zero points 0): the scale of each
+    /// output channel's weights, so `weights / scale` are the int8 values; `None` for
+    /// float weights.
+    pub weight_scales: Option<Vec<f32>>,
     /// Bias per output channel.
     pub bias: Vec<f32>,
     /// Activations, int8 roundings and residual additions after the convolution, in

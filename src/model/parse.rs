@@ -68,8 +68,14 @@ impl<'a> Graph<'a> {
 
     /// A weight's values: a constant, or DequantizeLinear of constants.
     fn weight(&self, name: &str) -> Result<Vec<f32>> {
+        Ok(self.weight_with_scales(name)?.0)
+    }
+
+    /// A weight's values, and for a DequantizeLinear of int8 values with zero points 0
+    /// its scales and the axis they run along (`None` for float weights).
+    fn weight_with_scales(&self, name: &str) -> Result<(Vec<f32>, Option<WeightScales>)> {
         if let Some(t) = self.constant(name) {
-            return tensor_values(t);
+            return Ok((tensor_values(t)?, None));
         }
         let node = self
             .producers
@@ -104,7 +110,7 @@ impl<'a> Graph<'a> {
             .iter()
             .skip(axis.max(0) as usize + 1)
             .fold(1usize, |n, &d| n.saturating_mul(d));
-        Ok(values
+        let dequantised = values
             .iter()
             .enumerate()
             .map(|(i, &v)| {
@@ -115,7 +121,9 @@ impl<'a> Graph<'a> {
                 };
                 (v - zeros[c.min(zeros.len() - 1)]) * scales[c]
             })
-            .collect())
+            .collect();
+        let symmetric_int8 = is_signed(q) && zeros.iter().all(|&z| z == 0.0);
+        Ok((dequantised, symmetric_int8.then_some((scales, axis))))
     }
 
     /// Dimensions of a weight: a constant, or the constant behind a DequantizeLinear.
@@ -156,6 +164,9 @@ impl<'a> Graph<'a> {
         })
     }
 }
+
+/// The scales of int8 weights and the axis they run along.
+type WeightScales = (Vec<f32>, i64);
 
 /// The network as the nodes read so far make it.
 struct Builder<'g, 'a> {
@@ -541,7 +552,15 @@ fn convolution(
     if stride.len() != 2 || pads.len() != 4 || output_padding.len() != 2 || stride.contains(&0) {
         return Err(fail(format_args!("bad strides or pads")));
     }
-    let raw = graph.weight(&node.input[1])?;
+    let (raw, scales) = graph.weight_with_scales(&node.input[1])?;
+    // The int8 executor needs one scale per output channel (axis 0 of a Conv's
+    // weights, 1 of a ConvTranspose's) or one for all.
+    let out_axis = i64::from(kind == LayerKind::ConvTranspose);
+    let weight_scales = scales.and_then(|(scales, axis)| match scales.len() {
+        1 => Some(vec![scales[0]; out_c]),
+        n if n == out_c && axis == out_axis => Some(scales),
+        _ => None,
+    });
     let taps = kernel.0 * kernel.1;
     let expected = in_c.checked_mul(out_c).and_then(|n| n.checked_mul(taps));
     if expected != Some(raw.len()) || taps == 0 {
@@ -601,6 +620,7 @@ fn convolution(
         pads: [pads[0], pads[1], pads[2], pads[3]],
         output_padding: (output_padding[0], output_padding[1]),
         weights,
+        weight_scales,
         bias,
         post: Vec::new(),
         in_size: size,

@@ -222,13 +222,42 @@ fn config(
     config.detector = detector;
     config.focal_length_px = focal;
     if detector == DetectorKind::Autoencoder {
-        config.model = options.model.clone();
+        config.model = options
+            .model
+            .as_ref()
+            .map(|model| retargeted(model, &config));
     }
     config.momentum = options.momentum.unwrap_or(config.momentum);
     config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
     config.calibrate = options.calibrate.unwrap_or(config.calibrate);
     config.motion = options.motion.unwrap_or(config.motion);
     config
+}
+
+/// `model` re-targeted to the analysis resolution of `config` where it declares
+/// another (as the library does with its built-in model), so one file is evaluated
+/// on sequences of every size; unchanged where it cannot be (the library then says
+/// why).
+fn retargeted(model: &maritime_roi::ModelSource, config: &Config) -> maritime_roi::ModelSource {
+    use maritime_roi::model::network::{decode, metadata, retarget};
+    let maritime_roi::ModelSource::Bytes(bytes) = model else {
+        return model.clone();
+    };
+    let Ok(layout) = config.layout() else {
+        return model.clone();
+    };
+    let size = (layout.analysis_width, layout.analysis_height);
+    let Ok(mut proto) = decode(bytes) else {
+        return model.clone();
+    };
+    match metadata(&proto) {
+        Ok(info) if (info.width, info.height) != size => {}
+        _ => return model.clone(),
+    }
+    match retarget(&mut proto, size.0, size.1) {
+        Ok(()) => maritime_roi::ModelSource::Bytes(prost::Message::encode_to_vec(&proto)),
+        Err(_) => model.clone(),
+    }
 }
 
 /// Runs the evaluation.

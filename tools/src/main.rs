@@ -3,7 +3,7 @@
 //! speed), `eval` (the paper's metrics on labelled folders), `recall` (the C demo's
 //! rectangles against a clip's truth), `model-bench` and `hook-bench` (the autoencoder's
 //! executor and backend path), `encode-bench` (the rectangles' effect on an encoded
-//! stream), `export-model` and `model-run` (models per the contract). `mroi --help` prints every option.
+//! stream), `export-model`, `retarget-model` and `model-run` (models per the contract). `mroi --help` prints every option.
 
 use maritime_roi::DetectorKind;
 use mroi_tools::clip::ClipWriter;
@@ -35,11 +35,11 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--warmup 0]
+                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--warmup 0]
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
-       mroi model-bench [--sizes 960x544,1920x1088] [--runs 10] [--decoder-kernel 3]
+       mroi model-bench [--sizes 960x544,1920x1088] [--runs 10] [--decoder-kernel 3] [--model FILE]
   The autoencoder's time in the library's executor and in tract's plan.
        mroi hook-bench [--runs 50] [--size 3840x2160]
   The GPU backend path's own work per frame (4K by default), with a hook whose infer does nothing
@@ -57,6 +57,9 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                          [--channels 1|3] [--skips none|add|add-before-activation|concat] [--int8 0|1] [--scale 0|1]
   The paper's base architecture with random weights, per the model contract (luma or RGB,
   optionally U-Net skips, an int8 QDQ graph, a predicted scale).
+       mroi retarget-model --model FILE.onnx --out FILE.onnx [--width 960] [--height 544]
+  A model of the executor's family re-targeted to another input size (its weights do not
+  depend on the size), as the library re-targets its built-in model.
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
   Checks a model as mroi_create does and runs it in the library's executor on a raw
   little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction ([2C, H, W]:
@@ -501,19 +504,32 @@ fn parse_sizes(text: &str) -> Result<Vec<(u32, u32)>, String> {
 }
 
 fn model_bench(args: &[String]) -> Result<(), String> {
-    let options = Options::parse(args, &["sizes", "runs", "decoder-kernel"])?;
+    let options = Options::parse(args, &["sizes", "runs", "decoder-kernel", "model"])?;
     let sizes = parse_sizes(&options.get("sizes", "960x544,1920x1088".to_string())?)?;
     let runs = options.get("runs", 10usize)?;
     let decoder_kernel = options.get("decoder-kernel", 3usize)?;
+    let model = match options.get("model", String::new())? {
+        path if path.is_empty() => None,
+        path => Some(std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?),
+    };
     println!(
-        "| size | MACs | maritime-roi executor ms (1 thread) | (2 threads) | tract plan ms |\n|---|---:|---:|---:|---:|"
+        "| size | MACs | arithmetic | maritime-roi executor ms (1 thread) | (2 threads) | tract plan ms |\n|---|---:|---|---:|---:|---:|"
     );
     for (w, h) in sizes {
-        let (ours, ours_2, tract, macs) =
-            mroi_tools::model_bench::time(w as usize, h as usize, decoder_kernel, runs)?;
+        let t = mroi_tools::model_bench::time(
+            w as usize,
+            h as usize,
+            decoder_kernel,
+            runs,
+            model.as_deref(),
+        )?;
         println!(
-            "| {w}x{h} | {:.0} M | {ours:.2} | {ours_2:.2} | {tract:.2} |",
-            macs as f64 / 1e6
+            "| {w}x{h} | {:.0} M | {} | {:.2} | {:.2} | {:.2} |",
+            t.macs as f64 / 1e6,
+            if t.int8 { "int8" } else { "f32" },
+            t.ours,
+            t.ours_2,
+            t.tract
         );
     }
     Ok(())
@@ -760,6 +776,27 @@ fn export_model(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn retarget_model(args: &[String]) -> Result<(), String> {
+    use maritime_roi::model::network::{decode, retarget};
+    let options = Options::parse(args, &["model", "width", "height", "out"])?;
+    let path: String = options.get("model", String::new())?;
+    let out: String = options.get("out", String::new())?;
+    if path.is_empty() || out.is_empty() {
+        return Err("retarget-model needs --model FILE.onnx and --out FILE.onnx".into());
+    }
+    let (width, height) = (
+        options.get("width", 960usize)?,
+        options.get("height", 544usize)?,
+    );
+    let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {path}: {e}"))?;
+    let mut proto = decode(&bytes).map_err(|e| e.to_string())?;
+    retarget(&mut proto, width, height).map_err(|e| e.to_string())?;
+    std::fs::write(&out, prost::Message::encode_to_vec(&proto))
+        .map_err(|e| format!("cannot write {out}: {e}"))?;
+    println!("{path} re-targeted to {width}x{height} -> {out}");
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let result = match args.first().map(String::as_str) {
@@ -769,6 +806,7 @@ fn main() -> ExitCode {
         Some("eval") => eval(&args[1..]),
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
+        Some("retarget-model") => retarget_model(&args[1..]),
         Some("model-run") => model_run(&args[1..]),
         Some("motion") => motion(&args[1..]),
         Some("hook-bench") => hook_bench(&args[1..]),

@@ -14,41 +14,70 @@ fn median(mut samples: Vec<f64>) -> f64 {
     samples[samples.len() / 2]
 }
 
-/// Milliseconds per run: (ours on the caller's thread, ours on 2 threads, tract's plan),
-/// and the multiply-adds.
+/// What [`time`] measures.
+pub struct Timing {
+    /// Ours on the caller's thread, ms.
+    pub ours: f64,
+    /// Ours on 2 threads, ms.
+    pub ours_2: f64,
+    /// tract's plan, ms.
+    pub tract: f64,
+    /// Multiply-adds per run.
+    pub macs: usize,
+    /// Whether ours ran the integer path (a QDQ int8 model).
+    pub int8: bool,
+}
+
+/// Milliseconds per run of ours (1 and 2 threads) and of tract's plan, for `model`
+/// (ONNX bytes of the executor's family, re-targeted to `width x height` as the
+/// built-in model is) or, with `None`, the base architecture with random weights.
 pub fn time(
     width: usize,
     height: usize,
     decoder_kernel: usize,
     runs: usize,
-) -> Result<(f64, f64, f64, usize), String> {
-    let mut arch = Architecture::base(width, height);
-    arch.decoder_kernel = decoder_kernel;
-    let proto = decode(&onnx_bytes(&arch)).map_err(|e| e.to_string())?;
+    model: Option<&[u8]>,
+) -> Result<Timing, String> {
+    let proto = match model {
+        Some(bytes) => {
+            let mut proto = decode(bytes).map_err(|e| e.to_string())?;
+            maritime_roi::model::network::retarget(&mut proto, width, height)
+                .map_err(|e| e.to_string())?;
+            proto
+        }
+        None => {
+            let mut arch = Architecture::base(width, height);
+            arch.decoder_kernel = decoder_kernel;
+            decode(&onnx_bytes(&arch)).map_err(|e| e.to_string())?
+        }
+    };
     let network = Network::parse(&proto).map_err(|e| e.to_string())?;
+    let history = network.info.history * network.info.channels;
     let macs = network.macs();
     let (plan, _) = tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
     let pixels = width * height;
-    let frames: Vec<Vec<u8>> = (0..5)
+    let frames: Vec<Vec<u8>> = (0..=history)
         .map(|f| {
             (0..pixels)
                 .map(|i| ((i * 13 + f * 7) % 256) as u8)
                 .collect()
         })
         .collect();
-    let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+    let refs: Vec<&[u8]> = frames[..history].iter().map(|f| f.as_slice()).collect();
     let mut error = vec![0.0f32; pixels];
     let mut ours = [0.0f64; 2];
+    let mut int8 = false;
     for (slot, threads) in ours.iter_mut().zip([1, 2]) {
         let network = Network::parse(&proto).map_err(|e| e.to_string())?;
         let mut executor = Executor::with_threads(network, threads).map_err(|e| e.to_string())?;
+        int8 = executor.runs_int8();
         let mut samples = Vec::new();
         for i in 0..runs + 2 {
             let start = Instant::now();
             executor.run(
                 Input::Frames(&refs),
                 Output::Error {
-                    target: &frames[4],
+                    target: &frames[history],
                     error: &mut error,
                 },
             );
@@ -58,13 +87,13 @@ pub fn time(
         }
         *slot = median(samples);
     }
-    let input: Vec<f32> = frames[..4]
+    let input: Vec<f32> = frames[..history]
         .iter()
         .flatten()
         .map(|&v| v as f32 / 255.0)
         .collect();
     let tensor = Tensor::from(
-        tract_ndarray::Array4::from_shape_vec((1, 4, height, width), input)
+        tract_ndarray::Array4::from_shape_vec((1, history, height, width), input)
             .map_err(|e| e.to_string())?,
     );
     let mut theirs = Vec::new();
@@ -78,7 +107,13 @@ pub fn time(
             theirs.push(start.elapsed().as_secs_f64() * 1e3);
         }
     }
-    Ok((ours[0], ours[1], median(theirs), macs))
+    Ok(Timing {
+        ours: ours[0],
+        ours_2: ours[1],
+        tract: median(theirs),
+        macs,
+        int8,
+    })
 }
 
 unsafe extern "C" fn noop_init(

@@ -1,0 +1,668 @@
+//! The executor's integer arithmetic for QDQ int8 models (`QuantizeLinear ->
+//! DequantizeLinear` on the input and after every layer, int8 weights with one scale
+//! per output channel, as onnxruntime's `quantize_static` writes them).
+//!
+//! Every tensor is kept as codes: a byte per value, its quantised value counted from
+//! the grid's start (0..=255 for uint8 and int8 grids alike), four channels in one
+//! `u32` (channel `4g + k` in byte `k` of group `g`), so a group's pixel is one 4-byte
+//! element and the row machinery of the f32 path (padding, stride phases, taps) serves
+//! unchanged. A layer's sum is exact in `i32`:
+//! `acc = bias + sum over taps and channels of (code - input zero) * weight`, with
+//! the input's zero code subtracted once per output row through the weights' sums,
+//! so padding is the zero code. The sum is then rounded to the grid of the layer's
+//! first `QuantizeLinear` as onnxruntime's `QLinearConv` does
+//! (`round_half_even(clamp(acc * input scale * weight scale / output scale))` in
+//! f32), and what the graph does next (an activation and the next rounding, or the
+//! last layer's sigmoid) is computed on that grid's values with the f32 path's own
+//! operations, in vector loops: where the rounded sum equals the f32 path's, so do
+//! all the values after it, bit for bit.
+//!
+//! Kernels: AVX-512 VNNI (`vpdpbusd`, four byte products per lane), AVX2
+//! (`vpmaddwd` on 16-bit halves: exact, no saturating `vpmaddubsw`), and plain code
+//! for the rest (NEON on aarch64). Integer sums are exact, so every level and thread
+//! count gives the same codes.
+
+use super::executor::{Input, Tap};
+use super::network::{Activation, Layer, Network, PostOp, Quantization};
+use crate::error::{try_alloc, Result};
+
+/// A layer's integer weights and rounding, fixed at create.
+pub(super) struct IntLayer {
+    /// Input channels in groups of 4 (the last group padded with zero weights).
+    pub in_groups: usize,
+    /// Output channels per row of `packed` (the f32 plan's `out_padded`).
+    pub out_padded: usize,
+    /// `[(g * kh + ky) * kw + kx][oc]`: the 4 int8 weights of input group `g` for
+    /// output channel `oc`, channel `4g + k` in byte `k`.
+    pub packed: Vec<u32>,
+    /// The same weights as two pairs of 16-bit values (bytes 0 and 2; 1 and 3), for
+    /// the AVX2 kernel.
+    pub pairs: Vec<[u32; 2]>,
+    /// The sum of each entry's 4 weights.
+    pub sums: Vec<i32>,
+    /// Bias per output channel in units of input scale x weight scale.
+    pub bias: Vec<i32>,
+    /// The code of 0.0 in the input's grid.
+    pub input_zero: i32,
+    /// Per output channel: input scale x weight scale / output scale.
+    pub multiplier: Vec<f32>,
+    /// The grid the layer's sum is rounded to (its first post-operation).
+    pub output: Quantization,
+    /// The post-operations after that rounding (activations and roundings).
+    pub post: Vec<PostOp>,
+    /// An inner layer: the rounding the next layer reads (the last of `post`), whose
+    /// codes it stores.
+    pub next: Option<Quantization>,
+}
+
+/// The input's grid and its codes of 8-bit frame values.
+pub(super) struct InputCodes {
+    /// The input's rounding.
+    pub grid: Quantization,
+    /// Channels of the input (`n * C`).
+    pub channels: usize,
+    /// Channel groups of the input.
+    pub groups: usize,
+    /// The code of frame value `v` (`v / 255` rounded to the grid).
+    pub of_frame_value: [u8; 256],
+}
+
+/// The grid each layer of `network` reads, or `None` where a layer is outside what
+/// the integer path runs: a chain of layers whose weights are int8 with a scale per
+/// output channel, whose input and outputs are rounded to int8 grids, each layer's
+/// post-operations starting with the rounding of its sum and (but the last layer's)
+/// ending with the rounding the next layer reads. Models with `Add` or `Concat`
+/// skips, float weights or other roundings run on the f32 path, which reproduces the
+/// roundings in f32.
+fn grids(network: &Network) -> Option<Vec<Quantization>> {
+    let mut grid = network.quantize_input?;
+    let mut grids = Vec::with_capacity(network.layers.len());
+    let count = network.layers.len();
+    for (index, layer) in network.layers.iter().enumerate() {
+        if layer.inputs != [index] || layer.quantize_read.is_some() {
+            return None;
+        }
+        layer.weight_scales.as_ref()?;
+        grids.push(grid);
+        let Some(PostOp::Quantize(_)) = layer.post.first() else {
+            return None;
+        };
+        if layer.post.iter().any(|op| matches!(op, PostOp::Add(_))) {
+            return None;
+        }
+        if index + 1 < count {
+            let Some(&PostOp::Quantize(next)) = layer.post.last() else {
+                return None;
+            };
+            grid = next;
+        }
+    }
+    Some(grids)
+}
+
+/// The integer plans of every layer of `network` (`out_padded[i]`: the f32 plan's
+/// padded output channels of layer `i`) and the input's codes, or `None` where the
+/// network is outside the integer path (see [`grids`]).
+pub(super) fn plans(
+    network: &Network,
+    out_padded: &[usize],
+) -> Result<Option<(Vec<IntLayer>, InputCodes)>> {
+    let Some(grids) = grids(network) else {
+        return Ok(None);
+    };
+    let mut layers = Vec::with_capacity(network.layers.len());
+    for ((layer, &grid), &padded) in network.layers.iter().zip(&grids).zip(out_padded) {
+        let last = layers.len() + 1 == network.layers.len();
+        match layer_plan(layer, grid, padded, last)? {
+            Some(plan) => layers.push(plan),
+            None => return Ok(None),
+        }
+    }
+    let grid = grids[0];
+    let mut of_frame_value = [0u8; 256];
+    for (v, code) in of_frame_value.iter_mut().enumerate() {
+        *code = grid.code(super::error_map::unit(v as u8));
+    }
+    let channels = network.layers[0].in_channels;
+    Ok(Some((
+        layers,
+        InputCodes {
+            grid,
+            channels,
+            groups: channels.div_ceil(4),
+            of_frame_value,
+        },
+    )))
+}
+
+/// One layer's integer plan reading the grid `input`, or `None` if a weight or bias
+/// does not fit the integers.
+fn layer_plan(
+    layer: &Layer,
+    input: Quantization,
+    out_padded: usize,
+    last: bool,
+) -> Result<Option<IntLayer>> {
+    let (kh, kw) = layer.kernel;
+    let in_groups = layer.in_channels.div_ceil(4);
+    let Some(scales) = layer.weight_scales.as_ref() else {
+        return Ok(None);
+    };
+    let Some(&PostOp::Quantize(output)) = layer.post.first() else {
+        return Ok(None);
+    };
+    let rows = in_groups * kh * kw;
+    let mut packed = try_alloc(rows * out_padded, "autoencoder int8 weights")?;
+    let mut pairs = try_alloc(rows * out_padded, "autoencoder int8 weights")?;
+    let mut sums = try_alloc(rows * out_padded, "autoencoder int8 weights")?;
+    for (oc, &scale) in scales.iter().enumerate().take(layer.out_channels) {
+        for g in 0..in_groups {
+            for ky in 0..kh {
+                for kx in 0..kw {
+                    let mut bytes = [0i8; 4];
+                    for (k, byte) in bytes.iter_mut().enumerate() {
+                        let ic = 4 * g + k;
+                        if ic < layer.in_channels {
+                            let q = (layer.weight(oc, ic, ky, kx) / scale).round();
+                            if !(-128.0..=127.0).contains(&q) {
+                                return Ok(None);
+                            }
+                            *byte = q as i8;
+                        }
+                    }
+                    let at = ((g * kh + ky) * kw + kx) * out_padded + oc;
+                    packed[at] = u32::from_le_bytes(bytes.map(|b| b as u8));
+                    let pair =
+                        |a: i8, b: i8| (a as i16 as u16 as u32) | ((b as i16 as u16 as u32) << 16);
+                    pairs[at] = [pair(bytes[0], bytes[2]), pair(bytes[1], bytes[3])];
+                    sums[at] = bytes.iter().map(|&b| i32::from(b)).sum();
+                }
+            }
+        }
+    }
+    let mut bias = try_alloc(out_padded, "autoencoder int8 weights")?;
+    let mut multiplier = try_alloc(out_padded, "autoencoder int8 weights")?;
+    for oc in 0..layer.out_channels {
+        let unit = input.scale * scales[oc];
+        let b = (layer.bias[oc] / unit).round_ties_even();
+        if !b.is_finite() || b.abs() > (1 << 30) as f32 {
+            return Ok(None);
+        }
+        bias[oc] = b as i32;
+        multiplier[oc] = unit / output.scale;
+    }
+    let next = match layer.post.last() {
+        Some(&PostOp::Quantize(next)) if !last => Some(next),
+        _ => None,
+    };
+    Ok(Some(IntLayer {
+        in_groups,
+        out_padded,
+        packed,
+        pairs,
+        sums,
+        bias,
+        input_zero: i32::from(input.zero_code()),
+        multiplier,
+        output,
+        post: layer.post[1..].to_vec(),
+        next,
+    }))
+}
+
+/// Writes the network's input as codes, `[group][rows][columns]` (`plane` pixels per
+/// group): the frames through their table, a float tensor through the grid; the
+/// channels of the last group beyond the input's hold the zero code.
+pub(super) fn pack_input(input: &Input<'_>, codes: &InputCodes, plane: usize, dst: &mut [u32]) {
+    let zero = u32::from(codes.grid.zero_code()) * 0x0101_0101;
+    for (g, group) in dst.chunks_exact_mut(plane).take(codes.groups).enumerate() {
+        group.fill(zero);
+        for k in 0..4 {
+            let c = 4 * g + k;
+            if c >= codes.channels {
+                break;
+            }
+            let (shift, mask) = (8 * k, !(0xffu32 << (8 * k)));
+            let put = |word: &mut u32, code: u8| *word = (*word & mask) | u32::from(code) << shift;
+            match input {
+                Input::Frames(frames) => {
+                    for (word, &v) in group.iter_mut().zip(&frames[c][..plane]) {
+                        put(word, codes.of_frame_value[usize::from(v)]);
+                    }
+                }
+                Input::Tensor(values) => {
+                    for (word, &x) in group.iter_mut().zip(&values[c * plane..][..plane]) {
+                        put(word, codes.grid.code(x));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `2^23 + 2^22`: adding and subtracting it rounds an f32 of magnitude below `2^22` to
+/// the nearest integer, ties to even (in the default rounding mode), in any vector
+/// width (onnxruntime's requantisation rounds so).
+const ROUNDING_MAGIC: f32 = 12_582_912.0;
+
+/// The values of output channel `oc` of one output row from its exact sums (in
+/// column order): rounded to the layer's output grid, then through the layer's other
+/// post-operations. The last layer writes them into `values`; an inner layer writes
+/// their codes into byte `oc % 4` of `words` (the row of the next layer's input
+/// group; byte 0 sets the word, the others add their byte to it), using `values` as
+/// scratch where it needs it.
+#[inline(always)]
+pub(super) fn finish_row(
+    layer: &IntLayer,
+    oc: usize,
+    sums: &[i32],
+    values: &mut [f32],
+    words: Option<&mut [u32]>,
+) {
+    let step = Step::new(layer.output, layer.multiplier[oc]);
+    let (Some(next), Some(words)) = (layer.next, words) else {
+        for (v, &s) in values.iter_mut().zip(sums) {
+            *v = step.value(s);
+        }
+        for op in &layer.post {
+            super::executor::apply_elementwise(*op, values);
+        }
+        return;
+    };
+    let shift = 8 * (oc % 4);
+    // The next layer's rounding is the last operation; `code` rounds to the same grid,
+    // so that operation is left to it. The usual activations run in one loop with the
+    // rounding and the packing (plain functions: closures here were not inlined into
+    // the kernels' target features).
+    let between = &layer.post[..layer.post.len() - 1];
+    match *between {
+        [] | [PostOp::Activate(Activation::Identity)] => {
+            pack_sums(words, sums, shift, (step, next), Same)
+        }
+        [PostOp::Activate(Activation::Relu)] => {
+            pack_sums(words, sums, shift, (step, next), Rectify)
+        }
+        [PostOp::Activate(Activation::LeakyRelu(alpha))] => {
+            pack_sums(words, sums, shift, (step, next), Leaky(alpha))
+        }
+        _ => {
+            for (v, &s) in values.iter_mut().zip(sums) {
+                *v = step.value(s);
+            }
+            for op in between {
+                super::executor::apply_elementwise(*op, values);
+            }
+            if shift == 0 {
+                for (w, &v) in words.iter_mut().zip(&*values) {
+                    *w = code(next, v);
+                }
+            } else {
+                for (w, &v) in words.iter_mut().zip(&*values) {
+                    *w |= code(next, v) << shift;
+                }
+            }
+        }
+    }
+}
+
+/// A sum's rounding to a layer's output grid.
+#[derive(Clone, Copy)]
+struct Step {
+    multiplier: f32,
+    /// The grid's range in steps from its zero point.
+    low: f32,
+    high: f32,
+    scale: f32,
+}
+
+impl Step {
+    fn new(q: Quantization, multiplier: f32) -> Self {
+        Self {
+            multiplier,
+            low: q.range.0 - q.zero_point,
+            high: q.range.1 - q.zero_point,
+            scale: q.scale,
+        }
+    }
+
+    /// The grid's value nearest `sum * multiplier` steps: clamped to the range first
+    /// (integer bounds: the same as clamping after rounding).
+    #[inline(always)]
+    fn value(self, sum: i32) -> f32 {
+        let steps = (sum as f32 * self.multiplier).clamp(self.low, self.high);
+        ((steps + ROUNDING_MAGIC) - ROUNDING_MAGIC) * self.scale
+    }
+}
+
+/// An activation fused into [`pack_sums`].
+trait Fused: Copy {
+    fn apply(self, v: f32) -> f32;
+}
+
+#[derive(Clone, Copy)]
+struct Same;
+impl Fused for Same {
+    #[inline(always)]
+    fn apply(self, v: f32) -> f32 {
+        v
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Rectify;
+impl Fused for Rectify {
+    #[inline(always)]
+    fn apply(self, v: f32) -> f32 {
+        v.max(0.0)
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Leaky(f32);
+impl Fused for Leaky {
+    #[inline(always)]
+    fn apply(self, v: f32) -> f32 {
+        if v >= 0.0 {
+            v
+        } else {
+            self.0 * v
+        }
+    }
+}
+
+/// `words[i]`, byte `shift / 8` = the code in `next` of `activation(step(sums[i]))`
+/// (byte 0 sets the word, the others add their byte to it).
+#[inline(always)]
+fn pack_sums<A: Fused>(
+    words: &mut [u32],
+    sums: &[i32],
+    shift: usize,
+    (step, next): (Step, Quantization),
+    activation: A,
+) {
+    if shift == 0 {
+        for (w, &s) in words.iter_mut().zip(sums) {
+            *w = code(next, activation.apply(step.value(s)));
+        }
+    } else {
+        for (w, &s) in words.iter_mut().zip(sums) {
+            *w |= code(next, activation.apply(step.value(s))) << shift;
+        }
+    }
+}
+
+/// [`Quantization::code`] in integer vector operations: the steps clamped to the
+/// grid's range (integer bounds: the same as clamping after rounding), rounded by
+/// [`ROUNDING_MAGIC`] and read from the float's bits (a saturating `as` cast compiles
+/// to a scalar conversion per value).
+#[inline(always)]
+fn code(q: Quantization, x: f32) -> u32 {
+    let steps = (x / q.scale).clamp(q.range.0 - q.zero_point, q.range.1 - q.zero_point);
+    let rounded = (steps + ROUNDING_MAGIC).to_bits() as i32 - ROUNDING_MAGIC.to_bits() as i32;
+    (rounded + (q.zero_point - q.range.0) as i32) as u32
+}
+
+/// A kernel family: the sums of `B` output channels over `N` runs of [`Kernel::COLUMNS`]
+/// columns from `q0`, starting from `init`, written to `stage[b * stride..]`.
+pub(super) trait Kernel {
+    /// Columns per run.
+    const COLUMNS: usize;
+    /// # Safety
+    /// For every tap, `tap.offset + q0 + N * COLUMNS <= prepared.len()` and
+    /// `tap.weights * layer.out_padded + oc0 + B <= layer.packed.len()`;
+    /// `(B - 1) * stride + N * COLUMNS <= stage.len()`; the CPU has the family's
+    /// instructions.
+    unsafe fn run<const B: usize, const N: usize>(
+        prepared: &[u32],
+        taps: &[Tap],
+        layer: &IntLayer,
+        at: (usize, usize),
+        init: [i32; B],
+        stage: &mut [i32],
+        stride: usize,
+    );
+}
+
+/// Plain code, 8 columns per run (the compiler vectorises it for the target).
+pub(super) struct Portable;
+
+impl Kernel for Portable {
+    const COLUMNS: usize = 8;
+    #[inline(always)]
+    unsafe fn run<const B: usize, const N: usize>(
+        prepared: &[u32],
+        taps: &[Tap],
+        layer: &IntLayer,
+        (oc0, q0): (usize, usize),
+        init: [i32; B],
+        stage: &mut [i32],
+        stride: usize,
+    ) {
+        const W: usize = Portable::COLUMNS;
+        let mut sums = init.map(|i| [[i; W]; N]);
+        for tap in taps {
+            // SAFETY: in bounds by the caller's contract.
+            let (src, weights) = unsafe {
+                (
+                    &*(prepared.as_ptr().add(tap.offset + q0) as *const [[u32; W]; N]),
+                    &*(layer
+                        .packed
+                        .as_ptr()
+                        .add(tap.weights * layer.out_padded + oc0)
+                        as *const [u32; B]),
+                )
+            };
+            for (runs, &w) in sums.iter_mut().zip(weights) {
+                let w = w.to_le_bytes().map(|b| i32::from(b as i8));
+                for (sum, run) in runs.iter_mut().zip(src) {
+                    for (s, &x) in sum.iter_mut().zip(run) {
+                        *s += (x & 0xff) as i32 * w[0]
+                            + (x >> 8 & 0xff) as i32 * w[1]
+                            + (x >> 16 & 0xff) as i32 * w[2]
+                            + (x >> 24) as i32 * w[3];
+                    }
+                }
+            }
+        }
+        for (b, runs) in sums.iter().enumerate() {
+            let dst = &mut stage[b * stride..][..N * W];
+            for (d, run) in dst.chunks_exact_mut(W).zip(&runs[..]) {
+                d.copy_from_slice(run);
+            }
+        }
+    }
+}
+
+#[cfg(x86_kernels)]
+pub(super) use x86::{Avx2, Vnni};
+
+#[cfg(x86_kernels)]
+mod x86 {
+    use super::{IntLayer, Kernel, Tap};
+    use std::arch::x86_64::*;
+
+    /// AVX2: each word's bytes split into two pairs of 16-bit values, multiplied and
+    /// added pairwise into 32 bits (`vpmaddwd`, exact), 16 columns per run.
+    pub struct Avx2;
+
+    impl Kernel for Avx2 {
+        const COLUMNS: usize = 16;
+        #[target_feature(enable = "avx2")]
+        #[inline]
+        unsafe fn run<const B: usize, const N: usize>(
+            prepared: &[u32],
+            taps: &[Tap],
+            layer: &IntLayer,
+            (oc0, q0): (usize, usize),
+            init: [i32; B],
+            stage: &mut [i32],
+            stride: usize,
+        ) {
+            let mut sums = init.map(|i| [[_mm256_set1_epi32(i); 2]; N]);
+            let low_bytes = _mm256_set1_epi32(0x00ff_00ff);
+            for tap in taps {
+                // SAFETY: in bounds by the caller's contract.
+                unsafe {
+                    let src = prepared.as_ptr().add(tap.offset + q0);
+                    let mut even = [[_mm256_setzero_si256(); 2]; N];
+                    let mut odd = even;
+                    for n in 0..N {
+                        for h in 0..2 {
+                            let x = _mm256_loadu_si256(src.add(16 * n + 8 * h) as *const __m256i);
+                            even[n][h] = _mm256_and_si256(x, low_bytes);
+                            odd[n][h] = _mm256_srli_epi16::<8>(x);
+                        }
+                    }
+                    let pairs = layer
+                        .pairs
+                        .as_ptr()
+                        .add(tap.weights * layer.out_padded + oc0);
+                    for (b, channel) in sums.iter_mut().enumerate() {
+                        let [e, o] = *pairs.add(b);
+                        let (we, wo) = (_mm256_set1_epi32(e as i32), _mm256_set1_epi32(o as i32));
+                        for (n, run) in channel.iter_mut().enumerate() {
+                            for h in 0..2 {
+                                let products = _mm256_add_epi32(
+                                    _mm256_madd_epi16(even[n][h], we),
+                                    _mm256_madd_epi16(odd[n][h], wo),
+                                );
+                                run[h] = _mm256_add_epi32(run[h], products);
+                            }
+                        }
+                    }
+                }
+            }
+            for (b, channel) in sums.iter().enumerate() {
+                for (n, run) in channel.iter().enumerate() {
+                    for (h, &sum) in run.iter().enumerate() {
+                        // SAFETY: in bounds by the caller's contract.
+                        unsafe {
+                            let dst = stage.as_mut_ptr().add(b * stride + 16 * n + 8 * h);
+                            _mm256_storeu_si256(dst as *mut __m256i, sum);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// AVX-512 VNNI: four byte products per lane added into 32 bits (`vpdpbusd`), 32
+    /// columns per run.
+    pub struct Vnni;
+
+    impl Kernel for Vnni {
+        const COLUMNS: usize = 32;
+        #[target_feature(enable = "avx512f,avx512vnni")]
+        #[inline]
+        unsafe fn run<const B: usize, const N: usize>(
+            prepared: &[u32],
+            taps: &[Tap],
+            layer: &IntLayer,
+            (oc0, q0): (usize, usize),
+            init: [i32; B],
+            stage: &mut [i32],
+            stride: usize,
+        ) {
+            let mut sums = init.map(|i| [[_mm512_set1_epi32(i); 2]; N]);
+            for tap in taps {
+                // SAFETY: in bounds by the caller's contract.
+                unsafe {
+                    let src = prepared.as_ptr().add(tap.offset + q0);
+                    let mut x = [[_mm512_setzero_si512(); 2]; N];
+                    for (n, run) in x.iter_mut().enumerate() {
+                        for (h, half) in run.iter_mut().enumerate() {
+                            *half = _mm512_loadu_si512(src.add(32 * n + 16 * h) as *const __m512i);
+                        }
+                    }
+                    let weights = layer
+                        .packed
+                        .as_ptr()
+                        .add(tap.weights * layer.out_padded + oc0);
+                    for (b, channel) in sums.iter_mut().enumerate() {
+                        let w = _mm512_set1_epi32(*weights.add(b) as i32);
+                        for (run, xs) in channel.iter_mut().zip(&x) {
+                            run[0] = _mm512_dpbusd_epi32(run[0], xs[0], w);
+                            run[1] = _mm512_dpbusd_epi32(run[1], xs[1], w);
+                        }
+                    }
+                }
+            }
+            for (b, channel) in sums.iter().enumerate() {
+                for (n, run) in channel.iter().enumerate() {
+                    // SAFETY: in bounds by the caller's contract.
+                    unsafe {
+                        let dst = stage.as_mut_ptr().add(b * stride + 32 * n);
+                        _mm512_storeu_si512(dst as *mut __m512i, run[0]);
+                        _mm512_storeu_si512(dst.add(16) as *mut __m512i, run[1]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `stage[oc][phase][q]` = the layer's exact sum for every output channel and
+/// computed column `q` of one output phase: bias, minus the input's zero code times
+/// the taps' weights, plus the kernel's products; `columns` per phase, `phases`
+/// phases, `block` channels per kernel call as the f32 plan has them.
+#[inline(always)]
+pub(super) fn accumulate<K: Kernel>(
+    layer: &IntLayer,
+    (columns, phases, block): (usize, usize, usize),
+    prepared: &[u32],
+    taps: &[Tap],
+    phase: usize,
+    stage: &mut [i32],
+) {
+    // The kernels read without bounds checks: prove every read in bounds once here.
+    for tap in taps {
+        assert!(tap.offset + columns <= prepared.len());
+        assert!((tap.weights + 1) * layer.out_padded <= layer.packed.len());
+    }
+    assert!(columns.is_multiple_of(K::COLUMNS) && layer.out_padded.is_multiple_of(block));
+    let geometry = (columns, phases * columns, phase);
+    match block {
+        4 => accumulate_block::<K, 4, 1>(layer, geometry, prepared, taps, stage),
+        2 => accumulate_block::<K, 2, 2>(layer, geometry, prepared, taps, stage),
+        _ => accumulate_block::<K, 1, 4>(layer, geometry, prepared, taps, stage),
+    }
+}
+
+/// [`accumulate`] for blocks of `B` channels, `N` runs per call, single runs for the
+/// columns left.
+#[inline(always)]
+fn accumulate_block<K: Kernel, const B: usize, const N: usize>(
+    layer: &IntLayer,
+    (columns, stride, phase): (usize, usize, usize),
+    prepared: &[u32],
+    taps: &[Tap],
+    stage: &mut [i32],
+) {
+    for oc0 in (0..layer.out_padded).step_by(B) {
+        let init: [i32; B] = core::array::from_fn(|b| {
+            let weights: i32 = taps
+                .iter()
+                .map(|t| layer.sums[t.weights * layer.out_padded + oc0 + b])
+                .sum();
+            layer.bias[oc0 + b] - layer.input_zero * weights
+        });
+        let first = oc0 * stride + phase * columns;
+        let mut q0 = 0;
+        while q0 < columns {
+            let wide = q0 + N * K::COLUMNS <= columns;
+            let span = if wide { N * K::COLUMNS } else { K::COLUMNS };
+            assert!(first + q0 + (B - 1) * stride + span <= stage.len());
+            let at = &mut stage[first + q0..];
+            // SAFETY: reads checked by `accumulate`, writes just now; the caller runs
+            // `K` only on a CPU that has its instructions.
+            unsafe {
+                if wide {
+                    K::run::<B, N>(prepared, taps, layer, (oc0, q0), init, at, stride)
+                } else {
+                    K::run::<B, 1>(prepared, taps, layer, (oc0, q0), init, at, stride)
+                }
+            }
+            q0 += span;
+        }
+    }
+}
