@@ -386,3 +386,31 @@ def test_compensated_windows_hold_the_history_as_the_library_moves_it():
     # Frame 0 moved by (2, 1) three times: its first column came from frame 1's first
     # two columns moved twice, i.e. from frame 1 then shifted.
     assert np.array_equal(held[0][:, :2], motion.shift(motion.shift(frames[1], (2, 1), frames[2]), (2, 1), frames[3])[:, :2])
+
+
+@needs_mroi
+def test_int8_kernels_agree_with_onnxruntime_on_the_shipped_int8_file(tmp_path):
+    # The library's integer path (the default for this file) and onnxruntime's own QDQ
+    # kernels on the shipped int8 model, re-targeted to a small size, from frame-like
+    # input (values on the 8-bit grid). Measured: every value equal (bit-exact); the
+    # bound allows one step of the output grid where a sum falls on a rounding boundary.
+    import onnxruntime as ort
+
+    h, w = 96, 160
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    path = tmp_path / "m8.onnx"
+    subprocess.run([MROI, "retarget-model", "--model", os.path.join(root, "models", "default-int8.onnx"),
+                    "--width", str(w), "--height", str(h), "--out", str(path)], check=True, capture_output=True)
+    rng = np.random.default_rng(3)
+    base = rng.integers(60, 200, (h, w))
+    x = np.stack([np.clip(base + rng.integers(-20, 21, (h, w)), 0, 255) for _ in range(4)]).astype(np.float32) / 255
+    ours = run_in_library(tmp_path, path, x)[0]
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    theirs = session.run(None, {"frames": x[None]})[0].ravel()
+    diff = np.abs(ours - theirs)
+    step = float(np.diff(np.unique(theirs)).min())
+    print(f"int8: {100 * (diff == 0).mean():.3f}% of values equal to onnxruntime's, max |diff| {diff.max():.2e}")
+    assert (diff == 0).mean() > 0.999
+    assert diff.max() <= step * 1.001
