@@ -23,6 +23,11 @@
 //! row into its even and odd columns as it reads it. Every output value is `bias + sum`
 //! with the taps added in the same order whatever the vector width, so the AVX2 and the
 //! baseline builds give bit-identical results (no FMA).
+//!
+//! A QDQ int8 model of the form onnxruntime's `quantize_static` writes (a chain, every
+//! layer rounded to an int8 grid) runs on the integer path instead ([`Arithmetic`],
+//! `int8.rs`): the same row machinery over 32-bit words of four channels' codes, exact
+//! integer sums, and the rounding and activations of each output row in f32.
 
 use super::error_map::{error_row, mean_of_channels, unit, unit_row};
 use super::int8::{self, InputCodes, IntLayer};

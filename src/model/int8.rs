@@ -40,7 +40,8 @@ pub(super) struct IntLayer {
     pub pairs: Vec<[u32; 2]>,
     /// The sum of each entry's 4 weights.
     pub sums: Vec<i32>,
-    /// Bias per output channel in units of input scale x weight scale.
+    /// Bias per output channel in units of input scale x weight scale (an int32 bias
+    /// as onnxruntime writes it, exactly; a float bias rounded to them).
     pub bias: Vec<i32>,
     /// The code of 0.0 in the input's grid.
     pub input_zero: i32,
@@ -398,8 +399,11 @@ fn pack_sums<A: Fused>(
 #[inline(always)]
 fn code(q: Quantization, x: f32) -> u32 {
     let steps = (x / q.scale).clamp(q.range.0 - q.zero_point, q.range.1 - q.zero_point);
-    let rounded = (steps + ROUNDING_MAGIC).to_bits() as i32 - ROUNDING_MAGIC.to_bits() as i32;
-    (rounded + (q.zero_point - q.range.0) as i32) as u32
+    let rounded = ((steps + ROUNDING_MAGIC).to_bits() as i32)
+        .wrapping_sub(ROUNDING_MAGIC.to_bits() as i32)
+        .wrapping_add((q.zero_point - q.range.0) as i32);
+    // One byte, whatever a degenerate grid (a zero or NaN scale) made of the value.
+    rounded as u32 & 0xff
 }
 
 /// A kernel family: the sums of `B` output channels over `N` runs of [`Kernel::COLUMNS`]
