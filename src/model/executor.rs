@@ -655,6 +655,7 @@ unsafe fn run_rows(
             }
             CpuLevel::Portable | CpuLevel::Baseline => {}
         }
+        let _ = job.vnni;
         // SAFETY: the caller's contract.
         return unsafe { code_rows::<int8::Portable>(job, int, input, rows, buffers) };
     }

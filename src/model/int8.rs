@@ -37,6 +37,7 @@ pub(super) struct IntLayer {
     pub packed: Vec<u32>,
     /// The same weights as two pairs of 16-bit values (bytes 0 and 2; 1 and 3), for
     /// the AVX2 kernel.
+    #[cfg(x86_kernels)]
     pub pairs: Vec<[u32; 2]>,
     /// The sum of each entry's 4 weights.
     pub sums: Vec<i32>,
@@ -154,6 +155,7 @@ fn layer_plan(
     };
     let rows = in_groups * kh * kw;
     let mut packed = try_alloc(rows * out_padded, "autoencoder int8 weights")?;
+    #[cfg(x86_kernels)]
     let mut pairs = try_alloc(rows * out_padded, "autoencoder int8 weights")?;
     let mut sums = try_alloc(rows * out_padded, "autoencoder int8 weights")?;
     for (oc, &scale) in scales.iter().enumerate().take(layer.out_channels) {
@@ -173,9 +175,13 @@ fn layer_plan(
                     }
                     let at = ((g * kh + ky) * kw + kx) * out_padded + oc;
                     packed[at] = u32::from_le_bytes(bytes.map(|b| b as u8));
-                    let pair =
-                        |a: i8, b: i8| (a as i16 as u16 as u32) | ((b as i16 as u16 as u32) << 16);
-                    pairs[at] = [pair(bytes[0], bytes[2]), pair(bytes[1], bytes[3])];
+                    #[cfg(x86_kernels)]
+                    {
+                        let pair = |a: i8, b: i8| {
+                            (a as i16 as u16 as u32) | ((b as i16 as u16 as u32) << 16)
+                        };
+                        pairs[at] = [pair(bytes[0], bytes[2]), pair(bytes[1], bytes[3])];
+                    }
                     sums[at] = bytes.iter().map(|&b| i32::from(b)).sum();
                 }
             }
@@ -200,6 +206,7 @@ fn layer_plan(
         in_groups,
         out_padded,
         packed,
+        #[cfg(x86_kernels)]
         pairs,
         sums,
         bias,
