@@ -196,8 +196,6 @@ struct Int8State {
     layers: Vec<IntLayer>,
     input: InputCodes,
     codes: Vec<Vec<u32>>,
-    /// Whether the CPU has AVX-512 VNNI (used at the AVX-512 level).
-    vnni: bool,
 }
 
 /// Read access to the tensors of one run: the network's input and the stored outputs
@@ -325,8 +323,6 @@ struct LayerJob<'a> {
     dest: Dest,
     /// On the integer path: the layer's integer plan and its input codes.
     int8: Option<(&'a IntLayer, &'a [u32])>,
-    /// On the integer path at the AVX-512 level: whether the CPU has VNNI.
-    vnni: bool,
 }
 
 /// One thread's scratch rows, reserved at create.
@@ -355,8 +351,6 @@ struct CodeScratch {
     stage: Vec<i32>,
     /// One channel's sums with the phases joined.
     joined: Vec<i32>,
-    /// One output row of one channel's values (inner layers).
-    values: Vec<f32>,
 }
 
 /// The sizes of [`ScratchBuffers`] for a network.
@@ -367,8 +361,6 @@ struct ScratchSizes {
     taps: usize,
     row: usize,
     last_rows: usize,
-    /// The integer path's row of values; 0 on the f32 path.
-    code_rows: usize,
     /// Whether the integer path runs (its scratch is reserved).
     int8: bool,
 }
@@ -388,7 +380,6 @@ impl ScratchBuffers {
                     padded: try_alloc(n(sizes.row), "autoencoder rows")?,
                     stage: try_alloc(n(sizes.stage), "autoencoder rows")?,
                     joined: try_alloc(n(sizes.row), "autoencoder rows")?,
-                    values: try_alloc(n(sizes.code_rows), "autoencoder rows")?,
                 }
             },
         })
@@ -436,7 +427,6 @@ impl Executor {
             taps: 0,
             row: 0,
             last_rows: 0,
-            code_rows: 0,
             int8: false,
         };
         for (index, layer) in network.layers.iter().enumerate() {
@@ -480,7 +470,6 @@ impl Executor {
                     layer.in_channels.div_ceil(4) * rows * columns,
                     "autoencoder activations",
                 )?);
-                sizes.code_rows = sizes.code_rows.max(ow);
             } else if index + 1 < network.layers.len() {
                 activations.push(try_alloc(
                     layer.out_channels * oh * ow,
@@ -503,7 +492,6 @@ impl Executor {
                 layers,
                 input,
                 codes,
-                vnni: cpu_has_vnni(),
             }),
         })
     }
@@ -580,7 +568,6 @@ impl Executor {
             };
             // On the integer path: the layer's input codes and where its output goes.
             let mut int8 = None;
-            let mut vnni = false;
             let mut dest = match rest.first_mut() {
                 Some(activations) if index + 1 < count => Dest::Tensor(activations.as_mut_ptr()),
                 _ => dest_last,
@@ -588,7 +575,6 @@ impl Executor {
             if let Some(state) = self.int8.as_mut() {
                 let (read, written) = state.codes.split_at_mut(index + 1);
                 int8 = Some((&state.layers[index], read[index].as_slice()));
-                vnni = state.vnni;
                 if let Some(codes) = written.first_mut() {
                     dest = Dest::Codes(codes.as_mut_ptr());
                 }
@@ -600,7 +586,6 @@ impl Executor {
                 source,
                 dest,
                 int8,
-                vnni,
             };
             let rows = layer.out_size.0;
             let threads = (self.helpers.len() + 1)
@@ -645,9 +630,9 @@ unsafe fn run_rows(
     if let Some((int, input)) = job.int8 {
         #[cfg(x86_kernels)]
         match cpu {
-            // SAFETY (all three): the CPU has the level (and VNNI where `vnni` says
-            // so), by the caller's contract.
-            CpuLevel::Avx512 if job.vnni => {
+            // SAFETY (all three): the CPU has the level, by the caller's contract, and
+            // VNNI where detected (a cached flag: no allocation).
+            CpuLevel::Avx512 if std::arch::is_x86_feature_detected!("avx512vnni") => {
                 return unsafe { code_rows_vnni(job, int, input, rows, buffers) }
             }
             CpuLevel::Avx512 | CpuLevel::Avx2 => {
@@ -655,7 +640,6 @@ unsafe fn run_rows(
             }
             CpuLevel::Portable | CpuLevel::Baseline => {}
         }
-        let _ = job.vnni;
         // SAFETY: the caller's contract.
         return unsafe { code_rows::<int8::Portable>(job, int, input, rows, buffers) };
     }
@@ -669,18 +653,6 @@ unsafe fn run_rows(
     let _ = cpu;
     // SAFETY: the caller's contract.
     unsafe { layer_rows::<8>(job, rows, buffers) }
-}
-
-/// Whether the CPU has AVX-512 VNNI.
-fn cpu_has_vnni() -> bool {
-    #[cfg(x86_kernels)]
-    {
-        std::arch::is_x86_feature_detected!("avx512vnni")
-    }
-    #[cfg(not(x86_kernels))]
-    {
-        false
-    }
 }
 
 #[cfg(x86_kernels)]
@@ -764,8 +736,10 @@ unsafe fn code_rows<K: int8::Kernel>(
         padded,
         stage,
         joined,
-        values,
     } = &mut buffers.codes;
+    // Inner layers' values before their codes: the f32 path's row (unused here, at
+    // least as long as an output row).
+    let values = &mut buffers.row[..ow];
     for oy in rows {
         compute_row(
             layer,
@@ -787,7 +761,7 @@ unsafe fn code_rows<K: int8::Kernel>(
                     let words = unsafe {
                         core::slice::from_raw_parts_mut(out.add((oc / 4 * oh + oy) * ow), ow)
                     };
-                    int8::finish_row(int, oc, sums, &mut values[..ow], Some(words));
+                    int8::finish_row(int, oc, sums, values, Some(words));
                 }
                 Dest::Tensor(out) => {
                     // SAFETY: row `oy` of channel `oc` is inside the destination, and

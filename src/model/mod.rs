@@ -48,15 +48,13 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
             .into(),
         None => BUILT_IN_MODEL.into(),
     };
-    let mut proto = network::decode(&bytes)?;
     if config.model.is_none() {
         let size = (layout.analysis_width, layout.analysis_height);
-        let declared = network::metadata(&proto)?;
-        if (declared.width, declared.height) != size {
-            network::retarget(&mut proto, size.0, size.1)?;
-            bytes = prost::Message::encode_to_vec(&proto).into();
+        if let Some(resized) = network::retargeted_bytes(&bytes, size.0, size.1)? {
+            bytes = resized.into();
         }
     }
+    let proto = network::decode(&bytes)?;
     let info = &network::metadata(&proto)?;
     let color = if info.channels == 3 { "rgb" } else { "luma" };
     if info.color != color {

@@ -378,6 +378,18 @@ pub fn retarget(model: &mut pb::ModelProto, width: usize, height: usize) -> Resu
     Ok(())
 }
 
+/// The model in `bytes` re-targeted to `width x height` ([`retarget`]) and encoded
+/// again, or `None` where it already declares that size.
+pub fn retargeted_bytes(bytes: &[u8], width: usize, height: usize) -> Result<Option<Vec<u8>>> {
+    let mut proto = decode(bytes)?;
+    let declared = metadata(&proto)?;
+    if (declared.width, declared.height) == (width, height) {
+        return Ok(None);
+    }
+    retarget(&mut proto, width, height)?;
+    Ok(Some(prost::Message::encode_to_vec(&proto)))
+}
+
 /// Decodes ONNX bytes.
 pub fn decode(bytes: &[u8]) -> Result<pb::ModelProto> {
     tract_onnx::onnx()

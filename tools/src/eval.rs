@@ -239,24 +239,13 @@ fn config(
 /// on sequences of every size; unchanged where it cannot be (the library then says
 /// why).
 fn retargeted(model: &maritime_roi::ModelSource, config: &Config) -> maritime_roi::ModelSource {
-    use maritime_roi::model::network::{decode, metadata, retarget};
-    let maritime_roi::ModelSource::Bytes(bytes) = model else {
+    use maritime_roi::model::network::retargeted_bytes;
+    let (maritime_roi::ModelSource::Bytes(bytes), Ok(layout)) = (model, config.layout()) else {
         return model.clone();
     };
-    let Ok(layout) = config.layout() else {
-        return model.clone();
-    };
-    let size = (layout.analysis_width, layout.analysis_height);
-    let Ok(mut proto) = decode(bytes) else {
-        return model.clone();
-    };
-    match metadata(&proto) {
-        Ok(info) if (info.width, info.height) != size => {}
-        _ => return model.clone(),
-    }
-    match retarget(&mut proto, size.0, size.1) {
-        Ok(()) => maritime_roi::ModelSource::Bytes(prost::Message::encode_to_vec(&proto)),
-        Err(_) => model.clone(),
+    match retargeted_bytes(bytes, layout.analysis_width, layout.analysis_height) {
+        Ok(Some(resized)) => maritime_roi::ModelSource::Bytes(resized),
+        _ => model.clone(),
     }
 }
 

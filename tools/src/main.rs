@@ -777,7 +777,7 @@ fn export_model(args: &[String]) -> Result<(), String> {
 }
 
 fn retarget_model(args: &[String]) -> Result<(), String> {
-    use maritime_roi::model::network::{decode, retarget};
+    use maritime_roi::model::network::retargeted_bytes;
     let options = Options::parse(args, &["model", "width", "height", "out"])?;
     let path: String = options.get("model", String::new())?;
     let out: String = options.get("out", String::new())?;
@@ -789,9 +789,8 @@ fn retarget_model(args: &[String]) -> Result<(), String> {
         options.get("height", 544usize)?,
     );
     let bytes = std::fs::read(&path).map_err(|e| format!("cannot read {path}: {e}"))?;
-    let mut proto = decode(&bytes).map_err(|e| e.to_string())?;
-    retarget(&mut proto, width, height).map_err(|e| e.to_string())?;
-    std::fs::write(&out, prost::Message::encode_to_vec(&proto))
+    let resized = retargeted_bytes(&bytes, width, height).map_err(|e| e.to_string())?;
+    std::fs::write(&out, resized.as_deref().unwrap_or(&bytes))
         .map_err(|e| format!("cannot write {out}: {e}"))?;
     println!("{path} re-targeted to {width}x{height} -> {out}");
     Ok(())
