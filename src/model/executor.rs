@@ -748,8 +748,11 @@ unsafe fn code_rows<K: int8::Kernel>(
             &source,
             oy,
             (prepared, padded, &mut buffers.taps),
-            |prepared, taps, phase| {
-                int8::accumulate::<K>(int, geometry, prepared, taps, phase, stage)
+            &mut CodeSums::<K> {
+                int,
+                geometry,
+                stage,
+                kernel: core::marker::PhantomData,
             },
         );
         for oc in 0..layer.out_channels {
@@ -860,7 +863,6 @@ unsafe fn layer_rows<const W: usize>(
             plan,
             source,
         };
-        let stage = &mut *scratch.stage;
         compute_row(
             layer,
             plan,
@@ -868,7 +870,10 @@ unsafe fn layer_rows<const W: usize>(
             &rows,
             oy,
             (scratch.prepared, scratch.row, scratch.taps),
-            |prepared, taps, phase| accumulate::<W>(plan, prepared, taps, phase, stage),
+            &mut FloatSums::<W> {
+                plan,
+                stage: scratch.stage,
+            },
         );
         match *dest {
             Dest::Tensor(out) => {
@@ -987,9 +992,48 @@ impl Rows for FloatRows<'_> {
     }
 }
 
+/// What [`compute_row`] hands each list of taps to: the kernel that sums them into the
+/// stage. A trait with inlined methods, not a closure: a closure is compiled with the
+/// target features of the function it is written in, so a kernel called from one
+/// written in a generic row loop would miss the AVX2 of the function that runs the loop
+/// (it did: SSE code with spilled sums, at half the speed).
+trait Sums<T> {
+    /// Adds the products of `taps` over `prepared` into output phase `phase`.
+    fn accumulate(&mut self, prepared: &[T], taps: &[Tap], phase: usize);
+}
+
+/// The f32 path's sums: [`accumulate`] with a kernel `W` columns wide.
+struct FloatSums<'a, const W: usize> {
+    plan: &'a LayerPlan,
+    stage: &'a mut [f32],
+}
+
+impl<const W: usize> Sums<f32> for FloatSums<'_, W> {
+    #[inline(always)]
+    fn accumulate(&mut self, prepared: &[f32], taps: &[Tap], phase: usize) {
+        accumulate::<W>(self.plan, prepared, taps, phase, self.stage)
+    }
+}
+
+/// The integer path's sums: [`int8::accumulate`] with kernel `K`.
+struct CodeSums<'a, K> {
+    int: &'a IntLayer,
+    /// Stage columns, phases and channels per kernel call, as the f32 plan has them.
+    geometry: (usize, usize, usize),
+    stage: &'a mut [i32],
+    kernel: core::marker::PhantomData<K>,
+}
+
+impl<K: int8::Kernel> Sums<u32> for CodeSums<'_, K> {
+    #[inline(always)]
+    fn accumulate(&mut self, prepared: &[u32], taps: &[Tap], phase: usize) {
+        int8::accumulate::<K>(self.int, self.geometry, prepared, taps, phase, self.stage)
+    }
+}
+
 /// Computes the sums of output row `oy` of every output channel: prepares the input
 /// rows the row needs (`units` units of the input: channels, or channel groups), lists
-/// the taps, and hands each list (one per output phase) to `accumulate` with the
+/// the taps, and hands each list (one per output phase) to `sums` with the
 /// phase's index.
 #[inline(always)]
 fn compute_row<R: Rows>(
@@ -999,7 +1043,7 @@ fn compute_row<R: Rows>(
     rows: &R,
     oy: usize,
     scratch: (&mut [R::Value], &mut [R::Value], &mut [Tap]),
-    mut accumulate: impl FnMut(&[R::Value], &[Tap], usize),
+    sums: &mut impl Sums<R::Value>,
 ) {
     let (prepared_rows, padded_row, tap_list) = scratch;
     let (ih, iw) = layer.in_size;
@@ -1051,7 +1095,7 @@ fn compute_row<R: Rows>(
                     }
                 }
             }
-            accumulate(prepared_rows, &tap_list[..count], 0);
+            sums.accumulate(prepared_rows, &tap_list[..count], 0);
         }
         LayerKind::ConvTranspose => {
             let shift = plan.prepared_phase;
@@ -1086,7 +1130,7 @@ fn compute_row<R: Rows>(
                         }
                     }
                 }
-                accumulate(prepared_rows, &tap_list[..count], phase);
+                sums.accumulate(prepared_rows, &tap_list[..count], phase);
             }
         }
     }
@@ -1386,9 +1430,11 @@ pub(super) fn apply_elementwise(op: PostOp, row: &mut [f32]) {
         PostOp::Quantize(q) => row.iter_mut().for_each(|v| *v = q.apply(*v)),
         PostOp::Activate(Activation::Identity) | PostOp::Add(_) => {}
         PostOp::Activate(Activation::Relu) => row.iter_mut().for_each(|v| *v = v.max(0.0)),
+        // A factor and an unconditional store: written as "store alpha * v where v < 0",
+        // the loop becomes masked stores, which cost AMD's cores a dozen cycles each.
         PostOp::Activate(Activation::LeakyRelu(alpha)) => row
             .iter_mut()
-            .for_each(|v| *v = if *v >= 0.0 { *v } else { alpha * *v }),
+            .for_each(|v| *v *= if *v >= 0.0 { 1.0 } else { alpha }),
         PostOp::Activate(Activation::Sigmoid) => row
             .iter_mut()
             .for_each(|v| *v = Activation::Sigmoid.apply(*v)),
