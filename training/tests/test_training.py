@@ -388,12 +388,27 @@ def test_compensated_windows_hold_the_history_as_the_library_moves_it():
     assert np.array_equal(held[0][:, :2], motion.shift(motion.shift(frames[1], (2, 1), frames[2]), (2, 1), frames[3])[:, :2])
 
 
+def cpu_has_vnni():
+    """Whether this CPU has AVX-512 VNNI or AVX-VNNI (/proc/cpuinfo flags)."""
+    try:
+        flags = next(line for line in open("/proc/cpuinfo") if line.startswith("flags")).split()
+    except (OSError, StopIteration):
+        return False
+    return "avx512_vnni" in flags or "avx_vnni" in flags
+
+
 @needs_mroi
 def test_int8_kernels_agree_with_onnxruntime_on_the_shipped_int8_file(tmp_path):
-    # The library's integer path (the default for this file) and onnxruntime's own QDQ
-    # kernels on the shipped int8 model, re-targeted to a small size, from frame-like
-    # input (values on the 8-bit grid). Measured: every value equal (bit-exact); the
-    # bound allows one step of the output grid where a sum falls on a rounding boundary.
+    # The library's integer path (the default for this file) and onnxruntime on the
+    # shipped int8 model, re-targeted to a small size, from frame-like input (values on
+    # the 8-bit grid). Two onnxruntime references: the QDQ graph as written (no graph
+    # optimisation: DequantizeLinear, a float Conv, QuantizeLinear), and onnxruntime's
+    # own fused int8 kernels (QLinearConv). Measured: every value equal to the first on
+    # an AVX2-only AMD EPYC (session 13), and to the second on a Xeon with AVX-512 VNNI
+    # (session 12); on the EPYC onnxruntime's fused kernels give only 74% of the values
+    # equal (max 0.028; its u8 x s8 kernels without VNNI are not exact), so they are
+    # compared only where the CPU has VNNI. The bound allows one step of the output grid
+    # where a sum falls on a rounding boundary.
     import onnxruntime as ort
 
     h, w = 96, 160
@@ -405,12 +420,20 @@ def test_int8_kernels_agree_with_onnxruntime_on_the_shipped_int8_file(tmp_path):
     base = rng.integers(60, 200, (h, w))
     x = np.stack([np.clip(base + rng.integers(-20, 21, (h, w)), 0, 255) for _ in range(4)]).astype(np.float32) / 255
     ours = run_in_library(tmp_path, path, x)[0]
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1
-    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-    theirs = session.run(None, {"frames": x[None]})[0].ravel()
-    diff = np.abs(ours - theirs)
-    step = float(np.diff(np.unique(theirs)).min())
-    print(f"int8: {100 * (diff == 0).mean():.3f}% of values equal to onnxruntime's, max |diff| {diff.max():.2e}")
-    assert (diff == 0).mean() > 0.999
-    assert diff.max() <= step * 1.001
+
+    def onnxruntime(level):
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.graph_optimization_level = level
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        return session.run(None, {"frames": x[None]})[0].ravel()
+
+    references = [("the QDQ graph as written", onnxruntime(ort.GraphOptimizationLevel.ORT_DISABLE_ALL), True),
+                  ("onnxruntime's int8 kernels", onnxruntime(ort.GraphOptimizationLevel.ORT_ENABLE_ALL), cpu_has_vnni())]
+    for name, theirs, exact in references:
+        diff = np.abs(ours - theirs)
+        step = float(np.diff(np.unique(theirs)).min())
+        print(f"int8: {100 * (diff == 0).mean():.3f}% of values equal to {name}, max |diff| {diff.max():.2e}")
+        if exact:
+            assert (diff == 0).mean() > 0.999, name
+            assert diff.max() <= step * 1.001, name
