@@ -13,7 +13,9 @@ out=${1:-out/demo}
 shift || true
 scripts/install-deps.sh demo
 
-cargo build --release --workspace --locked --quiet
+# The library and the tools (not the benchmark server, a workspace member with a web
+# stack the demo does not need).
+cargo build --release -p maritime-roi -p mroi-tools --locked --quiet
 make -s -C c_examples LIBDIR=../target/release demo >/dev/null
 target/release/mroi synth --out "$out"
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip.json")

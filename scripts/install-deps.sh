@@ -5,7 +5,9 @@
 #   scripts/install-deps.sh demo     # C compiler and make (Rust comes with the machine)
 #   scripts/install-deps.sh test     # + C++, pkg-config, CMake, binutils, bc, FFmpeg's
 #                                    #   development files (roi_encode), clippy,
-#                                    #   rustfmt, the trainer's Python packages
+#                                    #   rustfmt, the trainer's Python packages,
+#                                    #   Chromium and its WebDriver (the benchmark
+#                                    #   server's browser test)
 #   scripts/install-deps.sh encode   # C compiler, make, pkg-config and FFmpeg's
 #                                    #   development files (scripts/encode-bench.sh)
 #   scripts/install-deps.sh sanitize # + Valgrind
@@ -56,7 +58,7 @@ case "$what" in
         ;;
     test)
         apt_install gcc g++ libc6-dev make bc pkg-config cmake binutils \
-            libavcodec-dev libavformat-dev libavutil-dev
+            libavcodec-dev libavformat-dev libavutil-dev chromium chromium-driver fonts-dejavu-core
         if command -v rustup >/dev/null 2>&1; then
             rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy
             rustup component list --installed 2>/dev/null | grep -q '^rustfmt' || rustup component add rustfmt

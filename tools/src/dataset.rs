@@ -330,6 +330,16 @@ impl Dataset {
         }
     }
 
+    /// A dataset of annotations alone (no pixels): for scoring predictions and tests.
+    pub fn from_sequences(sequences: Vec<Sequence>) -> Self {
+        Self {
+            root: PathBuf::new(),
+            sequences,
+            focal_length_px: None,
+            clip: Vec::new(),
+        }
+    }
+
     /// Frames in all sequences.
     pub fn frame_count(&self) -> usize {
         self.sequences.iter().map(|s| s.samples.len()).sum()

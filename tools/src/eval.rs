@@ -115,6 +115,20 @@ impl SequenceResult {
     pub fn average_recall(&self) -> f64 {
         average_recall(|i| self.recall(i))
     }
+
+    /// The cells of its per-sequence table row after the names: ` R@1 | R@2 | R@5 | AR |
+    /// frames | objects |`, recalls in percent.
+    pub fn table_cells(&self) -> String {
+        format!(
+            " {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |",
+            100.0 * self.recall(0),
+            100.0 * self.recall(1),
+            100.0 * self.recall(HEADLINE),
+            100.0 * self.average_recall(),
+            self.frames,
+            self.objects
+        )
+    }
 }
 
 fn recall(found: usize, objects: usize) -> f64 {
@@ -543,17 +557,7 @@ impl Report {
                 let Some(s) = r.sequences.iter().find(|s| s.name == name) else {
                     continue;
                 };
-                let _ = writeln!(
-                    out,
-                    "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |",
-                    r.detector.name(),
-                    100.0 * s.recall(0),
-                    100.0 * s.recall(1),
-                    100.0 * s.recall(HEADLINE),
-                    100.0 * s.average_recall(),
-                    s.frames,
-                    s.objects
-                );
+                let _ = writeln!(out, "| {name} | {} |{}", r.detector.name(), s.table_cells());
             }
         }
         out

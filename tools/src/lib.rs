@@ -11,5 +11,6 @@ pub mod eval;
 pub mod metric;
 pub mod model_bench;
 pub mod plot;
+pub mod predictions;
 pub mod synth;
 pub mod y4m;

@@ -9,7 +9,7 @@ use maritime_roi::DetectorKind;
 use mroi_tools::clip::ClipWriter;
 use mroi_tools::synth::{Params, Synth};
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--frames N] [--seed S]
@@ -36,6 +36,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
                  [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--warmup 0]
+       mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
+                 scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
@@ -63,7 +65,11 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
   Checks a model as mroi_create does and runs it in the library's executor on a raw
   little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction ([2C, H, W]:
-  prediction and scale, for mroi.output = prediction_scale).";
+  prediction and scale, for mroi.output = prediction_scale).
+       mroi serve --annotations DIR[,DIR...] --db sqlite://FILE [--listen 127.0.0.1:8080] [--warmup 4]
+  The benchmark server (the workspace member `server`, binary mroi-server beside mroi):
+  register a method, upload predictions, scored as mroi eval --predictions scores them
+  against annotations that are never served; `mroi serve --help` for its options.";
 
 /// `--key value` options after the subcommand.
 struct Options {
@@ -342,6 +348,49 @@ fn bench(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+/// `mroi eval --predictions FILE`: a predictions file scored against the datasets'
+/// annotations, as the benchmark server scores an upload (`mroi_tools::predictions`).
+fn eval_predictions(options: &Options, roots: &[PathBuf], path: &Path) -> Result<(), String> {
+    let datasets = roots
+        .iter()
+        .map(|root| mroi_tools::dataset::Dataset::load(root))
+        .collect::<Result<Vec<_>, _>>()?;
+    let benchmark =
+        mroi_tools::predictions::Benchmark::new(&datasets, options.get("warmup", 0usize)?)?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let (predictions, scores) = benchmark
+        .evaluate(&text)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let method = predictions.method.unwrap_or_else(|| {
+        path.file_stem()
+            .map_or("predictions".into(), |s| s.to_string_lossy().into_owned())
+    });
+    println!(
+        "{} scored frames ({} lines for warm-up frames left out), {} objects\n",
+        scores.frames, scores.lines_not_scored, scores.objects
+    );
+    println!("{}", scores.table(&method));
+    if let Some(json) = options.values.get("json") {
+        let mut value = scores.json();
+        value["method"] = method.clone().into();
+        let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
+        std::fs::write(json, text + "\n").map_err(|e| format!("cannot write {json}: {e}"))?;
+        println!("results: {json}");
+    }
+    if let Some(plot) = options.values.get("plot") {
+        let curve = mroi_tools::plot::Curve {
+            name: method.clone(),
+            recall: std::array::from_fn(|i| scores.recall(i)),
+            average_recall: scores.average_recall(),
+        };
+        let svg = mroi_tools::plot::curves_svg(&[curve], &format!("Area recall of {method}"));
+        std::fs::write(plot, svg).map_err(|e| format!("cannot write {plot}: {e}"))?;
+        println!("plot: {plot}");
+    }
+    Ok(())
+}
+
 fn eval(args: &[String]) -> Result<(), String> {
     let options = Options::parse(
         args,
@@ -361,6 +410,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "calibrate",
             "motion",
             "warmup",
+            "predictions",
         ],
     )?;
     let roots: Vec<PathBuf> = options
@@ -370,6 +420,9 @@ fn eval(args: &[String]) -> Result<(), String> {
         .split(',')
         .map(PathBuf::from)
         .collect();
+    if let Some(path) = options.values.get("predictions") {
+        return eval_predictions(&options, &roots, Path::new(path));
+    }
     let detectors: Vec<DetectorKind> = options
         .get("detectors", "frame_diff,mean_filter,gmm".to_string())?
         .split(',')
@@ -776,6 +829,26 @@ fn export_model(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+/// `mroi serve`: runs the benchmark server, `mroi-server` beside this binary (a
+/// workspace member of its own, so that the tools need no web stack).
+fn serve(args: &[String]) -> Result<(), String> {
+    let me = std::env::current_exe().map_err(|e| format!("cannot find mroi's own path: {e}"))?;
+    let server = me.with_file_name(format!("mroi-server{}", std::env::consts::EXE_SUFFIX));
+    let status = std::process::Command::new(&server)
+        .args(args)
+        .status()
+        .map_err(|e| {
+            format!(
+                "cannot start {} ({e}): build it with `cargo build --release -p mroi-server`",
+                server.display()
+            )
+        })?;
+    match status.code() {
+        Some(0) => Ok(()),
+        _ => Err(format!("the server stopped: {status}")),
+    }
+}
+
 fn retarget_model(args: &[String]) -> Result<(), String> {
     use maritime_roi::model::network::retargeted_bytes;
     let options = Options::parse(args, &["model", "width", "height", "out"])?;
@@ -803,6 +876,7 @@ fn main() -> ExitCode {
         Some("composite") => composite(&args[1..]),
         Some("bench") => bench(&args[1..]),
         Some("eval") => eval(&args[1..]),
+        Some("serve") => serve(&args[1..]),
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
         Some("retarget-model") => retarget_model(&args[1..]),

@@ -9,8 +9,32 @@ const COLOURS: [&str; 6] = [
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b",
 ];
 
-/// The area-recall curves as an SVG document.
+/// One curve of an area-recall plot: a name and its recall at each share of [`SHARES`].
+pub struct Curve {
+    /// The detector or method.
+    pub name: String,
+    /// Recall (0..1) at each share.
+    pub recall: [f64; SHARES.len()],
+    /// Its mean over 5% ... 95% (AR), for the legend.
+    pub average_recall: f64,
+}
+
+/// The area-recall curves of an evaluation's detectors as an SVG document.
 pub fn area_recall_svg(report: &Report, title: &str) -> String {
+    let curves: Vec<Curve> = report
+        .results
+        .iter()
+        .map(|result| Curve {
+            name: result.detector.name().to_string(),
+            recall: std::array::from_fn(|i| result.recall(i)),
+            average_recall: result.average_recall(),
+        })
+        .collect();
+    curves_svg(&curves, title)
+}
+
+/// Area-recall curves as an SVG document (one colour per curve, a legend with AR).
+pub fn curves_svg(curves: &[Curve], title: &str) -> String {
     let (width, height) = (640.0, 440.0);
     let (left, right, top, bottom) = (60.0, 190.0, 40.0, 50.0);
     let plot_w = width - left - right;
@@ -77,12 +101,12 @@ pub fn area_recall_svg(report: &Report, title: &str) -> String {
         r#"<text transform="translate(16 {}) rotate(-90)" text-anchor="middle">recall</text>"#,
         y(0.5)
     );
-    for (index, result) in report.results.iter().enumerate() {
+    for (index, curve) in curves.iter().enumerate() {
         let colour = COLOURS[index % COLOURS.len()];
         let points: Vec<String> = SHARES
             .iter()
-            .enumerate()
-            .map(|(i, &p)| format!("{:.1},{:.1}", x(p as f64), y(result.recall(i))))
+            .zip(curve.recall)
+            .map(|(&p, recall)| format!("{:.1},{:.1}", x(p as f64), y(recall)))
             .collect();
         let _ = writeln!(
             svg,
@@ -108,18 +132,20 @@ pub fn area_recall_svg(report: &Report, title: &str) -> String {
             r#"<text x="{}" y="{}">{} (AR {:.1})</text>"#,
             lx + 28.0,
             ly + 4.0,
-            escape(result.detector.name()),
-            100.0 * result.average_recall()
+            escape(&curve.name),
+            100.0 * curve.average_recall
         );
     }
     svg.push_str("</svg>\n");
     svg
 }
 
-fn escape(text: &str) -> String {
+/// `text` with `&`, `<`, `>` and `"` escaped, for SVG and HTML text and attributes.
+pub fn escape(text: &str) -> String {
     text.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 /// Writes a picture as an RGB PNG at the analysis resolution: the luma in grey (black

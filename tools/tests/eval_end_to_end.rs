@@ -150,6 +150,36 @@ fn eval_on_a_synthetic_clip_writes_results_that_an_independent_metric_confirms()
         (found as f64 / objects as f64 - r5).abs() < 1e-12,
         "independent {found}/{objects} vs {r5}"
     );
+
+    // The same rectangles scored as a predictions file (what the benchmark server
+    // does): the 5% rectangles cover at most 5%, so R@5 is the same; R@1 and R@2 come
+    // from their best-scored part.
+    let frame_diff_lines: String = std::fs::read_to_string(&dump)
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains("\"detector\":\"frame_diff\""))
+        .map(|l| l.to_string() + "\n")
+        .collect();
+    let predictions = dir.join("frame_diff.jsonl");
+    std::fs::write(&predictions, frame_diff_lines).unwrap();
+    let scored = dir.join("scored.json");
+    let table = run(&[
+        "eval",
+        "--dataset",
+        clip_s,
+        "--predictions",
+        predictions.to_str().unwrap(),
+        "--warmup",
+        "1",
+        "--json",
+        scored.to_str().unwrap(),
+    ]);
+    assert!(table.contains("| frame_diff |"), "{table}");
+    let scored: Value = serde_json::from_str(&std::fs::read_to_string(&scored).unwrap()).unwrap();
+    assert_eq!(scored["R@5"].as_f64().unwrap(), r5);
+    assert_eq!(scored["objects"], fd["objects"]);
+    assert!(scored["R@1"].as_f64().unwrap() <= scored["R@2"].as_f64().unwrap());
+    assert!(scored["R@2"].as_f64().unwrap() <= r5);
     std::fs::remove_dir_all(&dir).ok();
 }
 
