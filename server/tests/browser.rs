@@ -127,14 +127,14 @@ async fn a_browser_registers_uploads_and_sees_its_row_on_the_leaderboard() {
         .click()
         .await
         .unwrap();
-    let heading = browser
-        .find(Locator::Css("h1"))
-        .await
-        .unwrap()
-        .text()
+    // The method's own page, once the browser has followed the redirect (finding the
+    // old page's heading first would race the navigation).
+    browser
+        .wait()
+        .at_most(Duration::from_secs(20))
+        .for_element(Locator::XPath(&format!("//h1[text()='{method_name}']")))
         .await
         .unwrap();
-    assert_eq!(heading, method_name);
     assert!(browser
         .current_url()
         .await
@@ -165,6 +165,12 @@ async fn a_browser_registers_uploads_and_sees_its_row_on_the_leaderboard() {
         .await
         .unwrap()
         .click()
+        .await
+        .unwrap();
+    browser
+        .wait()
+        .at_most(Duration::from_secs(20))
+        .for_element(Locator::XPath("//h1[starts-with(text(), 'Submission ')]"))
         .await
         .unwrap();
     let landed = browser.current_url().await.unwrap();
