@@ -56,7 +56,7 @@ fn percent(results: &serde_json::Value, name: &str) -> String {
 pub fn leaderboard(rows: &[Submission], benchmark: &Benchmark) -> String {
     let mut body = format!(
         "<p>Recall R@p: the share of objects whose box is at least half covered by the proposals \
-         when they may cover p of the frame (a method's rectangles in order of falling score). \
+         when they may cover p of the frame (a method's rectangles in order of falling score; p in whole cells of a 48 x 27 grid). \
          {} frames of {} are scored ({} objects; the first {} frames of each sequence \
          only warm a detector up). The annotations stay on the server.</p>\n\
          <table id=\"leaderboard\"><tr><th>#</th><th class=\"name\">method</th><th>R@1</th><th>R@2</th><th>R@5</th>\

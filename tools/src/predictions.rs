@@ -5,7 +5,8 @@
 //! `image_id`, optionally `detector` or `method` (one name for the whole file), and
 //! `rois` as `[x, y, w, h, score]` in input pixels. R@p takes, in every frame, the
 //! rectangles in order of falling score (ties in file order) as long as their union
-//! covers at most p of the frame, so a file of rectangles for 5% also gives R@1 and
+//! covers at most p of the frame (rounded to whole cells of the paper's 48 x 27 grid,
+//! [`budget`]), so a file of rectangles for 5% also gives R@1 and
 //! R@2 (its best-scored part), and R@p above what its rectangles cover counts all of
 //! them. An object is found as in `mroi eval` ([`crate::metric::is_found`]).
 
@@ -379,13 +380,25 @@ impl Benchmark {
     }
 }
 
+/// Cells of the paper's grid (48 x 27): a share's budget is a whole number of them.
+pub const GRID_CELLS: f64 = 48.0 * 27.0;
+
+/// The area share `p` allows in a frame of `area` pixels: p of the frame rounded to the
+/// nearest whole cell of the 48 x 27 grid, as the library counts its cells (at 5%, 65
+/// cells: 5.015% of the frame), so the library's own rectangles at a share fit its
+/// budget (exactly where the frame divides into 48 x 27 cells, as 1920x1080 and
+/// 3840x2160 do).
+pub fn budget(p: f32, area: f64) -> f64 {
+    area * (p as f64 * GRID_CELLS).round() / GRID_CELLS
+}
+
 /// Objects found at each share of [`SHARES`] by the frame's rectangles.
 fn found_by_share(frame: &BenchmarkFrame, rects: &[ScoredRect]) -> [usize; SHARES.len()] {
     let mut order: Vec<usize> = (0..rects.len()).collect();
     order.sort_by(|&a, &b| rects[b].score.total_cmp(&rects[a].score));
     let ranked: Vec<BoxF> = order.iter().map(|&i| rects[i].rect).collect();
     let area = frame.width as f64 * frame.height as f64;
-    let budgets = SHARES.map(|p| area * (p as f64 * 100.0).round() / 100.0);
+    let budgets = SHARES.map(|p| budget(p, area));
     // The union's area after each rectangle, up to the largest budget.
     let mut covered = Vec::with_capacity(ranked.len());
     let mut total = 0.0;
@@ -612,6 +625,16 @@ mod tests {
         assert_eq!(scores.sequences.len(), 1);
         assert_eq!(scores.sequences[0].found, scores.found);
         assert!((scores.recall(1) - 2.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn budgets_are_whole_cells_of_the_48_by_27_grid() {
+        let full_hd = 1920.0 * 1080.0;
+        // 40x40-pixel cells: 13, 26 and 65 of them at 1%, 2% and 5%.
+        assert_eq!(budget(0.01, full_hd), 13.0 * 1600.0);
+        assert_eq!(budget(0.02, full_hd), 26.0 * 1600.0);
+        assert_eq!(budget(0.05, full_hd), 65.0 * 1600.0);
+        assert_eq!(budget(0.95, full_hd), 1231.0 * 1600.0);
     }
 
     #[test]

@@ -152,8 +152,9 @@ fn eval_on_a_synthetic_clip_writes_results_that_an_independent_metric_confirms()
     );
 
     // The same rectangles scored as a predictions file (what the benchmark server
-    // does): the 5% rectangles cover at most 5%, so R@5 is the same; R@1 and R@2 come
-    // from their best-scored part.
+    // does). Its 5% budget is 65 cells of the 48 x 27 grid, as the library counts them,
+    // so at 5% every one of the 65 cells counts and R@5 is eval's exactly (so is R@15,
+    // which has room for more); R@1 and R@2 come from the best-scored part.
     let frame_diff_lines: String = std::fs::read_to_string(&dump)
         .unwrap()
         .lines()
@@ -177,9 +178,10 @@ fn eval_on_a_synthetic_clip_writes_results_that_an_independent_metric_confirms()
     assert!(table.contains("| frame_diff |"), "{table}");
     let scored: Value = serde_json::from_str(&std::fs::read_to_string(&scored).unwrap()).unwrap();
     assert_eq!(scored["R@5"].as_f64().unwrap(), r5);
+    assert_eq!(scored["R@15"].as_f64().unwrap(), r5);
     assert_eq!(scored["objects"], fd["objects"]);
     assert!(scored["R@1"].as_f64().unwrap() <= scored["R@2"].as_f64().unwrap());
-    assert!(scored["R@2"].as_f64().unwrap() <= r5);
+    assert!(scored["R@2"].as_f64().unwrap() <= scored["R@5"].as_f64().unwrap());
     std::fs::remove_dir_all(&dir).ok();
 }
 
