@@ -105,10 +105,10 @@ impl Server {
             store: store.clone(),
             benchmark,
             limit: limit::RateLimit::new(settings.writes_per_minute, settings.write_burst),
-            // Multipart framing and the form's other fields on top of the file.
             queue,
             settings,
         });
+        // Multipart framing and the form's other fields on top of the file.
         let body_limit = shared.settings.max_upload_bytes + (64 << 10);
         let router = Router::new()
             .route("/", get(leaderboard_page))

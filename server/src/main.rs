@@ -54,7 +54,8 @@ fn run(args: &[String]) -> Result<(), String> {
         .ok_or_else(|| format!("--db sqlite://FILE is needed\n{USAGE}"))?;
     let mut settings = mroi_server::Settings::new(annotations, db);
     settings.warmup = number("warmup", settings.warmup as f64)? as usize;
-    settings.max_upload_bytes = (number("max-upload-mb", 64.0)? * (1 << 20) as f64) as usize;
+    let default_mb = settings.max_upload_bytes as f64 / (1 << 20) as f64;
+    settings.max_upload_bytes = (number("max-upload-mb", default_mb)? * (1 << 20) as f64) as usize;
     settings.writes_per_minute = number("writes-per-minute", settings.writes_per_minute)?;
     settings.write_burst = number("write-burst", settings.write_burst)?.max(1.0);
     let listen = values

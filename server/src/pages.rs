@@ -3,9 +3,9 @@
 use crate::db::{Method, Status, Submission};
 use crate::Settings;
 use axum::http::StatusCode;
-use mroi_tools::eval::SHARES;
+use mroi_tools::eval::{share_name, SHARES};
 use mroi_tools::plot::{curves_svg, escape, Curve};
-use mroi_tools::predictions::{share_name, Benchmark};
+use mroi_tools::predictions::Benchmark;
 use std::fmt::Write as _;
 
 const STYLE: &str =

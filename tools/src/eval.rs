@@ -19,6 +19,11 @@ pub const SHARES: [f32; 12] = [
 /// merged run, the pictures and the error statistics use.
 pub const HEADLINE: usize = 2;
 
+/// `R@5` for 0.05: a share's name in tables and JSON.
+pub fn share_name(share: f32) -> String {
+    format!("R@{}", (share * 100.0).round())
+}
+
 /// What to evaluate and how.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -131,7 +136,8 @@ impl SequenceResult {
     }
 }
 
-fn recall(found: usize, objects: usize) -> f64 {
+/// `found` of `objects` as a fraction (0 without objects).
+pub(crate) fn recall(found: usize, objects: usize) -> f64 {
     if objects == 0 {
         0.0
     } else {
@@ -139,7 +145,8 @@ fn recall(found: usize, objects: usize) -> f64 {
     }
 }
 
-fn average_recall(recall: impl Fn(usize) -> f64) -> f64 {
+/// The mean of `recall` (by share index) over the paper's shares, 5% ... 95% (AR).
+pub(crate) fn average_recall(recall: impl Fn(usize) -> f64) -> f64 {
     let paper = HEADLINE..SHARES.len();
     paper.clone().map(recall).sum::<f64>() / paper.len() as f64
 }
@@ -507,7 +514,7 @@ impl Report {
     pub fn table(&self) -> String {
         let mut out = String::from("| detector |");
         for p in SHARES {
-            let _ = write!(out, " R@{} |", (p * 100.0).round());
+            let _ = write!(out, " {} |", share_name(p));
         }
         out += " AR | #B | R@5 merged | #B merged | err_b | err_r | delta | frames | skipped | objects |\n|---|";
         out += &"---:|".repeat(SHARES.len() + 10);
@@ -570,7 +577,7 @@ impl Report {
         for r in &self.results {
             let mut entry = serde_json::Map::new();
             for (i, p) in SHARES.iter().enumerate() {
-                entry.insert(format!("R@{}", (p * 100.0).round()), r.recall(i).into());
+                entry.insert(share_name(*p), r.recall(i).into());
             }
             let (unmerged, merged) = r.mean_boxes();
             let (err_b, err_r) = r.errors();
@@ -590,7 +597,7 @@ impl Report {
                 .map(|s| {
                     let mut by_share = serde_json::Map::new();
                     for (i, p) in SHARES.iter().enumerate() {
-                        by_share.insert(format!("R@{}", (p * 100.0).round()), s.recall(i).into());
+                        by_share.insert(share_name(*p), s.recall(i).into());
                     }
                     by_share.insert("AR".into(), s.average_recall().into());
                     by_share.insert("objects".into(), s.objects.into());

@@ -11,7 +11,7 @@
 //! them. An object is found as in `mroi eval` ([`crate::metric::is_found`]).
 
 use crate::dataset::{Dataset, IGNORED};
-use crate::eval::{SequenceResult, HEADLINE, SHARES};
+use crate::eval::{average_recall, recall, share_name, SequenceResult, SHARES};
 use crate::metric::{is_found, BoxF};
 use serde_json::Value;
 use std::collections::HashMap;
@@ -481,17 +481,12 @@ pub struct Scores {
 impl Scores {
     /// Recall at share index `i` of [`SHARES`].
     pub fn recall(&self, i: usize) -> f64 {
-        if self.objects == 0 {
-            0.0
-        } else {
-            self.found[i] as f64 / self.objects as f64
-        }
+        recall(self.found[i], self.objects)
     }
 
     /// Mean recall over the paper's shares, 5% ... 95% (AR).
     pub fn average_recall(&self) -> f64 {
-        let paper = HEADLINE..SHARES.len();
-        paper.clone().map(|i| self.recall(i)).sum::<f64>() / paper.len() as f64
+        average_recall(|i| self.recall(i))
     }
 
     /// Mean rectangles per scored frame.
@@ -566,11 +561,6 @@ impl Scores {
         }
         out
     }
-}
-
-/// `R@5` for 0.05.
-pub fn share_name(share: f32) -> String {
-    format!("R@{}", (share * 100.0).round())
 }
 
 #[cfg(test)]
