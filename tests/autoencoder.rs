@@ -608,19 +608,63 @@ fn int8_kernels_are_within_one_step_of_the_f32_reference_layer_by_layer() {
     assert!(share < 0.01, "{share}");
 }
 
-#[test]
-fn int8_kernels_give_the_same_codes_at_every_level_and_thread_count() {
+/// The shipped int8 file re-targeted to 330x64, and 5 frames of that size whose pixel
+/// `i` (in row `row`) of frame `f` is `value(i, f, row)`.
+fn shipped_int8_at_330x64(
+    value: impl Fn(usize, usize, usize) -> usize,
+) -> (tract_onnx::pb::ModelProto, Vec<Vec<u8>>) {
     let mut proto = decode(include_bytes!("../models/default-int8.onnx")).unwrap();
     maritime_roi::model::network::retarget(&mut proto, 330, 64).unwrap();
+    let frames = (0..5)
+        .map(|f| (0..330 * 64).map(|i| value(i, f, i / 330) as u8).collect())
+        .collect();
+    (proto, frames)
+}
+
+#[test]
+fn int8_path_equals_the_f32_reference_on_the_shipped_model() {
+    // The whole shipped int8 file from frames to the error map: the integer path (its
+    // inner layers' roundings and activations fused into one multiply per sign, its
+    // input packed without the table) against the f32 reproduction of the QDQ graph,
+    // every value bit for bit.
+    let (proto, frames) = shipped_int8_at_330x64(|i, f, row| (i * 29 + f * 13 + row * 5) % 256);
+    let (h, w) = (64, 330);
+    let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
+    // The file's input grid (every frame value its own code), and a coarser one that
+    // packs the input through its table.
+    for input_scale in [None, Some(1.0 / 127.0)] {
+        let run = |arithmetic: Arithmetic| {
+            let mut network = Network::parse(&proto).unwrap();
+            if let (Some(scale), Some(grid)) = (input_scale, network.quantize_input.as_mut()) {
+                grid.scale = scale;
+            }
+            let mut executor = Executor::build(network, 1, arithmetic).unwrap();
+            assert_eq!(executor.runs_int8(), arithmetic == Arithmetic::Auto);
+            let mut error = vec![f32::NAN; h * w];
+            executor.run(
+                Input::Frames(&refs),
+                Output::Error {
+                    target: &frames[4],
+                    error: &mut error,
+                },
+            );
+            error
+        };
+        let (integer, float) = (run(Arithmetic::Auto), run(Arithmetic::Float));
+        let differing = integer
+            .iter()
+            .zip(&float)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        assert_eq!(differing, 0, "{input_scale:?}: of {} values", integer.len());
+    }
+}
+
+#[test]
+fn int8_kernels_give_the_same_codes_at_every_level_and_thread_count() {
+    let (proto, frames) = shipped_int8_at_330x64(|i, f, row| (i * 31 + f * 17 + row * 7) % 251);
     let network = Network::parse(&proto).unwrap();
     let (h, w) = (64, 330);
-    let frames: Vec<Vec<u8>> = (0..5)
-        .map(|f| {
-            (0..h * w)
-                .map(|i| ((i * 31 + f * 17 + i / w * 7) % 251) as u8)
-                .collect()
-        })
-        .collect();
     let refs: Vec<&[u8]> = frames[..4].iter().map(|f| f.as_slice()).collect();
     let run = |threads: usize, level: CpuLevel| {
         let mut executor = Executor::with_threads(network.clone(), threads).unwrap();

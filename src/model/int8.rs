@@ -15,7 +15,10 @@
 //! f32), and what the graph does next (an activation and the next rounding, or the
 //! last layer's sigmoid) is computed on that grid's values with the f32 path's own
 //! operations, in vector loops: where the rounded sum equals the f32 path's, so do
-//! all the values after it, bit for bit.
+//! all the values after it, bit for bit. Between two layers, the activation and the
+//! next rounding of a step `k` of the output grid are one multiply per sign of `k`
+//! (no division), with factors checked at create against the operations on every
+//! step of the grid (a few hundred), so the codes stay those of the operations.
 //!
 //! Kernels: AVX-512 VNNI (`vpdpbusd`, four byte products per lane), AVX2
 //! (`vpmaddwd` on 16-bit halves: exact, no saturating `vpmaddubsw`), and plain code
@@ -55,6 +58,8 @@ pub(super) struct IntLayer {
     /// An inner layer: the rounding the next layer reads (the last of `post`), whose
     /// codes it stores.
     pub next: Option<Quantization>,
+    /// An inner layer whose post-operations have the fused form: that form.
+    pub requantize: Option<Requantize>,
 }
 
 /// The input's grid and its codes of 8-bit frame values.
@@ -67,6 +72,9 @@ pub(super) struct InputCodes {
     pub groups: usize,
     /// The code of frame value `v` (`v / 255` rounded to the grid).
     pub of_frame_value: [u8; 256],
+    /// Whether every frame value is its own code (a grid of step 1/255 from 0, as
+    /// calibration on frames gives): the input is then packed without the table.
+    pub frame_values_are_codes: bool,
 }
 
 /// The grid each layer of `network` reads, or `None` where a layer is outside what
@@ -132,6 +140,7 @@ pub(super) fn plans(
             grid,
             channels,
             groups: channels.div_ceil(4),
+            frame_values_are_codes: (0..=255u8).all(|v| of_frame_value[usize::from(v)] == v),
             of_frame_value,
         },
     )))
@@ -202,6 +211,8 @@ fn layer_plan(
         Some(&PostOp::Quantize(next)) if !last => Some(next),
         _ => None,
     };
+    let requantize =
+        next.and_then(|next| Requantize::find(output, &layer.post[1..layer.post.len() - 1], next));
     Ok(Some(IntLayer {
         in_groups,
         out_padded,
@@ -215,6 +226,7 @@ fn layer_plan(
         output,
         post: layer.post[1..].to_vec(),
         next,
+        requantize,
     }))
 }
 
@@ -224,6 +236,17 @@ fn layer_plan(
 pub(super) fn pack_input(input: &Input<'_>, codes: &InputCodes, plane: usize, dst: &mut [u32]) {
     let zero = u32::from(codes.grid.zero_code()) * 0x0101_0101;
     for (g, group) in dst.chunks_exact_mut(plane).take(codes.groups).enumerate() {
+        if let (Input::Frames(frames), true) = (input, 4 * g + 4 <= codes.channels) {
+            // A whole group of frames: each word in one pass (the usual case).
+            let [a, b, c, d] = core::array::from_fn(|k| &frames[4 * g + k][..plane]);
+            if codes.frame_values_are_codes {
+                pack_words(group, [a, b, c, d], |v| v);
+            } else {
+                let table = &codes.of_frame_value;
+                pack_words(group, [a, b, c, d], |v| table[usize::from(v)]);
+            }
+            continue;
+        }
         group.fill(zero);
         for k in 0..4 {
             let c = 4 * g + k;
@@ -245,6 +268,16 @@ pub(super) fn pack_input(input: &Input<'_>, codes: &InputCodes, plane: usize, ds
                 }
             }
         }
+    }
+}
+
+/// `words[i]` = the codes of pixel `i` of the four planes, plane `k` in byte `k`.
+#[inline(always)]
+fn pack_words(words: &mut [u32], [a, b, c, d]: [&[u8]; 4], code: impl Fn(u8) -> u8) {
+    let n = words.len();
+    let (a, b, c, d) = (&a[..n], &b[..n], &c[..n], &d[..n]);
+    for (i, word) in words.iter_mut().enumerate() {
+        *word = u32::from_le_bytes([code(a[i]), code(b[i]), code(c[i]), code(d[i])]);
     }
 }
 
@@ -278,37 +311,34 @@ pub(super) fn finish_row(
         return;
     };
     let shift = 8 * (oc % 4);
+    if let Some(requantize) = layer.requantize {
+        // One loop: the sum's rounding, then one multiply to the next grid.
+        if shift == 0 {
+            for (w, &s) in words.iter_mut().zip(sums) {
+                *w = requantize.code(step.steps(s));
+            }
+        } else {
+            for (w, &s) in words.iter_mut().zip(sums) {
+                *w |= requantize.code(step.steps(s)) << shift;
+            }
+        }
+        return;
+    }
+    for (v, &s) in values.iter_mut().zip(sums) {
+        *v = step.value(s);
+    }
     // The next layer's rounding is the last operation; `code` rounds to the same grid,
-    // so that operation is left to it. The usual activations run in one loop with the
-    // rounding and the packing (plain functions: closures here were not inlined into
-    // the kernels' target features).
-    let between = &layer.post[..layer.post.len() - 1];
-    match *between {
-        [] | [PostOp::Activate(Activation::Identity)] => {
-            pack_sums(words, sums, shift, (step, next), Same)
+    // so that operation is left to it.
+    for op in &layer.post[..layer.post.len() - 1] {
+        super::executor::apply_elementwise(*op, values);
+    }
+    if shift == 0 {
+        for (w, &v) in words.iter_mut().zip(&*values) {
+            *w = code(next, v);
         }
-        [PostOp::Activate(Activation::Relu)] => {
-            pack_sums(words, sums, shift, (step, next), Rectify)
-        }
-        [PostOp::Activate(Activation::LeakyRelu(alpha))] => {
-            pack_sums(words, sums, shift, (step, next), Leaky(alpha))
-        }
-        _ => {
-            for (v, &s) in values.iter_mut().zip(sums) {
-                *v = step.value(s);
-            }
-            for op in between {
-                super::executor::apply_elementwise(*op, values);
-            }
-            if shift == 0 {
-                for (w, &v) in words.iter_mut().zip(&*values) {
-                    *w = code(next, v);
-                }
-            } else {
-                for (w, &v) in words.iter_mut().zip(&*values) {
-                    *w |= code(next, v) << shift;
-                }
-            }
+    } else {
+        for (w, &v) in words.iter_mut().zip(&*values) {
+            *w |= code(next, v) << shift;
         }
     }
 }
@@ -333,69 +363,104 @@ impl Step {
         }
     }
 
-    /// The grid's value nearest `sum * multiplier` steps: clamped to the range first
-    /// (integer bounds: the same as clamping after rounding).
+    /// The steps from the grid's zero point nearest `sum * multiplier`, as an integral
+    /// f32: clamped to the range first (integer bounds: the same as clamping after
+    /// rounding).
+    #[inline(always)]
+    fn steps(self, sum: i32) -> f32 {
+        let steps = (sum as f32 * self.multiplier).clamp(self.low, self.high);
+        (steps + ROUNDING_MAGIC) - ROUNDING_MAGIC
+    }
+
+    /// The grid's value nearest `sum * multiplier`.
     #[inline(always)]
     fn value(self, sum: i32) -> f32 {
-        let steps = (sum as f32 * self.multiplier).clamp(self.low, self.high);
-        ((steps + ROUNDING_MAGIC) - ROUNDING_MAGIC) * self.scale
+        self.steps(sum) * self.scale
     }
 }
 
-/// An activation fused into [`pack_sums`].
-trait Fused: Copy {
-    fn apply(self, v: f32) -> f32;
+/// What an inner layer does between the rounding of its sum and the rounding the next
+/// layer reads (an identity, ReLU or LeakyReLU, then `x / next scale`), as one
+/// multiply per sign of the steps: the codes of every step of the output grid equal
+/// the operations' own, checked for each step at create ([`Requantize::find`]).
+#[derive(Clone, Copy)]
+pub(super) struct Requantize {
+    /// Next steps per output step, for steps >= 0 and < 0.
+    positive: f32,
+    negative: f32,
+    /// The next grid's range in steps from its zero point.
+    low: f32,
+    high: f32,
+    /// The bits that turn `steps + ROUNDING_MAGIC` into the code.
+    offset: i32,
 }
 
-#[derive(Clone, Copy)]
-struct Same;
-impl Fused for Same {
+impl Requantize {
+    /// The code in the next grid of output step `steps` (an integral f32).
     #[inline(always)]
-    fn apply(self, v: f32) -> f32 {
-        v
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Rectify;
-impl Fused for Rectify {
-    #[inline(always)]
-    fn apply(self, v: f32) -> f32 {
-        v.max(0.0)
-    }
-}
-
-#[derive(Clone, Copy)]
-struct Leaky(f32);
-impl Fused for Leaky {
-    #[inline(always)]
-    fn apply(self, v: f32) -> f32 {
-        if v >= 0.0 {
-            v
+    fn code(self, steps: f32) -> u32 {
+        let factor = if steps >= 0.0 {
+            self.positive
         } else {
-            self.0 * v
-        }
+            self.negative
+        };
+        let next = (steps * factor).clamp(self.low, self.high);
+        ((next + ROUNDING_MAGIC).to_bits() as i32).wrapping_add(self.offset) as u32 & 0xff
     }
-}
 
-/// `words[i]`, byte `shift / 8` = the code in `next` of `activation(step(sums[i]))`
-/// (byte 0 sets the word, the others add their byte to it).
-#[inline(always)]
-fn pack_sums<A: Fused>(
-    words: &mut [u32],
-    sums: &[i32],
-    shift: usize,
-    (step, next): (Step, Quantization),
-    activation: A,
-) {
-    if shift == 0 {
-        for (w, &s) in words.iter_mut().zip(sums) {
-            *w = code(next, activation.apply(step.value(s)));
-        }
-    } else {
-        for (w, &s) in words.iter_mut().zip(sums) {
-            *w |= code(next, activation.apply(step.value(s))) << shift;
-        }
+    /// The fused form of `between` (the post-operations between the layer's rounding to
+    /// `output` and the next layer's rounding to `next`), or `None` where no factor
+    /// pair gives every step's code exactly: the nearest factors and their neighbours
+    /// within 8 units in the last place are tried, each against every step.
+    fn find(output: Quantization, between: &[PostOp], next: Quantization) -> Option<Self> {
+        let slope = match *between {
+            [] | [PostOp::Activate(Activation::Identity)] => 1.0,
+            [PostOp::Activate(Activation::Relu)] => 0.0,
+            [PostOp::Activate(Activation::LeakyRelu(alpha))] => alpha,
+            _ => return None,
+        };
+        let (low, high) = (
+            output.range.0 - output.zero_point,
+            output.range.1 - output.zero_point,
+        );
+        let reference = |steps: f32| {
+            let mut value = [steps * output.scale];
+            for op in between {
+                super::executor::apply_elementwise(*op, &mut value);
+            }
+            code(next, value[0])
+        };
+        let mut fused = Self {
+            positive: 0.0,
+            negative: 0.0,
+            low: next.range.0 - next.zero_point,
+            high: next.range.1 - next.zero_point,
+            offset: ((next.zero_point - next.range.0) as i32)
+                .wrapping_sub(ROUNDING_MAGIC.to_bits() as i32),
+        };
+        let candidates = |nearest: f32| {
+            (0..=16).map(move |i: i32| {
+                let delta = if i % 2 == 0 { i / 2 } else { -(i + 1) / 2 };
+                f32::from_bits((nearest.to_bits() as i32).wrapping_add(delta) as u32)
+            })
+        };
+        let ratio = output.scale / next.scale;
+        let negative_steps = || (low as i32..0).map(|k| k as f32);
+        fused.positive = candidates(ratio).find(|&factor| {
+            let trial = Self {
+                positive: factor,
+                ..fused
+            };
+            (0..=high as i32).all(|k| trial.code(k as f32) == reference(k as f32))
+        })?;
+        fused.negative = candidates(slope * ratio).find(|&factor| {
+            let trial = Self {
+                negative: factor,
+                ..fused
+            };
+            negative_steps().all(|k| trial.code(k) == reference(k))
+        })?;
+        Some(fused)
     }
 }
 
@@ -675,5 +740,83 @@ fn accumulate_block<K: Kernel, const B: usize, const N: usize>(
             }
             q0 += span;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid of `range` with its zero point at `zero` steps from its start.
+    fn grid(scale: f32, zero: f32, signed: bool) -> Quantization {
+        let range = if signed {
+            (-128.0, 127.0)
+        } else {
+            (0.0, 255.0)
+        };
+        Quantization {
+            scale,
+            zero_point: range.0 + zero,
+            range,
+        }
+    }
+
+    #[test]
+    fn fused_requantization_gives_the_codes_of_the_operations() {
+        // Random grids and sums (far beyond the grid's range too): the fused form,
+        // where it is found, gives the code of the sum's rounding, the activation and
+        // the next rounding, as the operations themselves give it.
+        let mut state = 1u64;
+        let mut next_u32 = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 32) as u32
+        };
+        let (mut found, mut tried) = (0, 0);
+        for trial in 0..300 {
+            let unit = |bits: u32| 1e-4 + (bits % 10_000) as f32 * 1e-5;
+            let output = grid(unit(next_u32()), (next_u32() % 256) as f32, trial % 2 == 0);
+            let next = grid(unit(next_u32()), (next_u32() % 256) as f32, trial % 3 == 0);
+            let between = match trial % 4 {
+                0 => vec![],
+                1 => vec![PostOp::Activate(Activation::Relu)],
+                2 => vec![PostOp::Activate(Activation::LeakyRelu(0.1))],
+                _ => vec![PostOp::Activate(Activation::LeakyRelu(
+                    0.01 * (trial % 50) as f32,
+                ))],
+            };
+            tried += 1;
+            let Some(fused) = Requantize::find(output, &between, next) else {
+                continue;
+            };
+            found += 1;
+            let step = Step::new(output, 1e-3 + (next_u32() % 1000) as f32 * 1e-4);
+            for _ in 0..2000 {
+                let sum = (next_u32() as i32) >> (next_u32() % 24);
+                let mut value = [step.value(sum)];
+                for op in &between {
+                    crate::model::executor::apply_elementwise(*op, &mut value);
+                }
+                assert_eq!(
+                    fused.code(step.steps(sum)),
+                    code(next, value[0]),
+                    "trial {trial}, sum {sum}"
+                );
+            }
+        }
+        // The fused form is the fast path: it must exist for nearly every grid.
+        assert!(
+            found * 100 >= tried * 95,
+            "found for {found} of {tried} grids"
+        );
+    }
+
+    #[test]
+    fn no_fused_form_for_other_operations() {
+        let q = grid(0.01, 0.0, false);
+        let sigmoid = [PostOp::Activate(Activation::Sigmoid)];
+        assert!(Requantize::find(q, &sigmoid, q).is_none());
+        assert!(Requantize::find(q, &[], q).is_some());
     }
 }
