@@ -159,10 +159,24 @@ mod tests {
         config.detector = DetectorKind::Autoencoder;
         let row = run(&config, &frames, 4, 3).unwrap();
         assert!(row.stage_ms.iter().all(|&ms| ms >= 0.0));
-        assert!(row.stage_ms.iter().sum::<f64>() <= row.total_ms * 1.01 + 0.01);
         assert!(
             row.stage_ms[Stage::Motion as usize] > 0.0,
             "motion is on by default"
         );
+        // Each push's stages lie inside it (per push: medians of separate stages need
+        // not add up to the median push on a busy machine).
+        let mut pipeline = Pipeline::new(&config).unwrap();
+        let mut times = StageTimes::default();
+        for frame in &frames {
+            let view = FrameView::packed(PixelFormat::I420, 320, 180, frame).unwrap();
+            let start = Instant::now();
+            pipeline.push_frame_timed(&view, None, &mut times).unwrap();
+            let push = start.elapsed().as_secs_f64();
+            let stages: f64 = Stage::ALL.iter().map(|&stage| times.get(stage)).sum();
+            assert!(
+                stages <= push + 1e-9,
+                "stages {stages} s in a push of {push} s"
+            );
+        }
     }
 }
