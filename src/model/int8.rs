@@ -419,10 +419,7 @@ impl Requantize {
             [PostOp::Activate(Activation::LeakyRelu(alpha))] => alpha,
             _ => return None,
         };
-        let (low, high) = (
-            output.range.0 - output.zero_point,
-            output.range.1 - output.zero_point,
-        );
+        let (output_steps, next_steps) = (Step::new(output, 1.0), Step::new(next, 1.0));
         let reference = |steps: f32| {
             let mut value = [steps * output.scale];
             for op in between {
@@ -433,33 +430,31 @@ impl Requantize {
         let mut fused = Self {
             positive: 0.0,
             negative: 0.0,
-            low: next.range.0 - next.zero_point,
-            high: next.range.1 - next.zero_point,
+            low: next_steps.low,
+            high: next_steps.high,
             offset: ((next.zero_point - next.range.0) as i32)
                 .wrapping_sub(ROUNDING_MAGIC.to_bits() as i32),
         };
-        let candidates = |nearest: f32| {
-            (0..=16).map(move |i: i32| {
-                let delta = if i % 2 == 0 { i / 2 } else { -(i + 1) / 2 };
-                f32::from_bits((nearest.to_bits() as i32).wrapping_add(delta) as u32)
-            })
-        };
+        // The first of `nearest` and its neighbours (0, +1, -1, +2, ... units in the
+        // last place) that gives every step of `steps` its code, with `set` placing it.
+        let search =
+            |fused: Self, nearest: f32, steps: core::ops::Range<i32>, set: fn(&mut Self, f32)| {
+                (0..=16).find_map(|i: i32| {
+                    let delta = if i % 2 == 0 { i / 2 } else { -(i + 1) / 2 };
+                    let factor =
+                        f32::from_bits((nearest.to_bits() as i32).wrapping_add(delta) as u32);
+                    let mut trial = fused;
+                    set(&mut trial, factor);
+                    steps
+                        .clone()
+                        .all(|k| trial.code(k as f32) == reference(k as f32))
+                        .then_some(factor)
+                })
+            };
         let ratio = output.scale / next.scale;
-        let negative_steps = || (low as i32..0).map(|k| k as f32);
-        fused.positive = candidates(ratio).find(|&factor| {
-            let trial = Self {
-                positive: factor,
-                ..fused
-            };
-            (0..=high as i32).all(|k| trial.code(k as f32) == reference(k as f32))
-        })?;
-        fused.negative = candidates(slope * ratio).find(|&factor| {
-            let trial = Self {
-                negative: factor,
-                ..fused
-            };
-            negative_steps().all(|k| trial.code(k) == reference(k))
-        })?;
+        let (low, high) = (output_steps.low as i32, output_steps.high as i32);
+        fused.positive = search(fused, ratio, 0..high + 1, |f, v| f.positive = v)?;
+        fused.negative = search(fused, slope * ratio, low..0, |f, v| f.negative = v)?;
         Some(fused)
     }
 }
