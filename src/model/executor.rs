@@ -351,6 +351,8 @@ struct CodeScratch {
     stage: Vec<i32>,
     /// One channel's sums with the phases joined.
     joined: Vec<i32>,
+    /// The codes of one channel group's row, phase after phase (transposed layers).
+    phase_words: Vec<u32>,
 }
 
 /// The sizes of [`ScratchBuffers`] for a network.
@@ -380,6 +382,7 @@ impl ScratchBuffers {
                     padded: try_alloc(n(sizes.row), "autoencoder rows")?,
                     stage: try_alloc(n(sizes.stage), "autoencoder rows")?,
                     joined: try_alloc(n(sizes.row), "autoencoder rows")?,
+                    phase_words: try_alloc(n(sizes.row), "autoencoder rows")?,
                 }
             },
         })
@@ -736,6 +739,7 @@ unsafe fn code_rows<K: int8::Kernel>(
         padded,
         stage,
         joined,
+        phase_words,
     } = &mut buffers.codes;
     // Inner layers' values before their codes: the f32 path's row (unused here, at
     // least as long as an output row).
@@ -755,8 +759,22 @@ unsafe fn code_rows<K: int8::Kernel>(
                 kernel: core::marker::PhantomData,
             },
         );
+        if let (Dest::Codes(out), Some(requantize)) = (*dest, int.requantize) {
+            if layer.out_channels.is_multiple_of(4) {
+                for group in 0..layer.out_channels / 4 {
+                    // SAFETY: row `oy` of group `group` is inside the next layer's input
+                    // codes, and only this thread writes it.
+                    let words = unsafe {
+                        core::slice::from_raw_parts_mut(out.add((group * oh + oy) * ow), ow)
+                    };
+                    let sums = (&stage[..], group);
+                    finish_group(layer, plan, (int, requantize), sums, phase_words, words);
+                }
+                continue;
+            }
+        }
         for oc in 0..layer.out_channels {
-            let sums = &ordered_row(layer, plan, &stage[..], oc, joined)[..ow];
+            let sums = ordered_row(layer, plan, &stage[..], oc, joined);
             match *dest {
                 Dest::Codes(out) => {
                     // SAFETY: row `oy` of group `oc / 4` is inside the next layer's
@@ -797,26 +815,74 @@ fn ordered_row<'a, T: Copy>(
     oc: usize,
     joined: &'a mut [T],
 ) -> &'a [T] {
-    let columns = plan.stage_columns;
+    let (columns, ow) = (plan.stage_columns, layer.out_size.1);
     let sums = &stage[oc * plan.phases * columns..(oc + 1) * plan.phases * columns];
     if plan.phases == 1 {
-        return sums;
+        return &sums[..ow];
     }
-    // Column e of the uncropped output is column e / sx of phase e % sx; output
-    // column ox is e = ox + pl.
-    let sx = plan.phases;
-    let joined = &mut joined[..sx * columns];
+    join_phases(
+        sums,
+        (columns, plan.phases),
+        layer.pads[1],
+        &mut joined[..ow],
+    );
+    &joined[..ow]
+}
+
+/// Writes the codes of output channels `4 * group .. 4 * group + 4` of one output row
+/// into `words` (one word per column, channel `4 * group + k` in byte `k`) from their
+/// sums `stage`: in output column order, or (transposed convolutions) phase after phase
+/// into `phase_words`, then joined and cropped as [`ordered_row`] joins sums.
+#[inline(always)]
+fn finish_group(
+    layer: &Layer,
+    plan: &LayerPlan,
+    (int, requantize): (&IntLayer, int8::Requantize),
+    (stage, group): (&[i32], usize),
+    phase_words: &mut [u32],
+    words: &mut [u32],
+) {
+    let (columns, phases) = (plan.stage_columns, plan.phases);
+    let rows = |phase: usize| -> [&[i32]; 4] {
+        core::array::from_fn(|k| &stage[((4 * group + k) * phases + phase) * columns..][..columns])
+    };
+    if phases == 1 {
+        int8::finish_group(int, requantize, 4 * group, rows(0), words);
+        return;
+    }
+    // The phase columns the cropped row reads.
+    let needed = (words.len() + layer.pads[1]).div_ceil(phases);
+    let phase_words = &mut phase_words[..phases * columns];
+    for (phase, dst) in phase_words.chunks_exact_mut(columns).enumerate() {
+        int8::finish_group(int, requantize, 4 * group, rows(phase), &mut dst[..needed]);
+    }
+    join_phases(phase_words, (columns, phases), layer.pads[1], words);
+}
+
+/// `dst[ox]` = column `ox + crop` of the row whose column `e` is column `e / sx` of
+/// phase `e % sx` (`phases` holds the `sx` phases of `columns` values each, one after
+/// the other).
+#[inline(always)]
+fn join_phases<T: Copy>(phases: &[T], (columns, sx): (usize, usize), crop: usize, dst: &mut [T]) {
     if sx == 2 {
-        let (even, odd) = sums.split_at(columns);
-        interleave(&even[..columns], &odd[..columns], joined);
-    } else {
-        for (j, group) in joined.chunks_exact_mut(sx).enumerate() {
-            for (phase, v) in group.iter_mut().enumerate() {
-                *v = sums[phase * columns + j];
-            }
+        let (even, odd) = phases[..2 * columns].split_at(columns);
+        // The phases of output columns 0, 2, 4, ... and of 1, 3, 5, ...
+        let (first, second) = if crop.is_multiple_of(2) {
+            (&even[crop / 2..], &odd[crop / 2..])
+        } else {
+            (&odd[crop / 2..], &even[crop / 2 + 1..])
+        };
+        interleave(first, second, dst);
+        if dst.len() % 2 == 1 {
+            let last = dst.len() - 1;
+            dst[last] = first[last / 2];
         }
+        return;
     }
-    &joined[layer.pads[1]..]
+    for (ox, d) in dst.iter_mut().enumerate() {
+        let e = ox + crop;
+        *d = phases[(e % sx) * columns + e / sx];
+    }
 }
 
 #[cfg(x86_kernels)]

@@ -291,7 +291,8 @@ const ROUNDING_MAGIC: f32 = 12_582_912.0;
 /// post-operations. The last layer writes them into `values`; an inner layer writes
 /// their codes into byte `oc % 4` of `words` (the row of the next layer's input
 /// group; byte 0 sets the word, the others add their byte to it), using `values` as
-/// scratch where it needs it.
+/// scratch where it needs it. (An inner layer with a fused rounding and its channels in
+/// fours writes each word once, through [`finish_group`].)
 #[inline(always)]
 pub(super) fn finish_row(
     layer: &IntLayer,
@@ -340,6 +341,28 @@ pub(super) fn finish_row(
         for (w, &v) in words.iter_mut().zip(&*values) {
             *w |= code(next, v) << shift;
         }
+    }
+}
+
+/// The codes of output channels `oc0 .. oc0 + 4` of an inner layer whose rounding
+/// between layers has its fused form, from their exact sums (`sums[k]`: channel
+/// `oc0 + k`, in column order): `words[i]` holds channel `oc0 + k`'s code of column
+/// `i` in byte `k`, each word written once.
+#[inline(always)]
+pub(super) fn finish_group(
+    layer: &IntLayer,
+    requantize: Requantize,
+    oc0: usize,
+    sums: [&[i32]; 4],
+    words: &mut [u32],
+) {
+    let steps: [Step; 4] =
+        core::array::from_fn(|k| Step::new(layer.output, layer.multiplier[oc0 + k]));
+    let n = words.len();
+    let [a, b, c, d] = sums.map(|s| &s[..n]);
+    let code = |k: usize, sum: i32| requantize.code(steps[k].steps(sum));
+    for (i, word) in words.iter_mut().enumerate() {
+        *word = code(0, a[i]) | code(1, b[i]) << 8 | code(2, c[i]) << 16 | code(3, d[i]) << 24;
     }
 }
 
