@@ -333,6 +333,8 @@ struct ScratchBuffers {
     stage: Vec<f32>,
     /// The taps of one output row (and phase).
     taps: Vec<Tap>,
+    /// The input row each prepared row (`[unit][slot]`) holds, see [`compute_row`].
+    held: Vec<usize>,
     /// One input row.
     row: Vec<f32>,
     /// The last layer's output rows (all channels of one row), for the error map.
@@ -361,6 +363,8 @@ struct ScratchSizes {
     prepared: usize,
     stage: usize,
     taps: usize,
+    /// Prepared rows: input units (channels) x kernel rows.
+    prepared_rows: usize,
     row: usize,
     last_rows: usize,
     /// Whether the integer path runs (its scratch is reserved).
@@ -373,6 +377,7 @@ impl ScratchBuffers {
             prepared: try_alloc(sizes.prepared, "autoencoder rows")?,
             stage: try_alloc(sizes.stage, "autoencoder rows")?,
             taps: try_alloc(sizes.taps, "autoencoder rows")?,
+            held: try_alloc(sizes.prepared_rows, "autoencoder rows")?,
             row: try_alloc(sizes.row, "autoencoder rows")?,
             last_rows: try_alloc(sizes.last_rows, "autoencoder rows")?,
             codes: {
@@ -428,6 +433,7 @@ impl Executor {
             prepared: 0,
             stage: 0,
             taps: 0,
+            prepared_rows: 0,
             row: 0,
             last_rows: 0,
             int8: false,
@@ -451,6 +457,7 @@ impl Executor {
                 .stage
                 .max(plan.out_padded * plan.phases * plan.stage_columns);
             sizes.taps = sizes.taps.max(layer.in_channels * kh * kw);
+            sizes.prepared_rows = sizes.prepared_rows.max(layer.in_channels * kh);
             // Padded input rows (convolutions), joined output phases (transposed).
             sizes.row = sizes
                 .row
@@ -744,6 +751,7 @@ unsafe fn code_rows<K: int8::Kernel>(
     // Inner layers' values before their codes: the f32 path's row (unused here, at
     // least as long as an output row).
     let values = &mut buffers.row[..ow];
+    buffers.held.fill(usize::MAX);
     for oy in rows {
         compute_row(
             layer,
@@ -751,7 +759,12 @@ unsafe fn code_rows<K: int8::Kernel>(
             int.in_groups,
             &source,
             oy,
-            (prepared, padded, &mut buffers.taps),
+            RowScratch {
+                prepared,
+                padded,
+                taps: &mut buffers.taps,
+                held: &mut buffers.held,
+            },
             &mut CodeSums::<K> {
                 int,
                 geometry,
@@ -923,6 +936,7 @@ unsafe fn layer_rows<const W: usize>(
         taps: &mut buffers.taps,
         row: &mut buffers.row,
     };
+    buffers.held.fill(usize::MAX);
     for oy in rows {
         let rows = FloatRows {
             layer,
@@ -935,7 +949,12 @@ unsafe fn layer_rows<const W: usize>(
             layer.in_channels,
             &rows,
             oy,
-            (scratch.prepared, scratch.row, scratch.taps),
+            RowScratch {
+                prepared: scratch.prepared,
+                padded: scratch.row,
+                taps: scratch.taps,
+                held: &mut buffers.held,
+            },
             &mut FloatSums::<W> {
                 plan,
                 stage: scratch.stage,
@@ -1097,10 +1116,28 @@ impl<K: int8::Kernel> Sums<u32> for CodeSums<'_, K> {
     }
 }
 
+/// The scratch [`compute_row`] prepares rows and taps in.
+struct RowScratch<'a, T> {
+    /// The prepared input rows, `[unit][slot][prepared_len]`.
+    prepared: &'a mut [T],
+    /// One padded input row.
+    padded: &'a mut [T],
+    /// The taps of one output row (and phase).
+    taps: &'a mut [Tap],
+    /// The input row each prepared row holds.
+    held: &'a mut [usize],
+}
+
 /// Computes the sums of output row `oy` of every output channel: prepares the input
 /// rows the row needs (`units` units of the input: channels, or channel groups), lists
 /// the taps, and hands each list (one per output phase) to `sums` with the
 /// phase's index.
+///
+/// Input row `iy` of a unit is prepared into slot `iy % kh` of the unit's `kh` prepared
+/// rows (the rows one output row reads are at most `kh` consecutive ones, so they never
+/// share a slot); `held[unit * kh + slot]` says which input row a slot holds, so that
+/// the next output row of the same layer prepares only the rows it does not share with
+/// this one (the caller fills `held` with `usize::MAX` before a layer's first row).
 #[inline(always)]
 fn compute_row<R: Rows>(
     layer: &Layer,
@@ -1108,10 +1145,15 @@ fn compute_row<R: Rows>(
     units: usize,
     rows: &R,
     oy: usize,
-    scratch: (&mut [R::Value], &mut [R::Value], &mut [Tap]),
+    scratch: RowScratch<'_, R::Value>,
     sums: &mut impl Sums<R::Value>,
 ) {
-    let (prepared_rows, padded_row, tap_list) = scratch;
+    let RowScratch {
+        prepared: prepared_rows,
+        padded: padded_row,
+        taps: tap_list,
+        held,
+    } = scratch;
     let (ih, iw) = layer.in_size;
     let (sy, sx) = layer.stride;
     let (kh, kw) = layer.kernel;
@@ -1128,9 +1170,12 @@ fn compute_row<R: Rows>(
                     continue;
                 };
                 for unit in 0..units {
-                    let base = (unit * kh + ky) * len;
+                    let slot = unit * kh + iy % kh;
+                    let base = slot * len;
                     let prepared = &mut prepared_rows[base..base + len];
-                    if sx == 1 {
+                    if held[slot] == iy {
+                        // Prepared for the output row before.
+                    } else if sx == 1 {
                         prepared[..pl].fill(pad);
                         prepared[pl + iw..].fill(pad);
                         rows.row(unit, iy, &mut prepared[pl..pl + iw]);
@@ -1152,6 +1197,7 @@ fn compute_row<R: Rows>(
                             }
                         }
                     }
+                    held[slot] = iy;
                     for kx in 0..kw {
                         tap_list[count] = Tap {
                             offset: base + (kx % sx) * phase_len + kx / sx,
@@ -1175,18 +1221,23 @@ fn compute_row<R: Rows>(
             for ky in 0..kh {
                 let Some(iy) = input_row(ky) else { continue };
                 for unit in 0..units {
-                    let base = (unit * kh + ky) * len;
-                    let prepared = &mut prepared_rows[base..base + len];
+                    let slot = unit * kh + iy % kh;
+                    if held[slot] == iy {
+                        continue;
+                    }
+                    let prepared = &mut prepared_rows[slot * len..(slot + 1) * len];
                     prepared[..shift].fill(pad);
                     prepared[shift + iw..].fill(pad);
                     rows.row(unit, iy, &mut prepared[shift..shift + iw]);
+                    held[slot] = iy;
                 }
             }
             for phase in 0..sx {
                 let mut count = 0;
-                for ky in (0..kh).filter(|&ky| input_row(ky).is_some()) {
+                for ky in 0..kh {
+                    let Some(iy) = input_row(ky) else { continue };
                     for unit in 0..units {
-                        let base = (unit * kh + ky) * len;
+                        let base = (unit * kh + iy % kh) * len;
                         for kx in (phase..kw).step_by(sx) {
                             tap_list[count] = Tap {
                                 offset: base + shift - (kx - phase) / sx,
