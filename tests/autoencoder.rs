@@ -727,6 +727,18 @@ fn int8_qdq_models_match_tract() {
             1e-5,
         );
     }
+    // Inner layers whose last group of four channels is partial (6, 5, 2 and 3
+    // channels), with ReLUs, whose rounding between layers has the fused form (the
+    // LeakyReLU's 0.1 on these grids has none): each word written from fewer than four
+    // channels' sums.
+    compare_int8(
+        &Architecture {
+            encoder: vec![6, 5, 2, 3],
+            hidden: Activation::Relu,
+            ..base.clone()
+        },
+        1e-5,
+    );
 }
 
 #[test]

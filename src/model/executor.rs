@@ -773,18 +773,15 @@ unsafe fn code_rows<K: int8::Kernel>(
             },
         );
         if let (Dest::Codes(out), Some(requantize)) = (*dest, int.requantize) {
-            if layer.out_channels.is_multiple_of(4) {
-                for group in 0..layer.out_channels / 4 {
-                    // SAFETY: row `oy` of group `group` is inside the next layer's input
-                    // codes, and only this thread writes it.
-                    let words = unsafe {
-                        core::slice::from_raw_parts_mut(out.add((group * oh + oy) * ow), ow)
-                    };
-                    let sums = (&stage[..], group);
-                    finish_group(layer, plan, (int, requantize), sums, phase_words, words);
-                }
-                continue;
+            for group in 0..layer.out_channels.div_ceil(4) {
+                // SAFETY: row `oy` of group `group` is inside the next layer's input
+                // codes, and only this thread writes it.
+                let words =
+                    unsafe { core::slice::from_raw_parts_mut(out.add((group * oh + oy) * ow), ow) };
+                let sums = (&stage[..], group);
+                finish_group(layer, plan, (int, requantize), sums, phase_words, words);
             }
+            continue;
         }
         for oc in 0..layer.out_channels {
             let sums = ordered_row(layer, plan, &stage[..], oc, joined);
@@ -842,10 +839,11 @@ fn ordered_row<'a, T: Copy>(
     &joined[..ow]
 }
 
-/// Writes the codes of output channels `4 * group .. 4 * group + 4` of one output row
-/// into `words` (one word per column, channel `4 * group + k` in byte `k`) from their
-/// sums `stage`: in output column order, or (transposed convolutions) phase after phase
-/// into `phase_words`, then joined and cropped as [`ordered_row`] joins sums.
+/// Writes the codes of output channels `4 * group ..` (at most 4, as many as the layer
+/// has) of one output row into `words` (one word per column, channel `4 * group + k` in
+/// byte `k`) from their sums `stage`: in output column order, or (transposed
+/// convolutions) phase after phase into `phase_words`, then joined and cropped as
+/// [`ordered_row`] joins sums.
 #[inline(always)]
 fn finish_group(
     layer: &Layer,
@@ -856,18 +854,23 @@ fn finish_group(
     words: &mut [u32],
 ) {
     let (columns, phases) = (plan.stage_columns, plan.phases);
+    let channels = (4 * group, (layer.out_channels - 4 * group).min(4));
+    // Channels past the layer's read its first channel's row (their bytes are zero).
     let rows = |phase: usize| -> [&[i32]; 4] {
-        core::array::from_fn(|k| &stage[((4 * group + k) * phases + phase) * columns..][..columns])
+        core::array::from_fn(|k| {
+            let oc = channels.0 + k.min(channels.1 - 1);
+            &stage[(oc * phases + phase) * columns..][..columns]
+        })
     };
     if phases == 1 {
-        int8::finish_group(int, requantize, 4 * group, rows(0), words);
+        int8::finish_group(int, requantize, channels, rows(0), words);
         return;
     }
     // The phase columns the cropped row reads.
     let needed = (words.len() + layer.pads[1]).div_ceil(phases);
     let phase_words = &mut phase_words[..phases * columns];
     for (phase, dst) in phase_words.chunks_exact_mut(columns).enumerate() {
-        int8::finish_group(int, requantize, 4 * group, rows(phase), &mut dst[..needed]);
+        int8::finish_group(int, requantize, channels, rows(phase), &mut dst[..needed]);
     }
     join_phases(phase_words, (columns, phases), layer.pads[1], words);
 }

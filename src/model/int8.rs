@@ -291,8 +291,8 @@ const ROUNDING_MAGIC: f32 = 12_582_912.0;
 /// post-operations. The last layer writes them into `values`; an inner layer writes
 /// their codes into byte `oc % 4` of `words` (the row of the next layer's input
 /// group; byte 0 sets the word, the others add their byte to it), using `values` as
-/// scratch where it needs it. (An inner layer with a fused rounding and its channels in
-/// fours writes each word once, through [`finish_group`].)
+/// scratch where it needs it. (An inner layer with a fused rounding writes each word
+/// once, through [`finish_group`].)
 #[inline(always)]
 pub(super) fn finish_row(
     layer: &IntLayer,
@@ -312,19 +312,6 @@ pub(super) fn finish_row(
         return;
     };
     let shift = 8 * (oc % 4);
-    if let Some(requantize) = layer.requantize {
-        // One loop: the sum's rounding, then one multiply to the next grid.
-        if shift == 0 {
-            for (w, &s) in words.iter_mut().zip(sums) {
-                *w = requantize.code(step.steps(s));
-            }
-        } else {
-            for (w, &s) in words.iter_mut().zip(sums) {
-                *w |= requantize.code(step.steps(s)) << shift;
-            }
-        }
-        return;
-    }
     for (v, &s) in values.iter_mut().zip(sums) {
         *v = step.value(s);
     }
@@ -344,25 +331,28 @@ pub(super) fn finish_row(
     }
 }
 
-/// The codes of output channels `oc0 .. oc0 + 4` of an inner layer whose rounding
-/// between layers has its fused form, from their exact sums (`sums[k]`: channel
-/// `oc0 + k`, in column order): `words[i]` holds channel `oc0 + k`'s code of column
-/// `i` in byte `k`, each word written once.
+/// The codes of output channels `oc0 .. oc0 + count` (`count` 1 to 4) of an inner
+/// layer whose rounding between layers has its fused form, from their exact sums
+/// (`sums[k]`: channel `oc0 + k`, in column order; any row of the right length for
+/// `k >= count`): `words[i]` holds channel `oc0 + k`'s code of column `i` in byte `k`
+/// (bytes past `count` zero), each word written once.
 #[inline(always)]
 pub(super) fn finish_group(
     layer: &IntLayer,
     requantize: Requantize,
-    oc0: usize,
+    (oc0, count): (usize, usize),
     sums: [&[i32]; 4],
     words: &mut [u32],
 ) {
     let steps: [Step; 4] =
-        core::array::from_fn(|k| Step::new(layer.output, layer.multiplier[oc0 + k]));
+        core::array::from_fn(|k| Step::new(layer.output, layer.multiplier[oc0 + k.min(count - 1)]));
+    let mask = u32::MAX >> (8 * (4 - count));
     let n = words.len();
     let [a, b, c, d] = sums.map(|s| &s[..n]);
     let code = |k: usize, sum: i32| requantize.code(steps[k].steps(sum));
     for (i, word) in words.iter_mut().enumerate() {
-        *word = code(0, a[i]) | code(1, b[i]) << 8 | code(2, c[i]) << 16 | code(3, d[i]) << 24;
+        let codes = code(0, a[i]) | code(1, b[i]) << 8 | code(2, c[i]) << 16 | code(3, d[i]) << 24;
+        *word = codes & mask;
     }
 }
 
