@@ -12,7 +12,9 @@
 //! on the analysis pixels, and kept only where it beats standing still by a margin.
 //! Where the view moved, the strip that entered it has no past;
 //! the history there is filled from the newest frame, so it reads as "unchanged" (no
-//! alarm for new content) until the detector has seen it for a while.
+//! alarm for new content) until the detector has seen it for a while, and the error
+//! there counts for less ([`MotionEstimator::discount_unseen`]) until every frame the
+//! detector compares has seen it.
 
 use crate::error::{try_alloc, Result};
 
@@ -34,6 +36,13 @@ const MIN_OVERLAP: f32 = 0.5;
 /// 0.04 against 0, 0.08 and 0.15 on the North Sea frames 0-40; the composites' pans
 /// beat (0, 0) by more than half.
 const STILL_MARGIN: f32 = 0.04;
+/// What the error of a pixel counts for while the detector's history there is a copy of
+/// the newest frame ([`MotionEstimator::discount_unseen`]). Chosen on the tuning
+/// sequences (BENCHMARKS.md, session 17): on the North Sea frames 0-40 (R@1 / R@2 / R@5,
+/// AR) 1 (no discount) 19.8 / 34.8 / 70.9, 96.7; 0.5 28.7 / 43.3 / 80.2, 97.5;
+/// 0.25 32.0 / 49.8 / 79.4, 96.7; 0.1 32.8 / 50.2 / 80.6, 94.0; 0 32.8 / 50.2 / 80.2,
+/// 90.4 (the objects that entered the view then rank last).
+pub const UNSEEN_WEIGHT: f32 = 0.25;
 
 /// One level of the pyramid: block means of the level below, `width` x `height`.
 struct Level {
@@ -154,6 +163,14 @@ pub struct MotionEstimator {
     levels: [Level; 2],
     previous_levels: [Level; 2],
     has_previous: bool,
+    /// The shift of the last [`MotionEstimator::estimate`], applied to `seen` by
+    /// [`MotionEstimator::commit`].
+    estimated: (i32, i32),
+    /// For each analysis pixel, the consecutive frames up to the newest committed one in
+    /// which it was in view (saturating at `u8::MAX`).
+    seen: Vec<u8>,
+    /// The smallest value of `seen` (so that a still camera skips both passes).
+    least_seen: u8,
 }
 
 impl MotionEstimator {
@@ -169,6 +186,9 @@ impl MotionEstimator {
             levels: [level(0)?, level(1)?],
             previous_levels: [level(0)?, level(1)?],
             has_previous: false,
+            estimated: (0, 0),
+            seen: try_alloc(width * height, "motion frames in view")?,
+            least_seen: 0,
         })
     }
 
@@ -178,6 +198,11 @@ impl MotionEstimator {
     /// [`STILL_MARGIN`]. Call [`MotionEstimator::commit`] once
     /// the frame has been accepted.
     pub fn estimate(&mut self, frame: &[u8]) -> (i32, i32) {
+        self.estimated = self.estimate_shift(frame);
+        self.estimated
+    }
+
+    fn estimate_shift(&mut self, frame: &[u8]) -> (i32, i32) {
         let (w, h) = (self.width, self.height);
         let [fine, coarse] = &mut self.levels;
         fine.downsample(frame, w);
@@ -235,10 +260,38 @@ impl MotionEstimator {
     /// previous frame of the next estimate.
     pub fn commit(&mut self, frame: &[u8]) {
         self.previous.copy_from_slice(frame);
+        if self.estimated != (0, 0) {
+            shift_plane(&mut self.seen, self.width, self.estimated, |_| 0);
+            self.least_seen = 0;
+        }
+        if self.least_seen < u8::MAX {
+            self.seen.iter_mut().for_each(|s| *s = s.saturating_add(1));
+            self.least_seen += 1;
+        }
+        self.estimated = (0, 0);
         // The levels of `frame` become the previous ones; the next estimate overwrites
         // the others.
         core::mem::swap(&mut self.levels, &mut self.previous_levels);
         self.has_previous = true;
+    }
+}
+
+impl MotionEstimator {
+    /// Multiplies by [`UNSEEN_WEIGHT`] the error of every pixel that was not in view in
+    /// all of the last `frames` committed frames (those the detector compares): where the
+    /// view moved, the detector's history is a copy of the newest frame, which no real
+    /// water matches (an autoencoder sees the sea stand still and ranks the strip that
+    /// entered the view above the objects), so its error is weaker evidence.
+    pub fn discount_unseen(&self, error: &mut [f32], frames: usize) {
+        if usize::from(self.least_seen) >= frames {
+            return;
+        }
+        let frames = frames.min(usize::from(u8::MAX)) as u8;
+        for (e, &seen) in error.iter_mut().zip(&self.seen) {
+            if seen < frames {
+                *e *= UNSEEN_WEIGHT;
+            }
+        }
     }
 }
 
@@ -360,6 +413,35 @@ mod tests {
     /// A still camera over water whose ripples changed (the swells and waves kept, the
     /// finest texture drawn anew): a vector near (0, 0) matches a little better than
     /// (0, 0) by chance, but not by the margin, so the camera stays put.
+    #[test]
+    fn the_error_where_the_view_moved_counts_less_until_every_compared_frame_saw_it() {
+        let (w, h) = (480, 272);
+        let mut estimator = MotionEstimator::new(w, h).unwrap();
+        let frames = [(0, 0), (6, 0), (6, 0)].map(|offset| texture(w, h, offset));
+        let shifts: Vec<_> = frames
+            .iter()
+            .map(|frame| {
+                let shift = estimator.estimate(frame);
+                estimator.commit(frame);
+                shift
+            })
+            .collect();
+        assert_eq!(shifts, [(0, 0), (6, 0), (0, 0)]);
+        let discounted = |frames_compared: usize| {
+            let mut error = vec![1.0f32; w * h];
+            estimator.discount_unseen(&mut error, frames_compared);
+            error
+        };
+        // The left strip entered the view one frame before the newest: it was seen in
+        // two frames, so a detector comparing two trusts it, one comparing three not yet.
+        assert!(discounted(2).iter().all(|&e| e == 1.0));
+        let error = discounted(3);
+        for (i, &e) in error.iter().enumerate() {
+            let expected = if i % w < 6 { UNSEEN_WEIGHT } else { 1.0 };
+            assert_eq!(e, expected, "pixel ({}, {})", i % w, i / w);
+        }
+    }
+
     #[test]
     fn a_still_camera_over_changing_water_keeps_zero() {
         let (w, h) = (480, 272);

@@ -231,6 +231,10 @@ impl Pipeline {
         if !self.ready {
             return Ok(());
         }
+        if let Some(motion) = &self.motion {
+            let frames = self.detector.frames_compared();
+            motion.discount_unseen(self.momentum.next_map_mut(), frames);
+        }
         self.skies.apply_union(self.momentum.next_map_mut());
         self.momentum.shift_history(shift, analysis_width);
         self.momentum.push_and_average(&mut self.map);

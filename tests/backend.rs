@@ -145,9 +145,19 @@ fn frames() -> Vec<TestFrame> {
         .collect()
 }
 
+/// A model of one input frame: with a backend that returns it, the autoencoder compares
+/// the same two frames as frame differencing (and under a moving camera discounts the
+/// same strip that entered the view).
+fn one_frame_model() -> Architecture {
+    Architecture {
+        history: 1,
+        ..Architecture::base(W as usize, H as usize)
+    }
+}
+
 #[test]
 fn a_backend_returning_the_newest_frame_turns_the_autoencoder_into_frame_differencing() {
-    let model = onnx_bytes(&Architecture::base(W as usize, H as usize));
+    let model = onnx_bytes(&one_frame_model());
     // The same camera-motion setting for both (the autoencoder's default has it on, the
     // classical detectors' off): off, and on for both.
     let settings = [MROI_TENSOR_F32, MROI_TENSOR_F16]
@@ -158,6 +168,7 @@ fn a_backend_returning_the_newest_frame_turns_the_autoencoder_into_frame_differe
         let hook = backend(&mut s, element_type, infer_copy_newest);
         let mut ae = create(&mroi_config {
             motion,
+            history: 1,
             ..autoencoder_config(&model, Some(&hook))
         });
         let mut fd = create(&mroi_config {
@@ -208,7 +219,7 @@ fn a_backend_returning_the_newest_frame_turns_the_autoencoder_into_frame_differe
 #[test]
 fn the_error_map_equals_frame_differencing_through_the_rust_api() {
     use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
-    let model = onnx_bytes(&Architecture::base(W as usize, H as usize));
+    let model = onnx_bytes(&one_frame_model());
     for element_type in [MROI_TENSOR_F32, MROI_TENSOR_F16] {
         let mut s = state(None);
         let hook = backend(&mut s, element_type, infer_copy_newest);
@@ -216,6 +227,7 @@ fn the_error_map_equals_frame_differencing_through_the_rust_api() {
         ae_config.detector = DetectorKind::Autoencoder;
         ae_config.model = Some(maritime_roi::ModelSource::Bytes(model.clone()));
         ae_config.momentum = 1;
+        ae_config.history = 1;
         // The C hook through the C API's wrapper of it, as a Rust backend.
         let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
         let mut fd_config = Config::new(W, H, PixelFormat::Gray8);
