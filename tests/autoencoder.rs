@@ -750,3 +750,59 @@ fn fuzzer_found_models_are_refused_not_panicking() {
     let error = Network::parse(&proto).expect_err("refused");
     assert!(error.to_string().contains("outputs"), "{error}");
 }
+
+/// A model of the analysis size rounded up to 64 (as the built-in model is re-targeted)
+/// runs on the frames with their last column and row repeated: the pipeline's error map
+/// is that model's error map on the padded frames, cropped to the analysis size.
+#[test]
+fn a_model_of_the_padded_size_sees_the_edge_repeated_and_its_error_map_is_cropped() {
+    use common::sea_luma;
+    use maritime_roi::{
+        Config, DetectorKind, FrameView, ModelSource, Motion, Pipeline, PixelFormat,
+    };
+    let (w, h) = (200usize, 120usize);
+    let (pw, ph) = maritime_roi::model::padded_size(w, h);
+    assert_eq!((pw, ph), (256, 128));
+    let bytes = onnx_bytes(&Architecture::base(pw, ph));
+    let mut config = Config::new(w as u32, h as u32, PixelFormat::Gray8);
+    config.detector = DetectorKind::Autoencoder;
+    config.model = Some(ModelSource::Bytes(bytes.clone()));
+    config.momentum = 1;
+    config.motion = Motion::Off;
+    let mut pipeline = Pipeline::new(&config).unwrap();
+    let frames: Vec<Vec<u8>> = (0..6).map(|t| sea_luma(w as u32, h as u32, t).0).collect();
+    for frame in &frames {
+        let view = FrameView::packed(PixelFormat::Gray8, w as u32, h as u32, frame).unwrap();
+        pipeline.push_frame(&view, None).unwrap();
+    }
+    assert!(pipeline.is_ready());
+    let pad = |frame: &[u8]| -> Vec<u8> {
+        (0..pw * ph)
+            .map(|i| frame[(i / pw).min(h - 1) * w + (i % pw).min(w - 1)])
+            .collect()
+    };
+    let padded: Vec<Vec<u8>> = frames[1..].iter().map(|f| pad(f)).collect();
+    let inputs: Vec<&[u8]> = padded[..4].iter().map(|f| f.as_slice()).collect();
+    let network = Network::parse(&decode(&bytes).unwrap()).unwrap();
+    let mut error = vec![0.0f32; pw * ph];
+    Executor::new(network).unwrap().run(
+        Input::Frames(&inputs),
+        Output::Error {
+            target: &padded[4],
+            error: &mut error,
+        },
+    );
+    for (y, row) in pipeline.error_map().chunks_exact(w).enumerate() {
+        for (x, &value) in row.iter().enumerate() {
+            let expected = error[y * pw + x];
+            assert_eq!(value.to_bits(), expected.to_bits(), "({x}, {y})");
+        }
+    }
+    // A model of neither size is refused, and says which sizes it could take.
+    config.model = Some(ModelSource::Bytes(onnx_bytes(&Architecture::base(
+        pw + 64,
+        ph,
+    ))));
+    let message = Pipeline::new(&config).err().unwrap().to_string();
+    assert!(message.contains("256x128"), "{message}");
+}

@@ -6,7 +6,7 @@
 use super::FrameRing;
 use crate::backend::{Backend, BackendEngine, TensorDesc};
 use crate::cpu::CpuLevel;
-use crate::error::Result;
+use crate::error::{try_alloc, Result};
 use crate::model::{Arithmetic, Executor, Input, LoadedModel, Output};
 
 /// What runs the model (one per context: the variants' sizes do not matter).
@@ -73,6 +73,43 @@ pub struct Autoencoder {
     reconstructs: bool,
     /// The model predicts its expected error too; the error map is scaled by it.
     predicts_scale: bool,
+    /// The frames at the model's size when it is larger than the analysis size.
+    padding: Option<Padding>,
+}
+
+/// The model's inputs, target and error map at its size (the analysis size rounded up,
+/// [`crate::model::padded_size`]): the analysis frames with their last column and row
+/// repeated into the extra ones, and the error cropped back.
+struct Padding {
+    /// Analysis width and height.
+    size: (usize, usize),
+    /// The model's width and height.
+    model_size: (usize, usize),
+    /// The history's planes, then the newest frame's, each `model_size` pixels.
+    planes: Vec<u8>,
+    /// The model's error map.
+    error: Vec<f32>,
+}
+
+impl Padding {
+    /// Copies the analysis plane `src` into the model-size `dst`, repeating its last
+    /// column to the right and its last row below.
+    fn pad(&self, src: &[u8], dst: &mut [u8]) {
+        let ((w, h), (mw, _)) = (self.size, self.model_size);
+        for (y, row) in dst.chunks_exact_mut(mw).enumerate() {
+            let source = &src[y.min(h - 1) * w..][..w];
+            row[..w].copy_from_slice(source);
+            row[w..].fill(source[w - 1]);
+        }
+    }
+
+    /// Copies the analysis part of the model's error map into `error`.
+    fn crop(&self, error: &mut [f32]) {
+        let ((w, _), (mw, _)) = (self.size, self.model_size);
+        for (dst, src) in error.chunks_exact_mut(w).zip(self.error.chunks_exact(mw)) {
+            dst.copy_from_slice(&src[..w]);
+        }
+    }
 }
 
 impl Autoencoder {
@@ -80,7 +117,7 @@ impl Autoencoder {
     /// frames (n for a model that reconstructs the newest of its inputs), and the engine
     /// that runs it: `backend`, or the CPU executor on `threads` threads at `cpu`.
     pub fn new(
-        pixels: usize,
+        (width, height): (usize, usize),
         model: LoadedModel,
         cpu: CpuLevel,
         threads: u32,
@@ -88,6 +125,21 @@ impl Autoencoder {
     ) -> Result<Self> {
         let (channels, history) = (model.info.channels, model.info.history);
         let (reconstructs, predicts_scale) = (model.info.reconstructs, model.info.predicts_scale);
+        let pixels = width * height;
+        let model_size = (model.info.width, model.info.height);
+        let padding = match model_size == (width, height) {
+            true => None,
+            false => {
+                let model_pixels = model_size.0 * model_size.1;
+                let planes = (history + 1) * channels * model_pixels;
+                Some(Padding {
+                    size: (width, height),
+                    model_size,
+                    planes: try_alloc(planes, "autoencoder padded frames")?,
+                    error: try_alloc(model_pixels, "autoencoder padded error map")?,
+                })
+            }
+        };
         let engine = Engine::new(model, cpu, threads, backend)?;
         let mut frames = FrameRing::new(pixels * channels, history + usize::from(!reconstructs))?;
         if matches!(engine, Engine::Backend(_)) {
@@ -102,6 +154,7 @@ impl Autoencoder {
             pixels,
             reconstructs,
             predicts_scale,
+            padding,
         })
     }
 
@@ -167,15 +220,46 @@ impl Autoencoder {
         for (slot, plane) in inputs.iter_mut().zip(planes) {
             *slot = plane;
         }
-        let inputs = &inputs[..self.history * self.channels];
-        let target = self.frames.frame(0);
+        let input_planes = self.history * self.channels;
+        let mut target = self.frames.frame(0);
+        let mut model_error = &mut *error;
+        if let Some(padding) = &mut self.padding {
+            let model_pixels = padding.model_size.0 * padding.model_size.1;
+            let mut planes = core::mem::take(&mut padding.planes);
+            let sources = inputs[..input_planes]
+                .iter()
+                .copied()
+                .chain(target.chunks_exact(self.pixels).take(self.channels));
+            for (source, dst) in sources.zip(planes.chunks_exact_mut(model_pixels)) {
+                padding.pad(source, dst);
+            }
+            padding.planes = planes;
+            for (slot, plane) in inputs
+                .iter_mut()
+                .zip(padding.planes.chunks_exact(model_pixels))
+            {
+                *slot = plane;
+            }
+            target = &padding.planes[input_planes * model_pixels..];
+            model_error = &mut padding.error;
+        }
+        let inputs = &inputs[..input_planes];
         let result = match &mut self.engine {
             Engine::Cpu(executor) => {
-                executor.run(Input::Frames(inputs), Output::Error { target, error });
+                executor.run(
+                    Input::Frames(inputs),
+                    Output::Error {
+                        target,
+                        error: model_error,
+                    },
+                );
                 Ok(())
             }
-            Engine::Backend(backend) => backend.run(inputs, target, error),
+            Engine::Backend(backend) => backend.run(inputs, target, model_error),
         };
+        if let (Ok(()), Some(padding)) = (&result, &self.padding) {
+            padding.crop(error);
+        }
         if let Err(err) = result {
             self.frames.retreat(grew);
             self.frames.undo_shift();
@@ -183,5 +267,34 @@ impl Autoencoder {
         }
         self.frames.keep_shift();
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Padding;
+
+    #[test]
+    fn padding_repeats_the_last_column_and_row_and_the_crop_takes_the_frame_back() {
+        let padding = Padding {
+            size: (3, 2),
+            model_size: (5, 4),
+            planes: Vec::new(),
+            error: (0..20).map(|i| i as f32).collect(),
+        };
+        let frame = [1, 2, 3, 4, 5, 6];
+        let mut padded = [0u8; 20];
+        padding.pad(&frame, &mut padded);
+        #[rustfmt::skip]
+        let expected = [
+            1, 2, 3, 3, 3,
+            4, 5, 6, 6, 6,
+            4, 5, 6, 6, 6,
+            4, 5, 6, 6, 6,
+        ];
+        assert_eq!(padded, expected);
+        let mut error = [0.0f32; 6];
+        padding.crop(&mut error);
+        assert_eq!(error, [0.0, 1.0, 2.0, 5.0, 6.0, 7.0]);
     }
 }

@@ -71,7 +71,7 @@ impl Detector {
                     crate::error!(Model, "the autoencoder detector needs a model")
                 })?;
                 Detector::Autoencoder(Autoencoder::new(
-                    pixels,
+                    (layout.analysis_width, layout.analysis_height),
                     model,
                     cpu,
                     config.threads,

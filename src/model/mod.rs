@@ -35,6 +35,19 @@ pub struct LoadedModel {
     pub bytes: Vec<u8>,
 }
 
+/// Multiple that the built-in model's input size is rounded up to: the stride of its
+/// encoder (six stride-2 convolutions), so that every layer's size is even and the
+/// decoder restores it without the `output_padding` that no training crop had.
+pub const SIZE_MULTIPLE: usize = 64;
+
+/// The analysis size rounded up to [`SIZE_MULTIPLE`]: the size the built-in model is
+/// re-targeted to; the autoencoder pads its frames to it (the edge pixels repeated) and
+/// crops the error map back.
+pub fn padded_size(width: usize, height: usize) -> (usize, usize) {
+    let round_up = |n: usize| n.div_ceil(SIZE_MULTIPLE) * SIZE_MULTIPLE;
+    (round_up(width), round_up(height))
+}
+
 /// Reads, parses and checks the configured model: its metadata must match the
 /// configuration (history, analysis resolution) and itself (1 channel is `luma`, 3 are
 /// `rgb`, which the ingest then feeds from any pixel format); for the CPU executor, tract must
@@ -48,8 +61,9 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
             .into(),
         None => BUILT_IN_MODEL.into(),
     };
+    let padded = padded_size(layout.analysis_width, layout.analysis_height);
     if config.model.is_none() {
-        let size = (layout.analysis_width, layout.analysis_height);
+        let size = padded;
         if let Some(resized) = network::retargeted_bytes(&bytes, size.0, size.1)? {
             bytes = resized.into();
         }
@@ -74,17 +88,21 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
             config.history
         ));
     }
-    if (info.width, info.height) != (layout.analysis_width, layout.analysis_height) {
+    let analysis = (layout.analysis_width, layout.analysis_height);
+    if (info.width, info.height) != analysis && (info.width, info.height) != padded {
         return Err(error!(
             Model,
-            "the model takes {}x{} frames, the analysis resolution is {}x{} ({}x{} / downscale {})",
+            "the model takes {}x{} frames, the analysis resolution is {}x{} ({}x{} / downscale {}; \
+             a model of {}x{} takes it padded)",
             info.width,
             info.height,
             layout.analysis_width,
             layout.analysis_height,
             config.width,
             config.height,
-            layout.downscale
+            layout.downscale,
+            padded.0,
+            padded.1
         ));
     }
     if for_backend {

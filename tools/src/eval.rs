@@ -255,16 +255,19 @@ fn config(
     config
 }
 
-/// `model` re-targeted to the analysis resolution of `config` where it declares
-/// another (as the library does with its built-in model), so one file is evaluated
-/// on sequences of every size; unchanged where it cannot be (the library then says
-/// why).
+/// `model` re-targeted to the analysis resolution of `config` rounded up to the model's
+/// multiple where it declares another size (as the library does with its built-in model,
+/// [`maritime_roi::model::padded_size`]), so one file is evaluated on sequences of every
+/// size as the built-in model would be; unchanged where it cannot be (the library then
+/// says why).
 fn retargeted(model: &maritime_roi::ModelSource, config: &Config) -> maritime_roi::ModelSource {
     use maritime_roi::model::network::retargeted_bytes;
     let (maritime_roi::ModelSource::Bytes(bytes), Ok(layout)) = (model, config.layout()) else {
         return model.clone();
     };
-    match retargeted_bytes(bytes, layout.analysis_width, layout.analysis_height) {
+    let (width, height) =
+        maritime_roi::model::padded_size(layout.analysis_width, layout.analysis_height);
+    match retargeted_bytes(bytes, width, height) {
         Ok(Some(resized)) => maritime_roi::ModelSource::Bytes(resized),
         _ => model.clone(),
     }
