@@ -274,9 +274,7 @@ impl MotionEstimator {
         core::mem::swap(&mut self.levels, &mut self.previous_levels);
         self.has_previous = true;
     }
-}
 
-impl MotionEstimator {
     /// Multiplies by [`UNSEEN_WEIGHT`] the error of every pixel that was not in view in
     /// all of the last `frames` committed frames (those the detector compares): where the
     /// view moved, the detector's history is a copy of the newest frame, which no real
@@ -410,9 +408,6 @@ mod tests {
         }
     }
 
-    /// A still camera over water whose ripples changed (the swells and waves kept, the
-    /// finest texture drawn anew): a vector near (0, 0) matches a little better than
-    /// (0, 0) by chance, but not by the margin, so the camera stays put.
     #[test]
     fn the_error_where_the_view_moved_counts_less_until_every_compared_frame_saw_it() {
         let (w, h) = (480, 272);
@@ -442,6 +437,9 @@ mod tests {
         }
     }
 
+    /// A still camera over water whose ripples changed (the swells and waves kept, the
+    /// finest texture drawn anew): a vector near (0, 0) matches a little better than
+    /// (0, 0) by chance, but not by the margin, so the camera stays put.
     #[test]
     fn a_still_camera_over_changing_water_keeps_zero() {
         let (w, h) = (480, 272);

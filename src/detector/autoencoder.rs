@@ -92,14 +92,12 @@ struct Padding {
 }
 
 impl Padding {
-    /// Copies the analysis plane `src` into the model-size `dst`, repeating its last
-    /// column to the right and its last row below.
-    fn pad(&self, src: &[u8], dst: &mut [u8]) {
-        let ((w, h), (mw, _)) = (self.size, self.model_size);
-        for (y, row) in dst.chunks_exact_mut(mw).enumerate() {
-            let source = &src[y.min(h - 1) * w..][..w];
-            row[..w].copy_from_slice(source);
-            row[w..].fill(source[w - 1]);
+    /// Copies each analysis plane of `sources` into the next model-size plane of
+    /// `planes` ([`pad_plane`]).
+    fn pad<'a>(&mut self, sources: impl Iterator<Item = &'a [u8]>) {
+        let model_pixels = self.model_size.0 * self.model_size.1;
+        for (source, dst) in sources.zip(self.planes.chunks_exact_mut(model_pixels)) {
+            pad_plane(source, self.size, self.model_size.0, dst);
         }
     }
 
@@ -109,6 +107,16 @@ impl Padding {
         for (dst, src) in error.chunks_exact_mut(w).zip(self.error.chunks_exact(mw)) {
             dst.copy_from_slice(&src[..w]);
         }
+    }
+}
+
+/// Copies the `w` x `h` plane `src` into `dst` (rows of `model_width`), repeating its
+/// last column to the right and its last row below.
+fn pad_plane(src: &[u8], (w, h): (usize, usize), model_width: usize, dst: &mut [u8]) {
+    for (y, row) in dst.chunks_exact_mut(model_width).enumerate() {
+        let source = &src[y.min(h - 1) * w..][..w];
+        row[..w].copy_from_slice(source);
+        row[w..].fill(source[w - 1]);
     }
 }
 
@@ -225,15 +233,11 @@ impl Autoencoder {
         let mut model_error = &mut *error;
         if let Some(padding) = &mut self.padding {
             let model_pixels = padding.model_size.0 * padding.model_size.1;
-            let mut planes = core::mem::take(&mut padding.planes);
             let sources = inputs[..input_planes]
                 .iter()
                 .copied()
                 .chain(target.chunks_exact(self.pixels).take(self.channels));
-            for (source, dst) in sources.zip(planes.chunks_exact_mut(model_pixels)) {
-                padding.pad(source, dst);
-            }
-            padding.planes = planes;
+            padding.pad(sources);
             for (slot, plane) in inputs
                 .iter_mut()
                 .zip(padding.planes.chunks_exact(model_pixels))
@@ -276,15 +280,15 @@ mod tests {
 
     #[test]
     fn padding_repeats_the_last_column_and_row_and_the_crop_takes_the_frame_back() {
-        let padding = Padding {
+        let mut padding = Padding {
             size: (3, 2),
             model_size: (5, 4),
-            planes: Vec::new(),
+            planes: vec![0; 20],
             error: (0..20).map(|i| i as f32).collect(),
         };
         let frame = [1, 2, 3, 4, 5, 6];
-        let mut padded = [0u8; 20];
-        padding.pad(&frame, &mut padded);
+        padding.pad([&frame[..]].into_iter());
+        let padded = &padding.planes[..];
         #[rustfmt::skip]
         let expected = [
             1, 2, 3, 3, 3,

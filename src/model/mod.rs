@@ -63,8 +63,7 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
     };
     let padded = padded_size(layout.analysis_width, layout.analysis_height);
     if config.model.is_none() {
-        let size = padded;
-        if let Some(resized) = network::retargeted_bytes(&bytes, size.0, size.1)? {
+        if let Some(resized) = network::retargeted_bytes(&bytes, padded.0, padded.1)? {
             bytes = resized.into();
         }
     }
