@@ -489,9 +489,17 @@ fn progress(done: usize, total: usize) {
 }
 
 impl Report {
-    /// Adds the results of `other`, an evaluation of another dataset with the same
-    /// detectors: counts are pooled, sequences and pictures appended.
-    pub fn absorb(&mut self, other: Report) {
+    /// Adds the results of `other` (the same detectors on another folder); a sequence
+    /// whose name this report already holds (frames of one video split between folders)
+    /// is renamed `NAME (label)`, so that the per-sequence table and JSON keep both.
+    pub fn absorb(&mut self, mut other: Report, label: &str) {
+        for (mine, theirs) in self.results.iter().zip(&mut other.results) {
+            for s in &mut theirs.sequences {
+                if mine.sequences.iter().any(|m| m.name == s.name) {
+                    s.name = format!("{} ({label})", s.name);
+                }
+            }
+        }
         for (mine, theirs) in self.results.iter_mut().zip(other.results) {
             for (a, b) in mine.found.iter_mut().zip(theirs.found) {
                 *a += b;
@@ -638,7 +646,48 @@ impl Report {
 
 #[cfg(test)]
 mod tests {
-    use super::analysis_luma;
+    use super::{analysis_luma, DetectorResult, Report, SequenceResult};
+    use maritime_roi::DetectorKind;
+
+    fn report(name: &str, found: usize) -> Report {
+        let mut result = DetectorResult::new(DetectorKind::FrameDiff);
+        let mut sequence = SequenceResult {
+            name: name.into(),
+            found: [0; super::SHARES.len()],
+            objects: 10,
+            frames: 1,
+        };
+        sequence.found[super::HEADLINE] = found;
+        result.sequences.push(sequence);
+        Report {
+            results: vec![result],
+            frames: 1,
+            dumped: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn two_folders_of_one_video_keep_a_row_each() {
+        // The North Sea video's frames 0-40 and 41-59 in two folders: both sequences
+        // are named after the video.
+        let mut pooled = report("NorthSea.MP4", 3);
+        pooled.absorb(report("NorthSea.MP4", 7), "ns-val");
+        pooled.absorb(report("other.MP4", 5), "third");
+        let table = pooled.sequence_table();
+        assert!(
+            table.contains("| NorthSea.MP4 | frame_diff | 0.0 | 0.0 | 30.0 |"),
+            "{table}"
+        );
+        assert!(
+            table.contains("| NorthSea.MP4 (ns-val) | frame_diff | 0.0 | 0.0 | 70.0 |"),
+            "{table}"
+        );
+        assert!(table.contains("| other.MP4 | frame_diff |"), "{table}");
+        let json = pooled.json("x");
+        let sequences = &json["detectors"]["frame_diff"]["sequences"];
+        assert_eq!(sequences.as_object().unwrap().len(), 3);
+        assert_eq!(sequences["NorthSea.MP4 (ns-val)"]["R@5"], 0.7);
+    }
 
     #[test]
     fn pictures_of_an_rgb_model_show_its_frames_luma() {

@@ -476,7 +476,12 @@ fn eval(args: &[String]) -> Result<(), String> {
         sequences += dataset.sequences.len();
         let part = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
         match &mut report {
-            Some(report) => report.absorb(part),
+            Some(report) => {
+                // A sequence named twice (one video split between folders) is told
+                // apart by its folder's name.
+                let folder = root.file_name().unwrap_or(root.as_os_str());
+                report.absorb(part, &folder.to_string_lossy())
+            }
             None => report = Some(part),
         }
     }
