@@ -492,14 +492,7 @@ impl Report {
     /// Adds the results of `other` (the same detectors on another folder); a sequence
     /// whose name this report already holds (frames of one video split between folders)
     /// is renamed `NAME (label)`, so that the per-sequence table and JSON keep both.
-    pub fn absorb(&mut self, mut other: Report, label: &str) {
-        for (mine, theirs) in self.results.iter().zip(&mut other.results) {
-            for s in &mut theirs.sequences {
-                if mine.sequences.iter().any(|m| m.name == s.name) {
-                    s.name = format!("{} ({label})", s.name);
-                }
-            }
-        }
+    pub fn absorb(&mut self, other: Report, label: &str) {
         for (mine, theirs) in self.results.iter_mut().zip(other.results) {
             for (a, b) in mine.found.iter_mut().zip(theirs.found) {
                 *a += b;
@@ -515,7 +508,12 @@ impl Report {
             mine.error_out.1 += theirs.error_out.1;
             mine.found_merged += theirs.found_merged;
             mine.pictures.extend(theirs.pictures);
-            mine.sequences.extend(theirs.sequences);
+            for mut sequence in theirs.sequences {
+                if mine.sequences.iter().any(|m| m.name == sequence.name) {
+                    sequence.name = format!("{} ({label})", sequence.name);
+                }
+                mine.sequences.push(sequence);
+            }
         }
         self.frames += other.frames;
         self.dumped.extend(other.dumped);
