@@ -41,6 +41,15 @@ sequence train-34274-left   34274.jpg 0,0,1100,2160     38 --objects 18 --scale 
 sequence tune-4-right      4.jpg     2080,320,1760,1840 11
 sequence tune-11741-left   11741.jpg 0,0,1600,2160      12
 sequence tune-36210-right  36210.jpg 1600,880,2240,1280 22
+# More tuning (session 20): windows of the five frames that hold boats and swimmers of
+# their own, picked by eye to leave them out (session 7 trained on them; 3 tuning
+# sequences were too few to tell two models apart).
+sequence tune-27310-right  27310.jpg 2480,0,1360,2160   39
+sequence tune-27310-bottom 27310.jpg 0,1600,3840,560    40 --pan 3,0.5
+sequence tune-35222-bottom 35222.jpg 0,1300,3840,860    41 --scale 0.35
+sequence tune-36883-mid    36883.jpg 1700,1000,2140,1160 42 --wave 2.5
+sequence tune-37124-bottom 37124.jpg 0,900,3840,1260    43 --pan -2,1
+sequence tune-44511-left   44511.jpg 0,0,900,2160       44
 # Validation: an oblique view with a strong perspective (near field at the bottom), a view
 # towards the horizon, and a nadir view with sun glint.
 sequence val-852-left      852.jpg   0,0,2560,2160      21

@@ -1,8 +1,9 @@
 //! `mroi composite`: a labelled sequence built from real pixels, for validating on
 //! footage no model was trained on. The background is an object-free window of a real
 //! frame (for example one of the Lake Constance 4K frames, which carry no labels); the
-//! objects are the labelled boxes of a SeaDronesSee dataset, cut out with a margin and
-//! soft edges, their surrounding water matched to the background's. Between frames the
+//! objects are the labelled boxes of a SeaDronesSee dataset, cut out along their boxes
+//! with a soft edge a few pixels wide, their colours shifted from their own water's to
+//! the background's. Between frames the
 //! camera pans over the background, the water moves (a smooth displacement field,
 //! larger near the camera, i.e. towards the bottom), and every object drifts on the
 //! water and bobs (size and brightness). Same arguments, same pixels.
@@ -342,7 +343,7 @@ impl Composite {
     }
 
     /// Pastes patch `index` centred at `centre` (output pixels) scaled by `zoom`, its
-    /// brightness times `gain`, with a soft elliptical edge; returns the object's box
+    /// brightness times `gain`, with a soft edge just outside its box; returns the object's box
     /// when at least half of it lies inside the frame.
     fn paste(
         &self,
@@ -365,14 +366,12 @@ impl Composite {
         );
         let local = local_mean(frame, cx, cy, (ow.max(oh) / 2.0) as usize + 2);
         let (bx, by, bw, bh) = patch.object;
-        let (object_cx, object_cy) = (bx + bw / 2.0, by + bh / 2.0);
-        // The soft edge: 1 inside the object's ellipse (grown by a quarter), 0 at the
-        // patch's border.
-        let (rx, ry) = (0.5 * bw * 1.25 + 1.0, 0.5 * bh * 1.25 + 1.0);
-        let (edge_x, edge_y) = (
-            (patch.image.width as f32 / 2.0).max(rx + 1.0),
-            (patch.image.height as f32 / 2.0).max(ry + 1.0),
-        );
+        // The soft edge: 1 inside the object's box, falling to 0 over `FEATHER` of the
+        // box's shorter side (1.5 to 4 patch pixels) outside it, so that nearly none
+        // of the water around the object comes with it (a wider matte carried a halo
+        // of the source video's water, calmer than the background's, around every
+        // object).
+        let feather = (FEATHER * bw.min(bh)).clamp(1.5, 4.0);
         let x_range =
             (left.floor().max(0.0) as usize)..((left + ow).ceil().min(frame.width as f32) as usize);
         let y_range =
@@ -380,20 +379,11 @@ impl Composite {
         for y in y_range {
             for x in x_range.clone() {
                 let (px, py) = ((x as f32 - left) / zoom, (y as f32 - top) / zoom);
-                let inner = ((px - object_cx) / rx).powi(2) + ((py - object_cy) / ry).powi(2);
-                let outer =
-                    ((px - object_cx) / edge_x).powi(2) + ((py - object_cy) / edge_y).powi(2);
-                let alpha = if inner <= 1.0 {
-                    1.0
-                } else if outer >= 1.0 {
-                    0.0
-                } else {
-                    // Smooth along the ray from the centre: 1 on the ellipse, 0 on the
-                    // border (the ratio of the two radii is constant along the ray).
-                    let (r_in, r_out) = (inner.sqrt(), outer.sqrt());
-                    let s = ((1.0 - r_out) / (1.0 - r_out / r_in)).clamp(0.0, 1.0);
-                    s * s * (3.0 - 2.0 * s)
-                };
+                let outside_x = (bx - px).max(px - (bx + bw)).max(0.0);
+                let outside_y = (by - py).max(py - (by + bh)).max(0.0);
+                let distance = (outside_x * outside_x + outside_y * outside_y).sqrt();
+                let s = (1.0 - distance / feather).clamp(0.0, 1.0);
+                let alpha = s * s * (3.0 - 2.0 * s);
                 if alpha <= 0.0 {
                     continue;
                 }
@@ -430,6 +420,10 @@ impl Composite {
         })
     }
 }
+
+/// The width of a pasted object's soft edge outside its box, as a share of the box's
+/// shorter side.
+const FEATHER: f32 = 0.1;
 
 /// Mean colour of the square of half-size `radius` around (`cx`, `cy`), clipped to the frame.
 fn local_mean(frame: &Rgb, cx: usize, cy: usize, radius: usize) -> [f32; 3] {
@@ -499,11 +493,18 @@ mod tests {
 
     #[test]
     fn objects_are_pasted_where_their_boxes_say_and_move_with_the_camera() {
-        // A bright object on darker water, pasted on flat water of another tone.
+        // A bright object on darker, rippled water (a checkerboard of 40 and 80), pasted
+        // on flat water of another tone.
         let mut object = flat(30, 30, 60);
-        for y in 10..20 {
-            for x in 10..20 {
-                object.pixels[(y * 30 + x) * 3..(y * 30 + x) * 3 + 3].fill(250);
+        for y in 0..30 {
+            for x in 0..30 {
+                let inside = (10..20).contains(&x) && (10..20).contains(&y);
+                let value = if inside {
+                    250
+                } else {
+                    40 + 40 * ((x + y) % 2) as u8
+                };
+                object.pixels[(y * 30 + x) * 3..(y * 30 + x) * 3 + 3].fill(value);
             }
         }
         let patch = Patch {
@@ -527,9 +528,16 @@ mod tests {
             let (cx, cy) = ((b.x + b.w / 2.0) as usize, (b.y + b.h / 2.0) as usize);
             let at = |x: usize, y: usize| first.pixels[(y * first.width + x) * 3];
             assert!(at(cx, cy) > 200, "{b:?}: {}", at(cx, cy));
-            let outside = (b.x + b.w + 12.0) as usize;
-            if outside < first.width {
-                assert_eq!(at(outside, cy), 100, "{b:?}");
+            // None of the patch's own water comes with it beyond the soft edge (at most
+            // 4 patch pixels, at a zoom of at most 1.25).
+            for outside in [(b.x + b.w + 6.0) as usize, (b.x + b.w + 12.0) as usize] {
+                if outside < first.width {
+                    assert_eq!(at(outside, cy), 100, "{b:?}");
+                }
+            }
+            let above = (b.y - 6.0) as usize;
+            if b.y >= 6.0 {
+                assert_eq!(at(cx, above), 100, "{b:?}");
             }
         }
         // The camera pans by (3, 1.5) px per frame: an object moves the other way, give or

@@ -24,6 +24,7 @@ import torch
 
 from . import data
 from . import motion as mroi_motion
+from . import qat
 from .export import write_int8, write_onnx
 from .losses import baselines, objective, split
 from .model import Arch, Autoencoder
@@ -155,7 +156,13 @@ def parse_args(argv=None):
     p.add_argument("--margin", type=float, default=0.1, help="adversarial: hinge margin of the in-box L1")
     p.add_argument("--adversarial-weight", type=float, default=1.0)
     p.add_argument("--steps", type=int, default=5000)
-    p.add_argument("--from", dest="start", help="start from this checkpoint (.pt); with --steps 0, only export")
+    p.add_argument("--from", dest="start",
+                   help="start from this checkpoint (.pt) or exported f32 file (.onnx, the same --encoder); "
+                        "with --steps 0, only export")
+    p.add_argument("--qat", action="store_true",
+                   help="quantisation-aware: train through the int8 file's roundings (qat.py), ranges measured "
+                        "on the int8 calibration stacks at --export-size")
+    p.add_argument("--qat-every", type=int, default=250, help="--qat: steps between two measurements of the ranges")
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--crop", type=int, default=256)
     p.add_argument("--motion", action="store_true",
@@ -197,17 +204,20 @@ def main(argv=None):
                            augment=args.augment, odd_crops=args.odd_crops, motion=args.motion)
     model = Autoencoder(arch)
     if args.start:
-        model.load_state_dict(torch.load(args.start)["state"])
+        model.load_state_dict(load_state(args.start))
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, max(args.steps, 1))
     width, height = (int(v) for v in args.export_size.split("x"))
     log = open(os.path.join(args.out, "log.jsonl"), "a")
     best = ((-1.0,), None)
     started = time.time()
+    qat_stacks = calibration_stacks(sequences, arch, height, width, motion=args.motion) if args.qat else None
     for step in range(1, args.steps + 1):
+        if args.qat and (step - 1) % args.qat_every == 0:
+            bounds = qat.ranges(model, qat_stacks)
         inputs, target, boxes = (torch.from_numpy(a) for a in samples.batch(args.batch))
         model.set_size(*inputs.shape[-2:])
-        prediction = model(inputs)
+        prediction = qat.forward(model, inputs, bounds) if args.qat else model(inputs)
         loss = objective(prediction, target, boxes, kind=args.objective, margin=args.margin, weight=args.adversarial_weight)
         optimiser.zero_grad()
         loss.backward()
@@ -252,6 +262,18 @@ def main(argv=None):
         stacks = calibration_stacks(sequences, arch, height, width, motion=args.motion)
         write_int8(f32_path, args.int8, stacks)
         print(f"wrote {args.int8} (int8 QDQ, calibrated on {len(stacks)} training stacks)")
+
+
+def load_state(path: str) -> dict:
+    """A model's weights from a trainer checkpoint (.pt) or an exported f32 file
+    (.onnx, whose initializers keep the module names)."""
+    if not path.endswith(".onnx"):
+        return torch.load(path)["state"]
+    import onnx
+    from onnx import numpy_helper
+
+    proto = onnx.load(path)
+    return {t.name: torch.from_numpy(numpy_helper.to_array(t).copy()) for t in proto.graph.initializer}
 
 
 def calibration_stacks(sequences, arch, height, width, count: int | None = None, motion: bool = False):

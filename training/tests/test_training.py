@@ -6,6 +6,8 @@ import subprocess
 import sys
 
 import numpy as np
+import onnx
+import onnx.numpy_helper
 import pytest
 import torch
 
@@ -230,6 +232,60 @@ def test_int8_export_loads_in_the_library(tmp_path):
         reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
     ours = run_in_library(tmp_path, tmp_path / "m8.onnx", stacks[0])[0].reshape(reference.shape)
     assert float(np.abs(ours - reference).max()) < 0.05  # int8 rounding, not a different model
+
+
+def test_quantisation_aware_forward_computes_what_the_int8_file_computes(tmp_path):
+    # The fake-quantised forward of qat.py, with ranges measured on the calibration
+    # stacks, against onnxruntime running the QDQ file that quantize_static wrote from
+    # the same stacks: within a step of the output grid where the f32 model is not.
+    import onnxruntime as ort
+
+    from mroi_train import qat
+
+    h, w = 64, 96
+    torch.manual_seed(5)
+    model = Autoencoder(Arch(history=4, encoder=[8, 8, 4], scale=True))
+    f32 = tmp_path / "m.onnx"
+    write_onnx(model, str(f32), h, w)
+    stacks = [np.random.default_rng(i).random((4, h, w), dtype=np.float32) for i in range(6)]
+    write_int8(str(f32), str(tmp_path / "m8.onnx"), stacks)
+    bounds = qat.ranges(model, stacks)
+    proto = onnx.load(str(tmp_path / "m8.onnx"))
+    constants = {t.name: onnx.numpy_helper.to_array(t) for t in proto.graph.initializer}
+    # Every rounding of an activation on the file's grid, in graph order.
+    grids = [(float(constants[n.input[1]]), int(constants[n.input[2]]))
+             for n in proto.graph.node if n.op_type == "QuantizeLinear"]
+    assert len(grids) == len(bounds)
+    for (name, (low, high)), (scale, zero) in zip(bounds.items(), grids):
+        assert abs((high - low) / 255.0 - scale) <= 1e-6 * scale, name
+        assert round(-low / ((high - low) / 255.0)) == zero, name
+    # Every layer's weights on the file's int8 grid.
+    layers = list(model.down) + list(model.up)
+    dequantised = [n for n in proto.graph.node if n.op_type == "DequantizeLinear"
+                   and constants.get(n.input[0], np.zeros(0, np.uint8)).dtype == np.int8]
+    assert len(dequantised) == len(layers)
+    for k, (layer, node) in enumerate(zip(layers, dequantised)):
+        axis = 0 if k < len(model.down) else 1
+        shape = [1] * 4
+        shape[axis] = -1
+        expected = constants[node.input[0]] * constants[node.input[1]].reshape(shape)
+        simulated = qat._weight(layer.weight, axis).detach().numpy()
+        assert np.allclose(simulated, expected, rtol=1e-6, atol=1e-9), f"layer {k}"
+    low, high = bounds["up2.act"]
+    step = (high - low) / 255.0
+    session = ort.InferenceSession(str(tmp_path / "m8.onnx"), providers=["CPUExecutionProvider"])
+    model.set_size(h, w)
+    for stack in stacks[:2]:
+        x = torch.from_numpy(stack[None])
+        int8 = session.run(None, {"frames": stack[None]})[0]
+        with torch.no_grad():
+            simulated = qat.forward(model, x, bounds).numpy()
+            plain = model(x).numpy()
+        simulated_error = float(np.abs(simulated - int8).mean())
+        plain_error = float(np.abs(plain - int8).mean())
+        print(f"mean |simulated - int8| {simulated_error / step:.3f} steps, |f32 - int8| {plain_error / step:.3f}")
+        assert simulated_error < 0.1 * step
+        assert simulated_error < 0.5 * plain_error
 
 
 @needs_mroi
