@@ -3,10 +3,10 @@
 //! frame (for example one of the Lake Constance 4K frames, which carry no labels); the
 //! objects are the labelled boxes of a SeaDronesSee dataset, cut out along their boxes
 //! with a soft edge a few pixels wide, their colours shifted from their own water's to
-//! the background's. Between frames the
-//! camera pans over the background, the water moves (a smooth displacement field,
-//! larger near the camera, i.e. towards the bottom), and every object drifts on the
-//! water and bobs (size and brightness). Same arguments, same pixels.
+//! the background's. Between frames the camera pans over the background, the water
+//! moves (a smooth displacement field, larger near the camera, i.e. towards the
+//! bottom), and every object drifts on the water and bobs (size and brightness). Same
+//! arguments, same pixels.
 
 use crate::dataset::{Dataset, IGNORED};
 use crate::synth::Truth;
@@ -343,8 +343,8 @@ impl Composite {
     }
 
     /// Pastes patch `index` centred at `centre` (output pixels) scaled by `zoom`, its
-    /// brightness times `gain`, with a soft edge just outside its box; returns the object's box
-    /// when at least half of it lies inside the frame.
+    /// brightness times `gain`, with a soft edge just outside its box; returns the
+    /// object's box when at least half of it lies inside the frame.
     fn paste(
         &self,
         frame: &mut Rgb,

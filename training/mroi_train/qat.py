@@ -44,7 +44,8 @@ def _tensors(model: Autoencoder, x, visit, weight):
 @torch.no_grad()
 def ranges(model: Autoencoder, stacks) -> dict:
     """Every rounded tensor's (min, max) over the input stacks `[n*C, H, W]`, 0
-    included, as onnxruntime's MinMax calibration measures them (float weights)."""
+    included, as onnxruntime's MinMax calibration measures them (float weights), in
+    graph order (the order of the file's `QuantizeLinear` nodes)."""
     found: dict[str, list] = {}
 
     def visit(name, t):
@@ -63,6 +64,7 @@ def ranges(model: Autoencoder, stacks) -> dict:
 
 
 def _activation(t, bounds):
+    """`t` rounded to the uint8 grid of the range `bounds`."""
     low, high = bounds
     scale = max((high - low) / 255.0, 1e-8)
     zero = int(round(-low / scale))
@@ -70,6 +72,7 @@ def _activation(t, bounds):
 
 
 def _weight(w, axis):
+    """`w` on its int8 grids, one symmetric scale per index of `axis`."""
     absmax = w.detach().abs().amax(dim=[d for d in range(w.dim()) if d != axis]).clamp_min(1e-8)
     scale = (absmax / 127.0).float()
     zero = torch.zeros_like(scale, dtype=torch.int32)
