@@ -6,11 +6,10 @@ The file rounds, per tensor to uint8 with MinMax ranges over the calibration sta
 (the range widened to hold 0, `scale = (max - min) / 255`), the input, every layer's
 sum and every activation's output (the last layer's sigmoid included); the weights
 are int8 with one symmetric scale per output channel (`scale = max|w| / 127`, codes
--127..127). Here
-each rounding is `torch.fake_quantize_*` (a straight-through gradient inside the
-range), and the activation ranges are measured as the quantiser measures them, on the
-same stacks, with the float weights of the moment (`ranges`, refreshed every few
-hundred steps while the weights move)."""
+-127..127). Here each rounding is `torch.fake_quantize_*` (a straight-through gradient
+inside the range), and the activation ranges are measured as the quantiser measures
+them, on the same stacks, with the float weights of the moment (`ranges`, refreshed
+every few hundred steps while the weights move)."""
 from __future__ import annotations
 
 import numpy as np
@@ -49,9 +48,9 @@ def ranges(model: Autoencoder, stacks) -> dict:
     found: dict[str, list] = {}
 
     def visit(name, t):
-        low, high = float(t.min()), float(t.max())
-        old = found.get(name)
-        found[name] = [min(low, 0.0, old[0] if old else 0.0), max(high, 0.0, old[1] if old else 0.0)]
+        bounds = found.setdefault(name, [0.0, 0.0])
+        bounds[0] = min(bounds[0], float(t.min()))
+        bounds[1] = max(bounds[1], float(t.max()))
         return t
 
     was = model.training
