@@ -6,11 +6,13 @@ second as a share of the cores' peak (`core_peak`: f32 lanes x 2 FMA ports x the
 in /proc/cpuinfo). Then the shipped model, f32 and int8 QDQ (`models/default*.onnx`,
 re-targeted to each size): ours (the int8 file on the integer path) and onnxruntime
 (its own QDQ kernels on the int8 file) on 1 and 2 threads, tract on 1, and shares of
-the f32 and of the int8 peak.
+the f32 and of the int8 peak; that measurement `--rounds` times, every runtime once per
+round, with issue J's speed ratios round by round and their medians (on a shared
+machine the load drifts over minutes, so ratios are taken inside a round).
 
     cargo build --release --workspace
     pip install -r bench/requirements.txt
-    python3 bench/autoencoder.py [--runs 10]
+    python3 bench/autoencoder.py [--runs 10] [--rounds 3]
 
 The model is the paper's base architecture on luma (`mroi export-model`, random weights:
 the time does not depend on the weights).
@@ -31,22 +33,31 @@ import mroi_ctypes as mroi
 MROI = os.path.join(mroi.ROOT, "target", "release", "mroi")
 
 
+def cpuinfo():
+    """(model name, flags, clock in MHz or None) of the first CPU in /proc/cpuinfo."""
+    name, flags, mhz = "unknown CPU", set(), None
+    try:
+        for line in open("/proc/cpuinfo"):
+            key, _, value = line.partition(":")
+            key = key.strip()
+            if key == "model name" and name == "unknown CPU":
+                name = value.strip()
+            if key in ("flags", "Features") and not flags:
+                flags = set(value.split())
+            if key == "cpu MHz" and mhz is None:
+                mhz = float(value)
+    except OSError:
+        pass
+    return name, flags, mhz
+
+
 def core_peak():
     """(multiply-adds per second of one core with fused multiply-adds, how it was
     computed), from /proc/cpuinfo: vector lanes of f32 (16 with AVX-512F, 8 with AVX2,
     4 otherwise) x 2 FMA ports (what Skylake-SP and later Xeons and the Xavier's Carmel
     cores issue per cycle) x the clock /proc/cpuinfo reports. The library's executor adds
     a separate product and sum (bit-identical across levels), so its own limit is half."""
-    flags, mhz = set(), None
-    try:
-        for line in open("/proc/cpuinfo"):
-            key, _, value = line.partition(":")
-            if key.strip() in ("flags", "Features") and not flags:
-                flags = set(value.split())
-            if key.strip() == "cpu MHz" and mhz is None:
-                mhz = float(value)
-    except OSError:
-        pass
+    _, flags, mhz = cpuinfo()
     if mhz is None:
         return None, "the clock is not in /proc/cpuinfo: no peak"
     lanes = 16 if "avx512f" in flags else 8 if "avx2" in flags else 4
@@ -62,14 +73,16 @@ def int8_peak(flags_peak):
     peak, _ = flags_peak
     if peak is None:
         return None, "no clock: no peak"
-    flags = set()
-    for line in open("/proc/cpuinfo"):
-        key, _, value = line.partition(":")
-        if key.strip() in ("flags", "Features"):
-            flags = set(value.split())
-            break
+    _, flags, _ = cpuinfo()
     factor = 4 if ("avx512_vnni" in flags or "avx_vnni" in flags) else 2
     return peak * factor, f"{factor} x the f32 peak = {peak * factor / 1e9:.1f} G multiply-adds/s per core"
+
+
+def cpu_name():
+    """The CPU's model name and the vector extensions the kernels use."""
+    name, flags, _ = cpuinfo()
+    used = [f for f in ("avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "asimddp") if f in flags]
+    return f"{name} ({', '.join(used) or 'no AVX2'})"
 
 
 def share(macs, ms, peak, threads):
@@ -132,6 +145,8 @@ def library_pipeline_ms(lib, model, w, h, runs, threads=1, rgb=False):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="rounds of the shipped models' measurement; their tables show the medians")
     parser.add_argument("--sizes", default="960x544,1920x1088")
     parser.add_argument("--models", nargs="*", default=[],
                         help="more 960x540 model files to time beside the shipped ones (RGB ones on RGB24 frames)")
@@ -153,7 +168,7 @@ def main():
             pipeline_ms = library_pipeline_ms(lib, model, w, h, args.runs)
             pipeline_2_ms = library_pipeline_ms(lib, model, w, h, args.runs, threads=2)
             rows.append((size, macs, ours, ours_2, tract, onnx_ms, pipeline_ms, pipeline_2_ms))
-    print(f"onnxruntime {ort.__version__} (2 threads), {os.cpu_count()} cores; median of {args.runs} runs")
+    print(f"{cpu_name()}; onnxruntime {ort.__version__} (2 threads), {os.cpu_count()} cores; median of {args.runs} runs")
     print()
     print("| size | maritime-roi executor ms (1 thread) | (2 threads) | tract run ms | onnxruntime ms (2 threads) | whole pipeline ms (C API, 1 thread) | (2 threads) |")
     print("|---|---:|---:|---:|---:|---:|---:|")
@@ -170,24 +185,26 @@ def main():
                  share(macs, onnx_ms, peak, 2)]
         print(f"| {size} | {macs / 1e6:.0f} M | " + " | ".join(cells) + " |")
     # The shipped model, f32 and int8 QDQ, re-targeted to each size: the executor
-    # alone (the int8 file on the integer path), onnxruntime, tract.
+    # alone (the int8 file on the integer path), onnxruntime, tract; `--rounds` times,
+    # each round measuring every runtime once, so that each round's ratios compare
+    # runtimes measured seconds apart (a shared machine's load drifts over minutes).
     i8_peak, i8_how = int8_peak((peak, how))
     shipped = {name: os.path.join(mroi.ROOT, "models", f"{name}.onnx") for name in ("default", "default-int8")}
-    table = []
+    rounds = []
     with tempfile.TemporaryDirectory() as tmp:
+        sized = {}
         for size in args.sizes.split(","):
             w, h = map(int, size.split("x"))
             for name, path in shipped.items():
-                sized = os.path.join(tmp, f"{name}-{w}x{h}.onnx")
-                subprocess.run([MROI, "retarget-model", "--model", path, "--width", str(w), "--height", str(h), "--out", sized], check=True, capture_output=True)
-                out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(args.runs), "--model", sized], check=True, capture_output=True, text=True).stdout
-                cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
-                macs, arithmetic = float(cells[1].split()[0]) * 1e6, cells[2]
-                ours, ours_2, tract = float(cells[3]), float(cells[4]), float(cells[5])
-                ort_1, ort_2 = onnxruntime_ms(sized, w, h, args.runs, 1), onnxruntime_ms(sized, w, h, args.runs, 2)
-                table.append((size, name, arithmetic, macs, ours, ours_2, ort_1, ort_2, tract))
+                sized[size, name] = os.path.join(tmp, f"{name}-{w}x{h}.onnx")
+                subprocess.run([MROI, "retarget-model", "--model", path, "--width", str(w), "--height", str(h), "--out", sized[size, name]], check=True, capture_output=True)
+        for _ in range(args.rounds):
+            rounds.append(shipped_round(sized, args.sizes.split(","), shipped, args.runs))
+    # Each cell the median over the rounds.
+    table = [tuple(statistics.median(r[i][k] for r in rounds) if isinstance(rounds[0][i][k], float) else rounds[0][i][k]
+                   for k in range(len(rounds[0][i]))) for i in range(len(rounds[0]))]
     print()
-    print("The shipped model (`models/<name>.onnx`, re-targeted), the executor alone (frames in, error map out):")
+    print(f"The shipped model (`models/<name>.onnx`, re-targeted), the executor alone (frames in, error map out; medians of {len(rounds)} rounds):")
     print()
     print("| size | model | ours | ours ms (1 thread) | (2 threads) | onnxruntime ms (1 thread) | (2 threads) | tract ms (1 thread) | ours / onnxruntime, 1 thread | 2 threads |")
     print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
@@ -204,6 +221,7 @@ def main():
         cells = [share(macs, ours, mine, 1), share(macs, ours_2, mine, 2), share(macs, ort_1, p, 1),
                  share(macs, ort_2, p, 2), share(macs, tract, p, 1)]
         print(f"| {size} | {name} | " + " | ".join(cells) + " |")
+    print_ratios(rounds)
     # The whole pipeline through the C API on the shipped files at their 960x540.
     print()
     print("| shipped model (960x540) | whole pipeline ms (C API, 1 thread) | (2 threads) |")
@@ -215,6 +233,50 @@ def main():
         ours_2 = library_pipeline_ms(lib, model, 960, 540, args.runs, threads=2, rgb=rgb)
         name = os.path.relpath(path, mroi.ROOT)
         print(f"| {name} | {ours:.1f} | {ours_2:.1f} |")
+
+
+def shipped_round(sized, sizes, shipped, runs):
+    """One round over the shipped models at every size: rows (size, name, arithmetic,
+    multiply-adds, ours 1 thread, ours 2 threads, onnxruntime 1 thread, 2 threads,
+    tract 1 thread), ms."""
+    table = []
+    for size in sizes:
+        w, h = map(int, size.split("x"))
+        for name in shipped:
+            out = subprocess.run([MROI, "model-bench", "--sizes", size, "--runs", str(runs), "--model", sized[size, name]], check=True, capture_output=True, text=True).stdout
+            cells = [c.strip() for c in out.strip().splitlines()[-1].strip("|").split("|")]
+            macs, arithmetic = float(cells[1].split()[0]) * 1e6, cells[2]
+            ours, ours_2, tract = float(cells[3]), float(cells[4]), float(cells[5])
+            ort_1, ort_2 = onnxruntime_ms(sized[size, name], w, h, runs, 1), onnxruntime_ms(sized[size, name], w, h, runs, 2)
+            table.append((size, name, arithmetic, macs, ours, ours_2, ort_1, ort_2, tract))
+    return table
+
+
+def print_ratios(rounds):
+    """Issue J's ratios in every round and their medians: our int8 against our f32 (one
+    thread, each size), ours against onnxruntime on the same file (int8 on one thread;
+    f32 on two)."""
+    sizes = list(dict.fromkeys(row[0] for row in rounds[0]))
+    columns, values = [], []
+    for size in sizes:
+        columns += [f"int8 / f32, {size}, 1 thread", f"int8 ours / onnxruntime, {size}, 1 thread",
+                    f"f32 ours / onnxruntime, {size}, 2 threads"]
+    for table in rounds:
+        row = {(r[0], r[1]): r for r in table}
+        cells = []
+        for size in sizes:
+            f32, int8 = row[size, "default"], row[size, "default-int8"]
+            cells += [f32[4] / int8[4], int8[6] / int8[4], f32[7] / f32[5]]
+        values.append(cells)
+    print()
+    print(f"Speed ratios, round by round (each round: every runtime measured once, {len(rounds)} rounds):")
+    print()
+    print("| round | " + " | ".join(columns) + " |")
+    print("|---|" + "---:|" * len(columns))
+    for i, cells in enumerate(values):
+        print(f"| {i + 1} | " + " | ".join(f"{c:.2f}x" for c in cells) + " |")
+    medians = [statistics.median(v[k] for v in values) for k in range(len(columns))]
+    print("| median | " + " | ".join(f"**{c:.2f}x**" for c in medians) + " |")
 
 
 def onnx_channels(path):

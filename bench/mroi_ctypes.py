@@ -35,7 +35,10 @@ class Config(ctypes.Structure):
         ("backend", ctypes.c_void_p),
         ("simd", ctypes.c_uint32),
         ("threads", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32 * 6),
+        ("calibrate", ctypes.c_uint32),
+        ("motion", ctypes.c_uint32),
+        ("scale_fit", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32 * 3),
     ]
 
 

@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 4
+#define MROI_CONFIG_RESERVED_WORDS 3
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -263,6 +263,15 @@ typedef struct mroi_config {
    * Camera-motion compensation, `MROI_MOTION_*`. Default: `MROI_MOTION_AUTO`.
    */
   mroi_motion motion;
+  /**
+   * Autoencoder whose model predicts its expected error (the built-in one): 1 = fit,
+   * frame by frame, how steeply this footage's error grows with the predicted scale
+   * (the least-squares slope of log error on log scale over the frame's pixels,
+   * averaged over frames, clamped to 0.5..2) and divide the error by the scale raised
+   * to that power, so that a scale that does not describe this water counts less;
+   * 0 = divide by the scale. Ignored by the other detectors. Default: 1.
+   */
+  uint32_t scale_fit;
   /**
    * Reserved for later versions; must be zero. Default: zeros.
    */

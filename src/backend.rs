@@ -6,7 +6,7 @@
 
 use crate::error;
 use crate::error::{try_alloc, Result};
-use crate::model::error_map::{error_row, mean_of_channels, unit_row};
+use crate::model::error_map::{error_row, log_scale_row, mean_of_channels, unit_row};
 use half::f16;
 
 /// Element type of the hook's tensors.
@@ -122,19 +122,27 @@ impl BackendEngine {
     /// `SCALE_FLOOR + scale` for a model that predicts it; for C channels, `target` holds
     /// C planes and the error is the mean over them).
     #[inline(always)]
-    pub fn run(&mut self, frames: &[&[u8]], target: &[u8], error: &mut [f32]) -> Result<()> {
+    /// With `log_scale` (and a model that predicts its scale), also writes
+    /// `log2(SCALE_FLOOR + scale)` per pixel into it, as the CPU executor does.
+    pub fn run(
+        &mut self,
+        frames: &[&[u8]],
+        target: &[u8],
+        error: &mut [f32],
+        log_scale: Option<&mut [f32]>,
+    ) -> Result<()> {
         let finite = match &mut self.tensors {
             Tensors::F32 { input, output } => {
                 pack_frames(input, frames);
                 self.backend
                     .infer(Tensor::F32(input), TensorMut::F32(output))?;
-                write_error(output, target, error, self.predicts_scale)
+                write_error(output, target, error, self.predicts_scale, log_scale)
             }
             Tensors::F16 { input, output } => {
                 pack_frames(input, frames);
                 self.backend
                     .infer(Tensor::F16(input), TensorMut::F16(output))?;
-                write_error(output, target, error, self.predicts_scale)
+                write_error(output, target, error, self.predicts_scale, log_scale)
             }
         };
         if !finite {
@@ -209,7 +217,13 @@ fn pack_frames<T: Element>(input: &mut [T], frames: &[&[u8]]) {
 /// the output's scale planes when the model predicts its scale; the mean over the
 /// channels); `false` if a value was not finite.
 #[inline(always)]
-fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scaled: bool) -> bool {
+fn write_error<T: Element>(
+    output: &[T],
+    target: &[u8],
+    error: &mut [f32],
+    scaled: bool,
+    mut log_scale: Option<&mut [f32]>,
+) -> bool {
     let pixels = error.len();
     let channels = target.len() / pixels.max(1);
     let mut finite = true;
@@ -231,8 +245,14 @@ fn write_error<T: Element>(output: &[T], target: &[u8], error: &mut [f32], scale
                 finite &= all_finite(s);
             }
             error_row(c, &target[plane], p, scaled.then_some(&*s), dst);
+            if let (true, Some(logs)) = (scaled, log_scale.as_deref_mut()) {
+                log_scale_row(c, s, &mut logs[range.clone()]);
+            }
         }
         mean_of_channels(channels, dst);
+        if let (true, Some(logs)) = (scaled, log_scale.as_deref_mut()) {
+            mean_of_channels(channels, &mut logs[range.clone()]);
+        }
     }
     finite
 }

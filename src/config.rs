@@ -169,6 +169,11 @@ pub struct Config {
     /// Scale down the rows of cells rougher than the frame's median row to it, so that a
     /// score means the same near the camera and far away ([`crate::Grid`] calibration).
     pub calibrate: bool,
+    /// Autoencoder with a predicted scale: fit, frame by frame, how steeply this
+    /// footage's error grows with the predicted scale and divide by the scale raised to
+    /// that power ([`crate::model::error_map::ScaleFit`]); off: divide by the scale.
+    /// On by default, chosen on the selection sequences (`BENCHMARKS.md`, session 21).
+    pub scale_fit: bool,
 }
 
 /// Which vector instructions the kernels use; every choice gives bit-identical
@@ -242,6 +247,7 @@ impl Config {
             simd: Simd::Auto,
             threads: 1,
             calibrate: false,
+            scale_fit: true,
         }
     }
 

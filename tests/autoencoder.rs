@@ -215,6 +215,7 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
             Output::Error {
                 target: &target,
                 error: &mut error,
+                log_scale: None,
             },
         );
         let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
@@ -225,6 +226,7 @@ fn frames_input_and_error_output_equal_the_tensor_path() {
             Output::Error {
                 target: &target,
                 error: &mut threaded_error,
+                log_scale: None,
             },
         );
         assert!(error
@@ -646,6 +648,7 @@ fn int8_path_equals_the_f32_reference_on_the_shipped_model() {
                 Output::Error {
                     target: &frames[4],
                     error: &mut error,
+                    log_scale: None,
                 },
             );
             error
@@ -676,6 +679,7 @@ fn int8_kernels_give_the_same_codes_at_every_level_and_thread_count() {
             Output::Error {
                 target: &frames[4],
                 error: &mut error,
+                log_scale: None,
             },
         );
         error
@@ -790,6 +794,7 @@ fn a_model_of_the_padded_size_sees_the_edge_repeated_and_its_error_map_is_croppe
         Output::Error {
             target: &padded[4],
             error: &mut error,
+            log_scale: None,
         },
     );
     for (y, row) in pipeline.error_map().chunks_exact(w).enumerate() {

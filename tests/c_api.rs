@@ -398,6 +398,11 @@ fn bad_configurations_are_rejected_with_a_message() {
             |c| c.calibrate = 2,
             MROI_ERROR_INVALID_ARGUMENT,
         ),
+        (
+            "scale_fit 2",
+            |c| c.scale_fit = 2,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
         ("motion 3", |c| c.motion = 3, MROI_ERROR_INVALID_ARGUMENT),
         (
             "focal inf",

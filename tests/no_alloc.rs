@@ -133,6 +133,8 @@ fn main() {
         cfg.merge = merge;
         cfg.threads = threads;
         cfg.calibrate = merge;
+        // The online fit of the scale (on by default) off for some of the RGB model's.
+        cfg.scale_fit = u32::from(merge == 1 || threads == 2);
         add_case(&cfg, &mut buffers, &mut cases);
     }
     // The built-in model (it predicts its scale), on three threads.

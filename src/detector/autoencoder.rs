@@ -7,6 +7,7 @@ use super::FrameRing;
 use crate::backend::{Backend, BackendEngine, TensorDesc};
 use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
+use crate::model::error_map::ScaleFit;
 use crate::model::{Arithmetic, Executor, Input, LoadedModel, Output};
 
 /// What runs the model (one per context: the variants' sizes do not matter).
@@ -75,6 +76,10 @@ pub struct Autoencoder {
     predicts_scale: bool,
     /// The frames at the model's size when it is larger than the analysis size.
     padding: Option<Padding>,
+    /// With the online fit of the model's scale ([`crate::Config::scale_fit`], a model
+    /// that predicts its scale): the fit and its `log2(SCALE_FLOOR + scale)` map at the
+    /// model's size.
+    scale_fit: Option<(ScaleFit, Vec<f32>)>,
 }
 
 /// The model's inputs, target and error map at its size (the analysis size rounded up,
@@ -123,13 +128,15 @@ fn pad_plane(src: &[u8], (w, h): (usize, usize), model_width: usize, dst: &mut [
 impl Autoencoder {
     /// Reserves n + 1 frames of the model's planes of `pixels` for its history of n
     /// frames (n for a model that reconstructs the newest of its inputs), and the engine
-    /// that runs it: `backend`, or the CPU executor on `threads` threads at `cpu`.
+    /// that runs it: `backend`, or the CPU executor on `threads` threads at `cpu`; with
+    /// `scale_fit`, the online fit of a predicted scale ([`ScaleFit`]).
     pub fn new(
         (width, height): (usize, usize),
         model: LoadedModel,
         cpu: CpuLevel,
         threads: u32,
         backend: Option<Box<dyn Backend + Send>>,
+        scale_fit: bool,
     ) -> Result<Self> {
         let (channels, history) = (model.info.channels, model.info.history);
         let (reconstructs, predicts_scale) = (model.info.reconstructs, model.info.predicts_scale);
@@ -148,6 +155,13 @@ impl Autoencoder {
                 })
             }
         };
+        let scale_fit = match scale_fit && predicts_scale {
+            true => Some((
+                ScaleFit::default(),
+                try_alloc(model_size.0 * model_size.1, "autoencoder log-scale map")?,
+            )),
+            false => None,
+        };
         let engine = Engine::new(model, cpu, threads, backend)?;
         let mut frames = FrameRing::new(pixels * channels, history + usize::from(!reconstructs))?;
         if matches!(engine, Engine::Backend(_)) {
@@ -163,6 +177,7 @@ impl Autoencoder {
             reconstructs,
             predicts_scale,
             padding,
+            scale_fit,
         })
     }
 
@@ -248,19 +263,24 @@ impl Autoencoder {
             model_error = &mut padding.error;
         }
         let inputs = &inputs[..input_planes];
+        let log_scale = self.scale_fit.as_mut().map(|(_, map)| map.as_mut_slice());
         let result = match &mut self.engine {
             Engine::Cpu(executor) => {
                 executor.run(
                     Input::Frames(inputs),
                     Output::Error {
                         target,
-                        error: model_error,
+                        error: &mut *model_error,
+                        log_scale,
                     },
                 );
                 Ok(())
             }
-            Engine::Backend(backend) => backend.run(inputs, target, model_error),
+            Engine::Backend(backend) => backend.run(inputs, target, &mut *model_error, log_scale),
         };
+        if let (Ok(()), Some((fit, log_scale))) = (&result, &mut self.scale_fit) {
+            fit.apply(model_error, log_scale);
+        }
         if let (Ok(()), Some(padding)) = (&result, &self.padding) {
             padding.crop(error);
         }

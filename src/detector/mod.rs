@@ -76,6 +76,7 @@ impl Detector {
                     cpu,
                     config.threads,
                     backend,
+                    config.scale_fit,
                 )?)
             }
         })

@@ -82,6 +82,7 @@ impl mroi_config {
             threads,
             calibrate,
             motion,
+            scale_fit,
         } = Config::new(1920, 1080, PixelFormat::Nv12);
         mroi_config {
             struct_size: core::mem::size_of::<mroi_config>() as u32,
@@ -110,6 +111,7 @@ impl mroi_config {
             threads,
             calibrate: calibrate as u32,
             motion: to_c(&MOTION_CHOICES, motion),
+            scale_fit: scale_fit as u32,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -143,6 +145,7 @@ impl mroi_config {
             threads,
             calibrate,
             motion,
+            scale_fit,
             reserved,
         } = self;
         let format = pixel_format(format)?;
@@ -155,6 +158,12 @@ impl mroi_config {
             return Err(error!(
                 InvalidArgument,
                 "calibrate = {calibrate} must be 0 or 1"
+            ));
+        }
+        if scale_fit > 1 {
+            return Err(error!(
+                InvalidArgument,
+                "scale_fit = {scale_fit} must be 0 or 1"
             ));
         }
         let motion = from_c(&MOTION_CHOICES, motion).ok_or_else(|| {
@@ -203,6 +212,7 @@ impl mroi_config {
             threads: threads.max(1),
             calibrate: calibrate == 1,
             motion,
+            scale_fit: scale_fit == 1,
         };
         let mut c_backend = None;
         if autoencoder {

@@ -104,7 +104,7 @@ pub const MROI_MOTION_OFF: mroi_motion = 1;
 pub const MROI_MOTION_ON: mroi_motion = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 4;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 3;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -237,6 +237,13 @@ pub struct mroi_config {
     pub calibrate: u32,
     /// Camera-motion compensation, `MROI_MOTION_*`. Default: `MROI_MOTION_AUTO`.
     pub motion: mroi_motion,
+    /// Autoencoder whose model predicts its expected error (the built-in one): 1 = fit,
+    /// frame by frame, how steeply this footage's error grows with the predicted scale
+    /// (the least-squares slope of log error on log scale over the frame's pixels,
+    /// averaged over frames, clamped to 0.5..2) and divide the error by the scale raised
+    /// to that power, so that a scale that does not describe this water counts less;
+    /// 0 = divide by the scale. Ignored by the other detectors. Default: 1.
+    pub scale_fit: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }

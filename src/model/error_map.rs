@@ -1,6 +1,9 @@
 //! The error map's arithmetic, shared by the CPU executor's last layer and the backend
 //! path so that both turn a prediction into the same error map: frames as the
-//! contract's floats, the (scaled) absolute error per pixel, the mean over channels.
+//! contract's floats, the (scaled) absolute error per pixel, the mean over channels,
+//! and the online fit of a predicted scale to the footage ([`ScaleFit`]).
+
+use crate::fastmath::{fast_exp2, fast_log2};
 
 /// Added to a model's predicted scale before the error is divided by it (one grey
 /// level): keeps the scaled error finite and bounded by `255` whatever the model writes.
@@ -81,6 +84,129 @@ fn channel_error_row<const ADD: bool>(
     }
 }
 
+/// One row of `log2(SCALE_FLOOR + scale)` for channel `channel` of a model that
+/// predicts its scale: channel 0 writes `dst`, the further channels add to it (then
+/// [`mean_of_channels`]). [`ScaleFit`] reads it beside the error map.
+#[inline(always)]
+pub fn log_scale_row(channel: usize, scale: &[f32], dst: &mut [f32]) {
+    let log = |s: f32| fast_log2(SCALE_FLOOR + s.max(0.0));
+    if channel == 0 {
+        for (d, &s) in dst.iter_mut().zip(scale) {
+            *d = log(s);
+        }
+    } else {
+        for (d, &s) in dst.iter_mut().zip(scale) {
+            *d += log(s);
+        }
+    }
+}
+
+/// The fitted slope never goes below this: the model's scale keeps at least half of
+/// its weight (chosen on the selection sequences, `BENCHMARKS.md` session 21).
+pub const SCALE_FIT_MIN_SLOPE: f32 = 0.5;
+/// Nor above this.
+pub const SCALE_FIT_MAX_SLOPE: f32 = 2.0;
+/// Weight of the slope so far against the newest frame's in the running slope.
+pub const SCALE_FIT_KEEP: f32 = 0.5;
+
+/// The online fit of a model's predicted scale to the footage at hand: how steeply the
+/// error actually grows with the predicted scale, `gamma`, the slope of
+/// `log2(error + SCALE_FLOOR / 2)` on `log2(SCALE_FLOOR + scale)` over a frame's
+/// pixels (least squares over every fourth block of 1024 pixels; objects are too few
+/// pixels to move it), averaged over frames
+/// and clamped to [[`SCALE_FIT_MIN_SLOPE`], [`SCALE_FIT_MAX_SLOPE`]]. The error map
+/// becomes `error / (SCALE_FLOOR + scale)^gamma`, with the slope of the frames before:
+/// where the scale explains this water's error (gamma near or above 1, as on the
+/// training video) it counts fully, where it does not (another lake's water, gamma
+/// near 0 or below) it counts less. No allocation; the sums run in a fixed order, so
+/// the result does not depend on the executor's threads.
+#[derive(Clone, Copy, Debug)]
+pub struct ScaleFit {
+    /// The running slope (1 until a frame was fitted: the plain scaled error).
+    pub gamma: f32,
+}
+
+impl Default for ScaleFit {
+    fn default() -> Self {
+        Self { gamma: 1.0 }
+    }
+}
+
+impl ScaleFit {
+    /// Turns `error` (the scaled error, [`scaled_error`]) into
+    /// `error * (SCALE_FLOOR + scale)^(1 - gamma)`, `log_scale` holding
+    /// `log2(SCALE_FLOOR + scale)` per pixel ([`log_scale_row`]), then fits this frame
+    /// and updates `gamma`.
+    #[inline(always)]
+    pub fn apply(&mut self, error: &mut [f32], log_scale: &[f32]) {
+        const BLOCK: usize = 1024;
+        // The fit reads every FIT_EVERY-th block of pixels (a quarter of a 960x540
+        // frame is 130 000 pixels, plenty for one slope); the map is scaled everywhere.
+        const FIT_EVERY: usize = 4;
+        let exponent = 1.0 - self.gamma;
+        let count = error.len().min(log_scale.len());
+        // Per fitted block: y in a stack row, then the sums of x, y, x * y and x * x in
+        // 8 lanes (f32; each loop vectorises), added in f64 in a fixed order.
+        let mut sums = [0f64; 4];
+        let mut fitted = 0usize;
+        let (error, log_scale) = (&mut error[..count], &log_scale[..count]);
+        let mut y_row = [0f32; BLOCK];
+        for (block, (errors, logs)) in error
+            .chunks_mut(BLOCK)
+            .zip(log_scale.chunks(BLOCK))
+            .enumerate()
+        {
+            if !block.is_multiple_of(FIT_EVERY) {
+                for (e, &x) in errors.iter_mut().zip(logs) {
+                    *e *= fast_exp2(exponent * x);
+                }
+                continue;
+            }
+            fitted += errors.len();
+            let y = &mut y_row[..errors.len()];
+            for ((y, &e), &x) in y.iter_mut().zip(&*errors).zip(logs) {
+                *y = fast_log2(e * fast_exp2(x) + SCALE_FLOOR * 0.5);
+            }
+            for (e, &x) in errors.iter_mut().zip(logs) {
+                *e *= fast_exp2(exponent * x);
+            }
+            let mut lanes = [[0f32; 8]; 4];
+            let mut xs = logs.chunks_exact(8);
+            let mut ys = y.chunks_exact(8);
+            for (x, y) in (&mut xs).zip(&mut ys) {
+                for l in 0..8 {
+                    lanes[0][l] += x[l];
+                    lanes[1][l] += y[l];
+                    lanes[2][l] += x[l] * y[l];
+                    lanes[3][l] += x[l] * x[l];
+                }
+            }
+            for (l, (&x, &y)) in xs.remainder().iter().zip(ys.remainder()).enumerate() {
+                lanes[0][l] += x;
+                lanes[1][l] += y;
+                lanes[2][l] += x * y;
+                lanes[3][l] += x * x;
+            }
+            for (total, lane) in sums.iter_mut().zip(lanes) {
+                *total += lane.iter().map(|&v| f64::from(v)).sum::<f64>();
+            }
+        }
+        if fitted == 0 {
+            return;
+        }
+        let n = fitted as f64;
+        let [sx, sy, sxy, sxx] = sums;
+        let variance = sxx / n - (sx / n) * (sx / n);
+        if variance.is_finite() && variance > 1e-6 {
+            let slope = ((sxy / n - (sx / n) * (sy / n)) / variance) as f32;
+            if slope.is_finite() {
+                let clamped = slope.clamp(SCALE_FIT_MIN_SLOPE, SCALE_FIT_MAX_SLOPE);
+                self.gamma = SCALE_FIT_KEEP * self.gamma + (1.0 - SCALE_FIT_KEEP) * clamped;
+            }
+        }
+    }
+}
+
 /// Turns the sum of `channels` channels' [`error_row`]s in `dst` into their mean: the
 /// error map of an RGB model is the mean of its channels' errors, in the same units as
 /// a luma model's.
@@ -89,5 +215,73 @@ pub fn mean_of_channels(channels: usize, dst: &mut [f32]) {
     if channels > 1 {
         let inverse = 1.0 / channels as f32;
         dst.iter_mut().for_each(|v| *v *= inverse);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame of `n` pixels whose scale runs over a decade and whose residual is
+    /// `residual(scale)`: the scaled error map and the log-scale map.
+    fn frame(n: usize, residual: impl Fn(f32) -> f32) -> (Vec<f32>, Vec<f32>) {
+        let scales: Vec<f32> = (0..n).map(|i| 0.05 + 0.4 * i as f32 / n as f32).collect();
+        let error = scales
+            .iter()
+            .map(|&s| scaled_error(0.0, residual(s), Some(s)))
+            .collect();
+        let mut logs = vec![0.0; n];
+        log_scale_row(0, &scales, &mut logs);
+        (error, logs)
+    }
+
+    #[test]
+    fn the_fit_learns_how_steeply_the_error_grows_with_the_scale() {
+        // The residual proportional to (floor + scale)^1.5: the slope is 1.5.
+        let mut fit = ScaleFit::default();
+        let (mut error, logs) = frame(5000, |s| 2.0 * (SCALE_FLOOR + s).powf(1.5));
+        let before = error.clone();
+        fit.apply(&mut error, &logs);
+        assert_eq!(
+            error, before,
+            "the first frame is divided by the scale itself"
+        );
+        assert!(
+            (fit.gamma - 1.25).abs() < 0.02,
+            "1 -> halfway to 1.5: {}",
+            fit.gamma
+        );
+        // A residual that does not grow with the scale: the slope is 0, clamped to 0.5.
+        let mut fit = ScaleFit::default();
+        for _ in 0..12 {
+            let (mut error, logs) = frame(5000, |_| 0.02);
+            fit.apply(&mut error, &logs);
+        }
+        assert!(
+            (fit.gamma - SCALE_FIT_MIN_SLOPE).abs() < 1e-3,
+            "{}",
+            fit.gamma
+        );
+    }
+
+    #[test]
+    fn the_map_is_divided_by_the_scale_to_the_fitted_power() {
+        let mut fit = ScaleFit { gamma: 0.75 };
+        let scales = [0.0f32, 0.01, 0.1, 0.5, 1.0];
+        let residual = 0.03;
+        let mut error: Vec<f32> = scales
+            .iter()
+            .map(|&s| scaled_error(0.0, residual, Some(s)))
+            .collect();
+        let mut logs = vec![0.0; scales.len()];
+        log_scale_row(0, &scales, &mut logs);
+        fit.apply(&mut error, &logs);
+        for (&e, &s) in error.iter().zip(&scales) {
+            let expected = residual / (SCALE_FLOOR + s).powf(0.75);
+            assert!(
+                (e - expected).abs() <= 1e-5 * expected,
+                "scale {s}: {e} vs {expected}"
+            );
+        }
     }
 }

@@ -29,7 +29,7 @@
 //! `int8.rs`): the same row machinery over 32-bit words of four channels' codes, exact
 //! integer sums, and the rounding and activations of each output row in f32.
 
-use super::error_map::{error_row, mean_of_channels, unit, unit_row};
+use super::error_map::{error_row, log_scale_row, mean_of_channels, unit, unit_row};
 use super::int8::{self, InputCodes, IntLayer};
 use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
 use super::threads::{Helper, WaitOnDrop, Work};
@@ -57,6 +57,10 @@ pub enum Output<'a> {
         target: &'a [u8],
         /// The error map, `H x W`.
         error: &'a mut [f32],
+        /// For a model that predicts its scale: `log2(SCALE_FLOOR + scale)` per pixel
+        /// (the mean over the channels), `H x W`, for [`super::error_map::ScaleFit`];
+        /// `None` or a model without a scale: not written.
+        log_scale: Option<&'a mut [f32]>,
     },
 }
 
@@ -310,6 +314,8 @@ enum Dest {
     Error {
         target: *const u8,
         error: *mut f32,
+        /// `log2(SCALE_FLOOR + scale)` per pixel, or null.
+        log_scale: *mut f32,
         scaled: bool,
         channels: usize,
     },
@@ -550,16 +556,29 @@ impl Executor {
                 );
                 Dest::Tensor(t.as_mut_ptr())
             }
-            Output::Error { target, error } => {
+            Output::Error {
+                target,
+                error,
+                log_scale,
+            } => {
                 let channels = self.network.info.channels;
                 assert!(
                     target.len() >= channels * oh * ow && error.len() >= oh * ow,
                     "error map too small"
                 );
+                let scaled = self.network.info.predicts_scale;
+                let log_scale = match log_scale {
+                    Some(map) if scaled => {
+                        assert!(map.len() >= oh * ow, "log-scale map too small");
+                        map.as_mut_ptr()
+                    }
+                    _ => core::ptr::null_mut(),
+                };
                 Dest::Error {
                     target: target.as_ptr(),
                     error: error.as_mut_ptr(),
-                    scaled: self.network.info.predicts_scale,
+                    log_scale,
+                    scaled,
                     channels,
                 }
             }
@@ -999,6 +1018,7 @@ unsafe fn write_error_row(dest: Dest, last_rows: &[f32], (oy, oh, ow): (usize, u
     let Dest::Error {
         target,
         error,
+        log_scale,
         scaled,
         channels,
     } = dest
@@ -1017,6 +1037,15 @@ unsafe fn write_error_row(dest: Dest, last_rows: &[f32], (oy, oh, ow): (usize, u
         error_row(c, truth, prediction, scale, dst);
     }
     mean_of_channels(channels, dst);
+    if !log_scale.is_null() {
+        // SAFETY: row `oy` of the log-scale map is inside it (checked by `run_with`), and
+        // only this thread writes it.
+        let logs = unsafe { core::slice::from_raw_parts_mut(log_scale.add(oy * ow), ow) };
+        for c in 0..channels {
+            log_scale_row(c, &scales[c * ow..][..ow], logs);
+        }
+        mean_of_channels(channels, logs);
+    }
 }
 
 // SAFETY: `run_rows`'s contract is the one `Work::run` asks of its callers.

@@ -35,7 +35,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--warmup 0]
+                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--scale-fit 0|1] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
@@ -409,6 +409,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "noise-passes",
             "calibrate",
             "motion",
+            "scale-fit",
             "warmup",
             "predictions",
         ],
@@ -460,6 +461,7 @@ fn eval(args: &[String]) -> Result<(), String> {
         momentum: options.optional("momentum")?,
         noise_passes: options.optional("noise-passes")?,
         calibrate: options.optional::<u8>("calibrate")?.map(|v| v == 1),
+        scale_fit: options.optional::<u8>("scale-fit")?.map(|v| v == 1),
         motion: match options.optional::<String>("motion")?.as_deref() {
             None => None,
             Some("auto") => Some(maritime_roi::Motion::Auto),

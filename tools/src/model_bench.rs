@@ -79,6 +79,7 @@ pub fn time(
                 Output::Error {
                     target: &frames[history],
                     error: &mut error,
+                    log_scale: None,
                 },
             );
             if i >= 2 {

@@ -57,6 +57,7 @@ pub fn benchmark(dir: &Path, detectors: &[DetectorKind]) -> (PathBuf, Vec<(Strin
         noise_passes: None,
         calibrate: None,
         motion: None,
+        scale_fit: None,
         warmup: WARMUP,
     };
     let report = mroi_tools::eval::evaluate(&dataset, &options).unwrap();
