@@ -113,8 +113,8 @@ pub const SCALE_FIT_KEEP: f32 = 0.5;
 /// error actually grows with the predicted scale, `gamma`, the slope of
 /// `log2(error + SCALE_FLOOR / 2)` on `log2(SCALE_FLOOR + scale)` over a frame's
 /// pixels (least squares over every fourth block of 1024 pixels; objects are too few
-/// pixels to move it), averaged over frames
-/// and clamped to [[`SCALE_FIT_MIN_SLOPE`], [`SCALE_FIT_MAX_SLOPE`]]. The error map
+/// pixels to move it), averaged over frames and clamped to [[`SCALE_FIT_MIN_SLOPE`],
+/// [`SCALE_FIT_MAX_SLOPE`]]. The error map
 /// becomes `error / (SCALE_FLOOR + scale)^gamma`, with the slope of the frames before:
 /// where the scale explains this water's error (gamma near or above 1, as on the
 /// training video) it counts fully, where it does not (another lake's water, gamma
@@ -145,8 +145,6 @@ impl ScaleFit {
         const FIT_EVERY: usize = 4;
         let exponent = 1.0 - self.gamma;
         let count = error.len().min(log_scale.len());
-        // Per fitted block: y in a stack row, then the sums of x, y, x * y and x * x in
-        // 8 lanes (f32; each loop vectorises), added in f64 in a fixed order.
         let mut sums = [0f64; 4];
         let mut fitted = 0usize;
         let (error, log_scale) = (&mut error[..count], &log_scale[..count]);
@@ -156,39 +154,13 @@ impl ScaleFit {
             .zip(log_scale.chunks(BLOCK))
             .enumerate()
         {
-            if !block.is_multiple_of(FIT_EVERY) {
-                for (e, &x) in errors.iter_mut().zip(logs) {
-                    *e *= fast_exp2(exponent * x);
-                }
-                continue;
-            }
-            fitted += errors.len();
-            let y = &mut y_row[..errors.len()];
-            for ((y, &e), &x) in y.iter_mut().zip(&*errors).zip(logs) {
-                *y = fast_log2(e * fast_exp2(x) + SCALE_FLOOR * 0.5);
+            if block.is_multiple_of(FIT_EVERY) {
+                // The fit reads the block before it is scaled.
+                fitted += errors.len();
+                sums_of_block(errors, logs, &mut y_row, &mut sums);
             }
             for (e, &x) in errors.iter_mut().zip(logs) {
                 *e *= fast_exp2(exponent * x);
-            }
-            let mut lanes = [[0f32; 8]; 4];
-            let mut xs = logs.chunks_exact(8);
-            let mut ys = y.chunks_exact(8);
-            for (x, y) in (&mut xs).zip(&mut ys) {
-                for l in 0..8 {
-                    lanes[0][l] += x[l];
-                    lanes[1][l] += y[l];
-                    lanes[2][l] += x[l] * y[l];
-                    lanes[3][l] += x[l] * x[l];
-                }
-            }
-            for (l, (&x, &y)) in xs.remainder().iter().zip(ys.remainder()).enumerate() {
-                lanes[0][l] += x;
-                lanes[1][l] += y;
-                lanes[2][l] += x * y;
-                lanes[3][l] += x * x;
-            }
-            for (total, lane) in sums.iter_mut().zip(lanes) {
-                *total += lane.iter().map(|&v| f64::from(v)).sum::<f64>();
             }
         }
         if fitted == 0 {
@@ -204,6 +176,37 @@ impl ScaleFit {
                 self.gamma = SCALE_FIT_KEEP * self.gamma + (1.0 - SCALE_FIT_KEEP) * clamped;
             }
         }
+    }
+}
+
+/// [`ScaleFit::apply`]'s sums over one block: `y = log2(error * 2^x + SCALE_FLOOR / 2)`
+/// into `y_row`, then x, y, x * y and x * x added to `sums`, in 8 lanes of f32 (each loop
+/// vectorises) added in f64 in a fixed order.
+#[inline(always)]
+fn sums_of_block(errors: &[f32], logs: &[f32], y_row: &mut [f32], sums: &mut [f64; 4]) {
+    let y = &mut y_row[..errors.len()];
+    for ((y, &e), &x) in y.iter_mut().zip(errors).zip(logs) {
+        *y = fast_log2(e * fast_exp2(x) + SCALE_FLOOR * 0.5);
+    }
+    let mut lanes = [[0f32; 8]; 4];
+    let mut xs = logs.chunks_exact(8);
+    let mut ys = y.chunks_exact(8);
+    for (x, y) in (&mut xs).zip(&mut ys) {
+        for l in 0..8 {
+            lanes[0][l] += x[l];
+            lanes[1][l] += y[l];
+            lanes[2][l] += x[l] * y[l];
+            lanes[3][l] += x[l] * x[l];
+        }
+    }
+    for (l, (&x, &y)) in xs.remainder().iter().zip(ys.remainder()).enumerate() {
+        lanes[0][l] += x;
+        lanes[1][l] += y;
+        lanes[2][l] += x * y;
+        lanes[3][l] += x * x;
+    }
+    for (total, lane) in sums.iter_mut().zip(lanes) {
+        *total += lane.iter().map(|&v| f64::from(v)).sum::<f64>();
     }
 }
 
