@@ -802,6 +802,28 @@ unsafe fn code_rows<K: int8::Kernel>(
             }
             continue;
         }
+        if let (Some(table), false) = (&int.values_of_steps, matches!(*dest, Dest::Codes(_))) {
+            // The last layer: each sum's step, then the step's value from the table
+            // (the phases joined on the way).
+            let (columns, phases) = (plan.stage_columns, plan.phases);
+            for oc in 0..layer.out_channels {
+                let dst = match *dest {
+                    // SAFETY: row `oy` of channel `oc` is inside the destination, and
+                    // only this thread writes it.
+                    Dest::Tensor(out) => unsafe {
+                        core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
+                    },
+                    _ => &mut buffers.last_rows[oc * ow..][..ow],
+                };
+                let indices = &mut phase_words[..phases * columns];
+                let sums = &stage[oc * phases * columns..][..phases * columns];
+                int8::step_indices(int, oc, sums, indices);
+                look_up(table, indices, (columns, phases), layer.pads[1], dst);
+            }
+            // SAFETY: as `write_error_row` asks (checked by `run_with`).
+            unsafe { write_error_row(*dest, &buffers.last_rows, (oy, oh, ow)) }
+            continue;
+        }
         for oc in 0..layer.out_channels {
             let sums = ordered_row(layer, plan, &stage[..], oc, joined);
             match *dest {
@@ -894,11 +916,46 @@ fn finish_group(
     join_phases(phase_words, (columns, phases), layer.pads[1], words);
 }
 
+/// `dst[ox]` = `table[indices[ox]]`, or (transposed convolutions) the same of the
+/// phases' indices joined and cropped as [`join_phases`] joins them: one scalar load
+/// per value (a function of its own, built without the vector extensions: inlined into
+/// the AVX2 code, the loads became gathers, slower on Zen 3; BENCHMARKS.md).
+#[inline(never)]
+fn look_up(
+    table: &[f32],
+    indices: &[u32],
+    (columns, phases): (usize, usize),
+    crop: usize,
+    dst: &mut [f32],
+) {
+    let table: &[f32; int8::STEPS] = table.try_into().expect("a table of every step");
+    let value = |index: u32| table[index as usize % int8::STEPS];
+    if phases == 1 {
+        for (d, &index) in dst.iter_mut().zip(indices) {
+            *d = value(index);
+        }
+        return;
+    }
+    join_phases_with(indices, (columns, phases), crop, dst, value);
+}
+
 /// `dst[ox]` = column `ox + crop` of the row whose column `e` is column `e / sx` of
 /// phase `e % sx` (`phases` holds the `sx` phases of `columns` values each, one after
 /// the other).
 #[inline(always)]
-fn join_phases<T: Copy>(phases: &[T], (columns, sx): (usize, usize), crop: usize, dst: &mut [T]) {
+fn join_phases<T: Copy>(phases: &[T], geometry: (usize, usize), crop: usize, dst: &mut [T]) {
+    join_phases_with(phases, geometry, crop, dst, |v| v)
+}
+
+/// [`join_phases`] with `f` applied to every value.
+#[inline(always)]
+fn join_phases_with<S: Copy, T: Copy>(
+    phases: &[S],
+    (columns, sx): (usize, usize),
+    crop: usize,
+    dst: &mut [T],
+    f: impl Fn(S) -> T,
+) {
     if sx == 2 {
         let (even, odd) = phases[..2 * columns].split_at(columns);
         // The phases of output columns 0, 2, 4, ... and of 1, 3, 5, ...
@@ -907,16 +964,16 @@ fn join_phases<T: Copy>(phases: &[T], (columns, sx): (usize, usize), crop: usize
         } else {
             (&odd[crop / 2..], &even[crop / 2 + 1..])
         };
-        interleave(first, second, dst);
+        interleave(first, second, dst, &f);
         if dst.len() % 2 == 1 {
             let last = dst.len() - 1;
-            dst[last] = first[last / 2];
+            dst[last] = f(first[last / 2]);
         }
         return;
     }
     for (ox, d) in dst.iter_mut().enumerate() {
         let e = ox + crop;
-        *d = phases[(e % sx) * columns + e / sx];
+        *d = f(phases[(e % sx) * columns + e / sx]);
     }
 }
 
@@ -1533,14 +1590,14 @@ fn split_phases<S: Copy, T>(src: &[S], first: &mut [T], second: &mut [T], f: imp
     }
 }
 
-/// `pairs[2j] = even[j]`, `pairs[2j + 1] = odd[j]`.
+/// `pairs[2j] = f(even[j])`, `pairs[2j + 1] = f(odd[j])`.
 #[inline(always)]
-fn interleave<T: Copy>(even: &[T], odd: &[T], pairs: &mut [T]) {
+fn interleave<S: Copy, T>(even: &[S], odd: &[S], pairs: &mut [T], f: impl Fn(S) -> T) {
     let n = even.len().min(odd.len()).min(pairs.len() / 2);
     let (pairs, even, odd) = (&mut pairs[..2 * n], &even[..n], &odd[..n]);
     for j in 0..n {
-        pairs[2 * j] = even[j];
-        pairs[2 * j + 1] = odd[j];
+        pairs[2 * j] = f(even[j]);
+        pairs[2 * j + 1] = f(odd[j]);
     }
 }
 

@@ -14,11 +14,14 @@
 //! (`round_half_even(clamp(acc * input scale * weight scale / output scale))` in
 //! f32), and what the graph does next (an activation and the next rounding, or the
 //! last layer's sigmoid) is computed on that grid's values with the f32 path's own
-//! operations, in vector loops: where the rounded sum equals the f32 path's, so do
-//! all the values after it, bit for bit. Between two layers, the activation and the
+//! operations: where the rounded sum equals the f32 path's, so do all the values after
+//! it, bit for bit. The last layer reads them from a table of its grid's 256 steps,
+//! made at create by those operations. Between two layers, the activation and the
 //! next rounding of a step `k` of the output grid are one multiply per sign of `k`
 //! (no division), with factors checked at create against the operations on every
-//! step of the grid (a few hundred), so the codes stay those of the operations.
+//! step of the grid (a few hundred), so the codes stay those of the operations; the
+//! factor is chosen by the sign of the sum, and the clamp of the sum's steps to the
+//! grid is left out where the code beyond each end of the grid is the end's.
 //!
 //! Kernels: AVX-512 VNNI (`vpdpbusd`, four byte products per lane), AVX2
 //! (`vpmaddwd` on 16-bit halves: exact, no saturating `vpmaddubsw`), and plain code
@@ -60,7 +63,13 @@ pub(super) struct IntLayer {
     pub next: Option<Quantization>,
     /// An inner layer whose post-operations have the fused form: that form.
     pub requantize: Option<Requantize>,
+    /// The last layer, where its output grid has [`STEPS`] steps: the value its
+    /// post-operations give each step (`steps - low`, the same for every channel).
+    pub values_of_steps: Option<Vec<f32>>,
 }
+
+/// The steps of an 8-bit grid.
+pub(super) const STEPS: usize = 256;
 
 /// The input's grid and its codes of 8-bit frame values.
 pub(super) struct InputCodes {
@@ -211,8 +220,27 @@ fn layer_plan(
         Some(&PostOp::Quantize(next)) if !last => Some(next),
         _ => None,
     };
-    let requantize =
-        next.and_then(|next| Requantize::find(output, &layer.post[1..layer.post.len() - 1], next));
+    // The fused form selects its factor by the sign of the sum: for multipliers >= 0.
+    let requantize = next
+        .filter(|_| multiplier.iter().all(|&m| m >= 0.0 && m.is_finite()))
+        .and_then(|next| Requantize::find(output, &layer.post[1..layer.post.len() - 1], next));
+    let values_of_steps = match last && output.range.1 - output.range.0 == (STEPS - 1) as f32 {
+        true if multiplier.iter().all(|m| m.is_finite()) => {
+            let mut table = try_alloc(STEPS, "autoencoder int8 weights")?;
+            let low = output.range.0 - output.zero_point;
+            for (k, value) in table.iter_mut().enumerate() {
+                // The operations of `finish_row` on one value: the step's value, then
+                // the post-operations.
+                let mut one = [(low + k as f32) * output.scale];
+                for op in &layer.post[1..] {
+                    super::executor::apply_elementwise(*op, &mut one);
+                }
+                *value = one[0];
+            }
+            Some(table)
+        }
+        _ => None,
+    };
     Ok(Some(IntLayer {
         in_groups,
         out_padded,
@@ -227,6 +255,7 @@ fn layer_plan(
         post: layer.post[1..].to_vec(),
         next,
         requantize,
+        values_of_steps,
     }))
 }
 
@@ -331,6 +360,20 @@ pub(super) fn finish_row(
     }
 }
 
+/// `indices[i]` = the step (counted from the grid's start) of output channel `oc`'s
+/// sum `sums[i]` rounded to the layer's output grid, for [`IntLayer::values_of_steps`].
+#[inline(always)]
+pub(super) fn step_indices(layer: &IntLayer, oc: usize, sums: &[i32], indices: &mut [u32]) {
+    let step = Step::new(layer.output, layer.multiplier[oc]);
+    // `steps + ROUNDING_MAGIC` is the magic's bits plus the integral steps.
+    let offset = (ROUNDING_MAGIC.to_bits() as i32).wrapping_add(step.low as i32);
+    for (index, &sum) in indices.iter_mut().zip(sums) {
+        let steps = (sum as f32 * step.multiplier).clamp(step.low, step.high);
+        let bits = (steps + ROUNDING_MAGIC).to_bits() as i32;
+        *index = bits.wrapping_sub(offset) as u32 & (STEPS as u32 - 1);
+    }
+}
+
 /// The codes of output channels `oc0 .. oc0 + count` (`count` 1 to 4) of an inner
 /// layer whose rounding between layers has its fused form, from their exact sums
 /// (`sums[k]`: channel `oc0 + k`, in column order; any row of the right length for
@@ -346,10 +389,26 @@ pub(super) fn finish_group(
 ) {
     let steps: [Step; 4] =
         core::array::from_fn(|k| Step::new(layer.output, layer.multiplier[oc0 + k.min(count - 1)]));
+    if requantize.unclamped {
+        group_codes::<false>(requantize, steps, count, sums, words);
+    } else {
+        group_codes::<true>(requantize, steps, count, sums, words);
+    }
+}
+
+/// [`finish_group`]'s loop, with or without the clamp of the sums' steps (`CLAMP`).
+#[inline(always)]
+fn group_codes<const CLAMP: bool>(
+    requantize: Requantize,
+    steps: [Step; 4],
+    count: usize,
+    sums: [&[i32]; 4],
+    words: &mut [u32],
+) {
     let mask = u32::MAX >> (8 * (4 - count));
     let n = words.len();
     let [a, b, c, d] = sums.map(|s| &s[..n]);
-    let code = |k: usize, sum: i32| requantize.code(steps[k].steps(sum));
+    let code = |k: usize, sum: i32| requantize.code_of_sum::<CLAMP>(steps[k], sum);
     for (i, word) in words.iter_mut().enumerate() {
         let codes = code(0, a[i]) | code(1, b[i]) << 8 | code(2, c[i]) << 16 | code(3, d[i]) << 24;
         *word = codes & mask;
@@ -406,6 +465,10 @@ pub(super) struct Requantize {
     high: f32,
     /// The bits that turn `steps + ROUNDING_MAGIC` into the code.
     offset: i32,
+    /// Whether a sum's steps need no clamp to the output grid's range: the code is a
+    /// non-decreasing function of the steps that is, at each end of the range, what
+    /// it is beyond it (checked at create).
+    pub unclamped: bool,
 }
 
 impl Requantize {
@@ -416,6 +479,29 @@ impl Requantize {
             self.positive
         } else {
             self.negative
+        };
+        let next = (steps * factor).clamp(self.low, self.high);
+        ((next + ROUNDING_MAGIC).to_bits() as i32).wrapping_add(self.offset) as u32 & 0xff
+    }
+
+    /// The code in the next grid of `sum` rounded by `step` ([`Step::steps`], the clamp
+    /// left out unless `CLAMP`), the factor chosen by the sign of the sum: the steps'
+    /// sign or zero, since the multiplier is >= 0 and the range holds 0, and a zero step
+    /// gives the same code with either factor, so the code of [`Requantize::code`]
+    /// without its comparison.
+    #[inline(always)]
+    fn code_of_sum<const CLAMP: bool>(self, step: Step, sum: i32) -> u32 {
+        let x = sum as f32 * step.multiplier;
+        let x = if CLAMP {
+            x.clamp(step.low, step.high)
+        } else {
+            x
+        };
+        let steps = (x + ROUNDING_MAGIC) - ROUNDING_MAGIC;
+        let factor = if sum < 0 {
+            self.negative
+        } else {
+            self.positive
         };
         let next = (steps * factor).clamp(self.low, self.high);
         ((next + ROUNDING_MAGIC).to_bits() as i32).wrapping_add(self.offset) as u32 & 0xff
@@ -447,6 +533,7 @@ impl Requantize {
             high: next_steps.high,
             offset: ((next.zero_point - next.range.0) as i32)
                 .wrapping_sub(ROUNDING_MAGIC.to_bits() as i32),
+            unclamped: false,
         };
         // The first of `nearest` and its neighbours (0, +1, -1, +2, ... units in the
         // last place) that gives every step of `steps` its code, with `set` placing it.
@@ -468,6 +555,17 @@ impl Requantize {
         let (low, high) = (output_steps.low as i32, output_steps.high as i32);
         fused.positive = search(fused, ratio, 0..high + 1, |f, v| f.positive = v)?;
         fused.negative = search(fused, slope * ratio, low..0, |f, v| f.negative = v)?;
+        if !(fused.positive.is_finite() && fused.negative.is_finite()) {
+            return None;
+        }
+        // With factors >= 0 the code does not decrease with the steps (rounding does
+        // not), so it is the same beyond each end of the range as at that end where it
+        // is the same at the largest magnitudes an f32 has.
+        let unclamped = |x: f32| fused.code((x + ROUNDING_MAGIC) - ROUNDING_MAGIC);
+        fused.unclamped = fused.positive >= 0.0
+            && fused.negative >= 0.0
+            && unclamped(f32::MAX) == fused.code(high as f32)
+            && unclamped(f32::MIN) == fused.code(low as f32);
         Some(fused)
     }
 }
@@ -773,7 +871,9 @@ mod tests {
     fn fused_requantization_gives_the_codes_of_the_operations() {
         // Random grids and sums (far beyond the grid's range too): the fused form,
         // where it is found, gives the code of the sum's rounding, the activation and
-        // the next rounding, as the operations themselves give it.
+        // the next rounding, as the operations themselves give it; so does its loop's
+        // form (the factor by the sum's sign), and without the clamp of the steps where
+        // the form says it needs none.
         let mut state = 1u64;
         let mut next_u32 = || {
             state = state
@@ -781,7 +881,7 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (state >> 32) as u32
         };
-        let (mut found, mut tried) = (0, 0);
+        let (mut found, mut tried, mut unclamped) = (0, 0, 0);
         for trial in 0..300 {
             let unit = |bits: u32| 1e-4 + (bits % 10_000) as f32 * 1e-5;
             let output = grid(unit(next_u32()), (next_u32() % 256) as f32, trial % 2 == 0);
@@ -799,6 +899,7 @@ mod tests {
                 continue;
             };
             found += 1;
+            unclamped += usize::from(fused.unclamped);
             let step = Step::new(output, 1e-3 + (next_u32() % 1000) as f32 * 1e-4);
             for _ in 0..2000 {
                 let sum = (next_u32() as i32) >> (next_u32() % 24);
@@ -806,13 +907,20 @@ mod tests {
                 for op in &between {
                     crate::model::executor::apply_elementwise(*op, &mut value);
                 }
+                let reference = code(next, value[0]);
                 assert_eq!(
                     fused.code(step.steps(sum)),
-                    code(next, value[0]),
-                    "trial {trial}, sum {sum}"
+                    reference,
+                    "trial {trial}, {sum}"
                 );
+                assert_eq!(fused.code_of_sum::<true>(step, sum), reference, "{trial}");
+                if fused.unclamped {
+                    assert_eq!(fused.code_of_sum::<false>(step, sum), reference, "{trial}");
+                }
             }
         }
+        // Both loops are exercised.
+        assert!(0 < unclamped && unclamped < found, "{unclamped} of {found}");
         // The fused form is the fast path: it must exist for nearly every grid.
         assert!(
             found * 100 >= tried * 95,
