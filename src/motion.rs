@@ -117,10 +117,28 @@ fn cost(
     Some(sum as f32 / count.max(1) as f32)
 }
 
-/// The sum of absolute differences of two rows of equal length (at most 2^24 pixels).
+/// The sum of absolute differences of two rows of equal length (at most 2^24 pixels),
+/// 16 pixels at a time: a block's sum fits 16 bits, and the compiler makes each block
+/// one `psadbw` of 16 bytes on x86-64 (summed in 32 bits from the start, the row took
+/// one `psadbw` per 4 bytes; blocks of 64 were widened to 16-bit lanes instead).
 #[inline]
 fn row_sad(a: &[u8], b: &[u8]) -> u32 {
-    a.iter().zip(b).map(|(&p, &q)| p.abs_diff(q) as u32).sum()
+    let (blocks_a, tail_a) = a.as_chunks::<16>();
+    let (blocks_b, tail_b) = b.as_chunks::<16>();
+    let mut total = 0u32;
+    for (x, y) in blocks_a.iter().zip(blocks_b) {
+        let mut block = 0u16;
+        for (&p, &q) in x.iter().zip(y) {
+            block += u16::from(p.abs_diff(q));
+        }
+        total += u32::from(block);
+    }
+    let tail: u32 = tail_a
+        .iter()
+        .zip(tail_b)
+        .map(|(&p, &q)| u32::from(p.abs_diff(q)))
+        .sum();
+    total + tail
 }
 
 /// The vector of smallest cost within `radius` of `center`, with its cost; ties go to
@@ -390,6 +408,20 @@ mod tests {
             }
         }
         frame
+    }
+
+    #[test]
+    fn the_sum_of_absolute_differences_counts_every_pixel() {
+        // Rows of every length around the blocks of 16, the extremes included: the
+        // blocks and the last pixels together give the pixel-by-pixel sum.
+        for len in [0, 1, 15, 16, 17, 31, 32, 33, 240, 961] {
+            let a: Vec<u8> = (0..len).map(|i| hash(i as i32, 3) as u8).collect();
+            let b: Vec<u8> = (0..len).map(|i| hash(i as i32, 5) as u8).collect();
+            let expected: u32 = a.iter().zip(&b).map(|(&p, &q)| p.abs_diff(q) as u32).sum();
+            assert_eq!(row_sad(&a, &b), expected, "length {len}");
+            let (black, white) = (vec![0u8; len], vec![255u8; len]);
+            assert_eq!(row_sad(&black, &white), 255 * len as u32, "length {len}");
+        }
     }
 
     #[test]
