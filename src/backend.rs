@@ -222,8 +222,9 @@ fn write_error<T: Element>(
     target: &[u8],
     error: &mut [f32],
     scaled: bool,
-    mut log_scale: Option<&mut [f32]>,
+    log_scale: Option<&mut [f32]>,
 ) -> bool {
+    let mut log_scale = log_scale.filter(|_| scaled);
     let pixels = error.len();
     let channels = target.len() / pixels.max(1);
     let mut finite = true;
@@ -245,12 +246,12 @@ fn write_error<T: Element>(
                 finite &= all_finite(s);
             }
             error_row(c, &target[plane], p, scaled.then_some(&*s), dst);
-            if let (true, Some(logs)) = (scaled, log_scale.as_deref_mut()) {
+            if let Some(logs) = log_scale.as_deref_mut() {
                 log_scale_row(c, s, &mut logs[range.clone()]);
             }
         }
         mean_of_channels(channels, dst);
-        if let (true, Some(logs)) = (scaled, log_scale.as_deref_mut()) {
+        if let Some(logs) = log_scale.as_deref_mut() {
             mean_of_channels(channels, &mut logs[range.clone()]);
         }
     }

@@ -802,51 +802,36 @@ unsafe fn code_rows<K: int8::Kernel>(
             }
             continue;
         }
-        if let (Some(table), false) = (&int.values_of_steps, matches!(*dest, Dest::Codes(_))) {
-            // The last layer: each sum's step, then the step's value from the table
-            // (the phases joined on the way).
-            let (columns, phases) = (plan.stage_columns, plan.phases);
-            for oc in 0..layer.out_channels {
-                let dst = match *dest {
-                    // SAFETY: row `oy` of channel `oc` is inside the destination, and
-                    // only this thread writes it.
-                    Dest::Tensor(out) => unsafe {
-                        core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
-                    },
-                    _ => &mut buffers.last_rows[oc * ow..][..ow],
-                };
-                let indices = &mut phase_words[..phases * columns];
-                let sums = &stage[oc * phases * columns..][..phases * columns];
-                int8::step_indices(int, oc, sums, indices);
-                look_up(table, indices, (columns, phases), layer.pads[1], dst);
-            }
-            // SAFETY: as `write_error_row` asks (checked by `run_with`).
-            unsafe { write_error_row(*dest, &buffers.last_rows, (oy, oh, ow)) }
-            continue;
-        }
         for oc in 0..layer.out_channels {
-            let sums = ordered_row(layer, plan, &stage[..], oc, joined);
-            match *dest {
+            let dst = match *dest {
                 Dest::Codes(out) => {
                     // SAFETY: row `oy` of group `oc / 4` is inside the next layer's
                     // input codes, and only this thread writes it.
                     let words = unsafe {
                         core::slice::from_raw_parts_mut(out.add((oc / 4 * oh + oy) * ow), ow)
                     };
+                    let sums = ordered_row(layer, plan, &stage[..], oc, joined);
                     int8::finish_row(int, oc, sums, values, Some(words));
+                    continue;
                 }
-                Dest::Tensor(out) => {
-                    // SAFETY: row `oy` of channel `oc` is inside the destination, and
-                    // only this thread writes it.
-                    let dst = unsafe {
-                        core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
-                    };
-                    int8::finish_row(int, oc, sums, dst, None);
-                }
-                Dest::Error { .. } => {
-                    let dst = &mut buffers.last_rows[oc * ow..][..ow];
-                    int8::finish_row(int, oc, sums, dst, None);
-                }
+                // SAFETY: row `oy` of channel `oc` is inside the destination, and only
+                // this thread writes it.
+                Dest::Tensor(out) => unsafe {
+                    core::slice::from_raw_parts_mut(out.add((oc * oh + oy) * ow), ow)
+                },
+                Dest::Error { .. } => &mut buffers.last_rows[oc * ow..][..ow],
+            };
+            if let Some(table) = &int.values_of_steps {
+                // Each sum's step, then the step's value from the table (the phases
+                // joined on the way).
+                let (columns, phases) = (plan.stage_columns, plan.phases);
+                let indices = &mut phase_words[..phases * columns];
+                let sums = &stage[oc * phases * columns..][..phases * columns];
+                int8::step_indices(int, oc, sums, indices);
+                look_up(table, indices, (columns, phases), layer.pads[1], dst);
+            } else {
+                let sums = ordered_row(layer, plan, &stage[..], oc, joined);
+                int8::finish_row(int, oc, sums, dst, None);
             }
         }
         if let Dest::Error { .. } = *dest {
@@ -922,13 +907,12 @@ fn finish_group(
 /// the AVX2 code, the loads became gathers, slower on Zen 3; BENCHMARKS.md).
 #[inline(never)]
 fn look_up(
-    table: &[f32],
+    table: &[f32; int8::STEPS],
     indices: &[u32],
     (columns, phases): (usize, usize),
     crop: usize,
     dst: &mut [f32],
 ) {
-    let table: &[f32; int8::STEPS] = table.try_into().expect("a table of every step");
     let value = |index: u32| table[index as usize % int8::STEPS];
     if phases == 1 {
         for (d, &index) in dst.iter_mut().zip(indices) {

@@ -65,7 +65,7 @@ pub(super) struct IntLayer {
     pub requantize: Option<Requantize>,
     /// The last layer, where its output grid has [`STEPS`] steps: the value its
     /// post-operations give each step (`steps - low`, the same for every channel).
-    pub values_of_steps: Option<Vec<f32>>,
+    pub values_of_steps: Option<[f32; STEPS]>,
 }
 
 /// The steps of an 8-bit grid.
@@ -224,23 +224,20 @@ fn layer_plan(
     let requantize = next
         .filter(|_| multiplier.iter().all(|&m| m >= 0.0 && m.is_finite()))
         .and_then(|next| Requantize::find(output, &layer.post[1..layer.post.len() - 1], next));
-    let values_of_steps = match last && output.range.1 - output.range.0 == (STEPS - 1) as f32 {
-        true if multiplier.iter().all(|m| m.is_finite()) => {
-            let mut table = try_alloc(STEPS, "autoencoder int8 weights")?;
+    let full_grid = output.range.1 - output.range.0 == (STEPS - 1) as f32;
+    let values_of_steps =
+        (last && full_grid && multiplier.iter().all(|m| m.is_finite())).then(|| {
             let low = output.range.0 - output.zero_point;
-            for (k, value) in table.iter_mut().enumerate() {
+            core::array::from_fn(|k| {
                 // The operations of `finish_row` on one value: the step's value, then
                 // the post-operations.
                 let mut one = [(low + k as f32) * output.scale];
                 for op in &layer.post[1..] {
                     super::executor::apply_elementwise(*op, &mut one);
                 }
-                *value = one[0];
-            }
-            Some(table)
-        }
-        _ => None,
-    };
+                one[0]
+            })
+        });
     Ok(Some(IntLayer {
         in_groups,
         out_padded,
@@ -368,8 +365,7 @@ pub(super) fn step_indices(layer: &IntLayer, oc: usize, sums: &[i32], indices: &
     // `steps + ROUNDING_MAGIC` is the magic's bits plus the integral steps.
     let offset = (ROUNDING_MAGIC.to_bits() as i32).wrapping_add(step.low as i32);
     for (index, &sum) in indices.iter_mut().zip(sums) {
-        let steps = (sum as f32 * step.multiplier).clamp(step.low, step.high);
-        let bits = (steps + ROUNDING_MAGIC).to_bits() as i32;
+        let bits = (step.clamped(sum) + ROUNDING_MAGIC).to_bits() as i32;
         *index = bits.wrapping_sub(offset) as u32 & (STEPS as u32 - 1);
     }
 }
@@ -440,8 +436,13 @@ impl Step {
     /// rounding).
     #[inline(always)]
     fn steps(self, sum: i32) -> f32 {
-        let steps = (sum as f32 * self.multiplier).clamp(self.low, self.high);
-        (steps + ROUNDING_MAGIC) - ROUNDING_MAGIC
+        (self.clamped(sum) + ROUNDING_MAGIC) - ROUNDING_MAGIC
+    }
+
+    /// `sum * multiplier` clamped to the grid's range, not yet rounded.
+    #[inline(always)]
+    fn clamped(self, sum: i32) -> f32 {
+        (sum as f32 * self.multiplier).clamp(self.low, self.high)
     }
 
     /// The grid's value nearest `sum * multiplier`.
@@ -475,10 +476,17 @@ impl Requantize {
     /// The code in the next grid of output step `steps` (an integral f32).
     #[inline(always)]
     fn code(self, steps: f32) -> u32 {
-        let factor = if steps >= 0.0 {
-            self.positive
-        } else {
+        self.code_by(steps, steps < 0.0)
+    }
+
+    /// The code in the next grid of output step `steps`, with the factor for steps
+    /// below 0 where `negative`.
+    #[inline(always)]
+    fn code_by(self, steps: f32, negative: bool) -> u32 {
+        let factor = if negative {
             self.negative
+        } else {
+            self.positive
         };
         let next = (steps * factor).clamp(self.low, self.high);
         ((next + ROUNDING_MAGIC).to_bits() as i32).wrapping_add(self.offset) as u32 & 0xff
@@ -491,20 +499,12 @@ impl Requantize {
     /// without its comparison.
     #[inline(always)]
     fn code_of_sum<const CLAMP: bool>(self, step: Step, sum: i32) -> u32 {
-        let x = sum as f32 * step.multiplier;
         let x = if CLAMP {
-            x.clamp(step.low, step.high)
+            step.clamped(sum)
         } else {
-            x
+            sum as f32 * step.multiplier
         };
-        let steps = (x + ROUNDING_MAGIC) - ROUNDING_MAGIC;
-        let factor = if sum < 0 {
-            self.negative
-        } else {
-            self.positive
-        };
-        let next = (steps * factor).clamp(self.low, self.high);
-        ((next + ROUNDING_MAGIC).to_bits() as i32).wrapping_add(self.offset) as u32 & 0xff
+        self.code_by((x + ROUNDING_MAGIC) - ROUNDING_MAGIC, sum < 0)
     }
 
     /// The fused form of `between` (the post-operations between the layer's rounding to
