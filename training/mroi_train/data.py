@@ -257,6 +257,13 @@ class Samples:
         self.windows = [(s, i) for s in sequences for i in s.windows(length)]
         if not self.windows:
             raise ValueError(f"no run of {length} consecutive frames in the data")
+        # A batch stacks crops of one size: a sequence smaller than the crop would give a
+        # smaller one and fail deep inside the first batch that drew it.
+        for s in sequences:
+            if s.frames and (s.frames[0].shape[-2] < crop[0] or s.frames[0].shape[-1] < crop[1]):
+                fh, fw = s.frames[0].shape[-2:]
+                raise ValueError(f"sequence {s.name} is {fw}x{fh} analysis pixels, smaller than the "
+                                 f"{crop[1]}x{crop[0]} crop: use a smaller --crop or leave it out")
         self.crop = crop
         self.rng = np.random.default_rng(seed)
 

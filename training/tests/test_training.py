@@ -157,6 +157,16 @@ def test_augmented_samples_stay_on_the_8_bit_grid_and_keep_their_shapes():
     assert not np.array_equal(a, b)
 
 
+def test_a_sequence_smaller_than_the_crop_is_refused_by_name():
+    # Batches stack crops of one size: a 40-pixel-wide sequence cannot give a 64-wide crop.
+    wide = synthetic_sequence(frames=8, h=96, w=96)
+    narrow = synthetic_sequence(frames=8, h=96, w=40)
+    narrow.name = "narrow-one"
+    with pytest.raises(ValueError, match="narrow-one is 40x96"):
+        data.Samples([wide, narrow], 4, (64, 64), seed=1)
+    assert data.Samples([wide, narrow], 4, (32, 32), seed=1).batch(4)[0].shape == (4, 4, 32, 32)
+
+
 def test_odd_crops_vary_per_batch_and_the_model_keeps_their_size():
     # Half of the batches get sizes that are no multiple of 8, down to 3/4 of the crop,
     # every sample of a batch the same size, and the model's output matches each size
