@@ -12,7 +12,7 @@
 #   train-*  the trainer learns from these (with the North Sea frames);
 #   tune-*   settings (calibration, its variant, defaults) and the trainer's checkpoint
 #            are chosen on these;
-#   val-*    reported only.
+#   val-*    reported only; real-* too (the validation frames' own objects).
 # Windows (x, y, w, h in 4K pixels) were picked by eye to hold no object of the frame.
 # The objects come from every labelled frame but the North Sea video's last 19, which
 # the trainer holds out (`--holdout-last 19`): those are validation frames too.
@@ -55,3 +55,17 @@ sequence tune-44511-left   44511.jpg 0,0,900,2160       44
 sequence val-852-left      852.jpg   0,0,2560,2160      21
 sequence val-16372-right   16372.jpg 2880,560,960,1600  23
 sequence val-18218-left    18218.jpg 0,0,1360,2160      24
+# Validation on the frames' own objects (session 23): the three validation frames with
+# their boats and swimmers, no object pasted, boxes drawn by eye in 4K pixels (from views
+# at 1280x720 and full-resolution crops); the objects move with the water and the camera.
+sequence real-852   852.jpg   1920,0,1920,1080 51 --scale 1 --objects 0 --boxes "\
+2685,528,160,66,2;3308,636,98,82,2;3532,480,96,66,2;3013,0,34,26,2;3602,47,42,13,2;3708,100,62,21,2;\
+2474,17,14,9,2;2904,432,13,13,1;2951,471,12,12,1;2974,463,14,14,1;2803,494,14,13,1;3082,497,22,16,1;\
+3194,471,13,12,1;3265,460,10,10,1;3317,502,12,13,1;3473,500,20,12,1;3246,557,13,12,1;3387,549,13,12,1;\
+3426,577,13,12,1"
+sequence real-16372 16372.jpg 0,420,3840,1740  52 --objects 0 --boxes "\
+75,1040,190,212,2;240,1440,428,362,2;1868,1185,384,182,2;2360,1140,432,210,2;2684,1372,78,46,1;\
+2638,1444,54,48,1;60,2106,76,54,1"
+sequence real-18218 18218.jpg 0,0,3840,2160    53 --objects 0 --boxes "\
+3133,372,326,314,2;1486,72,122,100,1;2104,1018,136,64,1;1774,1318,140,140,1;2272,1326,122,100,1;\
+1456,1648,152,94,1"

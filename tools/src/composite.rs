@@ -29,6 +29,9 @@ pub struct Params {
     pub wave_px: f32,
     /// Object size multiplier at the top and at the bottom of the frame (perspective).
     pub object_scale: (f32, f32),
+    /// The background's own objects, boxes in the window's pixels: they move with the
+    /// water and the camera, and are labelled in every frame as the pasted ones are.
+    pub background_objects: Vec<Truth>,
 }
 
 impl Default for Params {
@@ -41,6 +44,7 @@ impl Default for Params {
             pan_px: (3.0, 1.5),
             wave_px: 1.5,
             object_scale: (0.6, 1.2),
+            background_objects: Vec::new(),
         }
     }
 }
@@ -327,7 +331,19 @@ impl Composite {
             height,
             pixels,
         };
-        let mut truth = Vec::new();
+        let scale = self.params.scale;
+        let mut truth: Vec<Truth> = (self.params.background_objects.iter())
+            .filter_map(|b| {
+                let moved = Truth {
+                    x: b.x * scale - ox,
+                    y: b.y * scale - oy,
+                    w: b.w * scale,
+                    h: b.h * scale,
+                    category: b.category,
+                };
+                visible_part(moved, width, height)
+            })
+            .collect();
         for object in &self.placed {
             let centre = (
                 object.centre.0 + object.drift.0 * time - ox,
@@ -404,21 +420,24 @@ impl Composite {
             h: bh * zoom,
             category: patch.category,
         };
-        let visible_w = (b.x + b.w).min(frame.width as f32) - b.x.max(0.0);
-        let visible_h = (b.y + b.h).min(frame.height as f32) - b.y.max(0.0);
-        if visible_w <= 0.0 || visible_h <= 0.0 || visible_w * visible_h < 0.5 * b.w * b.h {
-            return None;
-        }
-        let x0 = b.x.max(0.0);
-        let y0 = b.y.max(0.0);
-        Some(Truth {
-            x: x0,
-            y: y0,
-            w: visible_w,
-            h: visible_h,
-            ..b
-        })
+        visible_part(b, frame.width, frame.height)
     }
+}
+
+/// The part of box `b` inside a `width x height` frame, when at least half of it is.
+fn visible_part(b: Truth, width: usize, height: usize) -> Option<Truth> {
+    let visible_w = (b.x + b.w).min(width as f32) - b.x.max(0.0);
+    let visible_h = (b.y + b.h).min(height as f32) - b.y.max(0.0);
+    if visible_w <= 0.0 || visible_h <= 0.0 || visible_w * visible_h < 0.5 * b.w * b.h {
+        return None;
+    }
+    Some(Truth {
+        x: b.x.max(0.0),
+        y: b.y.max(0.0),
+        w: visible_w,
+        h: visible_h,
+        ..b
+    })
 }
 
 /// The width of a pasted object's soft edge outside its box, as a share of the box's
@@ -545,6 +564,56 @@ mod tests {
         let (_, later) = composite.frame(2);
         let shift = later[0].x - boxes[0].x;
         assert!((-6.0 - 1.5..=-6.0 + 1.5).contains(&shift), "{shift}");
+    }
+
+    #[test]
+    fn the_backgrounds_own_objects_are_labelled_where_the_camera_shows_them() {
+        // A bright 20 x 10 boat in the window at (200, 100), no object pasted, no waves.
+        let mut background = flat(800, 600, 100);
+        for y in 100..110 {
+            for x in 200..220 {
+                background.pixels[(y * 800 + x) * 3..(y * 800 + x) * 3 + 3].fill(240);
+            }
+        }
+        let boat = Truth {
+            x: 200.0,
+            y: 100.0,
+            w: 20.0,
+            h: 10.0,
+            category: 2,
+        };
+        let params = Params {
+            frames: 6,
+            objects: 0,
+            wave_px: 0.0,
+            background_objects: vec![boat],
+            ..Params::default()
+        };
+        let patch = Patch {
+            water: [100.0; 3],
+            image: flat(8, 8, 100),
+            object: (2.0, 2.0, 4.0, 4.0),
+            category: 1,
+        };
+        let composite = Composite::new(params, background, vec![patch]).unwrap();
+        for t in [0, 5] {
+            let (frame, boxes) = composite.frame(t);
+            assert_eq!(boxes.len(), 1);
+            let b = boxes[0];
+            assert_eq!(
+                (b.w, b.h, b.category),
+                (10.0, 5.0, 2),
+                "half size at scale 0.5"
+            );
+            // Bright inside the box, the water's tone just outside it.
+            let at = |x: f32, y: f32| frame.pixels[(y as usize * frame.width + x as usize) * 3];
+            assert!(at(b.x + 1.0, b.y + 1.0) > 200 && at(b.x + b.w - 1.5, b.y + b.h - 1.5) > 200);
+            assert_eq!(at(b.x - 2.0, b.y + 2.0), 100);
+            assert_eq!(at(b.x + 2.0, b.y + b.h + 1.0), 100);
+        }
+        // The camera pans by (3, 1.5) px per frame: the boat moves the other way.
+        let (x0, x5) = (composite.frame(0).1[0].x, composite.frame(5).1[0].x);
+        assert_eq!(x5 - x0, -15.0);
     }
 
     #[test]

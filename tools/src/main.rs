@@ -19,10 +19,12 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).
        mroi composite --dataset DIR --background FILE.jpg --window X,Y,W,H --out DIR
                   [--frames 24] [--objects 14] [--seed 1] [--scale 0.5] [--pan 3,1.5]
-                  [--wave 1.5] [--holdout-last N]
+                  [--wave 1.5] [--holdout-last N] [--boxes X,Y,W,H,CATEGORY[;...]]
   A labelled clip from real pixels: the dataset's labelled objects (without the last N
   frames of its longest video) pasted, drifting and bobbing, into an object-free window
-  of a real frame, with camera pan and moving water.
+  of a real frame, with camera pan and moving water. --boxes labels the frame's own
+  objects (boxes in the background image's pixels; those inside the window are kept),
+  which then move with its water; --objects 0 pastes none.
        mroi motion --input CLIP.y4m
   The camera-motion estimate of every frame's luma against the one before, as the
   library makes it on analysis frames (dx and dy per line; the trainer's port is checked
@@ -193,6 +195,47 @@ fn pair(text: &str, what: &str) -> Result<(f32, f32), String> {
     Ok((number(a)?, number(b)?))
 }
 
+/// `--boxes X,Y,W,H,CATEGORY;...` (background image pixels) as boxes in the window's
+/// pixels; boxes that do not lie wholly inside the window are refused, not cut.
+fn background_boxes(
+    text: &str,
+    (wx, wy, ww, wh): (usize, usize, usize, usize),
+) -> Result<Vec<mroi_tools::synth::Truth>, String> {
+    let mut boxes = Vec::new();
+    for item in text.split(';').filter(|t| !t.trim().is_empty()) {
+        let values: Vec<f32> = item
+            .split(',')
+            .map(|v| {
+                v.trim()
+                    .parse::<f32>()
+                    .ok()
+                    .filter(|v| v.is_finite() && *v >= 0.0)
+                    .ok_or(format!("--boxes: {v:?} is not a number >= 0"))
+            })
+            .collect::<Result<_, String>>()?;
+        let [x, y, w, h, category] = values[..] else {
+            return Err(format!("--boxes: {item:?} needs X,Y,W,H,CATEGORY"));
+        };
+        let inside = x >= wx as f32
+            && y >= wy as f32
+            && x + w <= (wx + ww) as f32
+            && y + h <= (wy + wh) as f32;
+        if w <= 0.0 || h <= 0.0 || !inside || category.fract() != 0.0 {
+            return Err(format!(
+                "--boxes: {item:?} is not a box inside the window with a whole category"
+            ));
+        }
+        boxes.push(mroi_tools::synth::Truth {
+            x: x - wx as f32,
+            y: y - wy as f32,
+            w,
+            h,
+            category: category as u32,
+        });
+    }
+    Ok(boxes)
+}
+
 fn composite(args: &[String]) -> Result<(), String> {
     use mroi_tools::composite::{patches, rgb_to_i420, Composite, Params, Rgb};
     let options = Options::parse(
@@ -209,6 +252,7 @@ fn composite(args: &[String]) -> Result<(), String> {
             "pan",
             "wave",
             "holdout-last",
+            "boxes",
         ],
     )?;
     let required = |key: &str| {
@@ -248,6 +292,10 @@ fn composite(args: &[String]) -> Result<(), String> {
             None => defaults.pan_px,
         },
         wave_px: options.get("wave", defaults.wave_px)?,
+        background_objects: match options.values.get("boxes") {
+            Some(text) => background_boxes(text, (x, y, w, h))?,
+            None => Vec::new(),
+        },
         ..defaults
     };
     if !(params.scale > 0.05 && params.scale <= 2.0) || params.frames == 0 || params.frames > 1000 {
@@ -283,12 +331,14 @@ fn composite(args: &[String]) -> Result<(), String> {
             "scale": params.scale,
             "pan_px": [params.pan_px.0, params.pan_px.1],
             "wave_px": params.wave_px,
+            "background_boxes": params.background_objects.len(),
         },
     }))?;
     println!(
-        "composite: {} frames of {width}x{height}, {boxes} boxes of {} objects (from {patch_count} labelled boxes) -> {}",
+        "composite: {} frames of {width}x{height}, {boxes} boxes of {} pasted objects (from {patch_count} labelled boxes) and {} of the background -> {}",
         params.frames,
         params.objects,
+        params.background_objects.len(),
         out.display()
     );
     Ok(())
