@@ -332,7 +332,8 @@ impl Composite {
             pixels,
         };
         let scale = self.params.scale;
-        let mut truth: Vec<Truth> = (self.params.background_objects.iter())
+        let mut truth: Vec<Truth> = (self.params.background_objects)
+            .iter()
             .filter_map(|b| {
                 let moved = Truth {
                     x: b.x * scale - ox,

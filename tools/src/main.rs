@@ -956,3 +956,35 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::background_boxes;
+
+    #[test]
+    fn background_boxes_are_moved_into_the_window_and_checked() {
+        let window = (100, 50, 400, 300);
+        let boxes = background_boxes("120,60,20,10,2; 300,200,8,8,1;", window).unwrap();
+        assert_eq!(boxes.len(), 2);
+        let b = boxes[0];
+        assert_eq!(
+            (b.x, b.y, b.w, b.h, b.category),
+            (20.0, 10.0, 20.0, 10.0, 2)
+        );
+        assert_eq!(
+            (boxes[1].x, boxes[1].y, boxes[1].category),
+            (200.0, 150.0, 1)
+        );
+        for bad in [
+            "90,60,20,10,2",    // starts left of the window
+            "490,60,20,10,2",   // ends right of it
+            "120,60,0,10,2",    // empty
+            "120,60,20,10,1.5", // no whole category
+            "120,60,20,10",     // no category
+            "120,60,20,NaN,2",  // not a number
+            "120,-1,20,10,2",   // negative
+        ] {
+            assert!(background_boxes(bad, window).is_err(), "{bad}");
+        }
+    }
+}
