@@ -29,8 +29,10 @@ pub struct Params {
     pub wave_px: f32,
     /// Object size multiplier at the top and at the bottom of the frame (perspective).
     pub object_scale: (f32, f32),
-    /// The background's own objects, boxes in the window's pixels: they move with the
-    /// water and the camera, and are labelled in every frame as the pasted ones are.
+    /// The background's own objects, boxes in the window's pixels: their pixels move
+    /// with the water and the camera, their boxes with the camera (the water's
+    /// displacement, at most `wave_px`, is left out), labelled in every frame as the
+    /// pasted ones are.
     pub background_objects: Vec<Truth>,
 }
 
