@@ -11,7 +11,7 @@
 # on what it is validated on:
 #   train-*  the trainer learns from these (with the North Sea frames);
 #   tune-*   settings (calibration, its variant, defaults) and the trainer's checkpoint
-#            are chosen on these;
+#            are chosen on these (real-tune-* too: the tuning frames' own objects);
 #   val-*    reported only; real-* too (the validation frames' own objects).
 # Windows (x, y, w, h in 4K pixels) were picked by eye to hold no object of the frame.
 # The objects come from every labelled frame but the North Sea video's last 19, which
@@ -50,6 +50,31 @@ sequence tune-35222-bottom 35222.jpg 0,1300,3840,860    41 --scale 0.35
 sequence tune-36883-mid    36883.jpg 1700,1000,2140,1160 42 --wave 2.5
 sequence tune-37124-bottom 37124.jpg 0,900,3840,1260    43 --pan -2,1
 sequence tune-44511-left   44511.jpg 0,0,900,2160       44
+# Tuning on the frames' own objects (session 24): the five oblique tuning frames whole (the
+# shore and the sailing boats at the top left out), their boats, swimmers and a floating
+# ball boxed by eye in 4K pixels (on full-resolution crops), no object pasted.
+sequence real-tune-27310 27310.jpg 0,0,3840,2160  61 --objects 0 --boxes "\
+2168,780,186,82,2;957,1053,102,100,2;1231,1145,158,139,2;188,1482,36,34,1;655,1478,40,28,1"
+sequence real-tune-35222 35222.jpg 0,80,3840,2080 62 --objects 0 --boxes "\
+1005,295,200,85,2;1297,487,313,90,2;2137,357,220,100,2;2458,578,26,24,1;2600,660,40,32,1;\
+2490,780,443,200,2"
+sequence real-tune-36210 36210.jpg 0,120,3840,2040 63 --objects 0 --boxes "\
+1679,261,238,98,2;1323,470,200,110,2;2761,385,306,145,2;2525,628,45,45,1;2745,727,65,43,1;\
+878,955,684,360,2"
+sequence real-tune-36883 36883.jpg 0,0,3840,2160  64 --objects 0 --boxes "\
+793,767,387,390,2;3505,252,245,111,2;3525,700,58,34,1;1358,1858,20,22,5"
+sequence real-tune-37124 37124.jpg 0,0,3840,2160  65 --objects 0 --boxes "\
+1737,74,262,107,2;1780,543,50,44,1;2267,647,76,66,1;2710,278,275,182,2;3660,275,180,105,2"
+# and their far fields at full resolution (as real-852), windows holding only whole objects.
+sequence real-tune-27310-far 27310.jpg 100,760,1920,800  66 --scale 1 --objects 0 --boxes "\
+957,1053,102,100,2;1231,1145,158,139,2;188,1482,36,34,1;655,1478,40,28,1"
+sequence real-tune-35222-far 35222.jpg 1000,280,1960,740 67 --scale 1 --objects 0 --boxes "\
+1005,295,200,85,2;1297,487,313,90,2;2137,357,220,100,2;2458,578,26,24,1;2600,660,40,32,1;\
+2490,780,443,200,2"
+sequence real-tune-36210-far 36210.jpg 1300,150,1920,800 68 --scale 1 --objects 0 --boxes "\
+1679,261,238,98,2;1323,470,200,110,2;2761,385,306,145,2;2525,628,45,45,1;2745,727,65,43,1"
+sequence real-tune-37124-far 37124.jpg 1700,40,1920,720  69 --scale 1 --objects 0 --boxes "\
+1737,74,262,107,2;1780,543,50,44,1;2267,647,76,66,1;2710,278,275,182,2"
 # Validation: an oblique view with a strong perspective (near field at the bottom), a view
 # towards the horizon, and a nadir view with sun glint.
 sequence val-852-left      852.jpg   0,0,2560,2160      21
