@@ -97,8 +97,10 @@ PKG_CONFIG_SYSROOT_DIR="$sysroot" PKG_CONFIG_LIBDIR="$sysroot/usr/lib/pkgconfig"
     make -s -B -C c_examples USE_PKG_CONFIG=1 WITH_LIBAV=0 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
     DEMO="$out/demo-aarch64" EXAMPLE_CPP="$out/example-aarch64"
 # The x86-64 side: the test build (scripts/test.sh made it; rectangles do not depend on
-# the optimisation level: the same operations in the same order).
-(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --locked -p maritime-roi -p mroi-tools --quiet)
+# the optimisation level: the same operations in the same order). The whole workspace,
+# as scripts/test.sh builds it: a subset of its members would unify other features
+# (the server's) and compile the library, the tools and some of their crates again.
+(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --workspace --locked --quiet)
 make -s -B -C c_examples LIBDIR="$PWD/target/debug" WITH_LIBAV=0 \
     DEMO="$out/demo-x86_64" EXAMPLE_CPP="$out/example-x86_64"
 readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }
