@@ -23,8 +23,8 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   A labelled clip from real pixels: the dataset's labelled objects (without the last N
   frames of its longest video) pasted, drifting and bobbing, into an object-free window
   of a real frame, with camera pan and moving water. --boxes labels the frame's own
-  objects (boxes in the background image's pixels; those inside the window are kept),
-  which then move with its water; --objects 0 pastes none.
+  objects (boxes in the background image's pixels, each wholly inside the window: a box
+  that is not is refused), which then move with its water; --objects 0 pastes none.
        mroi motion --input CLIP.y4m
   The camera-motion estimate of every frame's luma against the one before, as the
   library makes it on analysis frames (dx and dy per line; the trainer's port is checked
