@@ -38,7 +38,8 @@ class Config(ctypes.Structure):
         ("calibrate", ctypes.c_uint32),
         ("motion", ctypes.c_uint32),
         ("scale_fit", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32 * 3),
+        ("color_contrast", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32 * 2),
     ]
 
 

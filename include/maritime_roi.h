@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 3
+#define MROI_CONFIG_RESERVED_WORDS 2
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -138,6 +138,11 @@ typedef uint32_t mroi_simd;
  * Camera-motion compensation (`mroi_config.motion`).
  */
 typedef uint32_t mroi_motion;
+
+/**
+ * Colour contrast (`mroi_config.color_contrast`).
+ */
+typedef uint32_t mroi_color_contrast;
 
 /**
  * Settings of a context. Fill it with `mroi_config_default`, then change fields.
@@ -272,6 +277,10 @@ typedef struct mroi_config {
    * 0 = divide by the scale. Ignored by the other detectors. Default: 1.
    */
   uint32_t scale_fit;
+  /**
+   * Colour contrast, `MROI_COLOR_CONTRAST_*`. Default: `MROI_COLOR_CONTRAST_AUTO`.
+   */
+  mroi_color_contrast color_contrast;
   /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
@@ -520,6 +529,29 @@ typedef struct mroi_rect {
  * the development machine (`BENCHMARKS.md`).
  */
 #define MROI_MOTION_ON 2
+
+/**
+ * The library's default for the configured detector, chosen by measurement: on for the
+ * autoencoder; off for frame differencing, the mean filter and the mixture, which it
+ * gains as much recall but whose whole pipeline it makes slower by more than 10%
+ * (it may change with a later model or a faster stage).
+ */
+#define MROI_COLOR_CONTRAST_AUTO 0
+
+/**
+ * Off: the error map as the detector measures it (the paper).
+ */
+#define MROI_COLOR_CONTRAST_OFF 1
+
+/**
+ * On: multiply the error map by 0.1 + how far each place's chroma (Cb, Cr, on a grid of
+ * half the analysis resolution) stands out from its neighbourhood's mean (a window of
+ * 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
+ * one hue while its waves and glint change its brightness, and an object in it
+ * differs in colour too. GRAY8 frames have no colour: then off. Costs about 1 ms per
+ * 1080p or 4K frame on one core of the development machine (`BENCHMARKS.md`).
+ */
+#define MROI_COLOR_CONTRAST_ON 2
 
 /**
  * 32-bit IEEE floats.

@@ -148,6 +148,9 @@ pub struct Config {
     /// maps) by the global translation estimated between consecutive frames
     /// ([`crate::motion`]).
     pub motion: Motion,
+    /// Colour contrast: multiply the error map by how far each place's colour stands
+    /// out from its neighbourhood's ([`crate::color`]).
+    pub color_contrast: ColorContrast,
     /// Passes of the local noise remover (paper: 3).
     pub noise_passes: u32,
     /// Frames the mean filter averages (k); history of later detectors.
@@ -212,6 +215,32 @@ impl Motion {
     }
 }
 
+/// Whether the error map is weighed by the frame's colour contrast.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ColorContrast {
+    /// The library's default, chosen by measurement (`BENCHMARKS.md`, session 28): on
+    /// for the autoencoder. Off for the classical detectors: it gains them as much
+    /// recall, but costs more than their whole pipeline's 10% (about 1.5 ms of 2 ms at
+    /// 1080p on one core).
+    #[default]
+    Auto,
+    /// The error map as the detector measures it (the paper).
+    Off,
+    /// Weighed (GRAY8 frames have no colour: then off).
+    On,
+}
+
+impl ColorContrast {
+    /// Whether `detector` runs with the colour contrast.
+    pub fn is_on_for(self, detector: DetectorKind) -> bool {
+        match self {
+            ColorContrast::Auto => detector == DetectorKind::Autoencoder,
+            ColorContrast::On => true,
+            ColorContrast::Off => false,
+        }
+    }
+}
+
 /// Where the autoencoder's ONNX model comes from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ModelSource {
@@ -237,6 +266,7 @@ impl Config {
             merge: false,
             momentum: 2,
             motion: Motion::Auto,
+            color_contrast: ColorContrast::Auto,
             noise_passes: 3,
             history: 4,
             focal_length_px: 0.0,

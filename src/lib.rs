@@ -42,6 +42,8 @@
 /// cbindgen:ignore
 mod backend;
 /// cbindgen:ignore
+mod color;
+/// cbindgen:ignore
 mod config;
 /// cbindgen:ignore
 mod cpu;
@@ -76,8 +78,8 @@ mod qp_map;
 mod simd;
 
 pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
+pub use config::{ColorContrast, Motion, Simd};
 pub use config::{Config, DetectorKind, Layout, ModelSource, PixelFormat};
-pub use config::{Motion, Simd};
 pub use cpu::CpuLevel;
 pub use error::{Error, ErrorKind, Result};
 pub use horizon::{Attitude, Horizon};

@@ -1,8 +1,10 @@
 //! The whole per-frame pipeline, owning every buffer it needs (reserved in
-//! [`Pipeline::new`]): ingest -> camera-motion compensation -> detector -> momentum -> sky mask -> noise remover ->
+//! [`Pipeline::new`]): ingest -> camera-motion compensation -> detector -> colour contrast -> momentum -> sky mask ->
+//! noise remover ->
 //! grid -> select -> merge / align. This is the safe Rust API; the C API wraps it.
 
 use crate::backend::Backend;
+use crate::color::ColorContrastMap;
 use crate::config::{Config, DetectorKind, Layout};
 use crate::cpu::CpuLevel;
 use crate::denoise::NoiseRemover;
@@ -27,6 +29,8 @@ pub struct Pipeline {
     motion: Option<MotionEstimator>,
     /// Where the estimator's plane starts in an analysis frame (luma; green for RGB).
     motion_plane: usize,
+    /// The colour contrast, when `config.color_contrast` is on (and the frames have colour).
+    color: Option<ColorContrastMap>,
     momentum: Momentum,
     /// The final error map of the last frame (analysis resolution).
     map: Vec<f32>,
@@ -91,8 +95,13 @@ impl Pipeline {
             true => Some(MotionEstimator::new(w, h)?),
             false => None,
         };
+        let color = match config.color_contrast.is_on_for(config.detector) {
+            true => Some(ColorContrastMap::new(config.format, &layout)?).filter(|c| c.is_active()),
+            false => None,
+        };
         Ok(Self {
             ingest: Ingest::new(config, &layout, channels)?,
+            color,
             detector,
             motion,
             motion_plane: if channels == 3 { pixels } else { 0 },
@@ -155,7 +164,7 @@ impl Pipeline {
         times: &mut StageTimes,
     ) -> Result<()> {
         self.check(frame, attitude)?;
-        times.seconds = [0.0; 8];
+        times.seconds = [0.0; Stage::ALL.len()];
         times.last = std::time::Instant::now();
         self.run_stages(frame, attitude, times)
     }
@@ -231,6 +240,10 @@ impl Pipeline {
         if !self.ready {
             return Ok(());
         }
+        if let Some(color) = &mut self.color {
+            color.apply(frame, self.momentum.next_map_mut());
+        }
+        timer.lap(Stage::Color);
         if let Some(motion) = &self.motion {
             let frames = self.detector.frames_compared();
             motion.discount_unseen(self.momentum.next_map_mut(), frames);
@@ -354,6 +367,8 @@ pub enum Stage {
     Motion,
     /// The detector's error map.
     Detector,
+    /// The colour contrast's weights of the error map.
+    Color,
     /// Frame momentum and sky masking.
     Momentum,
     /// Local noise remover.
@@ -367,11 +382,12 @@ pub enum Stage {
 impl Stage {
     /// Every stage, in the order the tables list them (the horizon first, though it
     /// runs after the detector: see [`Pipeline::push_frame_timed`]).
-    pub const ALL: [Stage; 8] = [
+    pub const ALL: [Stage; 9] = [
         Stage::Horizon,
         Stage::Ingest,
         Stage::Motion,
         Stage::Detector,
+        Stage::Color,
         Stage::Momentum,
         Stage::NoiseRemover,
         Stage::Grid,
@@ -385,6 +401,7 @@ impl Stage {
             Stage::Ingest => "ingest",
             Stage::Motion => "motion",
             Stage::Detector => "detector",
+            Stage::Color => "color",
             Stage::Momentum => "momentum",
             Stage::NoiseRemover => "noise remover",
             Stage::Grid => "grid + select",
@@ -397,14 +414,14 @@ impl Stage {
 #[derive(Clone, Copy, Debug)]
 pub struct StageTimes {
     /// Seconds per stage, indexed like [`Stage::ALL`].
-    pub seconds: [f64; 8],
+    pub seconds: [f64; Stage::ALL.len()],
     last: std::time::Instant,
 }
 
 impl Default for StageTimes {
     fn default() -> Self {
         Self {
-            seconds: [0.0; 8],
+            seconds: [0.0; Stage::ALL.len()],
             last: std::time::Instant::now(),
         }
     }

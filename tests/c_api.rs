@@ -405,6 +405,11 @@ fn bad_configurations_are_rejected_with_a_message() {
         ),
         ("motion 3", |c| c.motion = 3, MROI_ERROR_INVALID_ARGUMENT),
         (
+            "color_contrast 3",
+            |c| c.color_contrast = 3,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
             "focal inf",
             |c| c.focal_length_px = f32::INFINITY,
             MROI_ERROR_INVALID_ARGUMENT,

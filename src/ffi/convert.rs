@@ -4,7 +4,7 @@
 
 use super::backend::CBackend;
 use super::types::*;
-use crate::config::{Config, DetectorKind, ModelSource, Motion, PixelFormat, Simd};
+use crate::config::{ColorContrast, Config, DetectorKind, ModelSource, Motion, PixelFormat, Simd};
 use crate::error::Error;
 use crate::horizon::Attitude;
 use crate::ingest::{plane_span, FrameView};
@@ -34,12 +34,19 @@ const DETECTORS: [(mroi_detector, DetectorKind); 4] = [
     (MROI_DETECTOR_AUTOENCODER, DetectorKind::Autoencoder),
 ];
 
-/// The C value of every SIMD choice.
+/// The C value of every camera-motion choice.
 const MOTION_CHOICES: [(mroi_motion, Motion); 3] = [
     (MROI_MOTION_AUTO, Motion::Auto),
     (MROI_MOTION_OFF, Motion::Off),
     (MROI_MOTION_ON, Motion::On),
 ];
+/// The C value of every colour-contrast choice.
+const COLOR_CONTRAST_CHOICES: [(mroi_color_contrast, ColorContrast); 3] = [
+    (MROI_COLOR_CONTRAST_AUTO, ColorContrast::Auto),
+    (MROI_COLOR_CONTRAST_OFF, ColorContrast::Off),
+    (MROI_COLOR_CONTRAST_ON, ColorContrast::On),
+];
+/// The C value of every SIMD choice.
 const SIMD_CHOICES: [(mroi_simd, Simd); 2] =
     [(MROI_SIMD_AUTO, Simd::Auto), (MROI_SIMD_OFF, Simd::Off)];
 
@@ -82,6 +89,7 @@ impl mroi_config {
             threads,
             calibrate,
             motion,
+            color_contrast,
             scale_fit,
         } = Config::new(1920, 1080, PixelFormat::Nv12);
         mroi_config {
@@ -112,6 +120,7 @@ impl mroi_config {
             calibrate: calibrate as u32,
             motion: to_c(&MOTION_CHOICES, motion),
             scale_fit: scale_fit as u32,
+            color_contrast: to_c(&COLOR_CONTRAST_CHOICES, color_contrast),
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -146,6 +155,7 @@ impl mroi_config {
             calibrate,
             motion,
             scale_fit,
+            color_contrast,
             reserved,
         } = self;
         let format = pixel_format(format)?;
@@ -170,6 +180,12 @@ impl mroi_config {
             error!(
                 InvalidArgument,
                 "motion = {motion} must be MROI_MOTION_AUTO (0), MROI_MOTION_OFF (1) or MROI_MOTION_ON (2)"
+            )
+        })?;
+        let color_contrast = from_c(&COLOR_CONTRAST_CHOICES, color_contrast).ok_or_else(|| {
+            error!(
+                InvalidArgument,
+                "color_contrast = {color_contrast} must be MROI_COLOR_CONTRAST_AUTO (0), MROI_COLOR_CONTRAST_OFF (1) or MROI_COLOR_CONTRAST_ON (2)"
             )
         })?;
         let simd = from_c(&SIMD_CHOICES, simd).ok_or_else(|| {
@@ -212,6 +228,7 @@ impl mroi_config {
             threads: threads.max(1),
             calibrate: calibrate == 1,
             motion,
+            color_contrast,
             scale_fit: scale_fit == 1,
         };
         let mut c_backend = None;

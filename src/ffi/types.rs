@@ -103,8 +103,25 @@ pub const MROI_MOTION_OFF: mroi_motion = 1;
 /// the development machine (`BENCHMARKS.md`).
 pub const MROI_MOTION_ON: mroi_motion = 2;
 
+/// Colour contrast (`mroi_config.color_contrast`).
+pub type mroi_color_contrast = u32;
+/// The library's default for the configured detector, chosen by measurement: on for the
+/// autoencoder; off for frame differencing, the mean filter and the mixture, which it
+/// gains as much recall but whose whole pipeline it makes slower by more than 10%
+/// (it may change with a later model or a faster stage).
+pub const MROI_COLOR_CONTRAST_AUTO: mroi_color_contrast = 0;
+/// Off: the error map as the detector measures it (the paper).
+pub const MROI_COLOR_CONTRAST_OFF: mroi_color_contrast = 1;
+/// On: multiply the error map by 0.1 + how far each place's chroma (Cb, Cr, on a grid of
+/// half the analysis resolution) stands out from its neighbourhood's mean (a window of
+/// 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
+/// one hue while its waves and glint change its brightness, and an object in it
+/// differs in colour too. GRAY8 frames have no colour: then off. Costs about 1 ms per
+/// 1080p or 4K frame on one core of the development machine (`BENCHMARKS.md`).
+pub const MROI_COLOR_CONTRAST_ON: mroi_color_contrast = 2;
+
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 3;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 2;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -244,6 +261,8 @@ pub struct mroi_config {
     /// to that power, so that a scale that does not describe this water counts less;
     /// 0 = divide by the scale. Ignored by the other detectors. Default: 1.
     pub scale_fit: u32,
+    /// Colour contrast, `MROI_COLOR_CONTRAST_*`. Default: `MROI_COLOR_CONTRAST_AUTO`.
+    pub color_contrast: mroi_color_contrast,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }

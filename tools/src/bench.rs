@@ -2,7 +2,7 @@
 //! median over many frames after warm-up, next to one `memcpy` of the same frame.
 
 use crate::synth::{Params, Synth};
-use maritime_roi::{Config, DetectorKind, FrameView, Pipeline, PixelFormat};
+use maritime_roi::{ColorContrast, Config, DetectorKind, FrameView, Pipeline, PixelFormat};
 use maritime_roi::{Stage, StageTimes};
 use std::time::Instant;
 
@@ -93,11 +93,13 @@ pub fn run(config: &Config, frames: &[Vec<u8>], warmup: usize, runs: usize) -> R
     })
 }
 
-/// Runs every detector at each size; returns a Markdown table.
+/// Runs every detector at each size, downscale and colour-contrast choice; returns a
+/// Markdown table.
 pub fn table(
     sizes: &[(u32, u32)],
     detectors: &[DetectorKind],
     downscales: &[u32],
+    colors: &[ColorContrast],
     runs: usize,
 ) -> Result<String, String> {
     let mut out = String::from("| configuration | total ms | x memcpy |");
@@ -115,13 +117,22 @@ pub fn table(
             " |".repeat(Stage::ALL.len())
         );
         for &detector in detectors {
-            for &downscale in downscales {
+            for (&downscale, &color) in downscales
+                .iter()
+                .flat_map(|d| colors.iter().map(move |c| (d, c)))
+            {
                 let mut config = Config::new(width, height, PixelFormat::I420);
                 config.detector = detector;
                 config.downscale = downscale;
+                config.color_contrast = color;
                 let row = run(&config, &frames, 10, runs)?;
+                let color = match color {
+                    ColorContrast::Auto => "",
+                    ColorContrast::On => ", color contrast on",
+                    ColorContrast::Off => ", color contrast off",
+                };
                 out += &format!(
-                    "| {} | {:.2} | {:.1} |",
+                    "| {}{color} | {:.2} | {:.1} |",
                     row.label,
                     row.total_ms,
                     row.total_ms / copy
@@ -146,7 +157,7 @@ mod tests {
     #[test]
     fn the_table_has_a_column_per_stage_for_every_detector() {
         let detectors = [DetectorKind::FrameDiff, DetectorKind::Autoencoder];
-        let table = table(&[(320, 180)], &detectors, &[0], 3).unwrap();
+        let table = table(&[(320, 180)], &detectors, &[0], &[ColorContrast::Auto], 3).unwrap();
         let lines: Vec<&str> = table.lines().collect();
         let columns = lines[0].matches('|').count();
         assert_eq!(columns, 3 + Stage::ALL.len() + 1, "{table}");

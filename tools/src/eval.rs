@@ -45,6 +45,8 @@ pub struct Options {
     pub calibrate: Option<bool>,
     /// Camera-motion compensation (`None`: the library's default).
     pub motion: Option<maritime_roi::Motion>,
+    /// The colour contrast's weights of the error map (`None`: the library's default).
+    pub color_contrast: Option<maritime_roi::ColorContrast>,
     /// The autoencoder's online fit of its scale (`None`: the library's default).
     pub scale_fit: Option<bool>,
     /// Frames at the start of every sequence that are pushed but not scored, so that
@@ -254,6 +256,7 @@ fn config(
     config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
     config.calibrate = options.calibrate.unwrap_or(config.calibrate);
     config.motion = options.motion.unwrap_or(config.motion);
+    config.color_contrast = options.color_contrast.unwrap_or(config.color_contrast);
     config.scale_fit = options.scale_fit.unwrap_or(config.scale_fit);
     config
 }

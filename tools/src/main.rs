@@ -32,12 +32,12 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi recall --truth TRUTH.jsonl --rois ROIS.jsonl
   How many of a clip's objects the C demo's rectangles found (the paper's rule).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
-                  [--downscales 0] [--runs 100]
+                  [--downscales 0] [--color-contrast auto[,on,off]] [--runs 100]
   Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--scale-fit 0|1] [--warmup 0]
+                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--color-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
@@ -367,8 +367,21 @@ fn recall(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+/// The colour-contrast choice `auto`, `on` (`1`) or `off` (`0`).
+fn color_contrast(name: &str) -> Option<maritime_roi::ColorContrast> {
+    match name {
+        "auto" => Some(maritime_roi::ColorContrast::Auto),
+        "off" | "0" => Some(maritime_roi::ColorContrast::Off),
+        "on" | "1" => Some(maritime_roi::ColorContrast::On),
+        _ => None,
+    }
+}
+
 fn bench(args: &[String]) -> Result<(), String> {
-    let options = Options::parse(args, &["sizes", "detectors", "downscales", "runs"])?;
+    let options = Options::parse(
+        args,
+        &["sizes", "detectors", "downscales", "color-contrast", "runs"],
+    )?;
     let sizes: Vec<(u32, u32)> = options
         .get("sizes", "1920x1080,3840x2160".to_string())?
         .split(',')
@@ -390,10 +403,15 @@ fn bench(args: &[String]) -> Result<(), String> {
         .split(',')
         .map(|d| d.parse().map_err(|_| format!("bad downscale {d:?}")))
         .collect::<Result<_, String>>()?;
+    let colors: Vec<maritime_roi::ColorContrast> = options
+        .get("color-contrast", "auto".to_string())?
+        .split(',')
+        .map(|name| color_contrast(name).ok_or(format!("unknown colour contrast {name:?}")))
+        .collect::<Result<_, String>>()?;
     let runs = options.get("runs", 100usize)?;
     println!(
         "{}",
-        mroi_tools::bench::table(&sizes, &detectors, &downscales, runs)?
+        mroi_tools::bench::table(&sizes, &detectors, &downscales, &colors, runs)?
     );
     Ok(())
 }
@@ -459,6 +477,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "noise-passes",
             "calibrate",
             "motion",
+            "color-contrast",
             "scale-fit",
             "warmup",
             "predictions",
@@ -518,6 +537,12 @@ fn eval(args: &[String]) -> Result<(), String> {
             Some("off" | "0") => Some(maritime_roi::Motion::Off),
             Some("on" | "1") => Some(maritime_roi::Motion::On),
             Some(other) => return Err(format!("--motion takes auto, on or off, not {other}")),
+        },
+        color_contrast: match options.optional::<String>("color-contrast")?.as_deref() {
+            None => None,
+            Some(name) => Some(color_contrast(name).ok_or(format!(
+                "--color-contrast takes auto, on or off, not {name}"
+            ))?),
         },
     };
     let mut report: Option<mroi_tools::eval::Report> = None;

@@ -57,6 +57,7 @@ pub fn benchmark(dir: &Path, detectors: &[DetectorKind]) -> (PathBuf, Vec<(Strin
         noise_passes: None,
         calibrate: None,
         motion: None,
+        color_contrast: None,
         scale_fit: None,
         warmup: WARMUP,
     };

@@ -1,0 +1,519 @@
+//! Colour contrast: how far each place's colour stands out from its neighbourhood's, in
+//! units of what is usual in its rows. Open water keeps one hue over wide areas, and its
+//! waves, glint and foam change mostly its brightness; a swimmer, a life raft, a boat or
+//! wreckage differs from it in colour too. The detector's error map is multiplied by
+//! [`OFFSET`] + the contrast, so that an error where the colour also stands out counts
+//! more than one where the colour is the water's.
+//!
+//! Computed on a grid of half the analysis resolution (each point covers 2 x 2 analysis
+//! pixels), in integers up to the last division:
+//! - Cb and Cr (BT.601 full range, centred on 0, in 1/16 steps) as means of the frame's
+//!   chroma over each point's block: the U and V samples of NV12 and I420, or the mean
+//!   red, green and blue of RGB24 and BGR24 converted;
+//! - their means over a window of `(2 RADIUS + 1)^2` points around each point (clamped at
+//!   the frame's borders), and each point's (Cb, Cr) distance from its window's mean;
+//! - that distance divided by the mean distance of the rows within `RADIUS` (plus
+//!   [`FLAT`], for water of one flat colour).
+//!
+//! A GRAY8 frame has no colour: the stage is then off. Chosen on the selection sequences
+//! (`BENCHMARKS.md`, session 28).
+
+use crate::config::{Layout, PixelFormat};
+use crate::error::{try_alloc, Result};
+use crate::ingest::FrameView;
+
+/// Half the window, in grid points (32 analysis pixels).
+pub const RADIUS: usize = 16;
+/// Added to the rows' mean distance (in Cb/Cr units) before dividing by it.
+pub const FLAT: f32 = 0.3;
+/// Added to the contrast: the share of the error kept where the colour is the water's.
+pub const OFFSET: f32 = 0.1;
+/// Cb and Cr are held in steps of 1/`STEPS`.
+const STEPS: f32 = 16.0;
+
+/// The colour contrast of the newest frame and its buffers, reserved at create.
+pub struct ColorContrastMap {
+    /// Grid points per row and rows (half the analysis size, rounded up).
+    width: usize,
+    height: usize,
+    analysis_width: usize,
+    analysis_height: usize,
+    downscale: usize,
+    /// Cb and Cr of every grid point, in 1/16 steps.
+    cb: Vec<i32>,
+    cr: Vec<i32>,
+    /// Sums of Cb and Cr over each point's window row (clamped).
+    row_sums_cb: Vec<i32>,
+    row_sums_cr: Vec<i32>,
+    /// Sums of `row_sums_*` over the window's rows, for the row being computed.
+    window_cb: Vec<i32>,
+    window_cr: Vec<i32>,
+    /// Sums of every byte column of the chroma (or packed RGB) over one row of blocks.
+    column_sums: Vec<u16>,
+    /// The length of each point's window along its row and along its column.
+    window_cols: Vec<i32>,
+    window_rows: Vec<i32>,
+    /// `1 / window_cols`.
+    inverse_cols: Vec<f32>,
+    /// Per grid point: the distance, then [`OFFSET`] + the contrast.
+    factor: Vec<f32>,
+    /// The mean distance of each grid row.
+    row_means: Vec<f32>,
+    /// One grid row's factors at the analysis width.
+    expanded: Vec<f32>,
+}
+
+impl ColorContrastMap {
+    /// Reserves the buffers for frames of `format` at the analysis size of `layout`
+    /// (none for GRAY8, whose frames have no colour).
+    pub fn new(format: PixelFormat, layout: &Layout) -> Result<Self> {
+        let has_colour = format != PixelFormat::Gray8;
+        let (width, height) = match has_colour {
+            true => (
+                layout.analysis_width.div_ceil(2),
+                layout.analysis_height.div_ceil(2),
+            ),
+            false => (0, 0),
+        };
+        let points = width * height;
+        // The widest row of bytes summed: packed RGB's, or NV12's interleaved U and V
+        // (I420's two planes, side by side, are as wide).
+        let used_width = layout.analysis_width * layout.downscale as usize;
+        let column_bytes = match (has_colour, format) {
+            (false, _) => 0,
+            (true, PixelFormat::Rgb24 | PixelFormat::Bgr24) => 3 * used_width,
+            (true, _) => 2 * used_width.div_ceil(2),
+        };
+        let buffer = |len: usize| try_alloc::<i32>(len, "colour contrast");
+        Ok(Self {
+            width,
+            height,
+            analysis_width: layout.analysis_width,
+            analysis_height: layout.analysis_height,
+            downscale: layout.downscale as usize,
+            cb: buffer(points)?,
+            cr: buffer(points)?,
+            row_sums_cb: buffer(points)?,
+            row_sums_cr: buffer(points)?,
+            window_cb: buffer(width)?,
+            window_cr: buffer(width)?,
+            column_sums: try_alloc(column_bytes, "colour column sums")?,
+            window_cols: window_lengths(width)?,
+            window_rows: window_lengths(height)?,
+            inverse_cols: {
+                let mut inverses = try_alloc::<f32>(width, "colour window sizes")?;
+                for (inverse, n) in inverses.iter_mut().zip(window_lengths(width)?) {
+                    *inverse = 1.0 / n as f32;
+                }
+                inverses
+            },
+            factor: try_alloc(points, "colour contrast")?,
+            row_means: try_alloc(height, "colour contrast rows")?,
+            expanded: try_alloc(
+                if has_colour { layout.analysis_width } else { 0 },
+                "colour contrast row",
+            )?,
+        })
+    }
+
+    /// Whether the frames have colour (not GRAY8), so that [`ColorContrastMap::apply`]
+    /// changes the map.
+    pub fn is_active(&self) -> bool {
+        self.width > 0
+    }
+
+    /// Multiplies `map` (analysis resolution) by [`OFFSET`] + the colour contrast of
+    /// `frame` (which has passed [`FrameView::check`]).
+    #[inline(always)]
+    pub fn apply(&mut self, frame: &FrameView<'_>, map: &mut [f32]) {
+        if !self.is_active() {
+            return;
+        }
+        match frame.format {
+            PixelFormat::Nv12 | PixelFormat::I420 => self.chroma_of_yuv(frame),
+            PixelFormat::Rgb24 => self.chroma_of_rgb(frame, [0, 1, 2]),
+            PixelFormat::Bgr24 => self.chroma_of_rgb(frame, [2, 1, 0]),
+            PixelFormat::Gray8 => return,
+        }
+        self.window_row_sums();
+        self.distances();
+        self.contrast();
+        let (aw, w) = (self.analysis_width, self.width);
+        let rows = map.chunks_exact_mut(aw).take(self.analysis_height);
+        for (y, row) in rows.enumerate() {
+            if y % 2 == 0 {
+                // The grid row's factors, each for its two analysis columns.
+                let factors = &self.factor[(y / 2) * w..][..w];
+                for (pair, &factor) in self.expanded.chunks_mut(2).zip(factors) {
+                    pair.fill(factor);
+                }
+            }
+            row.iter_mut()
+                .zip(&self.expanded)
+                .for_each(|(e, &factor)| *e *= factor);
+        }
+    }
+
+    /// Cb and Cr of every grid point from the U and V samples of its block: `downscale`
+    /// samples square (a grid point covers `2 downscale` input pixels), clamped to the
+    /// chroma of the input the analysis uses.
+    fn chroma_of_yuv(&mut self, frame: &FrameView<'_>) {
+        let d = self.downscale;
+        let used_cols = (self.analysis_width * d).div_ceil(2);
+        let used_rows = (self.analysis_height * d).div_ceil(2);
+        let nv12 = frame.format == PixelFormat::Nv12;
+        let w = self.width;
+        // NV12: one interleaved plane (U, V bytes alternate); I420: two planes.
+        let planes = if nv12 { 1 } else { 2 };
+        let bytes = if nv12 { 2 * used_cols } else { used_cols };
+        for gy in 0..self.height {
+            let rows = gy * d..(gy * d + d).min(used_rows);
+            for plane in 0..planes {
+                let sums = &mut self.column_sums[plane * bytes..][..bytes];
+                let data = frame.planes[1 + plane];
+                let stride = frame.strides[1 + plane];
+                sum_rows(sums, rows.clone().map(|y| &data[y * stride..][..bytes]));
+            }
+            let (u_sums, v_sums) = self.column_sums.split_at(bytes);
+            let (cb, cr) = (&mut self.cb[gy * w..][..w], &mut self.cr[gy * w..][..w]);
+            // The block sums, then their means in steps (integers: vectorised).
+            let points = cb.iter_mut().zip(cr.iter_mut());
+            if nv12 {
+                debug_assert_eq!(u_sums.chunks(2 * d).len(), w);
+                for ((cb, cr), block) in points.zip(u_sums.chunks(2 * d)) {
+                    let (mut u, mut v) = (0i32, 0i32);
+                    for pair in block.chunks_exact(2) {
+                        u += pair[0] as i32;
+                        v += pair[1] as i32;
+                    }
+                    (*cb, *cr) = (u, v);
+                }
+            } else {
+                let blocks = u_sums.chunks(d).zip(v_sums[..bytes].chunks(d));
+                for ((cb, cr), (u, v)) in points.zip(blocks) {
+                    *cb = u.iter().map(|&s| s as i32).sum();
+                    *cr = v.iter().map(|&s| s as i32).sum();
+                }
+            }
+            let whole = MeanInSteps::of(rows.len() * d);
+            let last = MeanInSteps::of(rows.len() * (used_cols - (w - 1) * d));
+            for values in [cb, cr] {
+                let (most, end) = values.split_at_mut(w - 1);
+                most.iter_mut().for_each(|v| *v = whole.of_sum(*v));
+                end[0] = last.of_sum(end[0]);
+            }
+        }
+    }
+
+    /// Cb and Cr of every grid point from the mean red, green and blue of its block of
+    /// `2 downscale` input pixels square, clamped to the input the analysis uses; `order`
+    /// gives the byte offsets of R, G and B.
+    fn chroma_of_rgb(&mut self, frame: &FrameView<'_>, [ro, go, bo]: [usize; 3]) {
+        let block = 2 * self.downscale;
+        let used_cols = self.analysis_width * self.downscale;
+        let used_rows = self.analysis_height * self.downscale;
+        let (data, stride) = (frame.planes[0], frame.strides[0]);
+        for gy in 0..self.height {
+            let rows = gy * block..(gy * block + block).min(used_rows);
+            let sums = &mut self.column_sums[..3 * used_cols];
+            sum_rows(
+                sums,
+                rows.clone().map(|y| &data[y * stride..][..3 * used_cols]),
+            );
+            let count_rows = rows.len() as f32;
+            for (gx, pixels) in sums.chunks(3 * block).enumerate() {
+                let (mut r, mut g, mut b) = (0u32, 0u32, 0u32);
+                for px in pixels.chunks_exact(3) {
+                    r += px[ro] as u32;
+                    g += px[go] as u32;
+                    b += px[bo] as u32;
+                }
+                let count = count_rows * (pixels.len() / 3) as f32;
+                let [r, g, b] = [r, g, b].map(|sum| sum as f32 / count);
+                let at = gy * self.width + gx;
+                self.cb[at] = to_steps(-0.168736 * r - 0.331264 * g + 0.5 * b);
+                self.cr[at] = to_steps(0.5 * r - 0.418688 * g - 0.081312 * b);
+            }
+        }
+    }
+
+    /// `row_sums_*`: each point's sum of Cb and Cr over the points of its row within
+    /// `RADIUS` (clamped).
+    fn window_row_sums(&mut self) {
+        let w = self.width;
+        let planes = [
+            (&self.cb, &mut self.row_sums_cb),
+            (&self.cr, &mut self.row_sums_cr),
+        ];
+        for (values, sums) in planes {
+            for (row, out) in values.chunks_exact(w).zip(sums.chunks_exact_mut(w)) {
+                let mut sum: i32 = row[..(RADIUS + 1).min(w)].iter().sum();
+                for x in 0..w {
+                    out[x] = sum;
+                    if x + RADIUS + 1 < w {
+                        sum += row[x + RADIUS + 1];
+                    }
+                    if x >= RADIUS {
+                        sum -= row[x - RADIUS];
+                    }
+                }
+            }
+        }
+    }
+
+    /// `factor`: each point's (Cb, Cr) distance from its window's mean, and
+    /// `row_means`: the mean of each row.
+    fn distances(&mut self) {
+        let (w, h) = (self.width, self.height);
+        self.window_cb.iter_mut().for_each(|s| *s = 0);
+        self.window_cr.iter_mut().for_each(|s| *s = 0);
+        for y in 0..(RADIUS + 1).min(h) {
+            add_row(&mut self.window_cb, &self.row_sums_cb[y * w..][..w], 1);
+            add_row(&mut self.window_cr, &self.row_sums_cr[y * w..][..w], 1);
+        }
+        for y in 0..h {
+            let window_rows = self.window_rows[y];
+            let row_scale = 1.0 / (window_rows as f32 * STEPS);
+            let row = y * w..(y + 1) * w;
+            let points = self.cb[row.clone()]
+                .iter()
+                .zip(&self.cr[row.clone()])
+                .zip(self.window_cb.iter().zip(&self.window_cr))
+                .zip(self.window_cols.iter().zip(&self.inverse_cols))
+                .zip(&mut self.factor[row.clone()]);
+            for ((((&cb, &cr), (&sum_cb, &sum_cr)), (&window_cols, &inverse_cols)), factor) in
+                points
+            {
+                // n times the distance from the window's mean, exact in integers.
+                let n = window_rows * window_cols;
+                let dcb = (cb * n - sum_cb) as f32;
+                let dcr = (cr * n - sum_cr) as f32;
+                *factor = (dcb * dcb + dcr * dcr).sqrt() * (row_scale * inverse_cols);
+            }
+            self.row_means[y] = sum_in_lanes(&self.factor[row]) / w as f32;
+            if y + RADIUS + 1 < h {
+                let entering = (y + RADIUS + 1) * w;
+                add_row(&mut self.window_cb, &self.row_sums_cb[entering..][..w], 1);
+                add_row(&mut self.window_cr, &self.row_sums_cr[entering..][..w], 1);
+            }
+            if y >= RADIUS {
+                let leaving = (y - RADIUS) * w;
+                add_row(&mut self.window_cb, &self.row_sums_cb[leaving..][..w], -1);
+                add_row(&mut self.window_cr, &self.row_sums_cr[leaving..][..w], -1);
+            }
+        }
+    }
+
+    /// `factor` = [`OFFSET`] + each point's distance over its rows' mean distance
+    /// (the rows within `RADIUS`) plus [`FLAT`].
+    fn contrast(&mut self) {
+        let (w, h) = (self.width, self.height);
+        for y in 0..h {
+            let rows = &self.row_means[y.saturating_sub(RADIUS)..=(y + RADIUS).min(h - 1)];
+            let usual = rows.iter().sum::<f32>() / rows.len() as f32;
+            let scale = 1.0 / (usual + FLAT);
+            for factor in &mut self.factor[y * w..][..w] {
+                *factor = OFFSET + *factor * scale;
+            }
+        }
+    }
+
+    /// [`OFFSET`] + the contrast of the last frame, per grid point (`width x height`,
+    /// half the analysis size rounded up; empty for GRAY8).
+    #[cfg(test)]
+    pub fn factors(&self) -> &[f32] {
+        &self.factor
+    }
+}
+
+/// The mean of `n` 8-bit chroma samples, less 128, in 1/[`STEPS`] steps, from their sum:
+/// `(sum * multiplier + 2^15) >> 16` with `multiplier = round(16 * 2^16 / n)`, exact
+/// when `n` divides 2^20 (the 2 x 2 and 4 x 4 blocks of 1080p and 4K), in i32 for `n` up
+/// to 32 x 32.
+#[derive(Clone, Copy)]
+struct MeanInSteps {
+    multiplier: i32,
+}
+
+impl MeanInSteps {
+    fn of(n: usize) -> Self {
+        let scale = (STEPS as f64) * 65536.0 / n as f64;
+        Self {
+            multiplier: scale.round() as i32,
+        }
+    }
+
+    #[inline(always)]
+    fn of_sum(self, sum: i32) -> i32 {
+        ((sum * self.multiplier + (1 << 15)) >> 16) - 128 * STEPS as i32
+    }
+}
+
+/// `steps`, rounded half away from zero.
+#[inline(always)]
+fn to_steps_scaled(steps: f32) -> i32 {
+    (steps + 0.5f32.copysign(steps)) as i32
+}
+
+/// `value` in 1/[`STEPS`] steps, rounded.
+fn to_steps(value: f32) -> i32 {
+    to_steps_scaled(value * STEPS)
+}
+
+/// For each position of a line of `len`, the length of its window (within `RADIUS`).
+fn window_lengths(len: usize) -> Result<Vec<i32>> {
+    let mut lengths = try_alloc::<i32>(len, "colour window sizes")?;
+    for (i, length) in lengths.iter_mut().enumerate() {
+        *length = ((i + RADIUS).min(len - 1) - i.saturating_sub(RADIUS) + 1) as i32;
+    }
+    Ok(lengths)
+}
+
+/// `sums[x]` = the sum of `row[x]` over `rows` (as many bytes each as `sums` holds).
+fn sum_rows<'a>(sums: &mut [u16], mut rows: impl Iterator<Item = &'a [u8]>) {
+    if let Some(first) = rows.next() {
+        sums.iter_mut().zip(first).for_each(|(s, &v)| *s = v as u16);
+    }
+    for row in rows {
+        sums.iter_mut().zip(row).for_each(|(s, &v)| *s += v as u16);
+    }
+}
+
+/// The sum of `values`, in eight lanes (vectorised; the same order on every machine).
+fn sum_in_lanes(values: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = values.chunks_exact(8);
+    let rest: f32 = chunks.remainder().iter().sum();
+    for chunk in chunks {
+        for (lane, &v) in lanes.iter_mut().zip(chunk) {
+            *lane += v;
+        }
+    }
+    lanes.iter().sum::<f32>() + rest
+}
+
+/// `sums[x] += sign * row[x]`.
+fn add_row(sums: &mut [i32], row: &[i32], sign: i32) {
+    for (sum, &value) in sums.iter_mut().zip(row) {
+        *sum += sign * value;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    /// An NV12 frame of `width x height`, grey luma, chroma (u, v) everywhere but
+    /// `(u2, v2)` in the chroma samples of `patch` (x0, y0, x1, y1).
+    fn nv12(
+        width: usize,
+        height: usize,
+        uv: (u8, u8),
+        patch: [usize; 4],
+        uv2: (u8, u8),
+    ) -> Vec<u8> {
+        let mut data = vec![128u8; width * height];
+        for y in 0..height / 2 {
+            for x in 0..width / 2 {
+                let inside = (patch[0]..patch[2]).contains(&x) && (patch[1]..patch[3]).contains(&y);
+                let (u, v) = if inside { uv2 } else { uv };
+                data.extend([u, v]);
+            }
+        }
+        data
+    }
+
+    fn contrast_of(
+        format: PixelFormat,
+        width: usize,
+        height: usize,
+        data: &[u8],
+    ) -> ColorContrastMap {
+        let (width, height) = (width as u32, height as u32);
+        let config = Config::new(width, height, format);
+        let layout = config.layout().unwrap();
+        let mut colour = ColorContrastMap::new(format, &layout).unwrap();
+        let frame = FrameView::packed(format, width, height, data).unwrap();
+        let mut map = vec![1.0f32; layout.analysis_pixels()];
+        colour.apply(&frame, &mut map);
+        if !colour.is_active() {
+            assert!(map.iter().all(|&e| e == 1.0));
+            return colour;
+        }
+        // The map is multiplied by the factor of the grid point covering each pixel.
+        for (i, &e) in map.iter().enumerate() {
+            let (x, y) = (i % layout.analysis_width, i / layout.analysis_width);
+            assert_eq!(e, colour.factors()[(y / 2) * colour.width + x / 2]);
+        }
+        colour
+    }
+
+    #[test]
+    fn a_patch_of_another_colour_stands_out_and_uniform_water_does_not() {
+        // 1920x1080 NV12: the analysis is 960x540, the grid 480x270 (one chroma sample
+        // pair per 2x2 chroma samples).
+        let (w, h) = (1920usize, 1080usize);
+        let flat = contrast_of(
+            PixelFormat::Nv12,
+            w,
+            h,
+            &nv12(w, h, (140, 110), [0; 4], (0, 0)),
+        );
+        assert!(
+            flat.factors().iter().all(|&f| f == OFFSET),
+            "one colour: no contrast"
+        );
+        // A 40x20 chroma-sample patch (a 20x10 block of grid points) of another hue.
+        let patch = [400, 200, 440, 220];
+        let colour = contrast_of(
+            PixelFormat::Nv12,
+            w,
+            h,
+            &nv12(w, h, (140, 110), patch, (90, 170)),
+        );
+        let at = |x: usize, y: usize| colour.factors()[y * colour.width + x];
+        let inside = at(210, 105);
+        let far = at(50, 50);
+        assert!(inside > 5.0, "the patch stands out: {inside}");
+        assert_eq!(far, OFFSET, "far from the patch nothing changes: {far}");
+    }
+
+    #[test]
+    fn rgb_bgr_and_nv12_of_the_same_picture_agree() {
+        // A 64x32 picture: one colour, and another in a 16x8 block.
+        let (w, h) = (64usize, 32usize);
+        let (water, boat) = ([40u8, 90, 120], [200u8, 60, 40]);
+        let mut rgb = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let inside = (24..40).contains(&x) && (8..16).contains(&y);
+                rgb.extend(if inside { boat } else { water });
+            }
+        }
+        let bgr: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[2], p[1], p[0]]).collect();
+        let from_rgb = contrast_of(PixelFormat::Rgb24, w, h, &rgb);
+        let from_bgr = contrast_of(PixelFormat::Bgr24, w, h, &bgr);
+        assert_eq!(from_rgb.factors(), from_bgr.factors());
+        // The same picture as NV12 with its chroma converted by BT.601 full range.
+        let yuv = |[r, g, b]: [u8; 3]| {
+            let [r, g, b] = [r, g, b].map(f32::from);
+            let u = 128.0 - 0.168736 * r - 0.331264 * g + 0.5 * b;
+            let v = 128.0 + 0.5 * r - 0.418688 * g - 0.081312 * b;
+            (u.round() as u8, v.round() as u8)
+        };
+        let nv12 = nv12(w, h, yuv(water), [12, 4, 20, 8], yuv(boat));
+        let from_nv12 = contrast_of(PixelFormat::Nv12, w, h, &nv12);
+        for (a, b) in from_rgb.factors().iter().zip(from_nv12.factors()) {
+            assert!((a - b).abs() < 0.05 * a.max(1.0), "{a} against {b}");
+        }
+        assert!(from_rgb.factors().iter().any(|&f| f > 1.0));
+    }
+
+    #[test]
+    fn gray8_has_no_colour_and_leaves_the_map_alone() {
+        let colour = contrast_of(PixelFormat::Gray8, 64, 32, &[77u8; 64 * 32]);
+        assert!(!colour.is_active());
+        assert!(colour.factors().is_empty());
+    }
+}
