@@ -282,8 +282,9 @@ fn an_rgb_model_sees_the_frames_colours_and_its_error_is_the_channel_mean() {
         cfg.detector = DetectorKind::Autoencoder;
         cfg.model = Some(maritime_roi::ModelSource::Bytes(model.clone()));
         cfg.momentum = 1;
-        // The error against the previous frame as captured.
+        // The error against the previous frame as captured, not weighed by its colour.
         cfg.motion = maritime_roi::Motion::Off;
+        cfg.color_contrast = maritime_roi::ColorContrast::Off;
         let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.unwrap();
         let mut pipeline = Pipeline::with_backend(&cfg, Some(Box::new(backend))).unwrap();
         assert_eq!((s.channels, s.output_len), (12, 3 * pixels));
