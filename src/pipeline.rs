@@ -452,3 +452,64 @@ impl StageTimer for StageTimes {
         self.last = now;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ColorContrast, PixelFormat};
+
+    const W: usize = 256;
+    const H: usize = 144;
+
+    /// A 256x144 NV12 frame: flat water of one hue, and two 16x16 squares whose luma
+    /// blinks alike (frame differencing sees the same in both), the left one of the
+    /// water's chroma, the right one red.
+    fn frame(t: u32) -> Vec<u8> {
+        let square = |x: usize, y: usize| (64..80).contains(&y) && [64, 176].contains(&(x & !15));
+        let mut data: Vec<u8> = (0..W * H)
+            .map(|i| match square(i % W, i / W) {
+                true => [100, 200][t as usize % 2],
+                false => 120,
+            })
+            .collect();
+        for cy in 0..H / 2 {
+            for cx in 0..W / 2 {
+                let red = (88..96).contains(&cx) && (32..40).contains(&cy);
+                data.extend(if red { [90, 200] } else { [110, 140] });
+            }
+        }
+        data
+    }
+
+    /// The cell scores of the two squares' cells after a few frames.
+    fn square_scores(detector: DetectorKind, color: ColorContrast) -> (f32, f32) {
+        let mut config = Config::new(W as u32, H as u32, PixelFormat::Nv12);
+        config.detector = detector;
+        config.color_contrast = color;
+        (config.grid_cols, config.grid_rows) = (16, 9);
+        let mut pipeline = Pipeline::new(&config).unwrap();
+        for t in 0..6 {
+            let data = frame(t);
+            let view = FrameView::packed(PixelFormat::Nv12, W as u32, H as u32, &data).unwrap();
+            pipeline.push_frame(&view, None).unwrap();
+        }
+        let scores = pipeline.cell_scores();
+        (scores[4 * 16 + 4], scores[4 * 16 + 11])
+    }
+
+    #[test]
+    fn the_colour_contrast_ranks_an_error_of_another_hue_first_and_is_a_switch() {
+        for detector in [DetectorKind::FrameDiff, DetectorKind::MeanFilter] {
+            let (water_hue, red) = square_scores(detector, ColorContrast::On);
+            assert!(red > water_hue, "{detector:?}: {red} against {water_hue}");
+            let (water_hue, red) = square_scores(detector, ColorContrast::Off);
+            assert_eq!(red, water_hue, "{detector:?} without it: the same error");
+            // The classical detectors' default leaves their map as measured.
+            assert_eq!(
+                square_scores(detector, ColorContrast::Auto),
+                (water_hue, red)
+            );
+        }
+        assert!(ColorContrast::Auto.is_on_for(DetectorKind::Autoencoder));
+    }
+}
