@@ -220,8 +220,8 @@ impl Motion {
 pub enum ColorContrast {
     /// The library's default, chosen by measurement (`BENCHMARKS.md`, session 28): on
     /// for the autoencoder. Off for the classical detectors: it gains them as much
-    /// recall, but costs more than their whole pipeline's 10% (about 1.5 ms of 2 ms at
-    /// 1080p on one core).
+    /// recall, but costs far more than 10% of their whole pipeline (about 1 ms on
+    /// 1.2-2.2 ms at 1080p and 4K on one core).
     #[default]
     Auto,
     /// The error map as the detector measures it (the paper).
