@@ -91,6 +91,11 @@ fn main() {
             if format == MROI_PIXEL_NV12 || format == MROI_PIXEL_RGB24 {
                 cfg.motion = MROI_MOTION_ON;
             }
+            // The colour contrast (on by default for the autoencoder only), from every
+            // pixel format.
+            if index % 2 == 1 {
+                cfg.color_contrast = MROI_COLOR_CONTRAST_ON;
+            }
             add_case(&cfg, &mut buffers, &mut cases);
         }
     }
