@@ -45,6 +45,8 @@ pub struct ColorContrastMap {
     /// Sums of Cb and Cr over each point's window row (clamped).
     row_sums_cb: Vec<i32>,
     row_sums_cr: Vec<i32>,
+    /// Running sums of one grid row (one more than the row's points).
+    prefix: Vec<i32>,
     /// Sums of `row_sums_*` over the window's rows, for the row being computed.
     window_cb: Vec<i32>,
     window_cr: Vec<i32>,
@@ -95,6 +97,7 @@ impl ColorContrastMap {
             cr: buffer(points)?,
             row_sums_cb: buffer(points)?,
             row_sums_cr: buffer(points)?,
+            prefix: buffer(width + 1)?,
             window_cb: buffer(width)?,
             window_cr: buffer(width)?,
             column_sums: try_alloc(column_bytes, "colour column sums")?,
@@ -157,50 +160,37 @@ impl ColorContrastMap {
     /// Cb and Cr of every grid point from the U and V samples of its block: `downscale`
     /// samples square (a grid point covers `2 downscale` input pixels), clamped to the
     /// chroma of the input the analysis uses.
+    #[inline(always)]
     fn chroma_of_yuv(&mut self, frame: &FrameView<'_>) {
         let d = self.downscale;
         let used_cols = (self.analysis_width * d).div_ceil(2);
         let used_rows = (self.analysis_height * d).div_ceil(2);
-        let nv12 = frame.format == PixelFormat::Nv12;
         let w = self.width;
-        // NV12: one interleaved plane (U, V bytes alternate); I420: two planes.
-        let planes = if nv12 { 1 } else { 2 };
-        let bytes = if nv12 { 2 * used_cols } else { used_cols };
         for gy in 0..self.height {
             let rows = gy * d..(gy * d + d).min(used_rows);
-            for plane in 0..planes {
-                let sums = &mut self.column_sums[plane * bytes..][..bytes];
-                let data = frame.planes[1 + plane];
-                let stride = frame.strides[1 + plane];
-                sum_rows(sums, rows.clone().map(|y| &data[y * stride..][..bytes]));
-            }
-            let (u_sums, v_sums) = self.column_sums.split_at(bytes);
-            let (cb, cr) = (&mut self.cb[gy * w..][..w], &mut self.cr[gy * w..][..w]);
-            // The block sums, then their means in steps (integers: vectorised).
-            let points = cb.iter_mut().zip(cr.iter_mut());
-            if nv12 {
-                debug_assert_eq!(u_sums.chunks(2 * d).len(), w);
-                for ((cb, cr), block) in points.zip(u_sums.chunks(2 * d)) {
-                    let (mut u, mut v) = (0i32, 0i32);
-                    for pair in block.chunks_exact(2) {
-                        u += pair[0] as i32;
-                        v += pair[1] as i32;
-                    }
-                    (*cb, *cr) = (u, v);
-                }
+            // The column sums of U, then of V: NV12's interleaved plane split while summed.
+            let (u_sums, v_sums) = self.column_sums.split_at_mut(used_cols);
+            let plane_rows = |plane: usize, bytes: usize| {
+                let (data, stride) = (frame.planes[plane], frame.strides[plane]);
+                rows.clone().map(move |y| &data[y * stride..][..bytes])
+            };
+            if frame.format == PixelFormat::Nv12 {
+                sum_interleaved_rows(u_sums, v_sums, plane_rows(1, 2 * used_cols));
             } else {
-                let blocks = u_sums.chunks(d).zip(v_sums[..bytes].chunks(d));
-                for ((cb, cr), (u, v)) in points.zip(blocks) {
-                    *cb = u.iter().map(|&s| s as i32).sum();
-                    *cr = v.iter().map(|&s| s as i32).sum();
-                }
+                sum_rows(u_sums, plane_rows(1, used_cols));
+                sum_rows(v_sums, plane_rows(2, used_cols));
             }
             let whole = MeanInSteps::of(rows.len() * d);
             let last = MeanInSteps::of(rows.len() * (used_cols - (w - 1) * d));
-            for values in [cb, cr] {
-                let (most, end) = values.split_at_mut(w - 1);
-                most.iter_mut().for_each(|v| *v = whole.of_sum(*v));
-                end[0] = last.of_sum(end[0]);
+            let (cb, cr) = (&mut self.cb[gy * w..][..w], &mut self.cr[gy * w..][..w]);
+            for (sums, values) in [(&*u_sums, cb), (&v_sums[..used_cols], cr)] {
+                // A literal block width for the usual factors, so that the sums vectorise.
+                match d {
+                    1 => block_means(sums, 1, whole, last, values),
+                    2 => block_means(sums, 2, whole, last, values),
+                    4 => block_means(sums, 4, whole, last, values),
+                    _ => block_means(sums, d, whole, last, values),
+                }
             }
         }
     }
@@ -208,6 +198,7 @@ impl ColorContrastMap {
     /// Cb and Cr of every grid point from the mean red, green and blue of its block of
     /// `2 downscale` input pixels square, clamped to the input the analysis uses; `order`
     /// gives the byte offsets of R, G and B.
+    #[inline(always)]
     fn chroma_of_rgb(&mut self, frame: &FrameView<'_>, [ro, go, bo]: [usize; 3]) {
         let block = 2 * self.downscale;
         let used_cols = self.analysis_width * self.downscale;
@@ -238,24 +229,34 @@ impl ColorContrastMap {
     }
 
     /// `row_sums_*`: each point's sum of Cb and Cr over the points of its row within
-    /// `RADIUS` (clamped).
+    /// `RADIUS` (clamped), as differences of the row's running sums.
+    #[inline(always)]
     fn window_row_sums(&mut self) {
         let w = self.width;
+        let prefix = &mut self.prefix;
         let planes = [
             (&self.cb, &mut self.row_sums_cb),
             (&self.cr, &mut self.row_sums_cr),
         ];
         for (values, sums) in planes {
             for (row, out) in values.chunks_exact(w).zip(sums.chunks_exact_mut(w)) {
-                let mut sum: i32 = row[..(RADIUS + 1).min(w)].iter().sum();
-                for x in 0..w {
-                    out[x] = sum;
-                    if x + RADIUS + 1 < w {
-                        sum += row[x + RADIUS + 1];
-                    }
-                    if x >= RADIUS {
-                        sum -= row[x - RADIUS];
-                    }
+                // prefix[x] = the sum of row[..x].
+                let mut running = 0;
+                prefix[0] = 0;
+                for (next, &value) in prefix[1..].iter_mut().zip(row) {
+                    running += value;
+                    *next = running;
+                }
+                // out[x] = prefix[min(x + RADIUS, w - 1) + 1] - prefix[max(x, RADIUS) - RADIUS].
+                let inner = RADIUS.min(w)..w.saturating_sub(RADIUS).max(RADIUS.min(w));
+                for x in (0..inner.start).chain(inner.end..w) {
+                    out[x] = prefix[(x + RADIUS).min(w - 1) + 1] - prefix[x.saturating_sub(RADIUS)];
+                }
+                // (Empty for rows narrower than two windows.)
+                let ends = prefix.get(inner.start + RADIUS + 1..).unwrap_or(&[]);
+                let starts = &prefix[..];
+                for ((o, &end), &start) in out[inner].iter_mut().zip(ends).zip(starts) {
+                    *o = end - start;
                 }
             }
         }
@@ -263,6 +264,7 @@ impl ColorContrastMap {
 
     /// `factor`: each point's (Cb, Cr) distance from its window's mean, and
     /// `row_means`: the mean of each row.
+    #[inline(always)]
     fn distances(&mut self) {
         let (w, h) = (self.width, self.height);
         self.window_cb.iter_mut().for_each(|s| *s = 0);
@@ -306,6 +308,7 @@ impl ColorContrastMap {
 
     /// `factor` = [`OFFSET`] + each point's distance over its rows' mean distance
     /// (the rows within `RADIUS`) plus [`FLAT`].
+    #[inline(always)]
     fn contrast(&mut self) {
         let (w, h) = (self.width, self.height);
         for y in 0..h {
@@ -356,6 +359,7 @@ fn to_steps_scaled(steps: f32) -> i32 {
 }
 
 /// `value` in 1/[`STEPS`] steps, rounded.
+#[inline(always)]
 fn to_steps(value: f32) -> i32 {
     to_steps_scaled(value * STEPS)
 }
@@ -370,6 +374,7 @@ fn window_lengths(len: usize) -> Result<Vec<i32>> {
 }
 
 /// `sums[x]` = the sum of `row[x]` over `rows` (as many bytes each as `sums` holds).
+#[inline(always)]
 fn sum_rows<'a>(sums: &mut [u16], mut rows: impl Iterator<Item = &'a [u8]>) {
     if let Some(first) = rows.next() {
         sums.iter_mut().zip(first).for_each(|(s, &v)| *s = v as u16);
@@ -379,7 +384,41 @@ fn sum_rows<'a>(sums: &mut [u16], mut rows: impl Iterator<Item = &'a [u8]>) {
     }
 }
 
+/// `u[x]` and `v[x]` = the sums of `row[2 x]` and `row[2 x + 1]` over `rows` (NV12's
+/// interleaved chroma, twice as many bytes each as `u` holds).
+#[inline(always)]
+fn sum_interleaved_rows<'a>(
+    u: &mut [u16],
+    v: &mut [u16],
+    mut rows: impl Iterator<Item = &'a [u8]>,
+) {
+    if let Some(first) = rows.next() {
+        for ((u, v), pair) in u.iter_mut().zip(v.iter_mut()).zip(first.chunks_exact(2)) {
+            (*u, *v) = (pair[0] as u16, pair[1] as u16);
+        }
+    }
+    for row in rows {
+        for ((u, v), pair) in u.iter_mut().zip(v.iter_mut()).zip(row.chunks_exact(2)) {
+            *u += pair[0] as u16;
+            *v += pair[1] as u16;
+        }
+    }
+}
+
+/// `values[x]` = the mean in steps of the `d` column sums from `x d` on (`whole`), and for
+/// the last point of whatever columns are left (`last`).
+#[inline(always)]
+fn block_means(sums: &[u16], d: usize, whole: MeanInSteps, last: MeanInSteps, values: &mut [i32]) {
+    let (most, end) = values.split_at_mut(values.len() - 1);
+    let full = most.len() * d;
+    for (value, block) in most.iter_mut().zip(sums[..full].chunks_exact(d)) {
+        *value = whole.of_sum(block.iter().map(|&s| s as i32).sum());
+    }
+    end[0] = last.of_sum(sums[full..].iter().map(|&s| s as i32).sum());
+}
+
 /// The sum of `values`, in eight lanes (vectorised; the same order on every machine).
+#[inline(always)]
 fn sum_in_lanes(values: &[f32]) -> f32 {
     let mut lanes = [0.0f32; 8];
     let chunks = values.chunks_exact(8);
@@ -393,6 +432,7 @@ fn sum_in_lanes(values: &[f32]) -> f32 {
 }
 
 /// `sums[x] += sign * row[x]`.
+#[inline(always)]
 fn add_row(sums: &mut [i32], row: &[i32], sign: i32) {
     for (sum, &value) in sums.iter_mut().zip(row) {
         *sum += sign * value;
@@ -508,6 +548,144 @@ mod tests {
             assert!((a - b).abs() < 0.05 * a.max(1.0), "{a} against {b}");
         }
         assert!(from_rgb.factors().iter().any(|&f| f > 1.0));
+    }
+
+    /// The stage's definition computed directly, point by point: the rounded block
+    /// means of U and V (or of the RGB converted), the clamped window's mean, the
+    /// distance over the rows' mean distance.
+    fn reference_factors(
+        format: PixelFormat,
+        layout: &Layout,
+        (input_width, input_height): (usize, usize),
+        data: &[u8],
+    ) -> Vec<f64> {
+        let d = layout.downscale as usize;
+        let (aw, ah) = (layout.analysis_width, layout.analysis_height);
+        let (width, height) = (aw.div_ceil(2), ah.div_ceil(2));
+        let mut chroma = vec![[0.0f64; 2]; width * height];
+        for (i, point) in chroma.iter_mut().enumerate() {
+            let (gx, gy) = (i % width, i / width);
+            if format == PixelFormat::Rgb24 {
+                let (x0, x1) = (gx * 2 * d, ((gx + 1) * 2 * d).min(aw * d));
+                let (y0, y1) = (gy * 2 * d, ((gy + 1) * 2 * d).min(ah * d));
+                let mut rgb = [0.0f64; 3];
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        for (c, sum) in rgb.iter_mut().enumerate() {
+                            *sum += data[(y * input_width + x) * 3 + c] as f64;
+                        }
+                    }
+                }
+                let [r, g, b] = rgb.map(|s| s as f32 / ((x1 - x0) * (y1 - y0)) as f32);
+                let cb = to_steps(-0.168736 * r - 0.331264 * g + 0.5 * b);
+                let cr = to_steps(0.5 * r - 0.418688 * g - 0.081312 * b);
+                *point = [cb as f64, cr as f64];
+            } else {
+                // NV12: U and V interleaved after the luma plane; I420: U's plane, then V's.
+                let (cols, rows) = ((aw * d).div_ceil(2), (ah * d).div_ceil(2));
+                let (x0, x1) = (gx * d, ((gx + 1) * d).min(cols));
+                let (y0, y1) = (gy * d, ((gy + 1) * d).min(rows));
+                let chroma_plane = &data[input_width * input_height..];
+                let quarter = input_width * input_height / 4;
+                let sample = |x: usize, y: usize, c: usize| match format {
+                    PixelFormat::Nv12 => chroma_plane[y * input_width + 2 * x + c],
+                    _ => chroma_plane[c * quarter + y * input_width / 2 + x],
+                };
+                for (c, value) in point.iter_mut().enumerate() {
+                    let mut sum = 0.0;
+                    for y in y0..y1 {
+                        for x in x0..x1 {
+                            sum += sample(x, y, c) as f64;
+                        }
+                    }
+                    let n = ((x1 - x0) * (y1 - y0)) as f64;
+                    *value = (STEPS as f64 * sum / n).round() - 128.0 * STEPS as f64;
+                }
+            }
+        }
+        let window = |i: usize, len: usize| i.saturating_sub(RADIUS)..(i + RADIUS + 1).min(len);
+        let mut distance = vec![0.0f64; width * height];
+        for (i, out) in distance.iter_mut().enumerate() {
+            let (gx, gy) = (i % width, i / width);
+            let mut mean = [0.0f64; 2];
+            let (cols, rows) = (window(gx, width), window(gy, height));
+            for y in rows.clone() {
+                for x in cols.clone() {
+                    mean[0] += chroma[y * width + x][0];
+                    mean[1] += chroma[y * width + x][1];
+                }
+            }
+            let n = (cols.len() * rows.len()) as f64;
+            let [dcb, dcr] = [0, 1].map(|c| chroma[i][c] - mean[c] / n);
+            *out = (dcb * dcb + dcr * dcr).sqrt() / STEPS as f64;
+        }
+        let row_means: Vec<f64> = distance
+            .chunks(width)
+            .map(|row| row.iter().sum::<f64>() / width as f64)
+            .collect();
+        (0..width * height)
+            .map(|i| {
+                let rows = &row_means[window(i / width, height)];
+                let usual = rows.iter().sum::<f64>() / rows.len() as f64;
+                OFFSET as f64 + distance[i] / (usual + FLAT as f64)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_point_matches_the_definition_computed_directly() {
+        // Sizes with a partial last block, grids narrower than one and two windows, the usual
+        // downscales of 1, 2 and 4 and an odd one.
+        let cases = [
+            (160, 96, 1),
+            (202, 122, 2),
+            (396, 228, 4),
+            (400, 226, 3),
+            (64, 48, 1),
+            (24, 16, 1),
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut random = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for (width, height, downscale) in cases {
+            for format in [PixelFormat::Nv12, PixelFormat::I420, PixelFormat::Rgb24] {
+                let mut config = Config::new(width, height, format);
+                config.downscale = downscale;
+                (config.grid_cols, config.grid_rows) = (4, 4);
+                let layout = config.layout().unwrap();
+                let bytes = match format {
+                    PixelFormat::Rgb24 => width * height * 3,
+                    _ => width * height * 3 / 2,
+                } as usize;
+                // Smooth water with a little noise, and a few blocks of other colours.
+                let data: Vec<u8> = (0..bytes)
+                    .map(|i| {
+                        let x = i % width as usize;
+                        let noise = (random() % 24) as usize;
+                        let block = if (x / 23).is_multiple_of(5) { 90 } else { 0 };
+                        (100 + noise + block) as u8
+                    })
+                    .collect();
+                let mut colour = ColorContrastMap::new(format, &layout).unwrap();
+                let frame = FrameView::packed(format, width, height, &data).unwrap();
+                let mut map = vec![1.0f32; layout.analysis_pixels()];
+                colour.apply(&frame, &mut map);
+                let size = (width as usize, height as usize);
+                let expected = reference_factors(format, &layout, size, &data);
+                assert_eq!(colour.factors().len(), expected.len());
+                for (i, (&got, &want)) in colour.factors().iter().zip(&expected).enumerate() {
+                    let close = (got as f64 - want).abs() <= 1e-4 * want.max(1.0);
+                    assert!(
+                        close,
+                        "{width}x{height}/{downscale} {format:?} point {i}: {got} against {want}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
