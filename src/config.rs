@@ -220,8 +220,8 @@ impl Motion {
 pub enum ColorContrast {
     /// The library's default, chosen by measurement (`BENCHMARKS.md`, session 28): on
     /// for the autoencoder. Off for the classical detectors: it gains them as much
-    /// recall, but costs far more than 10% of their whole pipeline (about 1 ms on
-    /// 1.2-2.2 ms at 1080p and 4K on one core).
+    /// recall, but costs far more than 10% of their whole pipeline (0.4-0.9 ms on
+    /// 1.2-2.2 ms at 1080p and 4K on one core, session 29).
     #[default]
     Auto,
     /// The error map as the detector measures it (the paper).
