@@ -252,7 +252,7 @@ impl ColorContrastMap {
                 for x in (0..inner.start).chain(inner.end..w) {
                     out[x] = prefix[(x + RADIUS).min(w - 1) + 1] - prefix[x.saturating_sub(RADIUS)];
                 }
-                // (Empty for rows narrower than two windows.)
+                // (Nothing left for rows of 2 RADIUS points or fewer: all their points are ends.)
                 let ends = prefix.get(inner.start + RADIUS + 1..).unwrap_or(&[]);
                 let starts = &prefix[..];
                 for ((o, &end), &start) in out[inner].iter_mut().zip(ends).zip(starts) {
