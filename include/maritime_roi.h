@@ -548,9 +548,8 @@ typedef struct mroi_rect {
  * half the analysis resolution) stands out from its neighbourhood's mean (a window of
  * 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
  * one hue while its waves and glint change its brightness, and an object in it
- * differs in colour too. GRAY8 frames have no colour: then off. Costs 0.4-0.6 ms per
- * 1080p frame and 0.75-0.9 ms per 4K frame on one core of the development machine
- * (`BENCHMARKS.md`, session 29).
+ * differs in colour too. GRAY8 frames have no colour: then off. Costs about 0.4-1 ms per
+ * 1080p or 4K frame on one core of the development machine (`BENCHMARKS.md`, session 29).
  */
 #define MROI_COLOR_CONTRAST_ON 2
 

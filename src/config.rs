@@ -220,7 +220,7 @@ impl Motion {
 pub enum ColorContrast {
     /// The library's default, chosen by measurement (`BENCHMARKS.md`, session 28): on
     /// for the autoencoder. Off for the classical detectors: it gains them as much
-    /// recall, but costs far more than 10% of their whole pipeline (0.4-0.9 ms on
+    /// recall, but costs far more than 10% of their whole pipeline (about 0.4-1 ms on
     /// 1.2-2.2 ms at 1080p and 4K on one core, session 29).
     #[default]
     Auto,

@@ -116,9 +116,8 @@ pub const MROI_COLOR_CONTRAST_OFF: mroi_color_contrast = 1;
 /// half the analysis resolution) stands out from its neighbourhood's mean (a window of
 /// 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
 /// one hue while its waves and glint change its brightness, and an object in it
-/// differs in colour too. GRAY8 frames have no colour: then off. Costs 0.4-0.6 ms per
-/// 1080p frame and 0.75-0.9 ms per 4K frame on one core of the development machine
-/// (`BENCHMARKS.md`, session 29).
+/// differs in colour too. GRAY8 frames have no colour: then off. Costs about 0.4-1 ms per
+/// 1080p or 4K frame on one core of the development machine (`BENCHMARKS.md`, session 29).
 pub const MROI_COLOR_CONTRAST_ON: mroi_color_contrast = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
