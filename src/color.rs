@@ -183,7 +183,7 @@ impl ColorContrastMap {
             let whole = MeanInSteps::of(rows.len() * d);
             let last = MeanInSteps::of(rows.len() * (used_cols - (w - 1) * d));
             let (cb, cr) = (&mut self.cb[gy * w..][..w], &mut self.cr[gy * w..][..w]);
-            for (sums, values) in [(&*u_sums, cb), (&v_sums[..used_cols], cr)] {
+            for (sums, values) in [(&*u_sums, cb), (&*v_sums, cr)] {
                 // A literal block width for the usual factors, so that the sums vectorise.
                 match d {
                     1 => block_means(sums, 1, whole, last, values),

@@ -1,6 +1,7 @@
 //! The whole per-frame pipeline, owning every buffer it needs (reserved in
 //! [`Pipeline::new`]): ingest -> camera-motion compensation -> detector -> colour
-//! contrast -> momentum -> sky mask -> noise remover -> grid -> select -> merge / align. This is the safe Rust API; the C API wraps it.
+//! contrast -> momentum -> sky mask -> noise remover -> grid -> select -> merge / align.
+//! This is the safe Rust API; the C API wraps it.
 
 use crate::backend::Backend;
 use crate::color::ColorContrastMap;
