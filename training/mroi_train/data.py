@@ -137,8 +137,9 @@ def load_image_folder(root: str, factor: int | None = None, color: str = "luma")
     return [unlabelled_sequence(os.path.basename(os.path.normpath(root)), frames, factor)]
 
 
-def read_y4m_luma(path: str):
-    """The luma planes of a Y4M file (4:2:0 or mono, 8-bit), one `H x W` array per frame."""
+def read_y4m(path: str):
+    """The planes of a Y4M file (4:2:0, 4:4:4 or mono, 8-bit), one `(Y, U, V)` tuple per
+    frame (`H x W` luma; chroma at its own size, `None` for mono)."""
     with open(path, "rb") as f:
         data = f.read()
     end = data.index(b"\n")
@@ -157,13 +158,15 @@ def read_y4m_luma(path: str):
     if not width or not height:
         raise ValueError(f"{path}: header lacks W or H")
     if chroma.startswith(b"420"):
-        frame_len = width * height + 2 * ((width + 1) // 2) * ((height + 1) // 2)
+        chroma_shape = ((height + 1) // 2, (width + 1) // 2)
     elif chroma.startswith(b"mono"):
-        frame_len = width * height
+        chroma_shape = (0, 0)
     elif chroma.startswith(b"444"):
-        frame_len = 3 * width * height
+        chroma_shape = (height, width)
     else:
         raise ValueError(f"{path}: chroma {chroma.decode()} not supported")
+    luma_len, chroma_len = width * height, chroma_shape[0] * chroma_shape[1]
+    frame_len = luma_len + 2 * chroma_len
     frames = []
     pos = end + 1
     while pos < len(data):
@@ -173,20 +176,59 @@ def read_y4m_luma(path: str):
         start = line_end + 1
         if start + frame_len > len(data):
             raise ValueError(f"{path}: truncated frame {len(frames)}")
-        frames.append(np.frombuffer(data, np.uint8, width * height, start).reshape(height, width))
+        y = np.frombuffer(data, np.uint8, luma_len, start).reshape(height, width)
+        u = v = None
+        if chroma_len:
+            u = np.frombuffer(data, np.uint8, chroma_len, start + luma_len).reshape(chroma_shape)
+            v = np.frombuffer(data, np.uint8, chroma_len, start + luma_len + chroma_len).reshape(chroma_shape)
+        frames.append((y, u, v))
         pos = start + frame_len
     return frames
 
 
-def load_y4m(path: str, factor: int | None = None) -> list[Sequence]:
-    """One sequence of a Y4M clip's luma planes (no boxes)."""
-    return [unlabelled_sequence(os.path.basename(path), read_y4m_luma(path), factor)]
+def read_y4m_luma(path: str):
+    """The luma planes of a Y4M file, one `H x W` array per frame."""
+    return [y for y, _, _ in read_y4m(path)]
 
 
-def load_clip(root: str, factor: int | None = None) -> list[Sequence]:
+def yuv_to_rgb(y: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The library's BT.601 full-range (JFIF) RGB of luma and chroma samples (8.8 fixed
+    point, clamped: `ingest::yuv_to_rgb`), as `3 x ...` planes."""
+    y = y.astype(np.int32) * 256 + 128
+    u = u.astype(np.int32) - 128
+    v = v.astype(np.int32) - 128
+    planes = [y + 359 * v, y - 88 * u - 183 * v, y + 454 * u]
+    return np.stack([np.clip(p >> 8, 0, 255) for p in planes]).astype(np.uint8)
+
+
+def analysis_frame_of_yuv(planes, factor: int, color: str) -> np.ndarray:
+    """What the library's ingest gives its detectors from an I420 (or mono, or 4:4:4)
+    frame: the luma's block means, and for `color = "rgb"` the RGB of those means with
+    the chroma sample nearest each block's centre (mono: grey)."""
+    y, u, v = planes
+    luma = downscale(y, factor)
+    if color == "luma":
+        return luma
+    if u is None:
+        return np.stack([luma, luma, luma])
+    sub_y = 2 if u.shape[0] < y.shape[0] else 1
+    sub_x = 2 if u.shape[1] < y.shape[1] else 1
+    rows = np.minimum((np.arange(luma.shape[0]) * factor + factor // 2) // sub_y, u.shape[0] - 1)
+    cols = np.minimum((np.arange(luma.shape[1]) * factor + factor // 2) // sub_x, u.shape[1] - 1)
+    return yuv_to_rgb(luma, u[np.ix_(rows, cols)], v[np.ix_(rows, cols)])
+
+
+def load_y4m(path: str, factor: int | None = None, color: str = "luma") -> list[Sequence]:
+    """One sequence of a Y4M clip's frames (no boxes)."""
+    frames = read_y4m(path)
+    d = factor or (auto_factor(frames[0][0].shape[-1]) if frames else 1)
+    return [unlabelled_sequence(os.path.basename(path), (analysis_frame_of_yuv(p, d, color) for p in frames), 1)]
+
+
+def load_clip(root: str, factor: int | None = None, color: str = "luma") -> list[Sequence]:
     """A labelled clip folder (`mroi synth`, `mroi composite`: `clip.y4m` and
-    `truth.jsonl`), luma, with its boxes as masks."""
-    frames = read_y4m_luma(os.path.join(root, "clip.y4m"))
+    `truth.jsonl`), luma or RGB, with its boxes as masks."""
+    frames = read_y4m(os.path.join(root, "clip.y4m"))
     boxes: dict[int, list] = {}
     with open(os.path.join(root, "truth.jsonl")) as f:
         for line in f:
@@ -196,8 +238,8 @@ def load_clip(root: str, factor: int | None = None) -> list[Sequence]:
                                          if b.get("category", 1) != 0]
     seq = Sequence(os.path.basename(os.path.normpath(root)))
     for i, planes in enumerate(frames):
-        d = factor or auto_factor(planes.shape[-1])
-        frame = downscale(planes, d)
+        d = factor or auto_factor(planes[0].shape[-1])
+        frame = analysis_frame_of_yuv(planes, d, color)
         seq.frames.append(frame)
         seq.masks.append(box_mask(frame.shape[-2:], boxes.get(i, []), d))
         seq.ids.append(i)
@@ -205,20 +247,16 @@ def load_clip(root: str, factor: int | None = None) -> list[Sequence]:
 
 
 def load(path: str, factor: int | None = None, keep=None, color: str = "luma") -> list[Sequence]:
-    """A COCO folder, a labelled clip folder, an image folder or a Y4M file (the last
-    three luma only), as luma or RGB."""
+    """A COCO folder, a labelled clip folder, an image folder or a Y4M file, as luma or
+    RGB."""
     if os.path.isdir(path) and os.path.exists(os.path.join(path, "annotations.json")):
         return load_coco(path, factor, keep, color)
     if os.path.isdir(path) and os.path.exists(os.path.join(path, "clip.y4m")):
-        if color != "luma":
-            raise ValueError(f"{path}: RGB training reads image files, not Y4M")
-        return load_clip(path, factor)
+        return load_clip(path, factor, color)
     if os.path.isdir(path):
         return load_image_folder(path, factor, color)
     if path.endswith(".y4m"):
-        if color != "luma":
-            raise ValueError(f"{path}: RGB training reads image files, not Y4M")
-        return load_y4m(path, factor)
+        return load_y4m(path, factor, color)
     raise ValueError(f"{path}: not a COCO folder, an image folder or a .y4m file")
 
 

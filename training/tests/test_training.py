@@ -125,6 +125,26 @@ def test_y4m_reader(tmp_path):
         data.read_y4m_luma(str(path))
 
 
+def test_rgb_of_i420_is_what_the_library_ingest_gives():
+    # The library's fixed point (`ingest::yuv_to_rgb`): Y 100, U 128, V 200 is
+    # R = (100 * 256 + 128 + 359 * 72) >> 8 = 201, G = (25728 - 183 * 72) >> 8 = 49, B = 100;
+    # Y 250, U = V = 255: G = (64128 - 88 * 127 - 183 * 127) >> 8 = 116;
+    # clamped at both ends.
+    rgb = data.yuv_to_rgb(np.array([100, 250, 5]), np.array([128, 255, 0]), np.array([200, 255, 0]))
+    assert rgb.tolist() == [[201, 255, 0], [49, 116, 141], [100, 255, 0]]
+    # The chroma sample nearest each block's centre: column (x * d + d // 2) // 2.
+    w, h, d = 12, 6, 3
+    y = np.full((h, w), 100, np.uint8)
+    u = np.full((h // 2, w // 2), 128, np.uint8)
+    v = (np.arange(w // 2, dtype=np.uint8)[None, :] * 10 + 128 + 20 * np.arange(h // 2, dtype=np.uint8)[:, None])
+    frame = data.analysis_frame_of_yuv((y, u, v), d, "rgb")
+    assert frame.shape == (3, 2, 4)
+    want_v = [[128 + 20 * ((r * d + 1) // 2) + 10 * ((c * d + 1) // 2) for c in range(4)] for r in range(2)]
+    assert frame[0].tolist() == data.yuv_to_rgb(np.full((2, 4), 100), np.full((2, 4), 128), np.array(want_v))[0].tolist()
+    assert data.analysis_frame_of_yuv((y, u, v), d, "luma").tolist() == [[100] * 4] * 2
+    assert data.analysis_frame_of_yuv((y, None, None), d, "rgb").tolist() == [[[100] * 4] * 2] * 3
+
+
 def test_labelled_clip_folders_load_with_their_boxes_as_masks(tmp_path):
     w, h = 8, 4
     raw = b"YUV4MPEG2 W8 H4 F30:1 C420jpeg\n"
