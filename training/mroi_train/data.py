@@ -202,9 +202,9 @@ def yuv_to_rgb(y: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def analysis_frame_of_yuv(planes, factor: int, color: str) -> np.ndarray:
-    """What the library's ingest gives its detectors from an I420 (or mono, or 4:4:4)
-    frame: the luma's block means, and for `color = "rgb"` the RGB of those means with
-    the chroma sample nearest each block's centre (mono: grey)."""
+    """What the library's ingest gives its detectors from an I420 frame: the luma's block
+    means, and for `color = "rgb"` the RGB of those means with the chroma sample nearest
+    each block's centre (a 4:4:4 frame's sample at the centre itself; mono: grey)."""
     y, u, v = planes
     luma = downscale(y, factor)
     if color == "luma":
