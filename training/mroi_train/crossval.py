@@ -69,8 +69,7 @@ def main(argv=None):
     state = torch.load(args.model)
     model = Autoencoder(Arch(**state["arch"]))
     model.load_state_dict(state["state"])
-    color = "rgb" if model.arch.channels == 3 else "luma"
-    sequences = [s for folder in args.calibrate_on for s in data.load(folder, color=color)]
+    sequences = [s for folder in args.calibrate_on for s in data.load(folder, color=model.arch.color)]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for folder in args.data:

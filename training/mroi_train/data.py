@@ -186,11 +186,6 @@ def read_y4m(path: str):
     return frames
 
 
-def read_y4m_luma(path: str):
-    """The luma planes of a Y4M file, one `H x W` array per frame."""
-    return [y for y, _, _ in read_y4m(path)]
-
-
 def yuv_to_rgb(y: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The library's BT.601 full-range (JFIF) RGB of luma and chroma samples (8.8 fixed
     point, clamped: `ingest::yuv_to_rgb`), as `3 x ...` planes."""

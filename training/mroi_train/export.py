@@ -20,7 +20,7 @@ def metadata(model: Autoencoder, height: int, width: int) -> dict:
     return {
         "mroi.history": str(arch.history),
         "mroi.channels": str(arch.channels),
-        "mroi.color": "luma" if arch.channels == 1 else "rgb",
+        "mroi.color": arch.color,
         "mroi.width": str(width),
         "mroi.height": str(height),
         "mroi.target": "newest" if arch.reconstruct else "next",

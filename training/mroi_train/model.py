@@ -31,6 +31,11 @@ class Arch:
     skips: str = "none"
 
     @property
+    def color(self) -> str:
+        """The frames' colour as the trainer's data and the file's `mroi.color` name it."""
+        return "luma" if self.channels == 1 else "rgb"
+
+    @property
     def outputs(self) -> int:
         return self.channels * (2 if self.scale else 1)
 

@@ -118,11 +118,11 @@ def test_y4m_reader(tmp_path):
         raw += b"FRAME\n" + f.tobytes() + bytes(2 * 3 * 2)
     path = tmp_path / "clip.y4m"
     path.write_bytes(raw)
-    read = data.read_y4m_luma(str(path))
-    assert [f[0, 0] for f in read] == [10, 20]
+    read = data.read_y4m(str(path))
+    assert [y[0, 0] for y, _, _ in read] == [10, 20]
     path.write_bytes(raw[:-3])
     with pytest.raises(ValueError, match="truncated"):
-        data.read_y4m_luma(str(path))
+        data.read_y4m(str(path))
 
 
 def test_rgb_of_i420_is_what_the_library_ingest_gives():
