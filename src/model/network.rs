@@ -284,9 +284,10 @@ pub fn metadata(model: &pb::ModelProto) -> Result<ModelInfo> {
 
 /// Re-targets a model of the executor's family to another input size: its weights do
 /// not depend on the size, only the declared shapes and the transposed convolutions'
-/// `output_padding` do, which are set so every decoder layer restores the size of the
-/// encoder level it mirrors (as the exporters write them). Used for the built-in model,
-/// so it serves every analysis resolution.
+/// `output_padding` do, which are set so every strided decoder layer restores the size
+/// of the strided encoder level it mirrors (as the exporters write them); a stride-1
+/// layer (the blind-spot family's, models/README.md) keeps its own arithmetic. Used for
+/// the built-in model, so it serves every analysis resolution.
 pub fn retarget(model: &mut pb::ModelProto, width: usize, height: usize) -> Result<()> {
     use pb::tensor_shape_proto::dimension::Value;
     let graph = model
@@ -320,8 +321,11 @@ pub fn retarget(model: &mut pb::ModelProto, width: usize, height: usize) -> Resu
                 kind, node.name
             )));
         }
+        let strided = strides.iter().any(|&s| s > 1);
         if kind == "Conv" {
-            levels.push(size);
+            if strided {
+                levels.push(size);
+            }
             for a in 0..2 {
                 let padded = size[a] + pads[a] + pads[a + 2];
                 if padded < kernel[a] {
@@ -330,6 +334,15 @@ pub fn retarget(model: &mut pb::ModelProto, width: usize, height: usize) -> Resu
                     )));
                 }
                 size[a] = (padded - kernel[a]) / strides[a] + 1;
+            }
+        } else if !strided {
+            for a in 0..2 {
+                size[a] = (size[a] - 1 + kernel[a])
+                    .checked_sub(pads[a] + pads[a + 2])
+                    .filter(|&s| s > 0)
+                    .ok_or_else(|| {
+                        model_error(format_args!("{}: gives an empty output", node.name))
+                    })?;
             }
         } else {
             let target = levels.pop().ok_or_else(|| {

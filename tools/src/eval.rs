@@ -221,6 +221,9 @@ pub struct Report {
     pub frames: usize,
     /// For `--dump-rois`: (image id, detector, rectangles at 5%), evaluated frames only.
     pub dumped: Vec<(u64, DetectorKind, Vec<Rect>)>,
+    /// Per sequence, the objects a selection of each share's cells can find at all
+    /// ([`crate::metric::reachable`]), on the frames the first detector scored.
+    pub reachable: Vec<SequenceResult>,
 }
 
 fn to_boxes(rects: &[Rect]) -> Vec<BoxF> {
@@ -287,6 +290,7 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
         .map(|&d| DetectorResult::new(d))
         .collect();
     let mut dumped = Vec::new();
+    let mut reachable = Vec::new();
     let total = dataset.frame_count();
     let focal = options
         .focal_length_px
@@ -298,6 +302,13 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
             continue;
         };
         let mut runs: Vec<Option<Runs>> = (0..options.detectors.len()).map(|_| None).collect();
+        let (cells, budgets) = cells_and_budgets(options, (first.width, first.height))?;
+        let mut reached = SequenceResult {
+            name: sequence.name.clone(),
+            found: [0; SHARES.len()],
+            objects: 0,
+            frames: 0,
+        };
         for (position, sample) in sequence.samples.iter().enumerate() {
             if (sample.width, sample.height) != (first.width, first.height) {
                 return Err(format!(
@@ -365,10 +376,24 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                     dumped.push((sample.id, detector, rois));
                 }
             }
+            let scored = runs[0]
+                .as_ref()
+                .is_some_and(|run| run.by_share[HEADLINE].is_ready());
+            if position >= options.warmup && scored {
+                let objects = objects_of(sample);
+                reached.frames += 1;
+                reached.objects += objects.len();
+                for (found, &budget) in reached.found.iter_mut().zip(&budgets) {
+                    *found += crate::metric::reachable(&objects, &cells, budget);
+                }
+            }
             done += 1;
             if options.progress {
                 progress(done, total);
             }
+        }
+        if reached.frames > 0 {
+            reachable.push(reached);
         }
     }
     if options.progress {
@@ -378,7 +403,62 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
         results,
         frames: total,
         dumped,
+        reachable,
     })
+}
+
+/// Appends `theirs` to `mine`, a name that `mine` already has marked with `label` (the
+/// folder it came from).
+fn append_sequences(mine: &mut Vec<SequenceResult>, theirs: Vec<SequenceResult>, label: &str) {
+    for mut sequence in theirs {
+        if mine.iter().any(|m| m.name == sequence.name) {
+            sequence.name = format!("{} ({label})", sequence.name);
+        }
+        mine.push(sequence);
+    }
+}
+
+/// The objects of a frame that the metric counts (category 0 ignored).
+fn objects_of(sample: &crate::dataset::Sample) -> Vec<BoxF> {
+    sample
+        .boxes
+        .iter()
+        .filter(|b| b.category != IGNORED)
+        .map(|b| BoxF::new(b.x, b.y, b.w, b.h))
+        .collect()
+}
+
+/// The grid's cells on a frame of `size` (as the first detector's configuration places
+/// them) and the cells each share selects.
+fn cells_and_budgets(
+    options: &Options,
+    size: (u32, u32),
+) -> Result<(Vec<BoxF>, [usize; SHARES.len()]), String> {
+    let detector = options
+        .detectors
+        .first()
+        .copied()
+        .unwrap_or(DetectorKind::FrameDiff);
+    let mut c = config(
+        options,
+        detector,
+        size,
+        maritime_roi::PixelFormat::Gray8,
+        0.0,
+    );
+    let layout = c.layout().map_err(|e| e.to_string())?;
+    let cells = crate::metric::grid_cells(
+        size,
+        layout.downscale,
+        c.grid_cols as usize,
+        c.grid_rows as usize,
+    );
+    let mut budgets = [0; SHARES.len()];
+    for (budget, &share) in budgets.iter_mut().zip(&SHARES) {
+        c.bandwidth = share;
+        *budget = c.layout().map_err(|e| e.to_string())?.selected_cells;
+    }
+    Ok((cells, budgets))
 }
 
 fn score_frame(
@@ -394,12 +474,7 @@ fn score_frame(
         return;
     }
     result.frames += 1;
-    let objects: Vec<BoxF> = sample
-        .boxes
-        .iter()
-        .filter(|b| b.category != IGNORED)
-        .map(|b| BoxF::new(b.x, b.y, b.w, b.h))
-        .collect();
+    let objects = objects_of(sample);
     result.objects += objects.len();
     if result.sequences.last().is_none_or(|s| s.name != sequence) {
         result.sequences.push(SequenceResult {
@@ -514,15 +589,32 @@ impl Report {
             mine.error_out.1 += theirs.error_out.1;
             mine.found_merged += theirs.found_merged;
             mine.pictures.extend(theirs.pictures);
-            for mut sequence in theirs.sequences {
-                if mine.sequences.iter().any(|m| m.name == sequence.name) {
-                    sequence.name = format!("{} ({label})", sequence.name);
-                }
-                mine.sequences.push(sequence);
-            }
+            append_sequences(&mut mine.sequences, theirs.sequences, label);
         }
         self.frames += other.frames;
         self.dumped.extend(other.dumped);
+        append_sequences(&mut self.reachable, other.reachable, label);
+    }
+
+    /// Per sequence, R@1, R@2 and R@5 that a selection of the budget's cells can reach
+    /// at all ([`Report::reachable`]), Markdown.
+    pub fn reachable_table(&self) -> String {
+        let mut out = String::from(
+            "| sequence | R@1 | R@2 | R@5 | frames | objects |\n|---|---:|---:|---:|---:|---:|\n",
+        );
+        for s in &self.reachable {
+            let _ = writeln!(
+                out,
+                "| {} | {:.1} | {:.1} | {:.1} | {} | {} |",
+                s.name,
+                100.0 * s.recall(0),
+                100.0 * s.recall(1),
+                100.0 * s.recall(HEADLINE),
+                s.frames,
+                s.objects
+            );
+        }
+        out
     }
 
     /// The table of the paper's metrics, Markdown.
@@ -623,12 +715,25 @@ impl Report {
             entry.insert("sequences".into(), sequences.into());
             detectors.insert(r.detector.name().into(), entry.into());
         }
+        let reachable: serde_json::Map<String, serde_json::Value> = self
+            .reachable
+            .iter()
+            .map(|s| {
+                let by_share: serde_json::Map<String, serde_json::Value> = SHARES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (share_name(*p), s.recall(i).into()))
+                    .collect();
+                (s.name.clone(), by_share.into())
+            })
+            .collect();
         serde_json::json!({
             "dataset": dataset,
             "frames": self.frames,
             "shares": SHARES.iter().map(|&p| p as f64).collect::<Vec<_>>(),
             "metric": "an object is found when the union of the rectangles covers >= 50% of its box; category 0 ignored",
             "detectors": detectors,
+            "reachable": reachable,
         })
     }
 
@@ -663,10 +768,12 @@ mod tests {
         };
         sequence.found[super::HEADLINE] = found;
         result.sequences.push(sequence);
+        let reachable = result.sequences.clone();
         Report {
             results: vec![result],
             frames: 1,
             dumped: Vec::new(),
+            reachable,
         }
     }
 
@@ -691,6 +798,10 @@ mod tests {
         let sequences = &json["detectors"]["frame_diff"]["sequences"];
         assert_eq!(sequences.as_object().unwrap().len(), 3);
         assert_eq!(sequences["NorthSea.MP4 (ns-val)"]["R@5"], 0.7);
+        assert_eq!(json["reachable"]["NorthSea.MP4 (ns-val)"]["R@5"], 0.7);
+        assert!(pooled
+            .reachable_table()
+            .contains("| NorthSea.MP4 (ns-val) | 0.0 | 0.0 | 70.0 | 1 | 10 |"));
     }
 
     #[test]

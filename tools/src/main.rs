@@ -571,6 +571,11 @@ fn eval(args: &[String]) -> Result<(), String> {
     println!("{frames} frames in {sequences} sequences of {name}\n");
     println!("{}", report.table());
     println!("Per sequence:\n\n{}", report.sequence_table());
+    println!(
+        "Reachable per sequence (the recall a selection of each budget's cells can reach at \
+         all, cheapest objects first; a lower bound of the best possible):\n\n{}",
+        report.reachable_table()
+    );
     let json_path = options.values.get("json").map(PathBuf::from);
     if let Some(path) = &json_path {
         let text = serde_json::to_string_pretty(&report.json(&name)).map_err(|e| e.to_string())?;

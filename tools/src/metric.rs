@@ -71,6 +71,82 @@ pub fn is_found(target: &BoxF, rects: &[BoxF]) -> bool {
     coverage(target, rects) >= 0.5
 }
 
+/// The grid's cells as rectangles of the input frame, row by row: `cols x rows` cells
+/// over the analysis frame (`input / downscale`, rounded down), their edges scaled back
+/// by `downscale`, the last column and row reaching the frame's edge (as the library's
+/// grid places them).
+pub fn grid_cells(input: (u32, u32), downscale: u32, cols: usize, rows: usize) -> Vec<BoxF> {
+    let edges = |count: usize, size: u32| -> Vec<f64> {
+        let analysis = (size / downscale) as usize;
+        let mut edges: Vec<f64> = (0..=count)
+            .map(|i| ((i * analysis / count) as u32 * downscale) as f64)
+            .collect();
+        edges[count] = size as f64;
+        edges
+    };
+    let (xs, ys) = (edges(cols, input.0), edges(rows, input.1));
+    let mut cells = Vec::with_capacity(cols * rows);
+    for y in ys.windows(2) {
+        for x in xs.windows(2) {
+            cells.push(BoxF::new(x[0], y[0], x[1] - x[0], y[1] - y[0]));
+        }
+    }
+    cells
+}
+
+/// How many of `objects` a selection of at most `budget` of `cells` can find: each
+/// object needs the cells that overlap it most until they cover half of it, and the
+/// objects that need the fewest cells not yet chosen are taken first. A greedy
+/// selection, so a lower bound of the best any detector can do (the true best is at most
+/// slightly higher, where objects share cells): what the metric leaves reachable at a
+/// budget, e.g. a boat of 70 cells cannot be found with 26.
+pub fn reachable(objects: &[BoxF], cells: &[BoxF], budget: usize) -> usize {
+    let needs: Vec<Vec<usize>> = objects
+        .iter()
+        .filter_map(|object| {
+            let mut overlaps: Vec<(f64, usize)> = cells
+                .iter()
+                .enumerate()
+                .filter_map(|(i, c)| c.intersect(object).map(|p| (p.area(), i)))
+                .collect();
+            overlaps.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            let mut covered = 0.0;
+            let mut need = Vec::new();
+            for (area, cell) in overlaps {
+                need.push(cell);
+                covered += area;
+                if covered >= 0.5 * object.area() {
+                    return Some(need);
+                }
+            }
+            None
+        })
+        .collect();
+    let mut chosen = vec![false; cells.len()];
+    let mut used = 0;
+    let mut left: Vec<&Vec<usize>> = needs.iter().collect();
+    let mut found = 0;
+    loop {
+        let new_cells = |need: &Vec<usize>| need.iter().filter(|&&c| !chosen[c]).count();
+        let Some((at, cost)) = left
+            .iter()
+            .enumerate()
+            .map(|(at, need)| (at, new_cells(need)))
+            .min_by_key(|&(at, cost)| (cost, at))
+        else {
+            return found;
+        };
+        if used + cost > budget {
+            return found;
+        }
+        for &cell in left.swap_remove(at) {
+            chosen[cell] = true;
+        }
+        used += cost;
+        found += 1;
+    }
+}
+
 /// What a demo run's rectangles cover of a clip's ground truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ClipRecall {
@@ -178,6 +254,42 @@ mod tests {
                 &[BoxF::new(0.0, 0.0, 9.0, 9.0)]
             ),
             0.0
+        );
+    }
+
+    #[test]
+    fn grid_cells_tile_the_frame_as_the_library_grid_does() {
+        // 1000 x 500 at downscale 2: analysis 500 x 250, 3 x 2 cells; edges 0, 166,
+        // 333, 500 and 0, 125, 250 there, doubled, the last at the frame's edge.
+        let cells = grid_cells((1000, 500), 2, 3, 2);
+        assert_eq!(cells.len(), 6);
+        assert_eq!(cells[0], BoxF::new(0.0, 0.0, 332.0, 250.0));
+        assert_eq!(cells[2], BoxF::new(666.0, 0.0, 334.0, 250.0));
+        assert_eq!(cells[5], BoxF::new(666.0, 250.0, 334.0, 250.0));
+        let area: f64 = cells.iter().map(BoxF::area).sum();
+        assert_eq!(area, 1000.0 * 500.0);
+    }
+
+    #[test]
+    fn reachable_takes_the_cheapest_objects_and_counts_shared_cells_once() {
+        let cells = grid_cells((100, 100), 1, 10, 10);
+        let swimmer = BoxF::new(1.0, 1.0, 5.0, 5.0); // inside one cell
+        let boat = BoxF::new(40.0, 40.0, 40.0, 20.0); // 8 cells: 4 cover half
+        let beside = BoxF::new(2.0, 2.0, 6.0, 6.0); // the swimmer's cell covers most of it
+        let empty = BoxF::new(50.0, 5.0, 0.0, 4.0);
+        let objects = [boat, swimmer, beside, empty];
+        assert_eq!(reachable(&objects, &cells, 0), 0);
+        assert_eq!(
+            reachable(&objects, &cells, 1),
+            2,
+            "one cell finds the swimmer and its neighbour"
+        );
+        assert_eq!(reachable(&objects, &cells, 4), 2);
+        assert_eq!(reachable(&objects, &cells, 5), 3);
+        assert_eq!(
+            reachable(&objects, &cells, 100),
+            3,
+            "an empty box is never found"
         );
     }
 

@@ -27,7 +27,7 @@ from . import motion as mroi_motion
 from . import qat
 from .export import write_int8, write_onnx
 from .losses import baselines, objective, split
-from .model import Arch, Autoencoder
+from .model import Arch, BlindSpot, build
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 def _mroi_binary():
@@ -107,6 +107,15 @@ def analysis_size(folder: str) -> tuple[int, int]:
     return width // factor, height // factor
 
 
+def file_size(model, width: int, height: int) -> tuple[int, int]:
+    """The size to export `model` at for an analysis size: that size, or for the
+    blind-spot family (sizes in whole cells) that rounded up to 64, which the library
+    accepts and pads its frames to."""
+    if isinstance(model, BlindSpot):
+        return -(-width // 64) * 64, -(-height // 64) * 64
+    return width, height
+
+
 def evaluate_pooled(folders, model, path_prefix: str, warmup: int) -> dict:
     """The autoencoder's R@1, R@2, R@5 and AR over several labelled folders, pooled by
     object: `model` is exported at each folder's analysis size (a file serves one
@@ -117,6 +126,7 @@ def evaluate_pooled(folders, model, path_prefix: str, warmup: int) -> dict:
     found = {"R@1": 0.0, "R@2": 0.0, "R@5": 0.0, "AR": 0.0}
     objects = 0
     for (width, height), group in sorted(by_size.items()):
+        width, height = file_size(model, width, height)
         path = f"{path_prefix}-{width}x{height}.onnx"
         write_onnx(model, path, height, width)
         result = evaluate(",".join(group), ["autoencoder"], model=path, warmup=warmup)["autoencoder"]
@@ -152,6 +162,11 @@ def parse_args(argv=None):
                    help="what the model sees: luma (C = 1) or red, green and blue planes (C = 3)")
     p.add_argument("--skips", choices=["none", "add", "concat"], default="none",
                    help="U-Net skip connections from the encoder to the decoder")
+    p.add_argument("--blind-spot", type=int, default=0,
+                   help="> 0: the blind-spot family, the newest frame from its surroundings only, never from "
+                        "the square of 2N-1 cells of 4x4 pixels around each cell (implies --reconstruct)")
+    p.add_argument("--context", default="16,8,3",
+                   help="--blind-spot: features per cell, features per direction, layers per direction")
     p.add_argument("--objective", choices=["l1", "naive", "adversarial"], default="naive")
     p.add_argument("--margin", type=float, default=0.1, help="adversarial: hinge margin of the in-box L1")
     p.add_argument("--adversarial-weight", type=float, default=1.0)
@@ -199,10 +214,11 @@ def main(argv=None):
     arch = Arch(history=args.history, channels=3 if args.color == "rgb" else 1,
                 encoder=[int(c) for c in args.encoder.split(",")],
                 leaky_slope=args.leaky_slope, reconstruct=args.reconstruct, scale=args.scale,
-                skips=args.skips)
+                skips=args.skips, blind_spot=args.blind_spot,
+                context=[int(c) for c in args.context.split(",")])
     samples = data.Samples(sequences, arch.history, (args.crop, args.crop), args.seed, arch.reconstruct,
                            augment=args.augment, odd_crops=args.odd_crops, motion=args.motion)
-    model = Autoencoder(arch)
+    model = build(arch)
     if args.start:
         model.load_state_dict(load_state(args.start))
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)

@@ -21,9 +21,9 @@ import torch
 from . import data
 import numpy as np
 
-from .cli import MROI, analysis_size
+from .cli import MROI, analysis_size, file_size
 from .export import write_int8, write_onnx
-from .model import Arch, Autoencoder
+from .model import Arch, build
 
 
 def fitted_stacks(sequences, arch, height: int, width: int, count: int = 16):
@@ -67,13 +67,13 @@ def main(argv=None):
     p.add_argument("--json", help="write the rows here")
     args = p.parse_args(argv)
     state = torch.load(args.model)
-    model = Autoencoder(Arch(**state["arch"]))
+    model = build(Arch(**state["arch"]))
     model.load_state_dict(state["state"])
     sequences = [s for folder in args.calibrate_on for s in data.load(folder, color=model.arch.color)]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for folder in args.data:
-            width, height = analysis_size(folder)
+            width, height = file_size(model, *analysis_size(folder))
             f32 = os.path.join(tmp, f"model-{width}x{height}.onnx")
             write_onnx(model, f32, height, width)
             runs = [("autoencoder", f32)]

@@ -9,6 +9,7 @@ import io
 
 import numpy as np
 import onnx
+import onnx.numpy_helper
 import torch
 
 from .model import Autoencoder
@@ -40,6 +41,8 @@ def to_onnx(model: Autoencoder, height: int, width: int) -> bytes:
     """The model at `height x width` as ONNX bytes."""
     fixed = copy.deepcopy(model).eval()
     fixed.set_size(height, width)
+    if hasattr(fixed, "bake"):
+        fixed.bake()
     arch = model.arch
     dummy = torch.zeros(1, arch.history * arch.channels, height, width)
     buffer = io.BytesIO()
@@ -54,9 +57,48 @@ def to_onnx(model: Autoencoder, height: int, width: int) -> bytes:
         do_constant_folding=True,
     )
     proto = onnx.load_from_string(buffer.getvalue())
+    trim_zero_taps(proto)
     set_metadata(proto, metadata(model, height, width))
     onnx.checker.check_model(proto)
     return proto.SerializeToString()
+
+
+def trim_zero_taps(proto: onnx.ModelProto) -> None:
+    """Cuts from every convolution's kernel the outer rows and columns whose weights are
+    all zero (the blind-spot family's masked taps) as far as its padding on that side
+    reaches, and that padding with them: the same output, read with fewer taps (a
+    one-sided pad where the kernel was symmetric)."""
+    weights = {t.name: t for t in proto.graph.initializer}
+    for node in proto.graph.node:
+        if node.op_type != "Conv" or node.input[1] not in weights:
+            continue
+        tensor = weights[node.input[1]]
+        kernel = onnx.numpy_helper.to_array(tensor)
+        attrs = {a.name: a for a in node.attribute}
+        if "pads" not in attrs:
+            continue
+        top, left, bottom, right = attrs["pads"].ints
+        zero_rows = ~kernel.any(axis=(0, 1, 3))
+        zero_cols = ~kernel.any(axis=(0, 1, 2))
+
+        def run(flags):  # leading zeros
+            count = 0
+            while count < len(flags) - 1 and flags[count]:
+                count += 1
+            return count
+
+        cut_top, cut_bottom = min(run(zero_rows), top), min(run(zero_rows[::-1]), bottom)
+        cut_left, cut_right = min(run(zero_cols), left), min(run(zero_cols[::-1]), right)
+        if cut_top + cut_bottom + cut_left + cut_right == 0:
+            continue
+        kh, kw = kernel.shape[2:]
+        kernel = kernel[:, :, cut_top : kh - cut_bottom, cut_left : kw - cut_right]
+        tensor.CopyFrom(onnx.numpy_helper.from_array(np.ascontiguousarray(kernel), tensor.name))
+        del attrs["pads"].ints[:]
+        attrs["pads"].ints.extend([top - cut_top, left - cut_left, bottom - cut_bottom, right - cut_right])
+        if "kernel_shape" in attrs:
+            del attrs["kernel_shape"].ints[:]
+            attrs["kernel_shape"].ints.extend(kernel.shape[2:])
 
 
 def write_onnx(model: Autoencoder, path: str, height: int, width: int) -> None:

@@ -17,7 +17,7 @@ from mroi_train import data, motion  # noqa: E402
 from mroi_train.cli import MROI  # noqa: E402
 from mroi_train.export import to_onnx, write_int8, write_onnx  # noqa: E402
 from mroi_train.losses import SCALE_FLOOR, baselines, objective, scaled_error  # noqa: E402
-from mroi_train.model import Arch, Autoencoder  # noqa: E402
+from mroi_train.model import Arch, Autoencoder, BlindSpot  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -344,6 +344,59 @@ def test_skip_models_and_their_int8_versions_run_in_the_library(tmp_path, skips)
         diff = float(np.abs(ours - reference).max())
         print(f"{skips} {path.name}: max |library - PyTorch| = {diff:.2e}")
         assert diff < tolerance
+
+
+@pytest.mark.parametrize("hole", [1, 2, 3])
+def test_the_blind_spot_model_never_reads_the_square_around_a_cell(hole):
+    # Change every frame of the history in one cell of 4x4 pixels: only the outputs
+    # outside the square of 2 * hole - 1 cells around it may move, and all of those
+    # that the four directions reach do (the model reads its surroundings).
+    torch.manual_seed(hole)
+    model = BlindSpot(Arch(history=4, blind_spot=hole, scale=True, reconstruct=True)).eval()
+    x = torch.rand(1, 4, 64, 64)
+    changed = x.clone()
+    changed[:, :, 32:36, 32:36] = 1.0 - changed[:, :, 32:36, 32:36]
+    with torch.no_grad():
+        moved = (model(changed) - model(x)).abs().sum(dim=(0, 1)).reshape(16, 4, 16, 4).sum(dim=(1, 3)) > 0
+    near = [8 + d for d in range(1 - hole, hole)]
+    assert not moved[near[0] : near[-1] + 1, near[0] : near[-1] + 1].any()
+    for cell in [(8 - hole, 8), (8 + hole, 8), (8, 8 - hole), (8, 8 + hole), (8 - hole - 4, 9)]:
+        assert moved[cell], cell
+
+
+@needs_mroi
+def test_the_blind_spot_model_and_its_int8_version_run_in_the_library(tmp_path):
+    # Its stride-4 cells, the shifted directional convolutions (symmetric kernels, the
+    # masked taps zero), one layer read by four and the four joined by a Concat: all in
+    # the executor's family; it reconstructs the newest input (`mroi.target = newest`).
+    h, w = 64, 128
+    torch.manual_seed(7)
+    model = BlindSpot(Arch(history=4, blind_spot=2, scale=True, reconstruct=True)).eval()
+    f32 = tmp_path / "m.onnx"
+    write_onnx(model, str(f32), h, w)
+    meta = {p.key: p.value for p in onnx.load(str(f32)).metadata_props}
+    assert meta["mroi.target"] == "newest" and meta["mroi.output"] == "prediction_scale"
+    stacks = [np.random.default_rng(i).random((4, h, w), dtype=np.float32) for i in range(4)]
+    write_int8(str(f32), str(tmp_path / "m8.onnx"), stacks)
+    with torch.no_grad():
+        reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
+    for path, tolerance in ((f32, 1e-4), (tmp_path / "m8.onnx", 0.05)):
+        ours = run_in_library(tmp_path, path, stacks[0])[0].reshape(reference.shape)
+        diff = float(np.abs(ours - reference).max())
+        print(f"blind spot {path.name}: max |library - PyTorch| = {diff:.2e}")
+        assert diff < tolerance
+    # Re-targeted to another size as the library re-targets the built-in model (and
+    # `mroi eval --model` a file), it computes what PyTorch computes at that size: the
+    # stride-1 layers between the cells and the painting keep their sizes.
+    h2, w2 = 128, 192
+    moved = tmp_path / "m-moved.onnx"
+    subprocess.run([MROI, "retarget-model", "--model", str(f32), "--out", str(moved), "--width", str(w2),
+                    "--height", str(h2)], check=True, capture_output=True)
+    x = np.random.default_rng(9).random((4, h2, w2), dtype=np.float32)
+    with torch.no_grad():
+        reference = model(torch.from_numpy(x[None]))[0].numpy()
+    ours = run_in_library(tmp_path, moved, x)[0].reshape(reference.shape)
+    assert float(np.abs(ours - reference).max()) < 1e-4
 
 
 def test_rgb_samples_stack_each_frames_channels_as_the_library_packs_them():
