@@ -39,7 +39,8 @@ class Config(ctypes.Structure):
         ("motion", ctypes.c_uint32),
         ("scale_fit", ctypes.c_uint32),
         ("color_contrast", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32 * 2),
+        ("whole_objects", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32 * 1),
     ]
 
 

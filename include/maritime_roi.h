@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 2
+#define MROI_CONFIG_RESERVED_WORDS 1
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -281,6 +281,19 @@ typedef struct mroi_config {
    * Colour contrast, `MROI_COLOR_CONTRAST_*`. Default: `MROI_COLOR_CONTRAST_AUTO`.
    */
   mroi_color_contrast color_contrast;
+  /**
+   * Whole objects first at small budgets, 0..100: with P >= 1 and a `bandwidth` below
+   * P% of the cells, the best P% of the cells are candidates, each 8-connected blob of
+   * them stands for an object, and the budget takes the best half (rounded up) of
+   * every blob while that half still fits, by the blob's best cell score over the
+   * square root of that half's size (an object counts as found when half of it is
+   * covered; the rest of a boat adds nothing, where it can buy a swimmer); the budget
+   * left goes to the other candidates, best first. 0, or a `bandwidth` of P% or
+   * more: the best cells. The rectangles come in the order taken. Default: 0 (5 gains
+   * every detector recall at 1% and 2% pooled over the selection sequences, and loses
+   * R@2 on some of them, `BENCHMARKS.md`, session 32).
+   */
+  uint32_t whole_objects;
   /**
    * Reserved for later versions; must be zero. Default: zeros.
    */

@@ -172,6 +172,12 @@ pub struct Config {
     /// Scale down the rows of cells rougher than the frame's median row to it, so that a
     /// score means the same near the camera and far away ([`crate::Grid`] calibration).
     pub calibrate: bool,
+    /// Whole objects first at budgets below this percentage of the cells (0..=100; 0 =
+    /// off): the best `whole_objects`% of the cells are candidates, and the best half
+    /// of each of their blobs is taken while it fits ([`crate::Grid::select`]). Off by
+    /// default: 5 gains every detector recall at 1% and 2% pooled, but loses up to 23
+    /// points of R@2 on some sequences (`BENCHMARKS.md`, session 32).
+    pub whole_objects: u32,
     /// Autoencoder with a predicted scale: fit, frame by frame, how steeply this
     /// footage's error grows with the predicted scale and divide by the scale raised to
     /// that power ([`crate::model::error_map::ScaleFit`]); off: divide by the scale.
@@ -277,6 +283,7 @@ impl Config {
             simd: Simd::Auto,
             threads: 1,
             calibrate: false,
+            whole_objects: 0,
             scale_fit: true,
         }
     }
@@ -332,6 +339,7 @@ impl Config {
         in_range("align_px", self.align_px, 0, MAX_ALIGN)?;
         in_range("gmm_history", self.gmm_history, 1, 1_000_000)?;
         in_range("threads", self.threads, 1, MAX_THREADS)?;
+        in_range("whole_objects", self.whole_objects, 0, 100)?;
         if !(self.bandwidth > 0.0 && self.bandwidth <= 1.0) {
             return Err(error!(
                 InvalidArgument,
@@ -440,7 +448,7 @@ mod tests {
     #[test]
     fn rejects_out_of_range_fields() {
         let base = Config::new(640, 480, PixelFormat::Nv12);
-        let cases: [fn(&mut Config); 17] = [
+        let cases: [fn(&mut Config); 18] = [
             |c| c.width = 0,
             |c| c.height = MAX_FRAME_SIDE + 1,
             |c| c.width = 641,
@@ -458,6 +466,7 @@ mod tests {
             |c| c.threads = 9,
             |c| c.downscale = 17,
             |c| c.downscale = 16,
+            |c| c.whole_objects = 101,
         ];
         for (index, mutate) in cases.iter().enumerate() {
             let mut config = base.clone();

@@ -46,7 +46,27 @@ pub struct Grid {
     row_medians: Vec<f32>,
     /// The finite row medians (reordered by the selection of their median).
     median_values: Vec<f32>,
+    /// Whole objects first below this percentage of the cells ([`Grid::select`]); 0 =
+    /// off.
+    pub whole_objects: u32,
+    /// Per cell, its candidate blob (`NOT_A_CANDIDATE` where it is none).
+    blob_of: Vec<u32>,
+    /// The flood fill's stack of cells, then the blobs in the order they are taken.
+    fill_stack: Vec<u32>,
+    /// Per blob (numbered best peak first): its cells among the candidates, and its
+    /// best cell, then how many of its cells have been ranked so far.
+    blob_cells: Vec<u32>,
+    blob_ranked: Vec<u32>,
+    /// Per blob, whether its core is taken.
+    blob_taken: Vec<bool>,
+    /// The selection being built, best first.
+    picked: Vec<u32>,
 }
+
+/// [`Grid::blob_of`] of a cell that is not a candidate.
+const NOT_A_CANDIDATE: u32 = u32::MAX;
+/// [`Grid::blob_of`] of a candidate not labelled yet.
+const UNLABELLED: u32 = u32::MAX - 1;
 
 fn edges(count: usize, analysis: usize) -> impl Iterator<Item = u32> {
     (0..=count).map(move |i| (i * analysis / count) as u32)
@@ -83,6 +103,13 @@ impl Grid {
             row_values: try_alloc(cols, "grid calibration")?,
             row_medians: try_alloc(rows, "grid calibration")?,
             median_values: try_alloc(rows, "grid calibration")?,
+            whole_objects: 0,
+            blob_of: try_alloc(cells, "grid blobs")?,
+            fill_stack: try_alloc(cells, "grid blobs")?,
+            blob_cells: try_alloc(cells, "grid blobs")?,
+            blob_ranked: try_alloc(cells, "grid blobs")?,
+            blob_taken: try_alloc(cells, "grid blobs")?,
+            picked: try_alloc(cells, "grid blobs")?,
         };
         for (dst, edge) in grid.x_edges.iter_mut().zip(edges(cols, analysis_size.0)) {
             *dst = edge;
@@ -226,7 +253,120 @@ impl Grid {
 
     /// Picks the `k` best eligible cells (fewer if fewer are eligible): their indices,
     /// best first, ties broken by the lower index, are then [`Grid::selected`].
+    ///
+    /// With [`Grid::whole_objects`] = P and `k` below P% of the cells, the best P% of
+    /// the cells are candidates instead, and their 8-connected blobs stand for objects:
+    /// the metric finds an object when half of its box is covered, so a blob's best half
+    /// (its core, rounded up) finds it and the rest of it adds nothing. Blobs are taken
+    /// by their best cell's score over the square root of their core's size
+    /// ([`Grid::scores`]; between the best peak first and the most peak per cell,
+    /// `BENCHMARKS.md`, session 32), each whole core if it still fits in `k` (else the
+    /// next blob is tried), the cores' cells best first; what is left of `k` goes to the
+    /// other candidates, best first. The selection is then in that order.
     pub fn select(&mut self, k: usize) -> &[u32] {
+        let percent = self.whole_objects as usize;
+        let share = (percent * self.cols * self.rows + 50) / 100;
+        if percent == 0 || share <= k {
+            return self.select_best(k);
+        }
+        let eligible = self.eligible.iter().filter(|&&e| e).count();
+        let k = k.min(eligible);
+        let candidates = self.select_best(share).len();
+        if candidates > k {
+            self.prefer_whole_objects(candidates, k);
+        }
+        self.selected_count = k;
+        self.selected()
+    }
+
+    /// Reorders `order[..candidates]` (best first) so that its first `k` cells are the
+    /// whole-object selection of [`Grid::select`].
+    fn prefer_whole_objects(&mut self, candidates: usize, k: usize) {
+        self.blob_of.fill(NOT_A_CANDIDATE);
+        for &cell in &self.order[..candidates] {
+            self.blob_of[cell as usize] = UNLABELLED;
+        }
+        // Label the blobs from the best cell down, so blob numbers follow peaks.
+        let mut blobs = 0;
+        for at in 0..candidates {
+            let seed = self.order[at] as usize;
+            if self.blob_of[seed] != UNLABELLED {
+                continue;
+            }
+            let blob = blobs as u32;
+            blobs += 1;
+            self.blob_of[seed] = blob;
+            self.fill_stack[0] = seed as u32;
+            let mut stacked = 1;
+            let mut size = 0;
+            while stacked > 0 {
+                stacked -= 1;
+                let cell = self.fill_stack[stacked] as usize;
+                size += 1;
+                let (row, col) = (cell / self.cols, cell % self.cols);
+                for dr in -1isize..=1 {
+                    for dc in -1isize..=1 {
+                        let (r, c) = (row as isize + dr, col as isize + dc);
+                        if r < 0 || c < 0 || r >= self.rows as isize || c >= self.cols as isize {
+                            continue;
+                        }
+                        let next = r as usize * self.cols + c as usize;
+                        if self.blob_of[next] == UNLABELLED {
+                            self.blob_of[next] = blob;
+                            self.fill_stack[stacked] = next as u32;
+                            stacked += 1;
+                        }
+                    }
+                }
+            }
+            self.blob_cells[blob as usize] = size;
+            self.blob_ranked[blob as usize] = seed as u32;
+        }
+        // Take the cores that fit, by the peak's score in the detector's units over the
+        // square root of the core's size (ties to the better peak).
+        let core = |cells: u32| cells.div_ceil(2) as usize;
+        let priority = |blob: usize| {
+            self.scores[self.blob_ranked[blob] as usize]
+                / (core(self.blob_cells[blob]) as f32).sqrt()
+        };
+        for blob in 0..blobs {
+            self.fill_stack[blob] = blob as u32;
+        }
+        self.fill_stack[..blobs].sort_unstable_by(|&a, &b| {
+            priority(b as usize)
+                .total_cmp(&priority(a as usize))
+                .then(a.cmp(&b))
+        });
+        let mut left = k;
+        for &blob in &self.fill_stack[..blobs] {
+            let need = core(self.blob_cells[blob as usize]);
+            self.blob_taken[blob as usize] = need <= left;
+            if need <= left {
+                left -= need;
+            }
+        }
+        // The taken cores' cells best first, then the other candidates best first.
+        self.blob_ranked[..blobs].fill(0);
+        let mut picked = 0;
+        let mut rest = k - left;
+        for at in 0..candidates {
+            let cell = self.order[at];
+            let blob = self.blob_of[cell as usize] as usize;
+            let rank = self.blob_ranked[blob] as usize;
+            self.blob_ranked[blob] += 1;
+            if self.blob_taken[blob] && rank < core(self.blob_cells[blob]) {
+                self.picked[picked] = cell;
+                picked += 1;
+            } else if rest < k {
+                self.picked[rest] = cell;
+                rest += 1;
+            }
+        }
+        self.order[..k].copy_from_slice(&self.picked[..k]);
+    }
+
+    /// The plain selection of [`Grid::select`]: the `k` best eligible cells, best first.
+    fn select_best(&mut self, k: usize) -> &[u32] {
         let mut count = 0;
         for (cell, &eligible) in self.eligible.iter().enumerate() {
             if eligible {
@@ -372,6 +512,46 @@ mod tests {
         assert_eq!(grid.select(10), &[1, 3, 5, 0, 2, 4]);
         grid.eligible[1] = false;
         assert_eq!(grid.select(2), &[3, 5]);
+    }
+
+    #[test]
+    fn whole_objects_take_the_best_half_of_each_blob_that_fits() {
+        // 10 x 10 cells. A boat of 3 x 3 cells with the best scores, a swimmer of one
+        // cell and a buoy of two cells elsewhere; the rest is calm water.
+        let mut grid = Grid::new(10, 10, (10, 10), (10, 10), 1).unwrap();
+        grid.log_scores.fill(0.0);
+        for (i, cell) in [11, 12, 13, 21, 22, 23, 31, 32, 33].iter().enumerate() {
+            grid.log_scores[*cell] = 9.0 - 0.1 * i as f32;
+        }
+        grid.log_scores[77] = 5.0; // the swimmer
+        grid.log_scores[55] = 4.5; // the buoy, with its neighbour
+        grid.log_scores[56] = 3.0;
+        grid.scores.copy_from_slice(&grid.log_scores.clone());
+        grid.eligible.fill(true);
+        // Plain: the budget of 3 goes to the boat, whose 9 cells it cannot half cover.
+        assert_eq!(grid.select(3), &[11, 12, 13]);
+        grid.whole_objects = 12; // 12 of 100 cells are candidates: every blob.
+                                 // The boat's core (5 cells) does not fit in 3; the swimmer's (1) and the buoy's
+                                 // (1) do, and the boat's best cell takes what is left.
+        assert_eq!(grid.select(3), &[77, 55, 11]);
+        // The swimmer (score 5 for a core of one cell) and the buoy (4.5 for one) come
+        // before the boat (9 for five: 9 / sqrt(5) = 4.02): with 6, the boat's core no
+        // longer fits after them.
+        assert_eq!(grid.select(6), &[77, 55, 11, 12, 13, 21]);
+        // With 7 every core fits, best cells first.
+        assert_eq!(grid.select(7), &[11, 12, 13, 21, 22, 77, 55]);
+        // At the candidates' share or above, the plain selection.
+        let plain: Vec<u32> = {
+            let mut other = Grid::new(10, 10, (10, 10), (10, 10), 1).unwrap();
+            other.log_scores.copy_from_slice(&grid.log_scores);
+            other.scores.copy_from_slice(&grid.scores);
+            other.eligible.fill(true);
+            other.select(12).to_vec()
+        };
+        assert_eq!(grid.select(12), plain.as_slice());
+        // Cells outside the sea are never candidates.
+        grid.eligible[77] = false;
+        assert_eq!(grid.select(3), &[55, 11, 12]);
     }
 
     #[test]

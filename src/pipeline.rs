@@ -88,6 +88,7 @@ impl Pipeline {
             layout.downscale,
         )?;
         grid.calibrate = config.calibrate;
+        grid.whole_objects = config.whole_objects;
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells)
             .map_err(|_| error!(OutOfMemory, "cannot reserve {} rectangles", layout.cells))?;

@@ -45,7 +45,43 @@ fn config_default_fills_every_documented_default() {
     assert_eq!((cfg.focal_length_px, cfg.horizon_margin_px), (0.0, 0.0));
     assert_eq!(cfg.gmm_history, 500);
     assert_eq!((cfg.simd, cfg.threads), (MROI_SIMD_AUTO, 1));
+    assert_eq!(cfg.whole_objects, 0);
     unsafe { mroi_config_default(null_mut()) };
+}
+
+#[test]
+fn whole_objects_spend_the_same_budget_on_distinct_cells() {
+    for detector in DETECTORS {
+        let mut picked = Vec::new();
+        for whole_objects in [0, 5] {
+            let mut cfg = config(W, H, MROI_PIXEL_GRAY8, detector);
+            cfg.bandwidth = 0.02;
+            cfg.whole_objects = whole_objects;
+            let mut ctx = create(&cfg);
+            for t in 0..8 {
+                let (luma, _) = sea_luma(W, H, t);
+                push(ctx, &pack(MROI_PIXEL_GRAY8, W, H, &luma), None);
+            }
+            let mut rects: Vec<(i32, i32, u32, u32)> = rois(ctx)
+                .iter()
+                .map(|r| (r.x, r.y, r.width, r.height))
+                .collect();
+            assert_eq!(
+                rects.len(),
+                26,
+                "round(0.02 x 48 x 27) cells, detector {detector}"
+            );
+            rects.sort_unstable();
+            rects.dedup();
+            assert_eq!(rects.len(), 26, "no cell twice, detector {detector}");
+            picked.push(rects);
+            unsafe { mroi_destroy(&mut ctx) };
+        }
+        assert_ne!(
+            picked[0], picked[1],
+            "detector {detector}: another selection"
+        );
+    }
 }
 
 #[test]
@@ -407,6 +443,11 @@ fn bad_configurations_are_rejected_with_a_message() {
         (
             "color_contrast 3",
             |c| c.color_contrast = 3,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
+            "whole_objects 101",
+            |c| c.whole_objects = 101,
             MROI_ERROR_INVALID_ARGUMENT,
         ),
         (

@@ -96,6 +96,11 @@ fn main() {
             if index % 2 == 1 {
                 cfg.color_contrast = MROI_COLOR_CONTRAST_ON;
             }
+            // Whole objects first (below 5% of the cells): blobs labelled and ranked.
+            if format == MROI_PIXEL_GRAY8 || format == MROI_PIXEL_I420 {
+                cfg.bandwidth = 0.02;
+                cfg.whole_objects = 5;
+            }
             add_case(&cfg, &mut buffers, &mut cases);
         }
     }

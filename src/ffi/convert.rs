@@ -88,6 +88,7 @@ impl mroi_config {
             simd,
             threads,
             calibrate,
+            whole_objects,
             motion,
             color_contrast,
             scale_fit,
@@ -121,6 +122,7 @@ impl mroi_config {
             motion: to_c(&MOTION_CHOICES, motion),
             scale_fit: scale_fit as u32,
             color_contrast: to_c(&COLOR_CONTRAST_CHOICES, color_contrast),
+            whole_objects,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -156,6 +158,7 @@ impl mroi_config {
             motion,
             scale_fit,
             color_contrast,
+            whole_objects,
             reserved,
         } = self;
         let format = pixel_format(format)?;
@@ -227,6 +230,7 @@ impl mroi_config {
             simd,
             threads: threads.max(1),
             calibrate: calibrate == 1,
+            whole_objects,
             motion,
             color_contrast,
             scale_fit: scale_fit == 1,

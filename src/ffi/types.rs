@@ -121,7 +121,7 @@ pub const MROI_COLOR_CONTRAST_OFF: mroi_color_contrast = 1;
 pub const MROI_COLOR_CONTRAST_ON: mroi_color_contrast = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 2;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 1;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -263,6 +263,17 @@ pub struct mroi_config {
     pub scale_fit: u32,
     /// Colour contrast, `MROI_COLOR_CONTRAST_*`. Default: `MROI_COLOR_CONTRAST_AUTO`.
     pub color_contrast: mroi_color_contrast,
+    /// Whole objects first at small budgets, 0..100: with P >= 1 and a `bandwidth` below
+    /// P% of the cells, the best P% of the cells are candidates, each 8-connected blob of
+    /// them stands for an object, and the budget takes the best half (rounded up) of
+    /// every blob while that half still fits, by the blob's best cell score over the
+    /// square root of that half's size (an object counts as found when half of it is
+    /// covered; the rest of a boat adds nothing, where it can buy a swimmer); the budget
+    /// left goes to the other candidates, best first. 0, or a `bandwidth` of P% or
+    /// more: the best cells. The rectangles come in the order taken. Default: 0 (5 gains
+    /// every detector recall at 1% and 2% pooled over the selection sequences, and loses
+    /// R@2 on some of them, `BENCHMARKS.md`, session 32).
+    pub whole_objects: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }

@@ -43,6 +43,8 @@ pub struct Options {
     pub noise_passes: Option<u32>,
     /// The grid's per-row calibration (`None`: the library's default).
     pub calibrate: Option<bool>,
+    /// `Config::whole_objects` (None = the library's default).
+    pub whole_objects: Option<u32>,
     /// Camera-motion compensation (`None`: the library's default).
     pub motion: Option<maritime_roi::Motion>,
     /// The colour contrast's weights of the error map (`None`: the library's default).
@@ -258,6 +260,7 @@ fn config(
     config.momentum = options.momentum.unwrap_or(config.momentum);
     config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
     config.calibrate = options.calibrate.unwrap_or(config.calibrate);
+    config.whole_objects = options.whole_objects.unwrap_or(config.whole_objects);
     config.motion = options.motion.unwrap_or(config.motion);
     config.color_contrast = options.color_contrast.unwrap_or(config.color_contrast);
     config.scale_fit = options.scale_fit.unwrap_or(config.scale_fit);

@@ -37,7 +37,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
-                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--motion auto|on|off] [--color-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
+                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
@@ -476,6 +476,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "momentum",
             "noise-passes",
             "calibrate",
+            "whole-objects",
             "motion",
             "color-contrast",
             "scale-fit",
@@ -530,6 +531,7 @@ fn eval(args: &[String]) -> Result<(), String> {
         momentum: options.optional("momentum")?,
         noise_passes: options.optional("noise-passes")?,
         calibrate: options.optional::<u8>("calibrate")?.map(|v| v == 1),
+        whole_objects: options.optional::<u32>("whole-objects")?,
         scale_fit: options.optional::<u8>("scale-fit")?.map(|v| v == 1),
         motion: match options.optional::<String>("motion")?.as_deref() {
             None => None,

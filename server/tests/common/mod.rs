@@ -56,6 +56,7 @@ pub fn benchmark(dir: &Path, detectors: &[DetectorKind]) -> (PathBuf, Vec<(Strin
         momentum: None,
         noise_passes: None,
         calibrate: None,
+        whole_objects: None,
         motion: None,
         color_contrast: None,
         scale_fit: None,
