@@ -269,9 +269,9 @@ impl Grid {
         if percent == 0 || share <= k {
             return self.select_best(k);
         }
-        let eligible = self.eligible.iter().filter(|&&e| e).count();
-        let k = k.min(eligible);
+        // The candidates are every eligible cell where fewer than `share` are.
         let candidates = self.select_best(share).len();
+        let k = k.min(candidates);
         if candidates > k {
             self.prefer_whole_objects(candidates, k);
         }

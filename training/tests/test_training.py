@@ -319,6 +319,16 @@ def test_quantisation_aware_forward_computes_what_the_int8_file_computes(tmp_pat
 
 
 @needs_mroi
+def assert_f32_and_int8_match(tmp_path, f32, stack, reference, label):
+    """The library's output on `stack` from the f32 file `f32` and from its int8 version
+    `m8.onnx` beside it: within 1e-4 and 0.05 of PyTorch's `reference`."""
+    for path, tolerance in ((f32, 1e-4), (tmp_path / "m8.onnx", 0.05)):
+        ours = run_in_library(tmp_path, path, stack)[0].reshape(reference.shape)
+        diff = float(np.abs(ours - reference).max())
+        print(f"{label} {path.name}: max |library - PyTorch| = {diff:.2e}")
+        assert diff < tolerance
+
+
 @pytest.mark.parametrize("skips", ["add", "concat"])
 def test_skip_models_and_their_int8_versions_run_in_the_library(tmp_path, skips):
     # U-Net skips as PyTorch exports them, and as onnxruntime's quantize_static wraps
@@ -339,11 +349,7 @@ def test_skip_models_and_their_int8_versions_run_in_the_library(tmp_path, skips)
     with torch.no_grad():
         model.set_size(h, w)
         reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
-    for path, tolerance in ((f32, 1e-4), (tmp_path / "m8.onnx", 0.05)):
-        ours = run_in_library(tmp_path, path, stacks[0])[0].reshape(reference.shape)
-        diff = float(np.abs(ours - reference).max())
-        print(f"{skips} {path.name}: max |library - PyTorch| = {diff:.2e}")
-        assert diff < tolerance
+    assert_f32_and_int8_match(tmp_path, f32, stacks[0], reference, skips)
 
 
 @pytest.mark.parametrize("hole", [1, 2, 3])
@@ -380,11 +386,7 @@ def test_the_blind_spot_model_and_its_int8_version_run_in_the_library(tmp_path):
     write_int8(str(f32), str(tmp_path / "m8.onnx"), stacks)
     with torch.no_grad():
         reference = model(torch.from_numpy(stacks[0][None]))[0].numpy()
-    for path, tolerance in ((f32, 1e-4), (tmp_path / "m8.onnx", 0.05)):
-        ours = run_in_library(tmp_path, path, stacks[0])[0].reshape(reference.shape)
-        diff = float(np.abs(ours - reference).max())
-        print(f"blind spot {path.name}: max |library - PyTorch| = {diff:.2e}")
-        assert diff < tolerance
+    assert_f32_and_int8_match(tmp_path, f32, stacks[0], reference, "blind spot")
     # Re-targeted to another size as the library re-targets the built-in model (and
     # `mroi eval --model` a file), it computes what PyTorch computes at that size: the
     # stride-1 layers between the cells and the painting keep their sizes.
