@@ -13,14 +13,25 @@
 #     x86-64 build's for every detector, both simd settings, the f32 and int8 models:
 #     they must be byte-identical.
 # Emulation checks correctness, not speed. Installs what it needs
-# (scripts/install-deps.sh cross).
+# (scripts/install-deps.sh cross). With --build-only it lints and builds what steps 1-3
+# need and stops: .ci/run starts that beside scripts/test.sh, whose builds share nothing
+# with these (a cold build of either runs one large crate at a time for long stretches,
+# leaving the second core idle).
 #   scripts/cross-aarch64.sh [OUT_DIR]
+#   scripts/cross-aarch64.sh --build-only
 set -euo pipefail
 cd "$(dirname "$0")/.."
+build_only=
+if [ "${1:-}" = --build-only ]; then
+    build_only=1
+    shift
+fi
 out=${1:-out/cross-aarch64}
-rm -rf "$out"
-mkdir -p "$out"
-out=$(cd "$out" && pwd)
+if [ -z "$build_only" ]; then
+    rm -rf "$out"
+    mkdir -p "$out"
+    out=$(cd "$out" && pwd)
+fi
 scripts/install-deps.sh cross
 step() {
     echo "cross-aarch64: $* (at ${SECONDS} s)"
@@ -78,13 +89,26 @@ step "release library for x86-64 with rustup's toolchain, linked by GNU ld inste
 )
 check_exports target/release/libmaritime_roi.so "x86-64 release libmaritime_roi.so"
 
-step "Rust tests for $target under qemu"
-# The soak of tests/no_alloc.rs runs 100,000 frames natively; under emulation (about 30
-# times slower) 3,000 keep it under a minute. Everything else runs in full.
-log="$out/tests.log"
+if [ -n "$build_only" ]; then
+    step "the test programs for $target (cross-test profile)"
+else
+    step "Rust tests for $target under qemu"
+fi
+# tests/no_alloc.rs natively: 40 rounds over its 31 contexts, then a soak of 100,000
+# frames. Under emulation (about 30 times slower, its float arithmetic far more) the 40
+# rounds took 500 s: 3 rounds still take every context through every attitude, frame
+# slot and error path, and a soak of 3,000 frames takes under a minute. Everything else
+# runs in full.
 # The C tests link the cdylib beside the test programs: build it first.
 $debian_cargo build --profile cross-test -p maritime-roi --locked --target $target --quiet
-MROI_SOAK_FRAMES=3000 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
+if [ -n "$build_only" ]; then
+    CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
+        $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target --no-run --quiet
+    step "built (--build-only)"
+    exit 0
+fi
+log="$out/tests.log"
+MROI_NO_ALLOC_ROUNDS=3 MROI_SOAK_FRAMES=3000 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
     $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)

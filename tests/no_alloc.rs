@@ -195,10 +195,12 @@ fn main() {
         }
     }
 
+    // Read before counting starts: the variable's value is copied to the heap.
+    let rounds = proof_rounds();
     COUNTING.store(true, Ordering::SeqCst);
     let mut pushes = 0usize;
     let mut rejected = 0usize;
-    for round in 0..40 {
+    for round in 0..rounds {
         for case in &cases {
             for (t, frame) in case.frames.iter().enumerate() {
                 let attitude = &attitudes[(round + t) % attitudes.len()];
@@ -294,13 +296,26 @@ fn main() {
 /// The soak's length: 100,000 frames, or `MROI_SOAK_FRAMES` (the aarch64 run under
 /// qemu, about 30 times slower, sets a smaller count: scripts/cross-aarch64.sh).
 fn soak_frames() -> usize {
-    match std::env::var("MROI_SOAK_FRAMES") {
+    count_from_env("MROI_SOAK_FRAMES", 100_000, 10)
+}
+
+/// The rounds of the proof over every context: 40, or `MROI_NO_ALLOC_ROUNDS` (at least
+/// 3, so that every attitude meets every frame slot; the run under qemu sets fewer:
+/// its float arithmetic is emulated, and 40 rounds took 500 s there).
+fn proof_rounds() -> usize {
+    count_from_env("MROI_NO_ALLOC_ROUNDS", 40, 3)
+}
+
+/// The count in the environment variable `name`, or `default` when it is unset;
+/// panics when it is not a number of at least `least`.
+fn count_from_env(name: &str, default: usize, least: usize) -> usize {
+    match std::env::var(name) {
         Ok(value) => value
             .parse()
             .ok()
-            .filter(|&frames| frames >= 10)
-            .unwrap_or_else(|| panic!("MROI_SOAK_FRAMES={value} is not a count of at least 10")),
-        Err(_) => 100_000,
+            .filter(|&count| count >= least)
+            .unwrap_or_else(|| panic!("{name}={value} is not a count of at least {least}")),
+        Err(_) => default,
     }
 }
 
