@@ -124,7 +124,7 @@ PKG_CONFIG_SYSROOT_DIR="$sysroot" PKG_CONFIG_LIBDIR="$sysroot/usr/lib/pkgconfig"
 # the optimisation level: the same operations in the same order). The whole workspace,
 # as scripts/test.sh builds it: a subset of its members would unify other features
 # (the server's) and compile the library, the tools and some of their crates again.
-(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --workspace --locked --quiet)
+(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --workspace --all-targets --locked --quiet)
 make -s -B -C c_examples LIBDIR="$PWD/target/debug" WITH_LIBAV=0 \
     DEMO="$out/demo-x86_64" EXAMPLE_CPP="$out/example-x86_64"
 readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }

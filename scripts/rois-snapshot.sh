@@ -33,7 +33,7 @@ fi
 out=${1:?usage: scripts/rois-snapshot.sh OUT_DIR | --compare A B}
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
-cargo build --workspace --locked --quiet
+cargo build --workspace --all-targets --locked --quiet
 build=$(cd "${CARGO_TARGET_DIR:-target}/debug" && pwd)
 make -s -B -C c_examples LIBDIR="$build" DEMO="$out/.demo" EXAMPLE_CPP="$out/.example"
 clip=$(mktemp -d)

@@ -75,6 +75,13 @@ fuzz_target!(|data: &[u8]| {
     cfg.horizon_margin_px = bytes.f32();
     cfg.simd = (bytes.u8() % 3) as u32;
     cfg.threads = (bytes.u8() % 4) as u32;
+    // The later stages' switches, one invalid value each (3 for the enums, 2 for the
+    // flags, 101 percent).
+    cfg.motion = (bytes.u8() % 4) as u32;
+    cfg.color_contrast = (bytes.u8() % 4) as u32;
+    cfg.calibrate = (bytes.u8() % 3) as u32;
+    cfg.scale_fit = (bytes.u8() % 3) as u32;
+    cfg.whole_objects = [0, 1, 5, 20, 100, 101][bytes.u8() as usize % 6];
     let mut ctx = null_mut();
     let status = unsafe { mroi_create(&cfg, &mut ctx) };
     assert!(STATUSES.contains(&status));
