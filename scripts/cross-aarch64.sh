@@ -89,27 +89,31 @@ step "release library for x86-64 with rustup's toolchain, linked by GNU ld inste
 )
 check_exports target/release/libmaritime_roi.so "x86-64 release libmaritime_roi.so"
 
+# The library's tests for aarch64: one command for --build-only (which builds them) and
+# for the run (which then finds them built).
+cross_test() {
+    CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
+        $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target "$@"
+}
 if [ -n "$build_only" ]; then
     step "the test programs for $target (cross-test profile)"
 else
     step "Rust tests for $target under qemu"
+fi
+# The C tests link the cdylib beside the test programs: build it first.
+$debian_cargo build --profile cross-test -p maritime-roi --locked --target $target --quiet
+if [ -n "$build_only" ]; then
+    cross_test --no-run --quiet
+    step "built (--build-only)"
+    exit 0
 fi
 # tests/no_alloc.rs natively: 40 rounds over its 31 contexts, then a soak of 100,000
 # frames. Under emulation (about 30 times slower, its float arithmetic far more) the 40
 # rounds took 500 s: 3 rounds still take every context through every attitude, frame
 # slot and error path, and a soak of 3,000 frames takes under a minute. Everything else
 # runs in full.
-# The C tests link the cdylib beside the test programs: build it first.
-$debian_cargo build --profile cross-test -p maritime-roi --locked --target $target --quiet
-if [ -n "$build_only" ]; then
-    CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
-        $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target --no-run --quiet
-    step "built (--build-only)"
-    exit 0
-fi
 log="$out/tests.log"
-MROI_NO_ALLOC_ROUNDS=3 MROI_SOAK_FRAMES=3000 CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
-    $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target 2>&1 | tee "$log"
+MROI_NO_ALLOC_ROUNDS=3 MROI_SOAK_FRAMES=3000 cross_test 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
 echo "cross-aarch64: Rust tests under qemu: ${passed} passed, ${failed} failed"
