@@ -11,7 +11,8 @@
 # on what it is validated on:
 #   train-*  the trainer learns from these (with the North Sea frames);
 #   tune-*   settings (calibration, its variant, defaults) and the trainer's checkpoint
-#            are chosen on these (real-tune-* too: the tuning frames' own objects);
+#            are chosen on these (real-tune-* too: the tuning frames' own objects;
+#            grey-tune-*: tune-* windows again, objects of the water's own colour);
 #   val-*    reported only; real-* too (the validation frames' own objects).
 # Windows (x, y, w, h in 4K pixels) were picked by eye to hold no object of the frame.
 # The objects come from every labelled frame but the North Sea video's last 19, which
@@ -75,6 +76,13 @@ sequence real-tune-36210-far 36210.jpg 1300,150,1920,800 68 --scale 1 --objects 
 1679,261,238,98,2;1323,470,200,110,2;2761,385,306,145,2;2525,628,45,45,1;2745,727,65,43,1"
 sequence real-tune-37124-far 37124.jpg 1700,40,1920,720  69 --scale 1 --objects 0 --boxes "\
 1737,74,262,107,2;1780,543,50,44,1;2267,647,76,66,1;2710,278,275,182,2"
+# Tuning on objects of the water's own colour (session 35): five tuning composites again,
+# their objects' brightness only (`--saturation 0`: a white or grey hull, wreckage).
+sequence grey-tune-4-right      4.jpg     2080,320,1760,1840 11 --saturation 0
+sequence grey-tune-11741-left   11741.jpg 0,0,1600,2160      12 --saturation 0
+sequence grey-tune-36210-right  36210.jpg 1600,880,2240,1280 22 --saturation 0
+sequence grey-tune-27310-right  27310.jpg 2480,0,1360,2160   39 --saturation 0
+sequence grey-tune-37124-bottom 37124.jpg 0,900,3840,1260    43 --pan -2,1 --saturation 0
 # Validation: an oblique view with a strong perspective (near field at the bottom), a view
 # towards the horizon, and a nadir view with sun glint.
 sequence val-852-left      852.jpg   0,0,2560,2160      21

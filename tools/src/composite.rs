@@ -34,6 +34,10 @@ pub struct Params {
     /// displacement, at most `wave_px`, is left out), labelled in every frame as the
     /// pasted ones are.
     pub background_objects: Vec<Truth>,
+    /// How much of each pasted object's colour is kept: 1 as cut out; 0 its brightness
+    /// only, on the water's own colour (an object that stands out from the water in
+    /// luma and not in chroma: a white or grey hull, wreckage, a dark wetsuit).
+    pub saturation: f32,
 }
 
 impl Default for Params {
@@ -47,6 +51,7 @@ impl Default for Params {
             wave_px: 1.5,
             object_scale: (0.6, 1.2),
             background_objects: Vec::new(),
+            saturation: 1.0,
         }
     }
 }
@@ -407,8 +412,16 @@ impl Composite {
                     continue;
                 }
                 let pixel = (y * frame.width + x) * 3;
-                for (c, (&water, &local)) in patch.water.iter().zip(&local).enumerate() {
-                    let value = (patch.image.sample(px, py, c) - water) * gain + local;
+                // The object's difference from its own water, its colour kept by
+                // `saturation` and the rest of it as the same brightness in every channel.
+                let difference: [f32; 3] =
+                    core::array::from_fn(|c| patch.image.sample(px, py, c) - patch.water[c]);
+                let [r, g, b] = difference;
+                let luma = 0.299 * r + 0.587 * g + 0.114 * b;
+                let saturation = self.params.saturation;
+                for (c, &local) in local.iter().enumerate() {
+                    let kept = saturation * difference[c] + (1.0 - saturation) * luma;
+                    let value = kept * gain + local;
                     let slot = &mut frame.pixels[pixel + c];
                     *slot = (*slot as f32 * (1.0 - alpha) + value * alpha)
                         .round()
@@ -567,6 +580,58 @@ mod tests {
         let (_, later) = composite.frame(2);
         let shift = later[0].x - boxes[0].x;
         assert!((-6.0 - 1.5..=-6.0 + 1.5).contains(&shift), "{shift}");
+    }
+
+    #[test]
+    fn saturation_zero_pastes_the_brightness_on_the_waters_colour() {
+        // A red object on grey water, pasted on blue-green water: at saturation 1 the
+        // object keeps its colour; at 0 its pixels are the water's colour plus one
+        // brightness step in every channel (the red's luma over the grey).
+        let mut object = flat(30, 30, 60);
+        for y in 10..20 {
+            for x in 10..20 {
+                object.pixels[(y * 30 + x) * 3..][..3].copy_from_slice(&[220, 60, 60]);
+            }
+        }
+        let patch = Patch {
+            water: border_mean(&object),
+            image: object,
+            object: (10.0, 10.0, 10.0, 10.0),
+            category: 1,
+        };
+        let mut water = flat(800, 600, 0);
+        for pixel in water.pixels.chunks_exact_mut(3) {
+            pixel.copy_from_slice(&[40, 90, 110]);
+        }
+        let centre_of = |saturation: f32| {
+            let params = Params {
+                frames: 1,
+                objects: 1,
+                wave_px: 0.0,
+                object_scale: (1.0, 1.0),
+                saturation,
+                ..Params::default()
+            };
+            let composite = Composite::new(params, water.clone(), vec![patch.clone()]).unwrap();
+            let (frame, boxes) = composite.frame(0);
+            let b = &boxes[0];
+            let (cx, cy) = ((b.x + b.w / 2.0) as usize, (b.y + b.h / 2.0) as usize);
+            let at = (cy * frame.width + cx) * 3;
+            [0, 1, 2].map(|c| frame.pixels[at + c] as f32)
+        };
+        // (The object's bobbing scales its difference by up to 4%.)
+        let coloured = centre_of(1.0);
+        assert!(
+            coloured[0] > 180.0 && coloured[1..] == [90.0, 110.0],
+            "{coloured:?}"
+        );
+        let grey = centre_of(0.0);
+        let steps = [0, 1, 2].map(|c| grey[c] - [40.0, 90.0, 110.0][c]);
+        let luma = 0.299 * 160.0;
+        for step in steps {
+            assert!((step - luma).abs() <= 0.04 * luma + 1.0, "{grey:?}");
+            assert!((step - steps[0]).abs() <= 1.0, "{grey:?}");
+        }
     }
 
     #[test]

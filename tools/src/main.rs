@@ -19,10 +19,12 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).
        mroi composite --dataset DIR --background FILE.jpg --window X,Y,W,H --out DIR
                   [--frames 24] [--objects 14] [--seed 1] [--scale 0.5] [--pan 3,1.5]
-                  [--wave 1.5] [--holdout-last N] [--boxes X,Y,W,H,CATEGORY[;...]]
+                  [--wave 1.5] [--saturation 1] [--holdout-last N]
+                  [--boxes X,Y,W,H,CATEGORY[;...]]
   A labelled clip from real pixels: the dataset's labelled objects (without the last N
   frames of its longest video) pasted, drifting and bobbing, into an object-free window
-  of a real frame, with camera pan and moving water. --boxes labels the frame's own
+  of a real frame, with camera pan and moving water. --saturation 0 pastes each object's
+  brightness only, on the water's colour. --boxes labels the frame's own
   objects (boxes in the background image's pixels, each wholly inside the window: a box
   that is not is refused), which then move with its water; --objects 0 pastes none.
        mroi motion --input CLIP.y4m
@@ -251,6 +253,7 @@ fn composite(args: &[String]) -> Result<(), String> {
             "scale",
             "pan",
             "wave",
+            "saturation",
             "holdout-last",
             "boxes",
         ],
@@ -292,6 +295,7 @@ fn composite(args: &[String]) -> Result<(), String> {
             None => defaults.pan_px,
         },
         wave_px: options.get("wave", defaults.wave_px)?,
+        saturation: options.get("saturation", defaults.saturation)?,
         background_objects: match options.values.get("boxes") {
             Some(text) => background_boxes(text, (x, y, w, h))?,
             None => Vec::new(),
@@ -300,6 +304,9 @@ fn composite(args: &[String]) -> Result<(), String> {
     };
     if !(params.scale > 0.05 && params.scale <= 2.0) || params.frames == 0 || params.frames > 1000 {
         return Err("--scale must be in (0.05, 2], --frames in 1..1000".into());
+    }
+    if !(0.0..=1.0).contains(&params.saturation) {
+        return Err("--saturation must be in 0..=1".into());
     }
     let dataset = mroi_tools::dataset::Dataset::load(&dataset_dir)?;
     let objects = patches(&dataset, options.get("holdout-last", 0usize)?)?;
@@ -331,6 +338,7 @@ fn composite(args: &[String]) -> Result<(), String> {
             "scale": params.scale,
             "pan_px": [params.pan_px.0, params.pan_px.1],
             "wave_px": params.wave_px,
+            "saturation": params.saturation,
             "background_boxes": params.background_objects.len(),
         },
     }))?;
