@@ -400,6 +400,7 @@ impl Composite {
             (left.floor().max(0.0) as usize)..((left + ow).ceil().min(frame.width as f32) as usize);
         let y_range =
             (top.floor().max(0.0) as usize)..((top + oh).ceil().min(frame.height as f32) as usize);
+        let saturation = self.params.saturation;
         for y in y_range {
             for x in x_range.clone() {
                 let (px, py) = ((x as f32 - left) / zoom, (y as f32 - top) / zoom);
@@ -417,8 +418,7 @@ impl Composite {
                 let difference: [f32; 3] =
                     core::array::from_fn(|c| patch.image.sample(px, py, c) - patch.water[c]);
                 let [r, g, b] = difference;
-                let luma = 0.299 * r + 0.587 * g + 0.114 * b;
-                let saturation = self.params.saturation;
+                let luma = bt601_luma(r, g, b);
                 for (c, &local) in local.iter().enumerate() {
                     let kept = saturation * difference[c] + (1.0 - saturation) * luma;
                     let value = kept * gain + local;
@@ -476,6 +476,11 @@ fn local_mean(frame: &Rgb, cx: usize, cy: usize, radius: usize) -> [f32; 3] {
     sum.map(|s| (s / count.max(1.0)) as f32)
 }
 
+/// The BT.601 luma of a colour (or of a difference of colours).
+fn bt601_luma(r: f32, g: f32, b: f32) -> f32 {
+    0.299 * r + 0.587 * g + 0.114 * b
+}
+
 /// Packed RGB to I420 with the BT.601 full-range (JFIF) transform, chroma averaged
 /// over 2x2 pixels (width and height even).
 pub fn rgb_to_i420(image: &Rgb) -> Vec<u8> {
@@ -494,9 +499,7 @@ pub fn rgb_to_i420(image: &Rgb) -> Vec<u8> {
     for y in 0..h {
         for x in 0..w {
             let (r, g, b) = rgb(x, y);
-            luma[y * w + x] = (0.299 * r + 0.587 * g + 0.114 * b)
-                .round()
-                .clamp(0.0, 255.0) as u8;
+            luma[y * w + x] = bt601_luma(r, g, b).round().clamp(0.0, 255.0) as u8;
         }
     }
     for y in 0..h / 2 {
