@@ -557,7 +557,7 @@ typedef struct mroi_rect {
 #define MROI_COLOR_CONTRAST_OFF 1
 
 /**
- * On: multiply the error map by 0.1 + how far each place's chroma (Cb, Cr, on a grid of
+ * On: multiply the error map by 5 + how far each place's chroma (Cb, Cr, on a grid of
  * half the analysis resolution) stands out from its neighbourhood's mean (a window of
  * 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
  * one hue while its waves and glint change its brightness, and an object in it

@@ -3,7 +3,8 @@
 //! waves, glint and foam change mostly its brightness; a swimmer, a life raft, a boat or
 //! wreckage differs from it in colour too. The detector's error map is multiplied by
 //! [`OFFSET`] + the contrast, so that an error where the colour also stands out counts
-//! more than one where the colour is the water's.
+//! more than one where the colour is the water's, while an object of the water's own
+//! colour (a white or grey hull, a dark wetsuit) still keeps most of its error.
 //!
 //! Computed on a grid of half the analysis resolution (each point covers 2 x 2 analysis
 //! pixels), in integers up to the last division:
@@ -16,7 +17,7 @@
 //!   [`FLAT`], for water of one flat colour).
 //!
 //! A GRAY8 frame has no colour: the stage is then off. Chosen on the selection sequences
-//! (`BENCHMARKS.md`, session 28).
+//! (`BENCHMARKS.md`, session 28; the offset in session 37).
 
 use crate::config::{Layout, PixelFormat};
 use crate::error::{try_alloc, Result};
@@ -26,8 +27,11 @@ use crate::ingest::FrameView;
 pub const RADIUS: usize = 16;
 /// Added to the rows' mean distance (in Cb/Cr units) before dividing by it.
 pub const FLAT: f32 = 0.3;
-/// Added to the contrast: the share of the error kept where the colour is the water's.
-pub const OFFSET: f32 = 0.1;
+/// Added to the contrast (whose usual value is about 1): where the colour is the water's,
+/// the error counts `OFFSET / (OFFSET + 1)` of what it counts where the contrast is usual.
+/// 5 rather than a small share: objects of the water's own colour keep their error
+/// (`BENCHMARKS.md`, session 37).
+pub const OFFSET: f32 = 5.0;
 /// Cb and Cr are held in steps of 1/`STEPS`.
 const STEPS: f32 = 16.0;
 
@@ -515,7 +519,7 @@ mod tests {
         let at = |x: usize, y: usize| colour.factors()[y * colour.width + x];
         let inside = at(210, 105);
         let far = at(50, 50);
-        assert!(inside > 5.0, "the patch stands out: {inside}");
+        assert!(inside > OFFSET + 5.0, "the patch stands out: {inside}");
         assert_eq!(far, OFFSET, "far from the patch nothing changes: {far}");
     }
 
@@ -547,7 +551,7 @@ mod tests {
         for (a, b) in from_rgb.factors().iter().zip(from_nv12.factors()) {
             assert!((a - b).abs() < 0.05 * a.max(1.0), "{a} against {b}");
         }
-        assert!(from_rgb.factors().iter().any(|&f| f > 1.0));
+        assert!(from_rgb.factors().iter().any(|&f| f > OFFSET + 1.0));
     }
 
     /// The stage's definition computed directly, point by point: the rounded block
