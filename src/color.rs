@@ -548,7 +548,9 @@ mod tests {
         };
         let nv12 = nv12(w, h, yuv(water), [12, 4, 20, 8], yuv(boat));
         let from_nv12 = contrast_of(PixelFormat::Nv12, w, h, &nv12);
+        // The contrasts themselves agree (the offset would hide a difference in them).
         for (a, b) in from_rgb.factors().iter().zip(from_nv12.factors()) {
+            let (a, b) = (a - OFFSET, b - OFFSET);
             assert!((a - b).abs() < 0.05 * a.max(1.0), "{a} against {b}");
         }
         assert!(from_rgb.factors().iter().any(|&f| f > OFFSET + 1.0));
@@ -682,7 +684,9 @@ mod tests {
                 let expected = reference_factors(format, &layout, size, &data);
                 assert_eq!(colour.factors().len(), expected.len());
                 for (i, (&got, &want)) in colour.factors().iter().zip(&expected).enumerate() {
-                    let close = (got as f64 - want).abs() <= 1e-4 * want.max(1.0);
+                    // The contrast, without the offset that would hide a difference.
+                    let (got, want) = (got as f64 - OFFSET as f64, want - OFFSET as f64);
+                    let close = (got - want).abs() <= 1e-4 * want.max(1.0);
                     assert!(
                         close,
                         "{width}x{height}/{downscale} {format:?} point {i}: {got} against {want}"
