@@ -12,7 +12,9 @@
 #   train-*  the trainer learns from these (with the North Sea frames);
 #   tune-*   settings (calibration, its variant, defaults) and the trainer's checkpoint
 #            are chosen on these (real-tune-* too: the tuning frames' own objects;
-#            grey-tune-*: tune-* windows again, objects of the water's own colour);
+#            grey-tune-*: tune-* windows again, objects of the water's own colour;
+#            real-trainframe-*: the training frames' own objects, outside the windows
+#            that the trainer learns from);
 #   val-*    reported only; real-* too (the validation frames' own objects).
 # Windows (x, y, w, h in 4K pixels) were picked by eye to hold no object of the frame.
 # The objects come from every labelled frame but the North Sea video's last 19, which
@@ -76,6 +78,27 @@ sequence real-tune-36210-far 36210.jpg 1300,150,1920,800 68 --scale 1 --objects 
 1679,261,238,98,2;1323,470,200,110,2;2761,385,306,145,2;2525,628,45,45,1;2745,727,65,43,1"
 sequence real-tune-37124-far 37124.jpg 1700,40,1920,720  69 --scale 1 --objects 0 --boxes "\
 1737,74,262,107,2;1780,543,50,44,1;2267,647,76,66,1;2710,278,275,182,2"
+# Selection on the training frames' own objects (session 39): the six training frames
+# whole, the boxes of session 24 (drawn generously by eye on views at a third of the size,
+# reflections included), no object pasted. The trainer learns only from windows of these
+# frames that hold none of their objects; no training used these clips.
+sequence real-trainframe-20442 20442.jpg 0,0,3840,2160 71 --objects 0 --boxes "\
+630,1280,350,270,2;1910,1500,170,330,2;1700,885,95,65,1;1635,1075,80,70,1;1885,1085,105,70,1;\
+2150,1260,65,60,1;1490,1740,90,70,1"
+sequence real-trainframe-47281 47281.jpg 0,0,3840,2160 72 --objects 0 --boxes "\
+1415,200,95,125,1;1945,365,115,115,1;2645,755,500,275,2;2045,1045,110,95,1;1920,1270,135,140,1;\
+2455,1305,150,115,1;2445,1555,75,110,1;2720,1505,290,465,2"
+sequence real-trainframe-11493 11493.jpg 0,0,3840,2160 73 --objects 0 --boxes "\
+2195,615,130,220,2;1815,860,230,120,2;1825,975,60,50,1;1670,1030,95,70,1;1975,1135,70,60,1;\
+1605,1185,90,60,1;1910,1310,145,90,1;2240,1325,235,135,2"
+sequence real-trainframe-5042 5042.jpg 0,0,3840,2160 74 --objects 0 --boxes "\
+985,870,195,175,2;2125,590,170,110,2;2150,1020,215,125,2;1455,910,55,50,1;1625,985,55,55,1;\
+1760,1110,110,55,1"
+sequence real-trainframe-27001 27001.jpg 0,0,3840,2160 75 --objects 0 --boxes "\
+185,1120,240,165,2;550,1255,50,45,1;665,1200,65,50,1;1075,1285,65,45,1;1565,955,110,135,2;\
+1745,1075,125,170,2;2915,855,215,120,2;2825,5,60,50,2"
+sequence real-trainframe-34274 34274.jpg 0,0,3840,2160 76 --objects 0 --boxes "\
+3125,125,660,690,2;1125,1335,300,220,1"
 # Tuning on objects of the water's own colour (session 35): five tuning composites again,
 # their objects' brightness only (`--saturation 0`: a white or grey hull, wreckage).
 sequence grey-tune-4-right      4.jpg     2080,320,1760,1840 11 --saturation 0
