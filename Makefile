@@ -6,8 +6,11 @@
 #   make TARGET=aarch64-unknown-linux-gnu install PREFIX=/usr DESTDIR=/path/to/sysroot
 #
 # Installs:
-#   $(LIBDIR)/libmaritime_roi.so.$(VERSION), its soname link libmaritime_roi.so.$(MAJOR)
-#   and the development link libmaritime_roi.so; libmaritime_roi.a;
+#   $(LIBDIR)/libmaritime_roi.so.$(VERSION), stripped (its debug info split off into
+#   $(LIBDIR)/debug/libmaritime_roi.so.$(VERSION).debug, named by a .gnu_debuglink), its
+#   soname link libmaritime_roi.so.$(MAJOR) and the development link libmaritime_roi.so;
+#   libmaritime_roi.a with its debug info stripped (the unstripped archive in
+#   $(LIBDIR)/debug/libmaritime_roi.a, for firmware built with debug info);
 #   $(INCLUDEDIR)/maritime_roi.h; $(LIBDIR)/pkgconfig/maritime_roi.pc;
 #   $(LIBDIR)/cmake/maritime_roi/ (find_package(maritime_roi): targets
 #   maritime_roi::maritime_roi and maritime_roi::maritime_roi_static).
@@ -34,9 +37,13 @@ MAJOR := $(word 1,$(subst ., ,$(VERSION)))
 ifeq ($(TARGET),)
 BUILD_DIR ?= target/$(PROFILE)
 CARGO_TARGET_FLAG =
+OBJCOPY ?= objcopy
 else
 BUILD_DIR ?= target/$(TARGET)/$(PROFILE)
 CARGO_TARGET_FLAG = --target $(TARGET)
+# The cross binutils of the target's GNU triple (aarch64-unknown-linux-gnu ->
+# aarch64-linux-gnu-objcopy).
+OBJCOPY ?= $(subst -unknown-,-,$(TARGET))-objcopy
 endif
 ifeq ($(PROFILE),dev)
 CARGO_PROFILE_FLAG =
@@ -58,12 +65,24 @@ build:
 $(SHARED) $(STATIC):
 	$(CARGO) build --locked -p maritime-roi $(CARGO_PROFILE_FLAG) $(CARGO_TARGET_FLAG)
 
+DEBUGDIR = $(DESTDIR)$(LIBDIR)/debug
+
+# The shared library as distributions ship it: the debug info in a file of its own
+# (--only-keep-debug), the library stripped of it and of unneeded symbols, with a
+# .gnu_debuglink naming that file (and its CRC) for gdb and other debuggers.
 install: $(SHARED) $(STATIC)
-	$(INSTALL) -d $(DESTDIR)$(LIBDIR) $(DESTDIR)$(INCLUDEDIR) $(DESTDIR)$(PKGCONFIGDIR) $(DESTDIR)$(CMAKEDIR)
-	$(INSTALL) -m 755 $(SHARED) $(DESTDIR)$(LIBDIR)/libmaritime_roi.so.$(VERSION)
+	$(INSTALL) -d $(DESTDIR)$(LIBDIR) $(DEBUGDIR) $(DESTDIR)$(INCLUDEDIR) $(DESTDIR)$(PKGCONFIGDIR) $(DESTDIR)$(CMAKEDIR)
+	$(OBJCOPY) --only-keep-debug $(SHARED) $(DEBUGDIR)/libmaritime_roi.so.$(VERSION).debug
+	chmod 644 $(DEBUGDIR)/libmaritime_roi.so.$(VERSION).debug
+	$(OBJCOPY) --strip-unneeded --remove-section=.comment \
+	    --add-gnu-debuglink=$(DEBUGDIR)/libmaritime_roi.so.$(VERSION).debug \
+	    $(SHARED) $(DESTDIR)$(LIBDIR)/libmaritime_roi.so.$(VERSION)
+	chmod 755 $(DESTDIR)$(LIBDIR)/libmaritime_roi.so.$(VERSION)
 	ln -sf libmaritime_roi.so.$(VERSION) $(DESTDIR)$(LIBDIR)/libmaritime_roi.so.$(MAJOR)
 	ln -sf libmaritime_roi.so.$(MAJOR) $(DESTDIR)$(LIBDIR)/libmaritime_roi.so
-	$(INSTALL) -m 644 $(STATIC) $(DESTDIR)$(LIBDIR)/libmaritime_roi.a
+	$(INSTALL) -m 644 $(STATIC) $(DEBUGDIR)/libmaritime_roi.a
+	$(OBJCOPY) --strip-debug $(STATIC) $(DESTDIR)$(LIBDIR)/libmaritime_roi.a
+	chmod 644 $(DESTDIR)$(LIBDIR)/libmaritime_roi.a
 	$(INSTALL) -m 644 include/maritime_roi.h $(DESTDIR)$(INCLUDEDIR)/maritime_roi.h
 	sed -e 's|@PREFIX@|$(PREFIX)|g' -e 's|@EXEC_PREFIX@|$(EXEC_PREFIX)|g' \
 	    -e 's|@LIBDIR@|$(LIBDIR)|g' -e 's|@INCLUDEDIR@|$(INCLUDEDIR)|g' \
@@ -82,8 +101,9 @@ install: $(SHARED) $(STATIC)
 uninstall:
 	rm -f $(DESTDIR)$(LIBDIR)/libmaritime_roi.so.$(VERSION) $(DESTDIR)$(LIBDIR)/libmaritime_roi.so.$(MAJOR) \
 	    $(DESTDIR)$(LIBDIR)/libmaritime_roi.so $(DESTDIR)$(LIBDIR)/libmaritime_roi.a \
+	    $(DEBUGDIR)/libmaritime_roi.so.$(VERSION).debug $(DEBUGDIR)/libmaritime_roi.a \
 	    $(DESTDIR)$(INCLUDEDIR)/maritime_roi.h $(DESTDIR)$(PKGCONFIGDIR)/maritime_roi.pc \
 	    $(DESTDIR)$(CMAKEDIR)/maritime_roiConfig.cmake $(DESTDIR)$(CMAKEDIR)/maritime_roiConfigVersion.cmake
-	-rmdir $(DESTDIR)$(CMAKEDIR)
+	-rmdir $(DESTDIR)$(CMAKEDIR) $(DEBUGDIR)
 
 .PHONY: all build install uninstall

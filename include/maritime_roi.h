@@ -593,6 +593,10 @@ void mroi_config_default(struct mroi_config *cfg);
  * `*out` receives the context; on failure `*out` is untouched and
  * `mroi_last_error(NULL)` tells why (per thread).
  *
+ * The buffers come zeroed from the allocator, so the kernel maps their pages when a
+ * frame first writes them: the first frame that runs a detector's whole work takes
+ * longer once (at 1080p: 15-20 ms for the autoencoder, about 10 ms for gmm).
+ *
  * # Safety
  * `cfg` points to an `mroi_config` of `cfg->struct_size` bytes; `out` is writable.
  */

@@ -1,21 +1,22 @@
 #!/usr/bin/env bash
 # The Jetson Xavier's CPU (aarch64, ARMv8.2-A Carmel) in CI, under emulation (qemu-user):
-#  1. clippy -D warnings for the aarch64 target (the library, its tests and examples:
-#     what runs on the drone; the tools are x86-64 workstation programs);
-#  2. the release library for aarch64, linked by GNU ld (BFD) through the cross gcc,
+#  1. the release library for aarch64, linked by GNU ld (BFD) through the cross gcc,
 #     and for x86-64 linked by GNU ld too (rustup's default is rust-lld); both checked
-#     to export exactly the mroi_* functions under the soname;
-#  3. the library's Rust tests for aarch64 (the cross-test profile: release without
-#     LTO) run under qemu, the C and C++ tests among them built with the aarch64 cross
-#     compilers;
-#  4. `make install` of the aarch64 build into a sysroot prefix, the C demo built
+#     to export exactly the mroi_* functions under the soname, and to stay lean (the
+#     stripped library at most 2.5 MB, no tract in it);
+#  2. the library's Rust tests for aarch64 (the cross-test profile: release without
+#     LTO), built through Debian's clippy-driver so that the build also lints the
+#     library, its tests and examples for aarch64 with -D warnings (what runs on the
+#     drone; the tools are x86-64 workstation programs), and run under qemu, the C and
+#     C++ tests among them built with the aarch64 cross compilers;
+#  3. `make install` of the aarch64 build into a sysroot prefix, the C demo built
 #     against it with pkg-config, and its rectangles (and overlay) compared with the
 #     x86-64 build's for every detector, both simd settings, the f32 and int8 models:
 #     they must be byte-identical.
 # Emulation checks correctness, not speed. Installs what it needs
-# (scripts/install-deps.sh cross). With --build-only it lints and builds what steps 1-3
-# need and stops: .ci/run starts that beside scripts/test.sh, whose builds share nothing
-# with these (a cold build of either runs one large crate at a time for long stretches,
+# (scripts/install-deps.sh cross). With --build-only it builds what steps 1-2 need and
+# stops: .ci/run starts that beside scripts/test.sh, whose builds share nothing with
+# these (a cold build of either runs one large crate at a time for long stretches,
 # leaving the second core idle).
 #   scripts/cross-aarch64.sh [OUT_DIR]
 #   scripts/cross-aarch64.sh --build-only
@@ -74,12 +75,26 @@ check_exports() {  # LIBRARY NAME
     [ "$linker" = "GNU ld (BFD)" ] || { echo "cross-aarch64: $name was not linked by GNU ld" >&2; exit 1; }
 }
 
-step "clippy -D warnings for $target"
-PATH=/usr/bin:$PATH $debian_cargo clippy -p maritime-roi --all-targets --locked --target $target --quiet -- -D warnings
+# The firmware's library is lean: the stripped release library at most 2.5 MB (tract,
+# the reference the tests compare against, is a feature the release build leaves out).
+check_lean() {  # LIBRARY NAME OBJCOPY
+    local library=$1 name=$2 objcopy=$3 stripped size
+    stripped=$(mktemp)
+    "$objcopy" --strip-unneeded --remove-section=.comment "$library" "$stripped"
+    size=$(stat -c %s "$stripped")
+    rm -f "$stripped"
+    echo "cross-aarch64: $name: $(stat -c %s "$library") bytes as built, $size stripped"
+    [ "$size" -le 2621440 ] || { echo "cross-aarch64: $name stripped is over 2.5 MB" >&2; exit 1; }
+    if strings "$library" | grep -q 'tract_core\|tract-core'; then
+        echo "cross-aarch64: $name holds tract" >&2
+        exit 1
+    fi
+}
 
 step "release library for $target (GNU ld through aarch64-linux-gnu-gcc)"
 $debian_cargo build --release --locked --target $target -p maritime-roi --quiet
 check_exports "$release_dir/libmaritime_roi.so" "aarch64 release libmaritime_roi.so"
+check_lean "$release_dir/libmaritime_roi.so" "aarch64 release libmaritime_roi.so" aarch64-linux-gnu-objcopy
 
 step "release library for x86-64 with rustup's toolchain, linked by GNU ld instead of rust-lld"
 (
@@ -88,22 +103,27 @@ step "release library for x86-64 with rustup's toolchain, linked by GNU ld inste
         -Clinker-features=-lld -Clink-self-contained=-linker
 )
 check_exports target/release/libmaritime_roi.so "x86-64 release libmaritime_roi.so"
+check_lean target/release/libmaritime_roi.so "x86-64 release libmaritime_roi.so" objcopy
 
 # The library's tests for aarch64: one command for --build-only (which builds them) and
-# for the run (which then finds them built).
+# for the run (which then finds them built). The library and its tests are compiled
+# through Debian's clippy-driver (scripts/lint-env.sh): the build is the aarch64 lint.
 cross_test() {
-    CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
-        $debian_cargo test --profile cross-test -p maritime-roi --locked --target $target "$@"
+    (
+        . scripts/lint-env.sh   # Debian's clippy-driver, beside $RUSTC
+        CC=aarch64-linux-gnu-gcc CXX=aarch64-linux-gnu-g++ \
+            $debian_cargo "$@" --profile cross-test -p maritime-roi --locked --target $target
+    )
 }
 if [ -n "$build_only" ]; then
-    step "the test programs for $target (cross-test profile)"
+    step "the test programs for $target (cross-test profile), linted with clippy -D warnings"
 else
     step "Rust tests for $target under qemu"
 fi
 # The C tests link the cdylib beside the test programs: build it first.
-$debian_cargo build --profile cross-test -p maritime-roi --locked --target $target --quiet
+cross_test build --quiet
 if [ -n "$build_only" ]; then
-    cross_test --no-run --quiet
+    cross_test test --no-run --quiet
     step "built (--build-only)"
     exit 0
 fi
@@ -113,7 +133,7 @@ fi
 # slot and error path, and a soak of 3,000 frames takes under a minute. Everything else
 # runs in full.
 log="$out/tests.log"
-MROI_NO_ALLOC_ROUNDS=3 MROI_SOAK_FRAMES=3000 cross_test 2>&1 | tee "$log"
+MROI_NO_ALLOC_ROUNDS=3 MROI_SOAK_FRAMES=3000 cross_test test 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
 echo "cross-aarch64: Rust tests under qemu: ${passed} passed, ${failed} failed"
@@ -128,7 +148,7 @@ PKG_CONFIG_SYSROOT_DIR="$sysroot" PKG_CONFIG_LIBDIR="$sysroot/usr/lib/pkgconfig"
 # the optimisation level: the same operations in the same order). The whole workspace,
 # as scripts/test.sh builds it: a subset of its members would unify other features
 # (the server's) and compile the library, the tools and some of their crates again.
-(unset RUSTC RUSTDOC CARGO_TARGET_DIR; cargo build --workspace --all-targets --locked --quiet)
+(unset RUSTC RUSTDOC CARGO_TARGET_DIR; . scripts/lint-env.sh; cargo build --workspace --all-targets --locked --quiet)
 make -s -B -C c_examples LIBDIR="$PWD/target/debug" WITH_LIBAV=0 \
     DEMO="$out/demo-x86_64" EXAMPLE_CPP="$out/example-x86_64"
 readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }

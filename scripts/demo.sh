@@ -14,8 +14,9 @@ shift || true
 scripts/install-deps.sh demo
 
 # The library and the tools (not the benchmark server, a workspace member with a web
-# stack the demo does not need).
-cargo build --release -p maritime-roi -p mroi-tools --locked --quiet
+# stack the demo does not need; nor tract, the reference that only `mroi check-model`
+# and `mroi model-bench` run).
+cargo build --release -p maritime-roi -p mroi-tools --no-default-features --locked --quiet
 make -s -C c_examples LIBDIR=../target/release demo >/dev/null
 target/release/mroi synth --out "$out"
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip.json")

@@ -6,8 +6,9 @@
 # A snapshot holds, for frame_diff, mean_filter, gmm, the autoencoder (built-in model) and
 # its int8 model, and both simd settings: the C demo's rectangles on the demo clip
 # (`mroi synth`, 960x540, 24 frames, with attitude and merging), and, when
-# ../shared/data/seadronessee exists beside the checkout, `mroi eval --dump-rois` on its
-# labelled frames (the shared frames are not part of the repository).
+# ../shared/data exists beside the checkout, `mroi eval --dump-rois` on the labelled
+# frames of seadronessee/ and seagull-jaieo1/, every detector with the built-in model and
+# the autoencoder with the int8 model (the shared frames are not part of the repository).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,6 +34,7 @@ fi
 out=${1:?usage: scripts/rois-snapshot.sh OUT_DIR | --compare A B}
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
+. scripts/lint-env.sh   # the test build as scripts/test.sh makes it
 cargo build --workspace --all-targets --locked --quiet
 build=$(cd "${CARGO_TARGET_DIR:-target}/debug" && pwd)
 make -s -B -C c_examples LIBDIR="$build" DEMO="$out/.demo" EXAMPLE_CPP="$out/.example"
@@ -51,10 +53,14 @@ for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
     done
 done
 rm -f "$out/.demo" "$out/.example"
-shared=../shared/data/seadronessee
-if [ -d "$shared" ]; then
+for name in seadronessee seagull-jaieo1; do
+    shared=../shared/data/$name
+    [ -d "$shared" ] || continue
     "$build/mroi" eval --dataset "$shared" --detectors frame_diff,mean_filter,gmm,autoencoder \
-        --dump-rois "$out/seadronessee.jsonl" --json "$out/seadronessee-metrics.json" \
+        --dump-rois "$out/$name.jsonl" --json "$out/$name-metrics.json" \
         --plot /dev/null --progress false >/dev/null
-fi
+    "$build/mroi" eval --dataset "$shared" --detectors autoencoder --model models/default-int8.onnx \
+        --dump-rois "$out/$name-int8.jsonl" --json "$out/$name-int8-metrics.json" \
+        --plot /dev/null --progress false >/dev/null
+done
 echo "rois-snapshot: $(ls "$out" | wc -l) files in $out"

@@ -13,6 +13,7 @@ out=${1:-out/sanitize}
 mkdir -p "$out"
 scripts/install-deps.sh sanitize
 
+. scripts/lint-env.sh   # the test build as scripts/test.sh makes it
 cargo build --workspace --all-targets --locked --quiet   # the test build (scripts/test.sh)
 cc=$(command -v clang || command -v gcc)
 target/debug/mroi synth --out "$out/clip" --width 320 --height 240 --frames 10 >/dev/null

@@ -9,13 +9,15 @@ cd "$(dirname "$0")/.."
 scripts/install-deps.sh test
 
 cargo fmt --all -- --check
-cargo clippy --workspace --all-targets --locked -- -D warnings
+# The lint (clippy -D warnings on every target of the workspace) runs inside the build:
+# scripts/lint-env.sh compiles the workspace's crates through clippy-driver.
+. scripts/lint-env.sh
 # The C tests link target/debug/libmaritime_roi.so: a plain build makes sure the cdylib
 # exists (`cargo test` alone may build the library as an rlib only). With --all-targets,
 # because the tests' dev-dependencies change the features of shared crates (syn's, and
 # through the derive macros most of the tree): a build without them would compile the
-# whole tree a second time (13 minutes from an empty cache). sanitize.sh,
-# cross-aarch64.sh and rois-snapshot.sh build the same way, so that they find it built.
+# whole tree a second time. sanitize.sh, cross-aarch64.sh and rois-snapshot.sh build
+# the same way, so that they find it built.
 cargo build --workspace --all-targets --locked
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT

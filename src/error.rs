@@ -152,14 +152,44 @@ macro_rules! error {
 /// Result of a library operation.
 pub type Result<T> = core::result::Result<T, Error>;
 
-/// Reserves a zero-filled vector of `len` elements, reporting failure instead of aborting.
-pub fn try_alloc<T: Clone + Default>(len: usize, what: &str) -> Result<Vec<T>> {
-    let mut buffer = Vec::new();
-    buffer
-        .try_reserve_exact(len)
-        .map_err(|_| error!(OutOfMemory, "cannot reserve {len} elements for {what}"))?;
-    buffer.resize(len, T::default());
-    Ok(buffer)
+/// Element types whose all-zero bytes are a valid value, equal to their default.
+///
+/// # Safety
+/// Every implementor has no padding and no invalid bit pattern of all zeros, and
+/// `T::default()` is the all-zero value.
+pub unsafe trait Zeroable: Copy + Default {}
+
+/// Declares [`Zeroable`] for types whose zero bytes are their zero (and default) value.
+macro_rules! zeroable {
+    ($($t:ty),*) => {
+        // SAFETY: plain integers, IEEE floats (half precision too) and bool, and arrays
+        // of them: no padding, and zero bytes are 0, +0.0 and false.
+        $(unsafe impl Zeroable for $t {})*
+    };
+}
+zeroable!(u8, u16, u32, u64, usize, i8, i16, i32, i64);
+zeroable!(f32, f64, bool, half::f16, [u32; 2]);
+
+/// Reserves a zero-filled vector of `len` elements, reporting failure instead of
+/// aborting. The memory comes zeroed from the allocator (`calloc`): a large buffer is
+/// fresh pages from the kernel, which cost nothing until first written, so create does
+/// not write every buffer once only to have the first frame write it again.
+pub fn try_alloc<T: Zeroable>(len: usize, what: &str) -> Result<Vec<T>> {
+    let fail = || error!(OutOfMemory, "cannot reserve {len} elements for {what}");
+    let layout = std::alloc::Layout::array::<T>(len).map_err(|_| fail())?;
+    if layout.size() == 0 {
+        let mut buffer = Vec::new();
+        buffer.resize(len, T::default());
+        return Ok(buffer);
+    }
+    // SAFETY: the layout's size is not zero.
+    let pointer = unsafe { std::alloc::alloc_zeroed(layout) }.cast::<T>();
+    if pointer.is_null() {
+        return Err(fail());
+    }
+    // SAFETY: allocated by the global allocator with the layout of `len` elements of
+    // `T` (capacity = length = len), and all-zero bytes are valid values of `T`.
+    Ok(unsafe { Vec::from_raw_parts(pointer, len, len) })
 }
 
 #[cfg(test)]
@@ -181,6 +211,21 @@ mod tests {
         let err = error!(InvalidArgument, "width {} too small", 3);
         assert_eq!(err.kind, ErrorKind::InvalidArgument);
         assert_eq!(err.message.as_str(), "width 3 too small");
+    }
+
+    #[test]
+    fn try_alloc_gives_zeros_of_the_length_asked() {
+        // Large (fresh pages), small (from the heap) and empty, the first written and
+        // dropped so that the next may reuse its memory.
+        for len in [3 << 20, 1000, 0] {
+            let mut floats = try_alloc::<f32>(len, "test").unwrap();
+            assert_eq!((floats.len(), floats.capacity()), (len, len));
+            assert!(floats.iter().all(|v| v.to_bits() == 0));
+            floats.iter_mut().for_each(|v| *v = 1.5);
+            drop(floats);
+            let pairs = try_alloc::<[u32; 2]>(len, "test").unwrap();
+            assert!(pairs.iter().all(|p| *p == [0, 0]));
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The crate's shape, checked: the C boundary is one-way (only `src/ffi/` knows C
 //! types, raw C pointers and `extern "C"`), the modules of `src/` import each other
-//! without a loop, and the safe Rust API's pipeline can move between threads.
+//! without a loop, the safe Rust API's pipeline can move between threads, and the
+//! library firmware links depends on no inference engine.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -157,4 +158,47 @@ fn a_pipeline_can_move_to_another_thread() {
     .join()
     .unwrap();
     assert_eq!(pushed, 1);
+}
+
+#[test]
+fn the_shipped_library_depends_on_no_inference_engine() {
+    // What a firmware build of the library compiles and links (normal dependencies, no
+    // feature): tract is the tests' and tools' reference, behind the `tract` feature.
+    let manifest = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
+    let out = std::process::Command::new(env!("CARGO"))
+        .args([
+            "tree",
+            "--locked",
+            "--offline",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .args(["-p", "maritime-roi", "--manifest-path"])
+        .arg(&manifest)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let tree = String::from_utf8(out.stdout).unwrap();
+    let crates: BTreeSet<&str> = tree
+        .lines()
+        .filter_map(|line| line.split_whitespace().next())
+        .collect();
+    for engine in [
+        "tract-onnx",
+        "tract-core",
+        "tract-linalg",
+        "ndarray",
+        "onnxruntime",
+    ] {
+        assert!(!crates.contains(engine), "{engine} in:\n{tree}");
+    }
+    for needed in ["maritime-roi", "nalgebra", "half", "prost"] {
+        assert!(crates.contains(needed), "{needed} not in:\n{tree}");
+    }
 }

@@ -332,7 +332,7 @@ mod c_api {
         proto.metadata_props.retain(|p| p.key != key);
         proto
             .metadata_props
-            .push(tract_onnx::pb::StringStringEntryProto {
+            .push(maritime_roi::model::onnx::StringStringEntryProto {
                 key: key.into(),
                 value: value.into(),
             });
@@ -614,7 +614,7 @@ fn int8_kernels_are_within_one_step_of_the_f32_reference_layer_by_layer() {
 /// `i` (in row `row`) of frame `f` is `value(i, f, row)`.
 fn shipped_int8_at_330x64(
     value: impl Fn(usize, usize, usize) -> usize,
-) -> (tract_onnx::pb::ModelProto, Vec<Vec<u8>>) {
+) -> (maritime_roi::model::onnx::ModelProto, Vec<Vec<u8>>) {
     let mut proto = decode(include_bytes!("../models/default-int8.onnx")).unwrap();
     maritime_roi::model::network::retarget(&mut proto, 330, 64).unwrap();
     let frames = (0..5)
@@ -743,6 +743,124 @@ fn int8_qdq_models_match_tract() {
         },
         1e-5,
     );
+}
+
+/// The library's own protobuf messages decode every model of the family exactly as
+/// tract's do (the same fields, re-encoded to the same bytes), and every model the
+/// library's parser accepts, tract loads, type-checks and optimises with the contract's
+/// output shape: the check `mroi_create` ran with tract before the library had its own
+/// decoder, now made once here for the whole family.
+#[test]
+fn the_parser_accepts_what_tract_accepts_across_the_model_family() {
+    use prost::Message;
+    let base = Architecture::base(96, 54);
+    let mut models: Vec<(String, Vec<u8>)> = vec![
+        (
+            "default.onnx".into(),
+            include_bytes!("../models/default.onnx").to_vec(),
+        ),
+        (
+            "default-int8.onnx".into(),
+            include_bytes!("../models/default-int8.onnx").to_vec(),
+        ),
+    ];
+    let family = [
+        base.clone(),
+        Architecture::base(77, 45),
+        Architecture {
+            channels: 3,
+            ..base.clone()
+        },
+        Architecture {
+            predicts_scale: true,
+            ..base.clone()
+        },
+        Architecture {
+            int8: true,
+            ..base.clone()
+        },
+        Architecture {
+            int8: true,
+            skips: Skips::Concat,
+            ..base.clone()
+        },
+        Architecture {
+            skips: Skips::Add,
+            ..base.clone()
+        },
+        Architecture {
+            skips: Skips::AddBeforeActivation,
+            ..base.clone()
+        },
+        Architecture {
+            skips: Skips::Concat,
+            ..Architecture::base(131, 77)
+        },
+        Architecture {
+            history: 2,
+            output: Activation::Identity,
+            ..base.clone()
+        },
+    ];
+    for arch in &family {
+        models.push((format!("{arch:?}"), onnx_bytes(arch)));
+    }
+    // The shipped model re-targeted as `mroi_create` re-targets it.
+    let retargeted =
+        maritime_roi::model::network::retargeted_bytes(&models[0].1, 1920 / 2, 1088 / 2)
+            .unwrap()
+            .unwrap();
+    models.push(("default.onnx re-targeted to 960x544".into(), retargeted));
+    for (name, bytes) in &models {
+        let ours = decode(bytes).unwrap();
+        let theirs = tract_onnx::onnx()
+            .proto_model_for_read(&mut &bytes[..])
+            .unwrap();
+        assert_eq!(ours.encode_to_vec(), theirs.encode_to_vec(), "{name}");
+        // The exported files were written by prost too: nothing in them is unknown to
+        // either decoder. (The shipped ones were written by PyTorch's exporter, whose
+        // encoding of the same fields differs in bytes.)
+        if !name.starts_with("default") {
+            assert_eq!(&ours.encode_to_vec(), bytes, "{name}");
+        }
+        let network = Network::parse(&ours).unwrap();
+        let info = &network.info;
+        let (_, shape) = tract_plan(&ours, info).unwrap();
+        assert_eq!(
+            shape,
+            [1, info.output_channels(), info.height, info.width],
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn a_chain_of_layers_keeps_its_tensors_in_two_shared_buffers() {
+    // The base model at 960x576 (1080p analysed at 960x540, padded): the encoder's first
+    // output (16 x 480 x 288) and the decoder's last inner one share a buffer, the
+    // second largest (16 x 240 x 144) another, and every smaller tensor one of the two.
+    let arch = Architecture::base(960, 576);
+    let network = Network::parse(&decode(&onnx_bytes(&arch)).unwrap()).unwrap();
+    let executor = Executor::new(network).unwrap();
+    assert_eq!(
+        executor.tensor_bytes(),
+        (16 * 480 * 288 + 16 * 240 * 144) * 4
+    );
+    // On the integer path, the codes of every layer's input (4 channels per word): the
+    // frames and the 16-channel tensors at 480 x 288, one buffer each.
+    let int8 = Architecture { int8: true, ..arch };
+    let network = Network::parse(&decode(&onnx_bytes(&int8)).unwrap()).unwrap();
+    let executor = Executor::new(network).unwrap();
+    assert!(executor.runs_int8());
+    assert_eq!(executor.tensor_bytes(), (960 * 576 + 4 * 480 * 288) * 4);
+    // With skips every encoder output a decoder layer adds is kept until then: more.
+    let skips = Architecture {
+        skips: Skips::Add,
+        ..Architecture::base(960, 576)
+    };
+    let network = Network::parse(&decode(&onnx_bytes(&skips)).unwrap()).unwrap();
+    let executor = Executor::new(network).unwrap();
+    assert!(executor.tensor_bytes() > (16 * 480 * 288 + 16 * 240 * 144) * 4);
 }
 
 #[test]

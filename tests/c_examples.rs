@@ -284,6 +284,26 @@ fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
         PathBuf::from(format!("libmaritime_roi.so.{major}"))
     );
     assert!(libdir.join("libmaritime_roi.a").is_file());
+    // Stripped, with the debug info in lib/debug/ and named by a .gnu_debuglink; the
+    // archive stripped too, its unstripped copy beside the shared library's debug file.
+    let sections = |path: &Path| run(Command::new("readelf").args(["-S", "-W"]).arg(path));
+    let installed = sections(&libdir.join(&real));
+    assert!(!installed.contains(".debug_info"), "{installed}");
+    assert!(installed.contains(".gnu_debuglink"), "{installed}");
+    let debuglink = run(Command::new("readelf")
+        .args(["-p", ".gnu_debuglink"])
+        .arg(libdir.join(&real)));
+    let debug_file = format!("{real}.debug");
+    assert!(debuglink.contains(&debug_file), "{debuglink}");
+    assert!(sections(&libdir.join("debug").join(&debug_file)).contains(".debug_info"));
+    let archive_sections = |path: &Path| {
+        run(Command::new("objdump").args(["-h"]).arg(path))
+            .lines()
+            .filter(|line| line.contains(".debug_info"))
+            .count()
+    };
+    assert_eq!(archive_sections(&libdir.join("libmaritime_roi.a")), 0);
+    assert!(archive_sections(&libdir.join("debug/libmaritime_roi.a")) > 0);
     assert_eq!(
         std::fs::read(prefix.join("include/maritime_roi.h")).unwrap(),
         std::fs::read(root().join("include/maritime_roi.h")).unwrap()

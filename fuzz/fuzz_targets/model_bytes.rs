@@ -1,19 +1,30 @@
 //! Model loading from random and mutated ONNX bytes (corpus: small models of the
 //! contract in `fuzz/seeds/model_bytes`). The context is configured for the size and
-//! history the bytes declare (when they parse that far), so mutations reach the graph
-//! parser, tract's checks and the executor. Invariants: no panic escapes, every status
-//! is a documented one, a model that is accepted runs six frames with every rectangle
-//! inside the frame.
+//! history the bytes declare (when they parse that far), so mutations reach the
+//! protobuf decoder, the graph parser and the executor. Invariants: no panic escapes,
+//! every status is a documented one; the library's protobuf messages decode exactly
+//! what tract's decode (the same bytes accepted, re-encoded alike); a model that is
+//! accepted, tract loads with the contract's output shape, and it runs six frames with
+//! every rectangle inside the frame.
 //!
 //!     cargo +nightly fuzz run model_bytes fuzz/seeds/model_bytes -- -max_total_time=60
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 use maritime_roi::ffi::*;
-use maritime_roi::model::network::{decode, metadata};
+use maritime_roi::model::network::{decode, metadata, tract_plan};
+use maritime_roi::model::Network;
+use prost::Message;
 use std::ptr::null_mut;
 
 fuzz_target!(|data: &[u8]| {
+    let ours = decode(data);
+    let theirs = tract_onnx::onnx().proto_model_for_read(&mut &data[..]);
+    match (&ours, &theirs) {
+        (Ok(a), Ok(b)) => assert_eq!(a.encode_to_vec(), b.encode_to_vec()),
+        (Err(_), Err(_)) => {}
+        _ => panic!("the library's decoder and tract's disagree on these bytes"),
+    }
     // The declared size and history, if any (else a small default the bytes must fail).
     let (mut width, mut height, mut history) = (32u32, 24u32, 4u32);
     if let Ok(info) = decode(data).and_then(|proto| metadata(&proto)) {
@@ -51,6 +62,11 @@ fuzz_target!(|data: &[u8]| {
         assert!(ctx.is_null());
         return;
     }
+    // What the library accepts, tract loads, with the contract's output shape.
+    let proto = ours.expect("accepted bytes decode");
+    let info = Network::parse(&proto).expect("accepted bytes parse").info;
+    let (_, shape) = tract_plan(&proto, &info).expect("tract loads an accepted model");
+    assert_eq!(shape, [1, info.output_channels(), info.height, info.width]);
     let (w, h) = (cfg.width as usize, cfg.height as usize);
     let mut pixels = vec![0u8; w * h];
     let mut rects = vec![mroi_rect::default(); 512];

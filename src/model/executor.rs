@@ -71,6 +71,7 @@ const BLOCK: usize = 4;
 
 /// One term of the kernel's sum.
 #[derive(Clone, Copy, Default)]
+#[repr(C)]
 pub(super) struct Tap {
     /// Start of the input run in the prepared rows.
     pub(super) offset: usize,
@@ -78,6 +79,9 @@ pub(super) struct Tap {
     /// the int8 path).
     pub(super) weights: usize,
 }
+
+// SAFETY: two `usize` fields in C layout (no padding); zero bytes are the default.
+unsafe impl crate::error::Zeroable for Tap {}
 
 /// Which arithmetic an [`Executor`] runs a QDQ int8 model with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -185,8 +189,10 @@ pub struct Executor {
     /// What [`Executor::run`] uses.
     cpu: CpuLevel,
     plans: Vec<LayerPlan>,
-    /// Output of every layer but the last, `[channels][rows][columns]`.
-    activations: Vec<Vec<f32>>,
+    /// The outputs of the layers but the last, `[channels][rows][columns]`: tensor `t`
+    /// (the output of layer `t - 1`) is `activations.buffers[activations.of[t]]`, which
+    /// it shares with the tensors whose lifetimes do not overlap its own.
+    activations: Shared<f32>,
     /// The calling thread's scratch rows.
     scratch: ScratchBuffers,
     /// The integer path's plans and tensors, when it runs the model.
@@ -195,11 +201,98 @@ pub struct Executor {
 
 /// What the integer path keeps: every layer's integer plan, the input's codes, and
 /// every tensor but the output as codes, `[group][rows][columns]` (tensor `t`, as
-/// numbered in [`Layer::inputs`], is `codes[t]`).
+/// numbered in [`Layer::inputs`], is `codes.buffers[codes.of[t]]`).
 struct Int8State {
     layers: Vec<IntLayer>,
     input: InputCodes,
-    codes: Vec<Vec<u32>>,
+    codes: Shared<u32>,
+}
+
+/// Buffers that tensors share: a tensor is written into a buffer whose last tensor no
+/// layer reads any more, so a chain of layers needs two buffers, not one per layer
+/// (the base model at 960x576: 11.1 MB of activations instead of 22.3 MB).
+struct Shared<T> {
+    /// The buffers, each as long as the longest tensor it holds.
+    buffers: Vec<Vec<T>>,
+    /// The buffer of tensor `t` (numbered as [`Layer::inputs`]; `usize::MAX` for a
+    /// tensor kept in none).
+    of: Vec<usize>,
+}
+
+impl<T: crate::error::Zeroable> Shared<T> {
+    /// Buffers for the tensors of `network` whose lengths `lengths` gives (`None`: not
+    /// kept), tensor `t` written by layer `t - 1` (tensor 0 before the first layer)
+    /// and read by the layers whose inputs or `Add` name it.
+    fn new(network: &Network, lengths: &[Option<usize>]) -> Result<Self> {
+        let mut last_read = vec![0usize; network.layers.len() + 1];
+        for (index, layer) in network.layers.iter().enumerate() {
+            let adds = layer.post.iter().filter_map(|op| match op {
+                PostOp::Add(t) => Some(*t),
+                _ => None,
+            });
+            for t in layer.inputs.iter().copied().chain(adds) {
+                last_read[t] = last_read[t].max(index);
+            }
+        }
+        // (length, tensor it holds last) of each buffer.
+        let mut planned: Vec<(usize, usize)> = Vec::new();
+        let mut of = vec![usize::MAX; lengths.len()];
+        for (t, length) in lengths.iter().enumerate() {
+            let Some(length) = *length else { continue };
+            // Free: its last tensor is read by no layer from t's writer (layer t - 1) on.
+            let free = |(_, (_, held)): &(usize, &(usize, usize))| last_read[*held] + 1 < t;
+            let fitting = planned
+                .iter()
+                .enumerate()
+                .filter(free)
+                .filter(|(_, (len, _))| *len >= length)
+                .min_by_key(|(_, (len, _))| *len);
+            let chosen = match fitting {
+                Some((b, _)) => b,
+                // None fits: grow the longest free one, or add one.
+                None => match planned
+                    .iter()
+                    .enumerate()
+                    .filter(free)
+                    .max_by_key(|(_, (len, _))| *len)
+                {
+                    Some((b, _)) => b,
+                    None => {
+                        planned.push((0, t));
+                        planned.len() - 1
+                    }
+                },
+            };
+            planned[chosen] = (planned[chosen].0.max(length), t);
+            of[t] = chosen;
+        }
+        let buffers = planned
+            .iter()
+            .map(|&(length, _)| try_alloc(length, "autoencoder activations"))
+            .collect::<Result<_>>()?;
+        Ok(Self { buffers, of })
+    }
+
+    /// Takes tensor `t`'s buffer out to be written (no allocation: an empty vector is
+    /// left in its place); [`Shared::put_back`] returns it.
+    fn take(&mut self, t: usize) -> Vec<T> {
+        core::mem::take(&mut self.buffers[self.of[t]])
+    }
+
+    /// Returns the buffer [`Shared::take`] took for tensor `t`.
+    fn put_back(&mut self, t: usize, buffer: Vec<T>) {
+        self.buffers[self.of[t]] = buffer;
+    }
+
+    /// Tensor `t`, to be read.
+    fn tensor(&self, t: usize) -> &[T] {
+        &self.buffers[self.of[t]]
+    }
+
+    /// Bytes held.
+    fn bytes(&self) -> usize {
+        self.buffers.iter().map(Vec::len).sum::<usize>() * core::mem::size_of::<T>()
+    }
 }
 
 /// Read access to the tensors of one run: the network's input and the stored outputs
@@ -208,8 +301,8 @@ struct Source<'a> {
     input: &'a Input<'a>,
     /// The network's rounding of its input (quantised models).
     quantize_input: Option<Quantization>,
-    /// Output of layer `k`, `[channels][rows][columns]`, is `stored[k]` (tensor `k + 1`).
-    stored: &'a [Vec<f32>],
+    /// The stored outputs of layers (tensors 1 and on, [`Shared::tensor`]).
+    stored: &'a Shared<f32>,
 }
 
 impl Source<'_> {
@@ -261,7 +354,7 @@ impl Source<'_> {
         let (rows, width) = (layer.in_size.0, layer.in_size.1);
         let at = (c * rows + iy) * width;
         let (first, second) = if t > 0 {
-            let src = &self.stored[t - 1][at..][..width];
+            let src = &self.stored.tensor(t)[at..][..width];
             split_padded(src, pl, prepared, phase_len, 0.0, |v| v)
         } else if let Input::Frames(frames) = self.input {
             let src = &frames[c][iy * width..][..width];
@@ -288,7 +381,7 @@ impl Source<'_> {
         let width = dst.len();
         let at = (c * rows + iy) * width;
         if t > 0 {
-            dst.copy_from_slice(&self.stored[t - 1][at..][..width]);
+            dst.copy_from_slice(&self.stored.tensor(t)[at..][..width]);
             return;
         }
         match self.input {
@@ -299,6 +392,16 @@ impl Source<'_> {
             dst.iter_mut().for_each(|v| *v = q.apply(*v));
         }
     }
+}
+
+/// The buffer a layer writes, taken out of [`Shared`] while the layer runs.
+enum Written {
+    /// A float tensor's buffer.
+    Floats(Vec<f32>),
+    /// An integer tensor's buffer.
+    Codes(Vec<u32>),
+    /// The run's output (the caller's tensor or error map).
+    Output,
 }
 
 /// Where a layer's output rows go: raw pointers, because several threads write
@@ -433,7 +536,6 @@ impl Executor {
 
     /// As [`Executor::with_threads`], with the arithmetic for a QDQ int8 model chosen.
     pub fn build(network: Network, threads: usize, arithmetic: Arithmetic) -> Result<Self> {
-        let mut activations = Vec::new();
         let mut plans = Vec::new();
         let mut sizes = ScratchSizes {
             prepared: 0,
@@ -476,23 +578,33 @@ impl Executor {
             Arithmetic::Auto => int8::plans(&network, &out_padded)?,
             Arithmetic::Float => None,
         };
-        let mut codes = Vec::new();
-        for (index, layer) in network.layers.iter().enumerate() {
-            let (rows, columns) = layer.in_size;
-            let (oh, ow) = layer.out_size;
-            if int8.is_some() {
-                // Tensor `index` (the layer's input) as codes, 4 channels per word.
-                codes.push(try_alloc(
-                    layer.in_channels.div_ceil(4) * rows * columns,
-                    "autoencoder activations",
-                )?);
-            } else if index + 1 < network.layers.len() {
-                activations.push(try_alloc(
-                    layer.out_channels * oh * ow,
-                    "autoencoder activations",
-                )?);
-            }
-        }
+        let count = network.layers.len();
+        // Tensor `index` (layer `index`'s input) as codes, 4 channels per word, on the
+        // integer path; else the float outputs of every layer but the last.
+        let code_lengths: Vec<Option<usize>> = network
+            .layers
+            .iter()
+            .map(|layer| Some(layer.in_channels.div_ceil(4) * layer.in_size.0 * layer.in_size.1))
+            .collect();
+        let float_lengths: Vec<Option<usize>> = (0..count)
+            .map(|t| match t {
+                0 => None,
+                _ => {
+                    let layer = &network.layers[t - 1];
+                    Some(layer.out_channels * layer.out_size.0 * layer.out_size.1)
+                }
+            })
+            .collect();
+        let (activations, codes) = match int8 {
+            Some(_) => (
+                Shared::new(&network, &[])?,
+                Shared::new(&network, &code_lengths)?,
+            ),
+            None => (
+                Shared::new(&network, &float_lengths)?,
+                Shared::new(&network, &[])?,
+            ),
+        };
         sizes.int8 = int8.is_some();
         let helpers = (1..threads.clamp(1, MAX_THREADS))
             .map(|_| Helper::spawn(ScratchBuffers::new(sizes)?))
@@ -510,6 +622,12 @@ impl Executor {
                 codes,
             }),
         })
+    }
+
+    /// Bytes of the tensors kept between layers (float activations, or int8 codes on
+    /// the integer path), in the buffers they share.
+    pub fn tensor_bytes(&self) -> usize {
+        self.activations.bytes() + self.int8.as_ref().map_or(0, |state| state.codes.bytes())
     }
 
     /// Whether the model runs on the integer path.
@@ -585,29 +703,34 @@ impl Executor {
         };
         if let Some(state) = self.int8.as_mut() {
             let (rows, columns) = self.network.layers[0].in_size;
-            int8::pack_input(&input, &state.input, rows * columns, &mut state.codes[0]);
+            let mut codes = state.codes.take(0);
+            int8::pack_input(&input, &state.input, rows * columns, &mut codes);
+            state.codes.put_back(0, codes);
         }
         for index in 0..count {
-            let stored = index.min(self.activations.len());
-            let (done, rest) = self.activations.split_at_mut(stored);
+            // The layer's output tensor (`index + 1`), taken out of the buffers it shares
+            // while the layer reads the others, on the float or the integer path.
+            let stored = index + 1 < count;
+            let mut written = match (&mut self.int8, stored) {
+                (Some(state), true) => Written::Codes(state.codes.take(index + 1)),
+                (None, true) => Written::Floats(self.activations.take(index + 1)),
+                (_, false) => Written::Output,
+            };
             let source = Source {
                 input: &input,
                 quantize_input: self.network.quantize_input,
-                stored: done,
+                stored: &self.activations,
             };
-            // On the integer path: the layer's input codes and where its output goes.
-            let mut int8 = None;
-            let mut dest = match rest.first_mut() {
-                Some(activations) if index + 1 < count => Dest::Tensor(activations.as_mut_ptr()),
-                _ => dest_last,
+            let dest = match &mut written {
+                Written::Floats(buffer) => Dest::Tensor(buffer.as_mut_ptr()),
+                Written::Codes(buffer) => Dest::Codes(buffer.as_mut_ptr()),
+                Written::Output => dest_last,
             };
-            if let Some(state) = self.int8.as_mut() {
-                let (read, written) = state.codes.split_at_mut(index + 1);
-                int8 = Some((&state.layers[index], read[index].as_slice()));
-                if let Some(codes) = written.first_mut() {
-                    dest = Dest::Codes(codes.as_mut_ptr());
-                }
-            }
+            // On the integer path: the layer's input codes.
+            let int8 = self
+                .int8
+                .as_ref()
+                .map(|state| (&state.layers[index], state.codes.tensor(index)));
             let layer = &self.network.layers[index];
             let job = LayerJob {
                 layer,
@@ -641,6 +764,15 @@ impl Executor {
                 started.iter().all(|h| !h.panicked()),
                 "an executor thread panicked"
             );
+            match written {
+                Written::Floats(buffer) => self.activations.put_back(index + 1, buffer),
+                Written::Codes(buffer) => {
+                    if let Some(state) = self.int8.as_mut() {
+                        state.codes.put_back(index + 1, buffer);
+                    }
+                }
+                Written::Output => {}
+            }
         }
     }
 }
@@ -1604,7 +1736,7 @@ fn finish_row(job: &LayerJob<'_>, scratch: &mut Scratch<'_>, at: (usize, usize),
     for op in &layer.post {
         if let PostOp::Add(t) = *op {
             let (oh, ow) = layer.out_size;
-            let skip = &source.stored[t - 1][(oc * oh + oy) * ow..][..ow];
+            let skip = &source.stored.tensor(t)[(oc * oh + oy) * ow..][..ow];
             dst.iter_mut().zip(skip).for_each(|(v, &s)| *v += s);
         } else {
             apply_elementwise(*op, dst);

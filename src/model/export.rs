@@ -5,8 +5,8 @@
 //! (so any analysis resolution works), LeakyReLU between layers, sigmoid at the end.
 
 use super::network::Activation;
+use super::onnx as pb;
 use prost::Message;
-use tract_onnx::pb;
 
 /// The architecture to write.
 #[derive(Clone, Debug)]

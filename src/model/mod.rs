@@ -9,6 +9,7 @@ pub mod executor;
 pub mod export;
 mod int8;
 pub mod network;
+pub mod onnx;
 mod parse;
 mod threads;
 
@@ -50,9 +51,8 @@ pub fn padded_size(width: usize, height: usize) -> (usize, usize) {
 
 /// Reads, parses and checks the configured model: its metadata must match the
 /// configuration (history, analysis resolution) and itself (1 channel is `luma`, 3 are
-/// `rgb`, which the ingest then feeds from any pixel format); for the CPU executor, tract must
-/// also load, type-check and optimise it for the contract's input shape and agree on
-/// the output shape.
+/// `rgb`, which the ingest then feeds from any pixel format); for the CPU executor, the
+/// graph must be one the executor runs, with the contract's output shape.
 pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<LoadedModel> {
     let mut bytes: std::borrow::Cow<'_, [u8]> = match &config.model {
         Some(ModelSource::Bytes(bytes)) => bytes.as_slice().into(),
@@ -112,16 +112,6 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
         });
     }
     let network = Network::parse(&proto)?;
-    let (_, shape) = network::tract_plan(&proto, info)?;
-    if shape != [1, info.output_channels(), info.height, info.width] {
-        return Err(error!(
-            Model,
-            "tract infers an output of {shape:?}, the contract needs [1, {}, {}, {}]",
-            info.output_channels(),
-            info.height,
-            info.width
-        ));
-    }
     Ok(LoadedModel {
         info: info.clone(),
         network: Some(network),

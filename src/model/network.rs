@@ -3,16 +3,17 @@
 //! `Concat` skips as lists of inputs, read from an ONNX file that follows the model
 //! contract (`models/README.md`).
 //!
-//! The ONNX graph is read node by node (`tract_onnx::pb`, one method per operator in
-//! `parse.rs`), with the weights taken from its initializers; int8 weights behind a `DequantizeLinear` are dequantised here, and
-//! `QuantizeLinear -> DequantizeLinear` pairs on activations are recorded so the
-//! executor can round activations to the int8 grid as the quantised graph does.
-//! The file is also loaded, type-checked and optimised by tract when the pipeline is created, which
-//! proves it runs and gives the output shape the parse must agree with.
+//! The ONNX graph is decoded with the library's own protobuf messages ([`super::onnx`])
+//! and read node by node (one method per operator in `parse.rs`), with the weights taken
+//! from its initializers; int8 weights behind a `DequantizeLinear` are dequantised here,
+//! and `QuantizeLinear -> DequantizeLinear` pairs on activations are recorded so the
+//! executor can round activations to the int8 grid as the quantised graph does. The
+//! parse infers every layer's shape itself and checks the output against the contract.
+//! With the `tract` feature (tests, `mroi check-model`), `tract_plan` loads the same
+//! file with tract, the reference the executor is compared against.
 
+use super::onnx as pb;
 use crate::error::{Error, ErrorKind, Result};
-use tract_onnx::pb;
-use tract_onnx::prelude::*;
 
 /// What the model's `metadata_props` declare.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -405,8 +406,7 @@ pub fn retargeted_bytes(bytes: &[u8], width: usize, height: usize) -> Result<Opt
 
 /// Decodes ONNX bytes.
 pub fn decode(bytes: &[u8]) -> Result<pb::ModelProto> {
-    tract_onnx::onnx()
-        .proto_model_for_read(&mut &bytes[..])
+    <pb::ModelProto as prost::Message>::decode(bytes)
         .map_err(|e| model_error(format_args!("not a valid ONNX model: {e}")))
 }
 
@@ -423,14 +423,23 @@ impl Network {
 }
 
 /// Loads, type-checks and optimises the model with tract for the contract's input shape
-/// (`[1, n*C, H, W]` f32), returning the runnable plan and its output shape.
+/// (`[1, n*C, H, W]` f32), returning the runnable plan and its output shape. The model
+/// reaches tract as its encoded bytes, decoded by tract's own protobuf messages.
+#[cfg(feature = "tract")]
 pub fn tract_plan(
     model: &pb::ModelProto,
     info: &ModelInfo,
-) -> Result<(std::sync::Arc<TypedRunnableModel>, Vec<usize>)> {
+) -> Result<(
+    std::sync::Arc<tract_onnx::prelude::TypedRunnableModel>,
+    Vec<usize>,
+)> {
+    use tract_onnx::prelude::*;
     let shape = [1, info.history * info.channels, info.height, info.width];
-    let plan = tract_onnx::onnx()
-        .model_for_proto_model(model)
+    let bytes = prost::Message::encode_to_vec(model);
+    let onnx = tract_onnx::onnx();
+    let plan = onnx
+        .proto_model_for_read(&mut &bytes[..])
+        .and_then(|proto| onnx.model_for_proto_model(&proto))
         .and_then(|m| m.with_input_fact(0, f32::fact(shape).into()))
         .and_then(|m| m.into_optimized())
         .and_then(|m| m.into_runnable())
@@ -442,4 +451,25 @@ pub fn tract_plan(
         .and_then(|f| f.shape.as_concrete().map(|s| s.to_vec()))
         .ok_or_else(|| model_error(format_args!("tract gives no concrete output shape")))?;
     Ok((plan, output))
+}
+
+/// Runs tract's plan ([`tract_plan`]) on one `[1, n*C, H, W]` f32 input (`input` in
+/// that order) and returns its first output, flattened.
+#[cfg(feature = "tract")]
+pub fn tract_run(
+    plan: &std::sync::Arc<tract_onnx::prelude::TypedRunnableModel>,
+    info: &ModelInfo,
+    input: &[f32],
+) -> Result<Vec<f32>> {
+    use tract_onnx::prelude::*;
+    let shape = (1, info.history * info.channels, info.height, info.width);
+    let tensor = tract_ndarray::Array4::from_shape_vec(shape, input.to_vec())
+        .map_err(|e| model_error(format_args!("input for tract: {e}")))?;
+    let outputs = plan
+        .run(tvec!(Tensor::from(tensor).into_tvalue()))
+        .map_err(|e| model_error(format_args!("tract cannot run the model: {e}")))?;
+    let output = outputs[0]
+        .to_plain_array_view::<f32>()
+        .map_err(|e| model_error(format_args!("tract's output: {e}")))?;
+    Ok(output.iter().copied().collect())
 }

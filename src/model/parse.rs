@@ -7,9 +7,9 @@ use super::network::{
     attribute, ints, metadata, model_error, tensor_shape, Activation, Layer, LayerKind, ModelInfo,
     Network, PostOp, Quantization,
 };
+use super::onnx as pb;
 use crate::error::Result;
 use std::collections::HashMap;
-use tract_onnx::pb;
 
 /// A tensor of the graph as the parse knows it.
 #[derive(Clone, Debug)]

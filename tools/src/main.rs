@@ -66,6 +66,11 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi retarget-model --model FILE.onnx --out FILE.onnx [--width 960] [--height 544]
   A model of the executor's family re-targeted to another input size (its weights do not
   depend on the size), as the library re-targets its built-in model.
+       mroi check-model FILE.onnx
+  A vendor's model file checked offline against the reference: what mroi_create checks
+  (contract metadata, the executor's family, output shape), then tract's load, type-check
+  and optimisation for the contract's input shape, and the executor's output against
+  tract's on one input (relative L2 at most 1e-5; 1e-2 on the int8 integer path).
        mroi model-run --model FILE.onnx --input IN.f32 --output OUT.f32
   Checks a model as mroi_create does and runs it in the library's executor on a raw
   little-endian f32 [n*C, H, W] tensor; writes the [C, H, W] prediction ([2C, H, W]:
@@ -653,6 +658,7 @@ fn parse_sizes(text: &str) -> Result<Vec<(u32, u32)>, String> {
         .collect()
 }
 
+#[cfg(feature = "tract")]
 fn model_bench(args: &[String]) -> Result<(), String> {
     let options = Options::parse(args, &["sizes", "runs", "decoder-kernel", "model"])?;
     let sizes = parse_sizes(&options.get("sizes", "960x544,1920x1088".to_string())?)?;
@@ -839,6 +845,39 @@ fn model_run(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(feature = "tract")]
+fn check_model(args: &[String]) -> Result<(), String> {
+    let [path] = args else {
+        return Err("check-model needs one FILE.onnx".into());
+    };
+    let check = mroi_tools::model_bench::check_file(std::path::Path::new(path))?;
+    let info = &check.info;
+    println!(
+        "{path}: history {}, {} channels ({}), {}x{}, {} layers{}",
+        info.history,
+        info.channels,
+        info.color,
+        info.width,
+        info.height,
+        check.layers,
+        if check.quantized { ", int8 QDQ" } else { "" }
+    );
+    println!("tract loads, type-checks and optimises it; output shape as the contract's");
+    println!(
+        "executor against tract: float path {:.1e} relative L2 (at most {:.0e})",
+        check.float_distance,
+        mroi_tools::model_bench::FLOAT_TOLERANCE
+    );
+    if let Some(d) = check.int8_distance {
+        println!(
+            "executor against tract: integer path {d:.1e} relative L2 (at most {:.0e})",
+            mroi_tools::model_bench::INT8_TOLERANCE
+        );
+    }
+    println!("ok");
+    Ok(())
+}
+
 fn motion(args: &[String]) -> Result<(), String> {
     let options = Options::parse(args, &["input"])?;
     let input: PathBuf = options
@@ -974,10 +1013,17 @@ fn main() -> ExitCode {
         Some("bench") => bench(&args[1..]),
         Some("eval") => eval(&args[1..]),
         Some("serve") => serve(&args[1..]),
+        #[cfg(feature = "tract")]
         Some("model-bench") => model_bench(&args[1..]),
         Some("export-model") => export_model(&args[1..]),
         Some("retarget-model") => retarget_model(&args[1..]),
         Some("model-run") => model_run(&args[1..]),
+        #[cfg(feature = "tract")]
+        Some("check-model") => check_model(&args[1..]),
+        #[cfg(not(feature = "tract"))]
+        Some(command @ ("model-bench" | "check-model")) => Err(format!(
+            "{command} runs tract, the reference: this mroi was built without the `tract` feature"
+        )),
         Some("motion") => motion(&args[1..]),
         Some("hook-bench") => hook_bench(&args[1..]),
         Some("recall") => recall(&args[1..]),

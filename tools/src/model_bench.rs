@@ -4,10 +4,11 @@
 //! writes the base architecture with random weights for other runtimes to time.
 
 use maritime_roi::model::export::{onnx_bytes, Architecture};
-use maritime_roi::model::network::{decode, tract_plan};
+use maritime_roi::model::network::decode;
+#[cfg(feature = "tract")]
+use maritime_roi::model::network::{tract_plan, tract_run};
 use maritime_roi::model::{Executor, Input, Network, Output};
 use std::time::Instant;
-use tract_onnx::prelude::*;
 
 fn median(mut samples: Vec<f64>) -> f64 {
     samples.sort_by(f64::total_cmp);
@@ -15,6 +16,7 @@ fn median(mut samples: Vec<f64>) -> f64 {
 }
 
 /// What [`time`] measures.
+#[cfg(feature = "tract")]
 pub struct Timing {
     /// Ours on the caller's thread, ms.
     pub ours: f64,
@@ -31,6 +33,7 @@ pub struct Timing {
 /// Milliseconds per run of ours (1 and 2 threads) and of tract's plan, for `model`
 /// (ONNX bytes of the executor's family, re-targeted to `width x height` as the
 /// built-in model is) or, with `None`, the base architecture with random weights.
+#[cfg(feature = "tract")]
 pub fn time(
     width: usize,
     height: usize,
@@ -55,6 +58,7 @@ pub fn time(
     let history = network.info.history * network.info.channels;
     let macs = network.macs();
     let (plan, _) = tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
+    let network_info = network.info.clone();
     let pixels = width * height;
     let frames: Vec<Vec<u8>> = (0..=history)
         .map(|f| {
@@ -93,16 +97,10 @@ pub fn time(
         .flatten()
         .map(|&v| v as f32 / 255.0)
         .collect();
-    let tensor = Tensor::from(
-        tract_ndarray::Array4::from_shape_vec((1, history, height, width), input)
-            .map_err(|e| e.to_string())?,
-    );
     let mut theirs = Vec::new();
     for i in 0..runs + 2 {
         let start = Instant::now();
-        let out = plan
-            .run(tvec!(tensor.clone().into_tvalue()))
-            .map_err(|e| e.to_string())?;
+        let out = tract_run(&plan, &network_info, &input).map_err(|e| e.to_string())?;
         std::hint::black_box(out);
         if i >= 2 {
             theirs.push(start.elapsed().as_secs_f64() * 1e3);
@@ -187,8 +185,8 @@ pub fn hook_overhead(
 
 /// `mroi model-run`: runs an ONNX model file in the library's executor on a raw
 /// little-endian f32 `[n*C, H, W]` input file and writes the `[C, H, W]` prediction the
-/// same way, after the checks `mroi_create` makes (contract metadata, tract's optimised
-/// plan and its output shape). Returns the model's (history, channels, width, height).
+/// same way, after the checks `mroi_create` makes (contract metadata, the executor's
+/// family, the output shape). Returns the model's (history, channels, width, height).
 pub fn run_file(
     model: &std::path::Path,
     input: &std::path::Path,
@@ -198,7 +196,6 @@ pub fn run_file(
         std::fs::read(model).map_err(|e| format!("cannot read {}: {e}", model.display()))?;
     let proto = decode(&bytes).map_err(|e| e.to_string())?;
     let network = Network::parse(&proto).map_err(|e| e.to_string())?;
-    tract_plan(&proto, &network.info).map_err(|e| e.to_string())?;
     let info = network.info.clone();
     let (n, c, w, h) = (info.history, info.channels, info.width, info.height);
     let raw = std::fs::read(input).map_err(|e| format!("cannot read {}: {e}", input.display()))?;
@@ -221,4 +218,102 @@ pub fn run_file(
     let out: Vec<u8> = prediction.iter().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(output, out).map_err(|e| format!("cannot write {}: {e}", output.display()))?;
     Ok((n, c, w, h))
+}
+
+#[cfg(feature = "tract")]
+/// What [`check_file`] found: the model's contract and how far the executor is from
+/// tract's plan on the same input.
+pub struct Check {
+    /// What the model declares.
+    pub info: maritime_roi::model::ModelInfo,
+    /// The executor's layers.
+    pub layers: usize,
+    /// Whether the file is an int8 QDQ graph (its activations rounded to int8 grids).
+    pub quantized: bool,
+    /// Relative L2 distance of the executor's float path from tract's output.
+    pub float_distance: f64,
+    /// The same for the integer path, where the executor runs the model on it.
+    pub int8_distance: Option<f64>,
+}
+
+/// Largest relative L2 distance from tract that [`check_file`] accepts for the float
+/// path (the executor sums in another order; measured below 1e-6 across the family,
+/// QDQ graphs included, in `tests/autoencoder.rs`).
+#[cfg(feature = "tract")]
+pub const FLOAT_TOLERANCE: f64 = 1e-5;
+
+/// The same for the integer path, whose sums may land one int8 step from the float
+/// graph's (measured below 1e-2 in `tests/autoencoder.rs`).
+#[cfg(feature = "tract")]
+pub const INT8_TOLERANCE: f64 = 1e-2;
+
+/// `mroi check-model`: what `mroi_create` checks (the contract's metadata, the
+/// executor's family, the output shape), then tract's load, type-check and optimisation
+/// of the same file for the contract's input shape, and both run on one deterministic
+/// input in [0, 1): the executor's float path (and its integer path, for an int8 model
+/// that runs on it) must agree with tract to [`FLOAT_TOLERANCE`] ([`INT8_TOLERANCE`]).
+#[cfg(feature = "tract")]
+pub fn check_file(model: &std::path::Path) -> Result<Check, String> {
+    use maritime_roi::model::Arithmetic;
+    let bytes =
+        std::fs::read(model).map_err(|e| format!("cannot read {}: {e}", model.display()))?;
+    let proto = decode(&bytes).map_err(|e| e.to_string())?;
+    let network = Network::parse(&proto).map_err(|e| e.to_string())?;
+    let info = network.info.clone();
+    let (plan, shape) = tract_plan(&proto, &info).map_err(|e| e.to_string())?;
+    let expected = [1, info.output_channels(), info.height, info.width];
+    if shape != expected {
+        return Err(format!(
+            "tract infers an output of {shape:?}, the contract needs {expected:?}"
+        ));
+    }
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let input: Vec<f32> = (0..info.history * info.channels * info.height * info.width)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect();
+    let reference = tract_run(&plan, &info, &input).map_err(|e| e.to_string())?;
+    let quantized = network.quantize_input.is_some();
+    let layers = network.layers.len();
+    let distance = |arithmetic: Arithmetic| -> Result<(bool, f64), String> {
+        let network = Network::parse(&proto).map_err(|e| e.to_string())?;
+        let mut executor = Executor::build(network, 1, arithmetic).map_err(|e| e.to_string())?;
+        let mut ours = vec![f32::NAN; reference.len()];
+        executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));
+        let diff: f64 = ours
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (f64::from(*a) - f64::from(*b)).powi(2))
+            .sum();
+        let norm: f64 = reference.iter().map(|b| f64::from(*b).powi(2)).sum();
+        Ok((executor.runs_int8(), (diff / norm.max(1e-30)).sqrt()))
+    };
+    let (_, float_distance) = distance(Arithmetic::Float)?;
+    let (runs_int8, auto_distance) = distance(Arithmetic::Auto)?;
+    let int8_distance = runs_int8.then_some(auto_distance);
+    // NaN (a non-finite output) fails too.
+    let within = |distance: f64, tolerance: f64| distance.is_finite() && distance <= tolerance;
+    if !within(float_distance, FLOAT_TOLERANCE) {
+        return Err(format!(
+            "the executor's float path is {float_distance:e} (relative L2) from tract's output, \
+             more than {FLOAT_TOLERANCE:e}"
+        ));
+    }
+    if let Some(d) = int8_distance.filter(|d| !within(*d, INT8_TOLERANCE)) {
+        return Err(format!(
+            "the executor's integer path is {d:e} (relative L2) from tract's output, \
+             more than {INT8_TOLERANCE:e}"
+        ));
+    }
+    Ok(Check {
+        info,
+        layers,
+        quantized,
+        float_distance,
+        int8_distance,
+    })
 }
