@@ -16,6 +16,7 @@ use maritime_roi::model::network::{decode, metadata, tract_plan};
 use maritime_roi::model::Network;
 use prost::Message;
 use std::ptr::null_mut;
+use tract_onnx::prelude::Framework;
 
 fuzz_target!(|data: &[u8]| {
     let ours = decode(data);

@@ -394,16 +394,6 @@ impl Source<'_> {
     }
 }
 
-/// The buffer a layer writes, taken out of [`Shared`] while the layer runs.
-enum Written {
-    /// A float tensor's buffer.
-    Floats(Vec<f32>),
-    /// An integer tensor's buffer.
-    Codes(Vec<u32>),
-    /// The run's output (the caller's tensor or error map).
-    Output,
-}
-
 /// Where a layer's output rows go: raw pointers, because several threads write
 /// disjoint rows of the same buffer.
 #[derive(Clone, Copy)]
@@ -710,21 +700,26 @@ impl Executor {
         for index in 0..count {
             // The layer's output tensor (`index + 1`), taken out of the buffers it shares
             // while the layer reads the others, on the float or the integer path.
+            // (Empty vectors hold nothing: no allocation.)
             let stored = index + 1 < count;
-            let mut written = match (&mut self.int8, stored) {
-                (Some(state), true) => Written::Codes(state.codes.take(index + 1)),
-                (None, true) => Written::Floats(self.activations.take(index + 1)),
-                (_, false) => Written::Output,
-            };
+            let (mut floats, mut codes) = (Vec::new(), Vec::new());
+            let mut dest = dest_last;
+            if stored {
+                match self.int8.as_mut() {
+                    Some(state) => {
+                        codes = state.codes.take(index + 1);
+                        dest = Dest::Codes(codes.as_mut_ptr());
+                    }
+                    None => {
+                        floats = self.activations.take(index + 1);
+                        dest = Dest::Tensor(floats.as_mut_ptr());
+                    }
+                }
+            }
             let source = Source {
                 input: &input,
                 quantize_input: self.network.quantize_input,
                 stored: &self.activations,
-            };
-            let dest = match &mut written {
-                Written::Floats(buffer) => Dest::Tensor(buffer.as_mut_ptr()),
-                Written::Codes(buffer) => Dest::Codes(buffer.as_mut_ptr()),
-                Written::Output => dest_last,
             };
             // On the integer path: the layer's input codes.
             let int8 = self
@@ -764,14 +759,11 @@ impl Executor {
                 started.iter().all(|h| !h.panicked()),
                 "an executor thread panicked"
             );
-            match written {
-                Written::Floats(buffer) => self.activations.put_back(index + 1, buffer),
-                Written::Codes(buffer) => {
-                    if let Some(state) = self.int8.as_mut() {
-                        state.codes.put_back(index + 1, buffer);
-                    }
+            if stored {
+                match self.int8.as_mut() {
+                    Some(state) => state.codes.put_back(index + 1, codes),
+                    None => self.activations.put_back(index + 1, floats),
                 }
-                Written::Output => {}
             }
         }
     }
