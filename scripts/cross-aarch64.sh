@@ -34,6 +34,9 @@ if [ -z "$build_only" ]; then
     out=$(cd "$out" && pwd)
 fi
 scripts/install-deps.sh cross
+# The release builds are plain; only cross_test and the x86-64 test build below lint
+# (scripts/lint-env.sh), each with its own compiler's driver.
+unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 step() {
     echo "cross-aarch64: $* (at ${SECONDS} s)"
 }
