@@ -253,6 +253,19 @@ fn the_shared_library_exports_only_the_c_api_under_its_soname() {
     );
 }
 
+/// The binutils `objcopy` for the library's target: `$OBJCOPY`, else that of the cross
+/// compiler `$CC` names (`aarch64-linux-gnu-gcc` -> `aarch64-linux-gnu-objcopy`), else
+/// `objcopy`.
+fn objcopy() -> String {
+    if let Ok(objcopy) = std::env::var("OBJCOPY") {
+        return objcopy;
+    }
+    match c_compiler().strip_suffix("-gcc") {
+        Some(prefix) => format!("{prefix}-objcopy"),
+        None => "objcopy".into(),
+    }
+}
+
 /// `make install` of the library this test run built into `prefix`.
 fn install(prefix: &Path) {
     let lib = library_dir();
@@ -262,7 +275,8 @@ fn install(prefix: &Path) {
         .arg(root())
         .arg("install")
         .arg(format!("PREFIX={}", prefix.display()))
-        .arg(format!("BUILD_DIR={}", lib.display())));
+        .arg(format!("BUILD_DIR={}", lib.display()))
+        .arg(format!("OBJCOPY={}", objcopy())));
 }
 
 #[test]
@@ -297,7 +311,7 @@ fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
     assert!(debuglink.contains(&debug_file), "{debuglink}");
     assert!(sections(&libdir.join("debug").join(&debug_file)).contains(".debug_info"));
     let archive_sections = |path: &Path| {
-        run(Command::new("objdump").args(["-h"]).arg(path))
+        sections(path)
             .lines()
             .filter(|line| line.contains(".debug_info"))
             .count()
