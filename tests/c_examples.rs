@@ -309,7 +309,14 @@ fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
         .arg(libdir.join(&real)));
     let debug_file = format!("{real}.debug");
     assert!(debuglink.contains(&debug_file), "{debuglink}");
-    assert!(sections(&libdir.join("debug").join(&debug_file)).contains(".debug_info"));
+    // (A profile without debug info, as the aarch64 test run's, has none to split off.)
+    let built_with_debug =
+        sections(&library_dir().join("libmaritime_roi.so")).contains(".debug_info");
+    assert!(libdir.join("debug").join(&debug_file).is_file());
+    assert_eq!(
+        sections(&libdir.join("debug").join(&debug_file)).contains(".debug_info"),
+        built_with_debug
+    );
     let archive_sections = |path: &Path| {
         sections(path)
             .lines()
@@ -317,7 +324,9 @@ fn an_installed_copy_builds_with_pkg_config_and_with_cmake() {
             .count()
     };
     assert_eq!(archive_sections(&libdir.join("libmaritime_roi.a")), 0);
-    assert!(archive_sections(&libdir.join("debug/libmaritime_roi.a")) > 0);
+    if built_with_debug {
+        assert!(archive_sections(&libdir.join("debug/libmaritime_roi.a")) > 0);
+    }
     assert_eq!(
         std::fs::read(prefix.join("include/maritime_roi.h")).unwrap(),
         std::fs::read(root().join("include/maritime_roi.h")).unwrap()
