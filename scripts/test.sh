@@ -19,6 +19,9 @@ cargo fmt --all -- --check
 # whole tree a second time. sanitize.sh, cross-aarch64.sh and rois-snapshot.sh build
 # the same way, so that they find it built.
 cargo build --workspace --all-targets --locked
+# The library and tools as scripts/demo.sh builds them, without the `tract` feature
+# (checked and linted only: their code without the feature's items).
+cargo check -p maritime-roi -p mroi-tools --no-default-features --locked
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 cargo test --workspace --locked 2>&1 | tee "$log"

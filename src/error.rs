@@ -178,9 +178,7 @@ pub fn try_alloc<T: Zeroable>(len: usize, what: &str) -> Result<Vec<T>> {
     let fail = || error!(OutOfMemory, "cannot reserve {len} elements for {what}");
     let layout = std::alloc::Layout::array::<T>(len).map_err(|_| fail())?;
     if layout.size() == 0 {
-        let mut buffer = Vec::new();
-        buffer.resize(len, T::default());
-        return Ok(buffer);
+        return Ok(vec![T::default(); len]); // nothing to allocate
     }
     // SAFETY: the layout's size is not zero.
     let pointer = unsafe { std::alloc::alloc_zeroed(layout) }.cast::<T>();

@@ -4,10 +4,10 @@
 mod common;
 
 use maritime_roi::model::export::{onnx_bytes, Architecture, Skips};
-use maritime_roi::model::network::{decode, tract_plan, Activation, PostOp};
+use maritime_roi::model::network::{decode, tract_plan, tract_run, Activation, PostOp};
 use maritime_roi::model::{Arithmetic, Executor, Input, Network, Output};
 use maritime_roi::CpuLevel;
-use tract_onnx::prelude::*;
+use tract_onnx::prelude::Framework;
 
 fn random_input(len: usize, seed: u64) -> Vec<f32> {
     let mut state = seed;
@@ -36,12 +36,7 @@ fn compare(arch: &Architecture) {
     assert_eq!(shape, [1, out_channels, arch.height, arch.width]);
     let n = arch.history * arch.channels;
     let input = random_input(n * arch.height * arch.width, arch.seed + 11);
-    let tensor =
-        tract_ndarray::Array4::from_shape_vec((1, n, arch.height, arch.width), input.clone())
-            .unwrap();
-    let reference = plan.run(tvec!(Tensor::from(tensor).into_tvalue())).unwrap();
-    let reference = reference[0].to_plain_array_view::<f32>().unwrap();
-    let reference: Vec<f32> = reference.iter().copied().collect();
+    let reference = tract_run(&plan, &network.info, &input).unwrap();
 
     let mut executor = Executor::new(network).unwrap();
     let mut ours = vec![0.0f32; out_channels * arch.height * arch.width];
@@ -472,16 +467,7 @@ fn compare_int8(arch: &Architecture, tolerance: f64) {
     let (plan, _) = tract_plan(&proto, &network.info).unwrap();
     let n = arch.history * arch.channels;
     let input = random_input(n * arch.height * arch.width, 3);
-    let tensor =
-        tract_ndarray::Array4::from_shape_vec((1, n, arch.height, arch.width), input.clone())
-            .unwrap();
-    let reference = plan.run(tvec!(Tensor::from(tensor).into_tvalue())).unwrap();
-    let reference: Vec<f32> = reference[0]
-        .to_plain_array_view::<f32>()
-        .unwrap()
-        .iter()
-        .copied()
-        .collect();
+    let reference = tract_run(&plan, &network.info, &input).unwrap();
     let mut executor = Executor::build(network, 1, Arithmetic::Float).unwrap();
     let mut ours = vec![0.0f32; arch.height * arch.width];
     executor.run(Input::Tensor(&input), Output::Tensor(&mut ours));

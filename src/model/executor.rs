@@ -273,6 +273,14 @@ impl<T: crate::error::Zeroable> Shared<T> {
         Ok(Self { buffers, of })
     }
 
+    /// No buffers (the path that keeps no tensors of this kind).
+    fn none() -> Self {
+        Self {
+            buffers: Vec::new(),
+            of: Vec::new(),
+        }
+    }
+
     /// Takes tensor `t`'s buffer out to be written (no allocation: an empty vector is
     /// left in its place); [`Shared::put_back`] returns it.
     fn take(&mut self, t: usize) -> Vec<T> {
@@ -287,6 +295,11 @@ impl<T: crate::error::Zeroable> Shared<T> {
     /// Tensor `t`, to be read.
     fn tensor(&self, t: usize) -> &[T] {
         &self.buffers[self.of[t]]
+    }
+
+    /// Tensor `t`, to be written while no other is read.
+    fn tensor_mut(&mut self, t: usize) -> &mut [T] {
+        &mut self.buffers[self.of[t]]
     }
 
     /// Bytes held.
@@ -568,32 +581,24 @@ impl Executor {
             Arithmetic::Auto => int8::plans(&network, &out_padded)?,
             Arithmetic::Float => None,
         };
-        let count = network.layers.len();
-        // Tensor `index` (layer `index`'s input) as codes, 4 channels per word, on the
-        // integer path; else the float outputs of every layer but the last.
-        let code_lengths: Vec<Option<usize>> = network
-            .layers
-            .iter()
-            .map(|layer| Some(layer.in_channels.div_ceil(4) * layer.in_size.0 * layer.in_size.1))
-            .collect();
-        let float_lengths: Vec<Option<usize>> = (0..count)
-            .map(|t| match t {
-                0 => None,
-                _ => {
-                    let layer = &network.layers[t - 1];
-                    Some(layer.out_channels * layer.out_size.0 * layer.out_size.1)
-                }
-            })
-            .collect();
+        // On the integer path, tensor `t` (layer `t`'s input) as codes, 4 channels per
+        // word; else the float outputs of every layer but the last (tensor 0 is the input).
+        let layers = &network.layers;
         let (activations, codes) = match int8 {
-            Some(_) => (
-                Shared::new(&network, &[])?,
-                Shared::new(&network, &code_lengths)?,
-            ),
-            None => (
-                Shared::new(&network, &float_lengths)?,
-                Shared::new(&network, &[])?,
-            ),
+            Some(_) => {
+                let lengths: Vec<Option<usize>> = layers
+                    .iter()
+                    .map(|l| Some(l.in_channels.div_ceil(4) * l.in_size.0 * l.in_size.1))
+                    .collect();
+                (Shared::none(), Shared::new(&network, &lengths)?)
+            }
+            None => {
+                let lengths: Vec<Option<usize>> = (0..layers.len())
+                    .map(|t| t.checked_sub(1).map(|k| &layers[k]))
+                    .map(|l| l.map(|l| l.out_channels * l.out_size.0 * l.out_size.1))
+                    .collect();
+                (Shared::new(&network, &lengths)?, Shared::none())
+            }
         };
         sizes.int8 = int8.is_some();
         let helpers = (1..threads.clamp(1, MAX_THREADS))
@@ -693,9 +698,12 @@ impl Executor {
         };
         if let Some(state) = self.int8.as_mut() {
             let (rows, columns) = self.network.layers[0].in_size;
-            let mut codes = state.codes.take(0);
-            int8::pack_input(&input, &state.input, rows * columns, &mut codes);
-            state.codes.put_back(0, codes);
+            int8::pack_input(
+                &input,
+                &state.input,
+                rows * columns,
+                state.codes.tensor_mut(0),
+            );
         }
         for index in 0..count {
             // The layer's output tensor (`index + 1`), taken out of the buffers it shares

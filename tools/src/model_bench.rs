@@ -3,10 +3,12 @@
 //! tensor) on the same ONNX file, medians after warm-up; and `mroi export-model`, which
 //! writes the base architecture with random weights for other runtimes to time.
 
-use maritime_roi::model::export::{onnx_bytes, Architecture};
 use maritime_roi::model::network::decode;
 #[cfg(feature = "tract")]
-use maritime_roi::model::network::{tract_plan, tract_run};
+use maritime_roi::model::{
+    export::{onnx_bytes, Architecture},
+    network::{tract_plan, tract_run},
+};
 use maritime_roi::model::{Executor, Input, Network, Output};
 use std::time::Instant;
 
