@@ -291,7 +291,7 @@ typedef struct mroi_config {
    * left goes to the other candidates, best first. 0, or a `bandwidth` of P% or
    * more: the best cells. The rectangles come in the order taken. Default: 0 (5 gains
    * every detector recall at 1% and 2% pooled over the selection sequences, and loses
-   * R@2 on some of them, `BENCHMARKS.md`, session 32).
+   * R@2 on some of them, `docs/decisions.md`, "Selecting cells").
    */
   uint32_t whole_objects;
   /**
@@ -562,7 +562,8 @@ typedef struct mroi_rect {
  * 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
  * one hue while its waves and glint change its brightness, and an object in it
  * differs in colour too. GRAY8 frames have no colour: then off. Costs about 0.4-1 ms per
- * 1080p or 4K frame on one core of the development machine (`BENCHMARKS.md`, session 29).
+ * 1080p or 4K frame on one core of the development machine (`docs/decisions.md`, "The
+ * colour stage").
  */
 #define MROI_COLOR_CONTRAST_ON 2
 

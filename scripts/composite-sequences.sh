@@ -44,16 +44,16 @@ sequence train-34274-left   34274.jpg 0,0,1100,2160     38 --objects 18 --scale 
 sequence tune-4-right      4.jpg     2080,320,1760,1840 11
 sequence tune-11741-left   11741.jpg 0,0,1600,2160      12
 sequence tune-36210-right  36210.jpg 1600,880,2240,1280 22
-# More tuning (session 20): windows of the five frames that hold boats and swimmers of
-# their own, picked by eye to leave them out (session 7 trained on them; 3 tuning
-# sequences were too few to tell two models apart).
+# More tuning: windows of the five frames that hold boats and swimmers of their own,
+# picked by eye to leave them out (3 tuning sequences were too few to tell two models
+# apart).
 sequence tune-27310-right  27310.jpg 2480,0,1360,2160   39
 sequence tune-27310-bottom 27310.jpg 0,1600,3840,560    40 --pan 3,0.5
 sequence tune-35222-bottom 35222.jpg 0,1300,3840,860    41 --scale 0.35
 sequence tune-36883-mid    36883.jpg 1700,1000,2140,1160 42 --wave 2.5
 sequence tune-37124-bottom 37124.jpg 0,900,3840,1260    43 --pan -2,1
 sequence tune-44511-left   44511.jpg 0,0,900,2160       44
-# Tuning on the frames' own objects (session 24): the five oblique tuning frames whole (the
+# Tuning on the frames' own objects: the five oblique tuning frames whole (the
 # shore and the sailing boats at the top left out), their boats, swimmers and a floating
 # ball boxed by eye in 4K pixels (on full-resolution crops), no object pasted.
 sequence real-tune-27310 27310.jpg 0,0,3840,2160  61 --objects 0 --boxes "\
@@ -78,9 +78,9 @@ sequence real-tune-36210-far 36210.jpg 1300,150,1920,800 68 --scale 1 --objects 
 1679,261,238,98,2;1323,470,200,110,2;2761,385,306,145,2;2525,628,45,45,1;2745,727,65,43,1"
 sequence real-tune-37124-far 37124.jpg 1700,40,1920,720  69 --scale 1 --objects 0 --boxes "\
 1737,74,262,107,2;1780,543,50,44,1;2267,647,76,66,1;2710,278,275,182,2"
-# Selection on the training frames' own objects (session 39): the six training frames
-# whole, the boxes of session 24 (drawn generously by eye on views at a third of the size,
-# reflections included), no object pasted. The trainer learns only from windows of these
+# Selection on the training frames' own objects: the six training frames whole, with
+# boxes drawn generously by eye on views at a third of the size (reflections included),
+# no object pasted. The trainer learns only from windows of these
 # frames that hold none of their objects; no training used these clips.
 sequence real-trainframe-20442 20442.jpg 0,0,3840,2160 71 --objects 0 --boxes "\
 630,1280,350,270,2;1910,1500,170,330,2;1700,885,95,65,1;1635,1075,80,70,1;1885,1085,105,70,1;\
@@ -99,7 +99,7 @@ sequence real-trainframe-27001 27001.jpg 0,0,3840,2160 75 --objects 0 --boxes "\
 1745,1075,125,170,2;2915,855,215,120,2;2825,5,60,50,2"
 sequence real-trainframe-34274 34274.jpg 0,0,3840,2160 76 --objects 0 --boxes "\
 3125,125,660,690,2;1125,1335,300,220,1"
-# Tuning on objects of the water's own colour (session 35): five tuning composites again,
+# Tuning on objects of the water's own colour: five tuning composites again,
 # their objects' brightness only (`--saturation 0`: a white or grey hull, wreckage).
 sequence grey-tune-4-right      4.jpg     2080,320,1760,1840 11 --saturation 0
 sequence grey-tune-11741-left   11741.jpg 0,0,1600,2160      12 --saturation 0
@@ -111,7 +111,7 @@ sequence grey-tune-37124-bottom 37124.jpg 0,900,3840,1260    43 --pan -2,1 --sat
 sequence val-852-left      852.jpg   0,0,2560,2160      21
 sequence val-16372-right   16372.jpg 2880,560,960,1600  23
 sequence val-18218-left    18218.jpg 0,0,1360,2160      24
-# Validation on the frames' own objects (session 23): the three validation frames with
+# Validation on the frames' own objects: the three validation frames with
 # their boats and swimmers, no object pasted, boxes drawn by eye in 4K pixels (from views
 # at 1280x720 and full-resolution crops); the objects move with the water and the camera.
 sequence real-852   852.jpg   1920,0,1920,1080 51 --scale 1 --objects 0 --boxes "\

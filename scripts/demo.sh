@@ -6,7 +6,7 @@
 #   scripts/demo.sh [OUT_DIR] [extra demo options, e.g. --detector gmm --merge]
 # The detector is the C demo's default, the autoencoder with the built-in model: on this
 # clip it finds all 280 objects of the frames it scores, as the mean filter does (the
-# mixture 293 of 295, frame differencing 248 of 295; BENCHMARKS.md, session 6).
+# mixture 293 of 295, frame differencing 248 of 295).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/demo}

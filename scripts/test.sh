@@ -9,6 +9,13 @@ cd "$(dirname "$0")/.."
 scripts/install-deps.sh test
 
 cargo fmt --all -- --check
+# Documentation and comments describe the product, not its development: no file names a
+# development session (history is in `git log` and CHANGELOG.md).
+if mentions=$(git grep -n -i -E 'sessions? [0-9]' 2>/dev/null); then
+    echo "these lines name development sessions; say what the product does instead:" >&2
+    echo "$mentions" >&2
+    exit 1
+fi
 # The lint (clippy -D warnings on every target of the workspace) runs inside the build:
 # scripts/lint-env.sh compiles the workspace's crates through clippy-driver.
 . scripts/lint-env.sh

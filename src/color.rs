@@ -17,7 +17,7 @@
 //!   [`FLAT`], for water of one flat colour).
 //!
 //! A GRAY8 frame has no colour: the stage is then off. Chosen on the selection sequences
-//! (`BENCHMARKS.md`, session 28; the offset in session 37).
+//! (`docs/decisions.md`, "The colour stage").
 
 use crate::config::{Layout, PixelFormat};
 use crate::error::{try_alloc, Result};
@@ -30,7 +30,7 @@ pub const FLAT: f32 = 0.3;
 /// Added to the contrast (whose usual value is about 1): where the colour is the water's,
 /// the error counts `OFFSET / (OFFSET + 1)` of what it counts where the contrast is usual.
 /// 5 rather than a small share: objects of the water's own colour keep their error
-/// (`BENCHMARKS.md`, session 37).
+/// (`docs/decisions.md`, "The colour stage").
 pub const OFFSET: f32 = 5.0;
 /// Cb and Cr are held in steps of 1/`STEPS`.
 const STEPS: f32 = 16.0;

@@ -176,12 +176,13 @@ pub struct Config {
     /// off): the best `whole_objects`% of the cells are candidates, and the best half
     /// of each of their blobs is taken while it fits ([`crate::Grid::select`]). Off by
     /// default: 5 gains every detector recall at 1% and 2% pooled, but loses up to 23
-    /// points of R@2 on some sequences (`BENCHMARKS.md`, session 32).
+    /// points of R@2 on some sequences (`docs/decisions.md`, "Selecting cells").
     pub whole_objects: u32,
     /// Autoencoder with a predicted scale: fit, frame by frame, how steeply this
     /// footage's error grows with the predicted scale and divide by the scale raised to
     /// that power ([`crate::model::error_map::ScaleFit`]); off: divide by the scale.
-    /// On by default, chosen on the selection sequences (`BENCHMARKS.md`, session 21).
+    /// On by default, chosen on the selection sequences (`docs/decisions.md`, "The
+    /// predicted scale").
     pub scale_fit: bool,
 }
 
@@ -200,7 +201,7 @@ pub enum Simd {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Motion {
     /// The library's default for the detector, chosen by measurement on the tuning
-    /// sequences (`BENCHMARKS.md`, sessions 9 and 10): on for the autoencoder, off for
+    /// sequences (`docs/decisions.md`, "Camera motion"): on for the autoencoder, off for
     /// the classical detectors.
     #[default]
     Auto,
@@ -224,10 +225,11 @@ impl Motion {
 /// Whether the error map is weighed by the frame's colour contrast.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ColorContrast {
-    /// The library's default, chosen by measurement (`BENCHMARKS.md`, session 28): on
+    /// The library's default, chosen by measurement (`docs/decisions.md`, "The colour
+    /// stage"): on
     /// for the autoencoder. Off for the classical detectors: it gains them as much
     /// recall, but costs far more than 10% of their whole pipeline (about 0.4-1 ms on
-    /// 1.2-2.2 ms at 1080p and 4K on one core, session 29).
+    /// 1.2-2.2 ms at 1080p and 4K on one core).
     #[default]
     Auto,
     /// The error map as the detector measures it (the paper).

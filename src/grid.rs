@@ -260,7 +260,7 @@ impl Grid {
     /// (its core, rounded up) finds it and the rest of it adds nothing. Blobs are taken
     /// by their best cell's score over the square root of their core's size
     /// ([`Grid::scores`]; between the best peak first and the most peak per cell,
-    /// `BENCHMARKS.md`, session 32), each whole core if it still fits in `k` (else the
+    /// `docs/decisions.md`, "Selecting cells"), each whole core if it still fits in `k` (else the
     /// next blob is tried), the cores' cells best first; what is left of `k` goes to the
     /// other candidates, best first. The selection is then in that order.
     pub fn select(&mut self, k: usize) -> &[u32] {

@@ -32,13 +32,15 @@ const FINE_ROW_STEP: usize = 2;
 const MIN_OVERLAP: f32 = 0.5;
 /// A vector other than (0, 0) is taken only when its cost on the analysis pixels is at
 /// least this share below that of (0, 0), so that a still camera over moving water is
-/// not moved by the waves. Chosen on the tuning sequences (BENCHMARKS.md, session 10):
+/// not moved by the waves. Chosen on the tuning sequences (`docs/decisions.md`, "Camera
+/// motion"):
 /// 0.04 against 0, 0.08 and 0.15 on the North Sea frames 0-40; the composites' pans
 /// beat (0, 0) by more than half.
 const STILL_MARGIN: f32 = 0.04;
 /// What the error of a pixel counts for while the detector's history there is a copy of
 /// the newest frame ([`MotionEstimator::discount_unseen`]). Chosen on the tuning
-/// sequences (BENCHMARKS.md, session 17): on the North Sea frames 0-40 (R@1 / R@2 / R@5,
+/// sequences (`docs/decisions.md`, "Camera motion"): on the North Sea frames 0-40 (R@1 /
+/// R@2 / R@5,
 /// AR) 1 (no discount) 19.8 / 34.8 / 70.9, 96.7; 0.5 28.7 / 43.3 / 80.2, 97.5;
 /// 0.25 32.0 / 49.8 / 79.4, 96.7; 0.1 32.8 / 50.2 / 80.6, 94.0; 0 32.8 / 50.2 / 80.2,
 /// 90.4 (the objects that entered the view then rank last).

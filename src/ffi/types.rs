@@ -117,7 +117,8 @@ pub const MROI_COLOR_CONTRAST_OFF: mroi_color_contrast = 1;
 /// 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
 /// one hue while its waves and glint change its brightness, and an object in it
 /// differs in colour too. GRAY8 frames have no colour: then off. Costs about 0.4-1 ms per
-/// 1080p or 4K frame on one core of the development machine (`BENCHMARKS.md`, session 29).
+/// 1080p or 4K frame on one core of the development machine (`docs/decisions.md`, "The
+/// colour stage").
 pub const MROI_COLOR_CONTRAST_ON: mroi_color_contrast = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
@@ -272,7 +273,7 @@ pub struct mroi_config {
     /// left goes to the other candidates, best first. 0, or a `bandwidth` of P% or
     /// more: the best cells. The rectangles come in the order taken. Default: 0 (5 gains
     /// every detector recall at 1% and 2% pooled over the selection sequences, and loses
-    /// R@2 on some of them, `BENCHMARKS.md`, session 32).
+    /// R@2 on some of them, `docs/decisions.md`, "Selecting cells").
     pub whole_objects: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],

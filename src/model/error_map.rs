@@ -102,7 +102,8 @@ pub fn log_scale_row(channel: usize, scale: &[f32], dst: &mut [f32]) {
 }
 
 /// The fitted slope never goes below this: the model's scale keeps at least half of
-/// its weight (chosen on the selection sequences, `BENCHMARKS.md` session 21).
+/// its weight (chosen on the selection sequences, `docs/decisions.md`, "The predicted
+/// scale").
 pub const SCALE_FIT_MIN_SLOPE: f32 = 0.5;
 /// Nor above this.
 pub const SCALE_FIT_MAX_SLOPE: f32 = 2.0;

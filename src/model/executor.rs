@@ -1036,7 +1036,7 @@ fn finish_group(
 /// `dst[ox]` = `table[indices[ox]]`, or (transposed convolutions) the same of the
 /// phases' indices joined and cropped as [`join_phases`] joins them: one scalar load
 /// per value (a function of its own, built without the vector extensions: inlined into
-/// the AVX2 code, the loads became gathers, slower on Zen 3; BENCHMARKS.md).
+/// the AVX2 code, the loads became gathers, slower on Zen 3; `docs/decisions.md`).
 #[inline(never)]
 fn look_up(
     table: &[f32; int8::STEPS],

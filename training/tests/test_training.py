@@ -545,8 +545,7 @@ def test_int8_kernels_agree_with_onnxruntime_on_the_shipped_int8_file(tmp_path):
     # the 8-bit grid). Two onnxruntime references: the QDQ graph as written (no graph
     # optimisation: DequantizeLinear, a float Conv, QuantizeLinear), and onnxruntime's
     # own fused int8 kernels (QLinearConv). Measured: every value equal to the first on
-    # an AVX2-only AMD EPYC (session 13), and to the second on a Xeon with AVX-512 VNNI
-    # (session 12); on the EPYC onnxruntime's fused kernels give only 74% of the values
+    # an AVX2-only AMD EPYC, and to the second on a Xeon with AVX-512 VNNI; on the EPYC onnxruntime's fused kernels give only 74% of the values
     # equal (max 0.028; its u8 x s8 kernels without VNNI are not exact), so they are
     # compared only where the CPU has VNNI. The bound allows one step of the output grid
     # where a sum falls on a rounding boundary.
