@@ -28,7 +28,7 @@ fuzz_target!(|data: &[u8]| {
     }
     // The declared size and history, if any (else a small default the bytes must fail).
     let (mut width, mut height, mut history) = (32u32, 24u32, 4u32);
-    if let Ok(info) = decode(data).and_then(|proto| metadata(&proto)) {
+    if let Some(Ok(info)) = ours.as_ref().ok().map(metadata) {
         if info.width > 256 || info.height > 256 || info.history > 8 {
             return; // valid but too slow to run per input
         }
