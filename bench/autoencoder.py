@@ -7,7 +7,7 @@ in /proc/cpuinfo). Then the shipped model, f32 and int8 QDQ (`models/default*.on
 re-targeted to each size): ours (the int8 file on the integer path) and onnxruntime
 (its own QDQ kernels on the int8 file) on 1 and 2 threads, tract on 1, and shares of
 the f32 and of the int8 peak; that measurement `--rounds` times, every runtime once per
-round, with issue J's speed ratios round by round and their medians (on a shared
+round, with the speed ratios round by round and their medians (on a shared
 machine the load drifts over minutes, so ratios are taken inside a round).
 
     cargo build --release --workspace
@@ -253,7 +253,7 @@ def shipped_round(sized, sizes, shipped, runs):
 
 
 def print_ratios(rounds):
-    """Issue J's ratios in every round and their medians: our int8 against our f32 (one
+    """The speed ratios in every round and their medians: our int8 against our f32 (one
     thread, each size), ours against onnxruntime on the same file (int8 on one thread;
     f32 on two)."""
     sizes = list(dict.fromkeys(row[0] for row in rounds[0]))

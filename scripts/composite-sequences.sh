@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Builds the labelled cross-video sequences of issue F from real pixels (`mroi composite`):
+# Builds the labelled cross-video sequences from real pixels (`mroi composite`):
 # the SeaDronesSee objects of ../shared/data/seadronessee (North Sea video and nadir
 # images), cut out with soft edges, drifting and bobbing in object-free windows of the
 # unlabelled Lake Constance 4K frames (another lake, another camera, other light), with

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue G's benchmark in one command: builds the library, the tools and
+# The encoder benchmark in one command: builds the library, the tools and
 # c_examples/roi_encode (release), and runs `mroi encode-bench` on a labelled sequence
 # (default: the North Sea video of ../shared/data/seadronessee, 60 frames of 1920x1080
 # taken 0.5 s apart, so encoded at 2 fps): libx264 CBR without ROI over a bitrate

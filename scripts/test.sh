@@ -10,9 +10,10 @@ scripts/install-deps.sh test
 
 cargo fmt --all -- --check
 # Documentation and comments describe the product, not its development: no file names a
-# development session (history is in `git log` and CHANGELOG.md).
-if mentions=$(git grep -n -i -E 'sessions? [0-9]' 2>/dev/null); then
-    echo "these lines name development sessions; say what the product does instead:" >&2
+# development session or an issue by its letter, which a reader cannot look up (history
+# is in `git log` and CHANGELOG.md).
+if mentions=$(git grep -n -E '[Ss][Ee][Ss][Ss][Ii][Oo][Nn][Ss]? [0-9]|\b[Ii]ssues? [A-Z]\b' 2>/dev/null); then
+    echo "these lines name development sessions or issues; say what the product does instead:" >&2
     echo "$mentions" >&2
     exit 1
 fi

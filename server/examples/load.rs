@@ -1,4 +1,4 @@
-//! A bounded load test of the benchmark server on loopback (BENCHMARKS.md, issue K):
+//! A bounded load test of the benchmark server on loopback (BENCHMARKS.md, "The benchmark server under load"):
 //! 20 methods upload a 100-frame predictions file at the same moment while pages are
 //! requested at 200 per second for 30 s; reports errors and the page latency's
 //! percentiles, and how long the worker took to score every upload.

@@ -93,15 +93,64 @@ pub fn run(config: &Config, frames: &[Vec<u8>], warmup: usize, runs: usize) -> R
     })
 }
 
-/// Runs every detector at each size, downscale and colour-contrast choice; returns a
-/// Markdown table.
-pub fn table(
+/// One configuration measured at one frame size, with the copy it is compared with.
+pub struct Measured {
+    /// Frame width in pixels.
+    pub width: u32,
+    /// Frame height in pixels.
+    pub height: u32,
+    /// The detector that ran.
+    pub detector: DetectorKind,
+    /// The colour-contrast choice.
+    pub color_contrast: ColorContrast,
+    /// `cfg.downscale` (0: the library's choice).
+    pub downscale: u32,
+    /// Median milliseconds of one `memcpy` of a frame of this size.
+    pub memcpy_ms: f64,
+    /// The pipeline's times.
+    pub row: Row,
+}
+
+/// Runs every detector at each size, downscale and colour-contrast choice, `runs`
+/// pushes each after 10 of warm-up.
+pub fn measure(
     sizes: &[(u32, u32)],
     detectors: &[DetectorKind],
     downscales: &[u32],
     colors: &[ColorContrast],
     runs: usize,
-) -> Result<String, String> {
+) -> Result<Vec<Measured>, String> {
+    let mut measured = Vec::new();
+    for &(width, height) in sizes {
+        let frames = frames(width, height, 12);
+        let copy = memcpy_ms(&frames, runs.max(50));
+        for &detector in detectors {
+            for (&downscale, &color_contrast) in downscales
+                .iter()
+                .flat_map(|d| colors.iter().map(move |c| (d, c)))
+            {
+                let mut config = Config::new(width, height, PixelFormat::I420);
+                config.detector = detector;
+                config.downscale = downscale;
+                config.color_contrast = color_contrast;
+                measured.push(Measured {
+                    width,
+                    height,
+                    detector,
+                    color_contrast,
+                    downscale,
+                    memcpy_ms: copy,
+                    row: run(&config, &frames, 10, runs)?,
+                });
+            }
+        }
+    }
+    Ok(measured)
+}
+
+/// The measurements as a Markdown table: a memcpy row per size, then one row per
+/// configuration with its total, its ratio to the copy and every stage.
+pub fn table(measured: &[Measured]) -> String {
     let mut out = String::from("| configuration | total ms | x memcpy |");
     for stage in Stage::ALL {
         out += &format!(" {} |", stage.name());
@@ -109,42 +158,70 @@ pub fn table(
     out += "\n|---|---:|---:|";
     out += &"---:|".repeat(Stage::ALL.len());
     out += "\n";
-    for &(width, height) in sizes {
-        let frames = frames(width, height, 12);
-        let copy = memcpy_ms(&frames, runs.max(50));
-        out += &format!(
-            "| memcpy of one {width}x{height} 4:2:0 frame | {copy:.3} | 1.0 |{}\n",
-            " |".repeat(Stage::ALL.len())
-        );
-        for &detector in detectors {
-            for (&downscale, &color) in downscales
-                .iter()
-                .flat_map(|d| colors.iter().map(move |c| (d, c)))
-            {
-                let mut config = Config::new(width, height, PixelFormat::I420);
-                config.detector = detector;
-                config.downscale = downscale;
-                config.color_contrast = color;
-                let row = run(&config, &frames, 10, runs)?;
-                let color = match color {
-                    ColorContrast::Auto => "",
-                    ColorContrast::On => ", color contrast on",
-                    ColorContrast::Off => ", color contrast off",
-                };
-                out += &format!(
-                    "| {}{color} | {:.2} | {:.1} |",
-                    row.label,
-                    row.total_ms,
-                    row.total_ms / copy
-                );
-                for ms in row.stage_ms {
-                    out += &format!(" {ms:.2} |");
-                }
-                out += "\n";
-            }
+    let mut size = None;
+    for m in measured {
+        if size != Some((m.width, m.height)) {
+            size = Some((m.width, m.height));
+            out += &format!(
+                "| memcpy of one {}x{} 4:2:0 frame | {:.3} | 1.0 |{}\n",
+                m.width,
+                m.height,
+                m.memcpy_ms,
+                " |".repeat(Stage::ALL.len())
+            );
         }
+        let color = match m.color_contrast {
+            ColorContrast::Auto => "",
+            ColorContrast::On => ", color contrast on",
+            ColorContrast::Off => ", color contrast off",
+        };
+        out += &format!(
+            "| {}{color} | {:.2} | {:.1} |",
+            m.row.label,
+            m.row.total_ms,
+            m.row.total_ms / m.memcpy_ms
+        );
+        for ms in m.row.stage_ms {
+            out += &format!(" {ms:.2} |");
+        }
+        out += "\n";
     }
-    Ok(out)
+    out
+}
+
+/// The measurements as a result file's JSON: one entry per configuration, the
+/// provenance beside them.
+pub fn json(measured: &[Measured], runs: usize) -> serde_json::Value {
+    let rows: Vec<serde_json::Value> = measured
+        .iter()
+        .map(|m| {
+            let stages: serde_json::Map<String, serde_json::Value> = Stage::ALL
+                .iter()
+                .map(|&stage| {
+                    (
+                        stage.name().to_string(),
+                        m.row.stage_ms[stage as usize].into(),
+                    )
+                })
+                .collect();
+            serde_json::json!({
+                "width": m.width,
+                "height": m.height,
+                "detector": m.detector.name(),
+                "color_contrast": format!("{:?}", m.color_contrast).to_lowercase(),
+                "downscale": m.downscale,
+                "label": m.row.label,
+                "total_ms": m.row.total_ms,
+                "memcpy_ms": m.memcpy_ms,
+                "stage_ms": stages,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "provenance": crate::results::provenance(),
+        "runs": runs,
+        "rows": rows,
+    })
 }
 
 #[cfg(test)]
@@ -157,7 +234,11 @@ mod tests {
     #[test]
     fn the_table_has_a_column_per_stage_for_every_detector() {
         let detectors = [DetectorKind::FrameDiff, DetectorKind::Autoencoder];
-        let table = table(&[(320, 180)], &detectors, &[0], &[ColorContrast::Auto], 3).unwrap();
+        let measured = measure(&[(320, 180)], &detectors, &[0], &[ColorContrast::Auto], 3).unwrap();
+        let table = table(&measured);
+        let json = json(&measured, 3);
+        assert_eq!(json["rows"].as_array().unwrap().len(), detectors.len());
+        assert_eq!(json["rows"][1]["detector"], "autoencoder");
         let lines: Vec<&str> = table.lines().collect();
         let columns = lines[0].matches('|').count();
         assert_eq!(columns, 3 + Stage::ALL.len() + 1, "{table}");

@@ -340,6 +340,25 @@ impl Dataset {
         }
     }
 
+    /// Only the last `frames` frames of the longest sequence, which the trainer holds
+    /// out from training (its `--holdout-last`), without the other sequences.
+    pub fn held_out(mut self, frames: usize) -> Result<Self, String> {
+        let longest = (0..self.sequences.len())
+            .max_by_key(|&i| (self.sequences[i].samples.len(), std::cmp::Reverse(i)))
+            .ok_or("the dataset has no sequence to hold frames out of")?;
+        let mut sequence = self.sequences.swap_remove(longest);
+        if frames == 0 || frames > sequence.samples.len() {
+            return Err(format!(
+                "cannot hold out {frames} frames of {} ({} frames)",
+                sequence.name,
+                sequence.samples.len()
+            ));
+        }
+        sequence.samples.drain(..sequence.samples.len() - frames);
+        self.sequences = vec![sequence];
+        Ok(self)
+    }
+
     /// Frames in all sequences.
     pub fn frame_count(&self) -> usize {
         self.sequences.iter().map(|s| s.samples.len()).sum()

@@ -417,12 +417,7 @@ pub fn run(options: &EncodeBenchOptions) -> Result<Vec<RunResult>, String> {
 /// The report: a Markdown table of every run, with the equivalent bitrate of the ROI
 /// runs on the no-ROI ladder.
 pub fn markdown(results: &[RunResult]) -> String {
-    let mut ladder: Vec<(f64, f64)> = results
-        .iter()
-        .filter(|r| r.label == "no ROI")
-        .map(|r| (r.kbps, r.box_db))
-        .collect();
-    ladder.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let ladder = ladder(results);
     let max = ladder.last().map_or(0.0, |l| l.0);
     let mut text = String::from(
         "| run | target kbit/s | kbit/s | frame dB | box dB | box SSIM | macroblocks offset | library ms/frame | encoder ms/frame | equivalent kbit/s | x real |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
@@ -451,6 +446,55 @@ pub fn markdown(results: &[RunResult]) -> String {
         );
     }
     text
+}
+
+/// The runs as a result file's JSON, with the equivalent bitrate of each ROI run on the
+/// no-ROI ladder and the provenance.
+pub fn json(options: &EncodeBenchOptions, results: &[RunResult]) -> serde_json::Value {
+    let ladder = ladder(results);
+    let runs: Vec<serde_json::Value> = results
+        .iter()
+        .map(|r| {
+            let equivalent = (r.label != "no ROI")
+                .then(|| equivalent_kbps(&ladder, r.box_db))
+                .flatten();
+            serde_json::json!({
+                "label": r.label,
+                "target_kbps": r.target_kbps,
+                "kbps": r.kbps,
+                "frame_db": r.frame_db,
+                "box_db": r.box_db,
+                "box_ssim": r.box_ssim,
+                "offset_mb_percent": r.offset_mb_percent,
+                "library_ms": r.library_ms,
+                "encoder_ms": r.encoder_ms,
+                "equivalent_kbps": equivalent,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "provenance": crate::results::provenance(),
+        "dataset": options.dataset.display().to_string(),
+        "frames": format!(
+            "{}..{}",
+            options.frames.start,
+            if options.frames.end == usize::MAX { String::new() } else { options.frames.end.to_string() }
+        ),
+        "fps": options.fps.0,
+        "qp_offset": options.qp_offset,
+        "runs": runs,
+    })
+}
+
+/// The no-ROI runs as (kbit/s, box dB), by rate: the curve equivalent bitrates are read on.
+fn ladder(results: &[RunResult]) -> Vec<(f64, f64)> {
+    let mut ladder: Vec<(f64, f64)> = results
+        .iter()
+        .filter(|r| r.label == "no ROI")
+        .map(|r| (r.kbps, r.box_db))
+        .collect();
+    ladder.sort_by(|a, b| a.0.total_cmp(&b.0));
+    ladder
 }
 
 /// The rate-quality plot: box PSNR against bitrate (log scale), one line per run label.

@@ -34,17 +34,22 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi recall --truth TRUTH.jsonl --rois ROIS.jsonl
   How many of a clip's objects the C demo's rectangles found (the paper's rule).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
-                  [--downscales 0] [--color-contrast auto[,on,off]] [--runs 100]
+                  [--downscales 0] [--color-contrast auto[,on,off]] [--runs 100] [--json OUT.json]
   Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
+                 [--holdout-last N (only the last N frames of the longest sequence)]
                  [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
   through the library on a SeaDronesSee/COCO folder (annotations.json + images/) or a
   folder from mroi synth. The plot defaults to the JSON path with .svg.
+       mroi figures [--check]
+  Rewrites the tables of measured figures in README.md, BENCHMARKS.md and
+  models/README.md from the result files under results/ (run in the repository root);
+  --check writes nothing and fails where a document differs.
        mroi model-bench [--sizes 960x544,1920x1088] [--runs 10] [--decoder-kernel 3] [--model FILE]
   The autoencoder's time in the library's executor and in tract's plan.
        mroi hook-bench [--runs 50] [--size 3840x2160]
@@ -53,7 +58,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
   model and an RGB model.
        mroi encode-bench --dataset DIR [--roi-encode c_examples/roi_encode] [--out out/encode-bench]
                   [--kbps 200,400,800] [--ladder 100,...,6400] [--detectors frame_diff,mean_filter,gmm,autoencoder]
-                  [--frames 0..] [--fps 2] [--focal-length-px F] [--qp-offset -8] [--roi-args \"--bandwidth 0.05\"]
+                  [--frames 0..] [--fps 2] [--focal-length-px F] [--qp-offset -8] [--roi-args \"--bandwidth 0.05\"] [--json OUT.json]
   The rectangles' effect on an encoded stream (c_examples/roi_encode, libx264 CBR) on the
   longest sequence (its frames START..END): bitrate,
   whole-frame PSNR, PSNR and SSIM inside the truth boxes, macroblocks offset and time per
@@ -380,6 +385,15 @@ fn recall(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+/// Writes a result file (pretty JSON) and says where it went.
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+    std::fs::write(path, text + "\n")
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    println!("results: {}", path.display());
+    Ok(())
+}
+
 /// The colour-contrast choice `auto`, `on` (`1`) or `off` (`0`).
 fn color_contrast(name: &str) -> Option<maritime_roi::ColorContrast> {
     match name {
@@ -393,7 +407,14 @@ fn color_contrast(name: &str) -> Option<maritime_roi::ColorContrast> {
 fn bench(args: &[String]) -> Result<(), String> {
     let options = Options::parse(
         args,
-        &["sizes", "detectors", "downscales", "color-contrast", "runs"],
+        &[
+            "sizes",
+            "detectors",
+            "downscales",
+            "color-contrast",
+            "runs",
+            "json",
+        ],
     )?;
     let sizes: Vec<(u32, u32)> = options
         .get("sizes", "1920x1080,3840x2160".to_string())?
@@ -422,10 +443,11 @@ fn bench(args: &[String]) -> Result<(), String> {
         .map(|name| color_contrast(name).ok_or(format!("unknown colour contrast {name:?}")))
         .collect::<Result<_, String>>()?;
     let runs = options.get("runs", 100usize)?;
-    println!(
-        "{}",
-        mroi_tools::bench::table(&sizes, &detectors, &downscales, &colors, runs)?
-    );
+    let measured = mroi_tools::bench::measure(&sizes, &detectors, &downscales, &colors, runs)?;
+    println!("{}", mroi_tools::bench::table(&measured));
+    if let Some(path) = options.values.get("json") {
+        write_json(Path::new(path), &mroi_tools::bench::json(&measured, runs))?;
+    }
     Ok(())
 }
 
@@ -495,6 +517,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "scale-fit",
             "warmup",
             "predictions",
+            "holdout-last",
         ],
     )?;
     let roots: Vec<PathBuf> = options
@@ -562,8 +585,12 @@ fn eval(args: &[String]) -> Result<(), String> {
     };
     let mut report: Option<mroi_tools::eval::Report> = None;
     let (mut frames, mut sequences) = (0, 0);
+    let holdout: Option<usize> = options.optional("holdout-last")?;
     for root in &roots {
-        let dataset = mroi_tools::dataset::Dataset::load(root)?;
+        let mut dataset = mroi_tools::dataset::Dataset::load(root)?;
+        if let Some(last) = holdout {
+            dataset = dataset.held_out(last)?;
+        }
         frames += dataset.frame_count();
         sequences += dataset.sequences.len();
         let part = mroi_tools::eval::evaluate(&dataset, &eval_options)?;
@@ -593,10 +620,9 @@ fn eval(args: &[String]) -> Result<(), String> {
     );
     let json_path = options.values.get("json").map(PathBuf::from);
     if let Some(path) = &json_path {
-        let text = serde_json::to_string_pretty(&report.json(&name)).map_err(|e| e.to_string())?;
-        std::fs::write(path, text + "\n")
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-        println!("results: {}", path.display());
+        let mut value = report.json(&name);
+        value["provenance"] = mroi_tools::results::provenance();
+        write_json(path, &value)?;
     }
     let plot_path = options
         .values
@@ -756,6 +782,7 @@ fn encode_bench(args: &[String]) -> Result<(), String> {
             "frames",
             "qp-offset",
             "roi-args",
+            "json",
         ],
     )?;
     let numbers = |key: &str, default: &str| -> Result<Vec<f64>, String> {
@@ -815,6 +842,11 @@ fn encode_bench(args: &[String]) -> Result<(), String> {
     let table = encode_bench::markdown(&results);
     println!("{table}");
     std::fs::write(bench.out.join("encode-bench.md"), &table).map_err(|e| e.to_string())?;
+    let json = options
+        .values
+        .get("json")
+        .map_or_else(|| bench.out.join("encode-bench.json"), PathBuf::from);
+    write_json(&json, &encode_bench::json(&bench, &results))?;
     let name = bench.dataset.file_name().map_or_else(
         || bench.dataset.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
@@ -828,6 +860,18 @@ fn encode_bench(args: &[String]) -> Result<(), String> {
         encode_bench::rate_quality_svg(&results, &title),
     )
     .map_err(|e| e.to_string())
+}
+
+fn figures(args: &[String]) -> Result<(), String> {
+    let check = match args {
+        [] => false,
+        [flag] if flag == "--check" => true,
+        _ => return Err("figures takes only --check".into()),
+    };
+    for path in mroi_tools::figures::update(Path::new("."), check)? {
+        println!("regenerated {}", path.display());
+    }
+    Ok(())
 }
 
 fn model_run(args: &[String]) -> Result<(), String> {
@@ -1028,6 +1072,7 @@ fn main() -> ExitCode {
         Some("hook-bench") => hook_bench(&args[1..]),
         Some("recall") => recall(&args[1..]),
         Some("encode-bench") => encode_bench(&args[1..]),
+        Some("figures") => figures(&args[1..]),
         Some("-h" | "--help") | None => {
             println!("{USAGE}");
             return ExitCode::SUCCESS;

@@ -1,6 +1,6 @@
 """The autoencoder in the family the library's executor runs: stride-2 3x3 convolutions
 down, stride-2 3x3 transposed convolutions back, LeakyReLU between layers (plain ReLUs
-in the narrow layers die, see issue C), a sigmoid on the output. Optionally the model
+in the narrow layers die; docs/decisions.md), a sigmoid on the output. Optionally the model
 also predicts each pixel's expected absolute error (a Laplace scale): the library then
 divides the error map by it, as the mixture of Gaussians divides by its standard
 deviation, so restless water (wave crests, glitter) stops outranking objects."""
