@@ -26,7 +26,7 @@
 /**
  * Minor version of the library.
  */
-#define MROI_VERSION_MINOR 1
+#define MROI_VERSION_MINOR 2
 
 /**
  * Patch version of the library.
@@ -250,18 +250,15 @@ typedef struct mroi_config {
    */
   mroi_simd simd;
   /**
-   * Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the thread that
-   * calls `mroi_push_frame`; N >= 2 = that thread and N - 1 helper threads started by
-   * `mroi_create`, which compute a share of every layer and sleep on a condition
-   * variable in between (nothing is allocated per frame; the rectangles are the same
-   * for every N). Default: 1.
+   * Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the caller's
+   * thread; N >= 2 = that thread and N - 1 helpers started by `mroi_create`. The
+   * rectangles are the same for every N, and nothing is allocated per frame. Default: 1.
    */
   uint32_t threads;
   /**
-   * 1 = scale down the rows of grid cells whose median cell error is above the
-   * frame's median row (rougher water, e.g. near the camera where waves are larger in
-   * pixels) to that median, so that a score means the same near and far; calmer rows
-   * stay as measured. 0 = the cells' error as measured. Default: 0.
+   * 1 = scale each row of grid cells rougher than the frame's median row down to
+   * that median (waves near the camera are larger in pixels), so that a score means
+   * the same near and far; 0 = the cells' error as measured. Default: 0.
    */
   uint32_t calibrate;
   /**
@@ -269,12 +266,10 @@ typedef struct mroi_config {
    */
   mroi_motion motion;
   /**
-   * Autoencoder whose model predicts its expected error (the built-in one): 1 = fit,
-   * frame by frame, how steeply this footage's error grows with the predicted scale
-   * (the least-squares slope of log error on log scale over the frame's pixels,
-   * averaged over frames, clamped to 0.5..2) and divide the error by the scale raised
-   * to that power, so that a scale that does not describe this water counts less;
-   * 0 = divide by the scale. Ignored by the other detectors. Default: 1.
+   * Autoencoder with a predicted scale (the built-in model): 1 = fit per frame how
+   * steeply the error grows with the scale (slope of log error on log scale, clamped
+   * to 0.5..2) and divide by the scale to that power; 0 = divide by the scale.
+   * Ignored by the other detectors; `docs/decisions.md`, "The predicted scale". Default: 1.
    */
   uint32_t scale_fit;
   /**
@@ -282,16 +277,10 @@ typedef struct mroi_config {
    */
   mroi_color_contrast color_contrast;
   /**
-   * Whole objects first at small budgets, 0..100: with P >= 1 and a `bandwidth` below
-   * P% of the cells, the best P% of the cells are candidates, each 8-connected blob of
-   * them stands for an object, and the budget takes the best half (rounded up) of
-   * every blob while that half still fits, by the blob's best cell score over the
-   * square root of that half's size (an object counts as found when half of it is
-   * covered; the rest of a boat adds nothing, where it can buy a swimmer); the budget
-   * left goes to the other candidates, best first. 0, or a `bandwidth` of P% or
-   * more: the best cells. The rectangles come in the order taken. Default: 0 (5 gains
-   * every detector recall at 1% and 2% pooled over the selection sequences, and loses
-   * R@2 on some of them, `docs/decisions.md`, "Selecting cells").
+   * Whole objects first at budgets below P% of the cells, P = 0..100: the best P% of
+   * the cells form 8-connected blobs, and the budget takes the best half of each blob
+   * first, the rest best cell first, in that order. 0 = the best cells
+   * (`docs/decisions.md`, "Selecting cells"). Default: 0.
    */
   uint32_t whole_objects;
   /**
@@ -380,12 +369,9 @@ typedef struct mroi_rect {
   uint32_t height;
   /**
    * How anomalous the region is, higher = more likely an object; rectangles come
-   * sorted by it. A typical error level of its cells in the detector's units (for
-   * frame differencing and the mean filter a share of full scale, 0..1; for the
-   * mixture, standard deviations): the `5^noise_passes`-th root of the cells' mean
-   * noise-removed error (with `calibrate`, divided first by how much rougher than the
-   * frame's typical water its row of cells is). Merged rectangles get the mean of their
-   * cells.
+   * sorted by it. A typical error level of its cells in the detector's units (a share
+   * of full scale, 0..1, for frame differencing and the mean filter; standard
+   * deviations for the mixture); merged rectangles get their cells' mean.
    */
   float score;
 } mroi_rect;
@@ -522,9 +508,8 @@ typedef struct mroi_rect {
 #define MROI_SIMD_OFF 1
 
 /**
- * The library's default for the configured detector, chosen by measurement on tuning
- * footage: on for the autoencoder, off for frame differencing, the mean filter and
- * the mixture (it may change with a later model or estimator).
+ * The library's default for the detector: on for the autoencoder, off for the
+ * classical detectors (`docs/decisions.md`, "Camera motion").
  */
 #define MROI_MOTION_AUTO 0
 
@@ -534,20 +519,17 @@ typedef struct mroi_rect {
 #define MROI_MOTION_OFF 1
 
 /**
- * On: estimate the global translation of every analysis frame against the one before
- * (block matching, coarse to fine, up to a quarter of the frame) and move the
- * detector's history and the momentum's error maps with it, so that a panning or
- * drifting camera does not make the whole frame look changed; the strip that entered
- * the view reads as unchanged. Costs about 2 ms per frame at 960x540 on one core of
- * the development machine (`BENCHMARKS.md`).
+ * On: estimate each analysis frame's global translation against the one before and
+ * move the detector's history and the momentum's maps with it, so that a panning
+ * camera does not make the whole frame look changed. Costs about 2 ms per 960x540
+ * analysis frame on one core (`BENCHMARKS.md`, "Per-stage times").
  */
 #define MROI_MOTION_ON 2
 
 /**
- * The library's default for the configured detector, chosen by measurement: on for the
- * autoencoder; off for frame differencing, the mean filter and the mixture, which it
- * gains as much recall but whose whole pipeline it makes slower by more than 10%
- * (it may change with a later model or a faster stage).
+ * The library's default for the detector: on for the autoencoder, off for the
+ * classical detectors, whose pipeline it would slow by more than 10%
+ * (`docs/decisions.md`, "The colour stage").
  */
 #define MROI_COLOR_CONTRAST_AUTO 0
 
@@ -557,13 +539,10 @@ typedef struct mroi_rect {
 #define MROI_COLOR_CONTRAST_OFF 1
 
 /**
- * On: multiply the error map by 5 + how far each place's chroma (Cb, Cr, on a grid of
- * half the analysis resolution) stands out from its neighbourhood's mean (a window of
- * 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
- * one hue while its waves and glint change its brightness, and an object in it
- * differs in colour too. GRAY8 frames have no colour: then off. Costs about 0.4-1 ms per
- * 1080p or 4K frame on one core of the development machine (`docs/decisions.md`, "The
- * colour stage").
+ * On: multiply the error map by 5 + how far each place's chroma stands out from its
+ * neighbourhood's (water keeps one hue while waves and glint change its brightness).
+ * Off for GRAY8 frames, which have no colour; costs about 0.4-1 ms per 1080p or 4K
+ * frame on one core.
  */
 #define MROI_COLOR_CONTRAST_ON 2
 
@@ -590,13 +569,9 @@ extern "C" {
 void mroi_config_default(struct mroi_config *cfg);
 
 /**
- * Creates a context for the configuration; all memory is reserved here. On success
+ * Creates a context for the configuration, reserving all its memory. On success
  * `*out` receives the context; on failure `*out` is untouched and
  * `mroi_last_error(NULL)` tells why (per thread).
- *
- * The buffers come zeroed from the allocator, so the kernel maps their pages when a
- * frame first writes them: the first frame that runs a detector's whole work takes
- * longer once (at 1080p: 15-20 ms for the autoencoder, about 10 ms for gmm).
  *
  * # Safety
  * `cfg` points to an `mroi_config` of `cfg->struct_size` bytes; `out` is writable.
@@ -604,9 +579,9 @@ void mroi_config_default(struct mroi_config *cfg);
 mroi_status mroi_create(const struct mroi_config *cfg, struct mroi_context **out);
 
 /**
- * Processes one frame with the camera's attitude (`attitude` may be NULL = unknown).
- * The frame must match the configured format and size. A rejected frame leaves the
- * context exactly as it was. Never allocates.
+ * Processes one frame with the camera's attitude (`attitude` may be NULL = unknown);
+ * the frame must match the configured format and size. A rejected frame leaves the
+ * context exactly as it was; nothing is allocated.
  *
  * # Safety
  * `ctx` comes from `mroi_create`; `frame` and its used planes are readable as described.
@@ -616,10 +591,10 @@ mroi_status mroi_push_frame(struct mroi_context *ctx,
                             const struct mroi_attitude *attitude);
 
 /**
- * Copies the last frame's rectangles, best first, into `out[0..*count]`. With
- * `capacity` smaller than needed it returns `MROI_ERROR_CAPACITY`, writes nothing to
- * `out` and sets `*count` to the number needed (`out` may be NULL when `capacity` is 0).
- * While the detector fills its history (the first frames) the count is 0. Never allocates.
+ * Copies the last frame's rectangles, best first, into `out[0..*count]` (0 while the
+ * detector fills its history); never allocates. With `capacity` too small it returns
+ * `MROI_ERROR_CAPACITY`, writes nothing to `out` and sets `*count` to the number needed
+ * (`out` may be NULL when `capacity` is 0).
  *
  * # Safety
  * `ctx` comes from `mroi_create`; `out` has room for `capacity` rectangles; `count` is writable.
@@ -630,29 +605,13 @@ mroi_status mroi_get_rois(const struct mroi_context *ctx,
                           uint32_t *count);
 
 /**
- * Writes the last frame's rectangles as a map of QP offsets, one `int8_t` per block of
- * `block_px x block_px` input pixels, row-major, `cols` per row: for encoders that take a
- * map (NVENC's QP-delta map, a hardware encoder's block map) instead of a list of
- * regions. `cols` must be `ceil(width / block_px)` and `rows` `ceil(height / block_px)`
- * (1920x1080 in 16-pixel macroblocks: 120 x 68); `block_px` 1..=512.
- *
- * Every block that a rectangle overlaps gets that rectangle's offset (rounded out to
- * whole blocks, as libx264 treats an `AVRegionOfInterest`; the first, best rectangle
- * wins where they overlap); every other block gets 0. The best rectangle's blocks get
- * `best_offset`, the weakest's `weakest_offset`, those between an offset linear in
- * their score (pass the same value twice for one offset). Offsets are QP steps,
- * -51..=51, negative = better quality; what the encoder's rate control then does with
- * the rest of the frame is its own (at constant bitrate it raises the others' QP).
- * While the detector fills its history the map is all 0. On an error nothing is
- * written. Never allocates.
- *
- * The same rectangles for FFmpeg: one `AVRegionOfInterest` per `mroi_rect` (`left = x`,
- * `right = x + width`, `top = y`, `bottom = y + height`, best first), `qoffset = offset
- * / 51` for libx264 (it multiplies by its QP range, 51 at 8 bits). For the Jetson
- * Multimedia API's `v4l2_enc_frame_ROI_params` (`num_ROI_regions` of at most
- * `V4L2_MAX_ROI_REGIONS`): `mroi_get_rois` with `max_rois` set to that limit, each
- * rectangle a `v4l2_enc_ROI_param` with `ROIRect` = the rectangle and `QPdelta` = its
- * offset.
+ * Writes the last frame's rectangles as QP offsets (-51..=51, negative = better), one
+ * `int8_t` per `block_px` square block (1..=512), row-major, `cols = ceil(width /
+ * block_px)` by `rows = ceil(height / block_px)`: for encoders that take a block map.
+ * Each block a rectangle overlaps gets its offset, from `best_offset` for the best to
+ * `weakest_offset` for the weakest, linear in score (the best wins overlaps); other
+ * blocks, and every block while the history fills, get 0. Never allocates; on an
+ * error nothing is written (README.md, "Feeding an encoder").
  *
  * # Safety
  * `ctx` comes from `mroi_create`; `map` has room for `cols * rows` bytes.

@@ -5,7 +5,9 @@
 # unlabelled Lake Constance 4K frames (another lake, another camera, other light), with
 # camera pan and moving water. Nothing here is shipped: the frames stay in ../shared.
 #
-#   scripts/composite-sequences.sh OUT_DIR [MROI_BINARY]
+#   scripts/composite-sequences.sh OUT_DIR [MROI_BINARY [NAMES]]
+#
+# NAMES, a shell pattern, builds only the sequences it matches (e.g. 'real-[0-9]*').
 #
 # Three groups, each on its own background frames, so that nothing is trained or tuned
 # on what it is validated on:
@@ -20,14 +22,17 @@
 # The objects come from every labelled frame but the North Sea video's last 19, which
 # the trainer holds out (`--holdout-last 19`): those are validation frames too.
 set -euo pipefail
-out=${1:?usage: scripts/composite-sequences.sh OUT_DIR [MROI_BINARY]}
+out=${1:?usage: scripts/composite-sequences.sh OUT_DIR [MROI_BINARY [NAMES]]}
 mroi=${2:-target/release/mroi}
+names=${3:-*}
 shared=${MROI_SHARED:-../shared/data}
 objects=$shared/seadronessee
 lake=$shared/lake-constance-4k
 sequence() { # name background window seed [extra options]
   local name=$1 background=$2 window=$3 seed=$4
   shift 4
+  # shellcheck disable=SC2053 # NAMES is a pattern
+  [[ $name == $names ]] || return 0
   "$mroi" composite --dataset "$objects" --background "$lake/$background" --window "$window" \
     --seed "$seed" --holdout-last 19 --out "$out/$name" "$@"
 }

@@ -118,13 +118,9 @@ pub unsafe extern "C" fn mroi_config_default(cfg: *mut mroi_config) {
     unsafe { cfg.write_unaligned(mroi_config::defaults()) };
 }
 
-/// Creates a context for the configuration; all memory is reserved here. On success
+/// Creates a context for the configuration, reserving all its memory. On success
 /// `*out` receives the context; on failure `*out` is untouched and
 /// `mroi_last_error(NULL)` tells why (per thread).
-///
-/// The buffers come zeroed from the allocator, so the kernel maps their pages when a
-/// frame first writes them: the first frame that runs a detector's whole work takes
-/// longer once (at 1080p: 15-20 ms for the autoencoder, about 10 ms for gmm).
 ///
 /// # Safety
 /// `cfg` points to an `mroi_config` of `cfg->struct_size` bytes; `out` is writable.
@@ -163,9 +159,9 @@ pub unsafe extern "C" fn mroi_create(
     })
 }
 
-/// Processes one frame with the camera's attitude (`attitude` may be NULL = unknown).
-/// The frame must match the configured format and size. A rejected frame leaves the
-/// context exactly as it was. Never allocates.
+/// Processes one frame with the camera's attitude (`attitude` may be NULL = unknown);
+/// the frame must match the configured format and size. A rejected frame leaves the
+/// context exactly as it was; nothing is allocated.
 ///
 /// # Safety
 /// `ctx` comes from `mroi_create`; `frame` and its used planes are readable as described.
@@ -187,10 +183,10 @@ pub unsafe extern "C" fn mroi_push_frame(
     }
 }
 
-/// Copies the last frame's rectangles, best first, into `out[0..*count]`. With
-/// `capacity` smaller than needed it returns `MROI_ERROR_CAPACITY`, writes nothing to
-/// `out` and sets `*count` to the number needed (`out` may be NULL when `capacity` is 0).
-/// While the detector fills its history (the first frames) the count is 0. Never allocates.
+/// Copies the last frame's rectangles, best first, into `out[0..*count]` (0 while the
+/// detector fills its history); never allocates. With `capacity` too small it returns
+/// `MROI_ERROR_CAPACITY`, writes nothing to `out` and sets `*count` to the number needed
+/// (`out` may be NULL when `capacity` is 0).
 ///
 /// # Safety
 /// `ctx` comes from `mroi_create`; `out` has room for `capacity` rectangles; `count` is writable.
@@ -228,29 +224,13 @@ pub unsafe extern "C" fn mroi_get_rois(
     }
 }
 
-/// Writes the last frame's rectangles as a map of QP offsets, one `int8_t` per block of
-/// `block_px x block_px` input pixels, row-major, `cols` per row: for encoders that take a
-/// map (NVENC's QP-delta map, a hardware encoder's block map) instead of a list of
-/// regions. `cols` must be `ceil(width / block_px)` and `rows` `ceil(height / block_px)`
-/// (1920x1080 in 16-pixel macroblocks: 120 x 68); `block_px` 1..=512.
-///
-/// Every block that a rectangle overlaps gets that rectangle's offset (rounded out to
-/// whole blocks, as libx264 treats an `AVRegionOfInterest`; the first, best rectangle
-/// wins where they overlap); every other block gets 0. The best rectangle's blocks get
-/// `best_offset`, the weakest's `weakest_offset`, those between an offset linear in
-/// their score (pass the same value twice for one offset). Offsets are QP steps,
-/// -51..=51, negative = better quality; what the encoder's rate control then does with
-/// the rest of the frame is its own (at constant bitrate it raises the others' QP).
-/// While the detector fills its history the map is all 0. On an error nothing is
-/// written. Never allocates.
-///
-/// The same rectangles for FFmpeg: one `AVRegionOfInterest` per `mroi_rect` (`left = x`,
-/// `right = x + width`, `top = y`, `bottom = y + height`, best first), `qoffset = offset
-/// / 51` for libx264 (it multiplies by its QP range, 51 at 8 bits). For the Jetson
-/// Multimedia API's `v4l2_enc_frame_ROI_params` (`num_ROI_regions` of at most
-/// `V4L2_MAX_ROI_REGIONS`): `mroi_get_rois` with `max_rois` set to that limit, each
-/// rectangle a `v4l2_enc_ROI_param` with `ROIRect` = the rectangle and `QPdelta` = its
-/// offset.
+/// Writes the last frame's rectangles as QP offsets (-51..=51, negative = better), one
+/// `int8_t` per `block_px` square block (1..=512), row-major, `cols = ceil(width /
+/// block_px)` by `rows = ceil(height / block_px)`: for encoders that take a block map.
+/// Each block a rectangle overlaps gets its offset, from `best_offset` for the best to
+/// `weakest_offset` for the weakest, linear in score (the best wins overlaps); other
+/// blocks, and every block while the history fills, get 0. Never allocates; on an
+/// error nothing is written (README.md, "Feeding an encoder").
 ///
 /// # Safety
 /// `ctx` comes from `mroi_create`; `map` has room for `cols * rows` bytes.

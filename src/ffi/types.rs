@@ -71,7 +71,7 @@ pub const MROI_DETECTOR_AUTOENCODER: mroi_detector = 3;
 /// Major version of the library (the soname is `libmaritime_roi.so.MAJOR`).
 pub const MROI_VERSION_MAJOR: u32 = 0;
 /// Minor version of the library.
-pub const MROI_VERSION_MINOR: u32 = 1;
+pub const MROI_VERSION_MINOR: u32 = 2;
 /// Patch version of the library.
 pub const MROI_VERSION_PATCH: u32 = 0;
 /// The version of the header as `0x00MMmmpp`; compare with `mroi_version()`.
@@ -89,36 +89,29 @@ pub const MROI_SIMD_OFF: mroi_simd = 1;
 
 /// Camera-motion compensation (`mroi_config.motion`).
 pub type mroi_motion = u32;
-/// The library's default for the configured detector, chosen by measurement on tuning
-/// footage: on for the autoencoder, off for frame differencing, the mean filter and
-/// the mixture (it may change with a later model or estimator).
+/// The library's default for the detector: on for the autoencoder, off for the
+/// classical detectors (`docs/decisions.md`, "Camera motion").
 pub const MROI_MOTION_AUTO: mroi_motion = 0;
 /// Off: the history as captured (the paper).
 pub const MROI_MOTION_OFF: mroi_motion = 1;
-/// On: estimate the global translation of every analysis frame against the one before
-/// (block matching, coarse to fine, up to a quarter of the frame) and move the
-/// detector's history and the momentum's error maps with it, so that a panning or
-/// drifting camera does not make the whole frame look changed; the strip that entered
-/// the view reads as unchanged. Costs about 2 ms per frame at 960x540 on one core of
-/// the development machine (`BENCHMARKS.md`).
+/// On: estimate each analysis frame's global translation against the one before and
+/// move the detector's history and the momentum's maps with it, so that a panning
+/// camera does not make the whole frame look changed. Costs about 2 ms per 960x540
+/// analysis frame on one core (`BENCHMARKS.md`, "Per-stage times").
 pub const MROI_MOTION_ON: mroi_motion = 2;
 
 /// Colour contrast (`mroi_config.color_contrast`).
 pub type mroi_color_contrast = u32;
-/// The library's default for the configured detector, chosen by measurement: on for the
-/// autoencoder; off for frame differencing, the mean filter and the mixture, which it
-/// gains as much recall but whose whole pipeline it makes slower by more than 10%
-/// (it may change with a later model or a faster stage).
+/// The library's default for the detector: on for the autoencoder, off for the
+/// classical detectors, whose pipeline it would slow by more than 10%
+/// (`docs/decisions.md`, "The colour stage").
 pub const MROI_COLOR_CONTRAST_AUTO: mroi_color_contrast = 0;
 /// Off: the error map as the detector measures it (the paper).
 pub const MROI_COLOR_CONTRAST_OFF: mroi_color_contrast = 1;
-/// On: multiply the error map by 5 + how far each place's chroma (Cb, Cr, on a grid of
-/// half the analysis resolution) stands out from its neighbourhood's mean (a window of
-/// 33 x 33 grid points), in units of the usual such distance in its rows; water keeps
-/// one hue while its waves and glint change its brightness, and an object in it
-/// differs in colour too. GRAY8 frames have no colour: then off. Costs about 0.4-1 ms per
-/// 1080p or 4K frame on one core of the development machine (`docs/decisions.md`, "The
-/// colour stage").
+/// On: multiply the error map by 5 + how far each place's chroma stands out from its
+/// neighbourhood's (water keeps one hue while waves and glint change its brightness).
+/// Off for GRAY8 frames, which have no colour; costs about 0.4-1 ms per 1080p or 4K
+/// frame on one core.
 pub const MROI_COLOR_CONTRAST_ON: mroi_color_contrast = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
@@ -242,38 +235,27 @@ pub struct mroi_config {
     pub backend: *const mroi_backend,
     /// Vector instructions, `MROI_SIMD_*`. Default: `MROI_SIMD_AUTO`.
     pub simd: mroi_simd,
-    /// Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the thread that
-    /// calls `mroi_push_frame`; N >= 2 = that thread and N - 1 helper threads started by
-    /// `mroi_create`, which compute a share of every layer and sleep on a condition
-    /// variable in between (nothing is allocated per frame; the rectangles are the same
-    /// for every N). Default: 1.
+    /// Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the caller's
+    /// thread; N >= 2 = that thread and N - 1 helpers started by `mroi_create`. The
+    /// rectangles are the same for every N, and nothing is allocated per frame. Default: 1.
     pub threads: u32,
-    /// 1 = scale down the rows of grid cells whose median cell error is above the
-    /// frame's median row (rougher water, e.g. near the camera where waves are larger in
-    /// pixels) to that median, so that a score means the same near and far; calmer rows
-    /// stay as measured. 0 = the cells' error as measured. Default: 0.
+    /// 1 = scale each row of grid cells rougher than the frame's median row down to
+    /// that median (waves near the camera are larger in pixels), so that a score means
+    /// the same near and far; 0 = the cells' error as measured. Default: 0.
     pub calibrate: u32,
     /// Camera-motion compensation, `MROI_MOTION_*`. Default: `MROI_MOTION_AUTO`.
     pub motion: mroi_motion,
-    /// Autoencoder whose model predicts its expected error (the built-in one): 1 = fit,
-    /// frame by frame, how steeply this footage's error grows with the predicted scale
-    /// (the least-squares slope of log error on log scale over the frame's pixels,
-    /// averaged over frames, clamped to 0.5..2) and divide the error by the scale raised
-    /// to that power, so that a scale that does not describe this water counts less;
-    /// 0 = divide by the scale. Ignored by the other detectors. Default: 1.
+    /// Autoencoder with a predicted scale (the built-in model): 1 = fit per frame how
+    /// steeply the error grows with the scale (slope of log error on log scale, clamped
+    /// to 0.5..2) and divide by the scale to that power; 0 = divide by the scale.
+    /// Ignored by the other detectors; `docs/decisions.md`, "The predicted scale". Default: 1.
     pub scale_fit: u32,
     /// Colour contrast, `MROI_COLOR_CONTRAST_*`. Default: `MROI_COLOR_CONTRAST_AUTO`.
     pub color_contrast: mroi_color_contrast,
-    /// Whole objects first at small budgets, 0..100: with P >= 1 and a `bandwidth` below
-    /// P% of the cells, the best P% of the cells are candidates, each 8-connected blob of
-    /// them stands for an object, and the budget takes the best half (rounded up) of
-    /// every blob while that half still fits, by the blob's best cell score over the
-    /// square root of that half's size (an object counts as found when half of it is
-    /// covered; the rest of a boat adds nothing, where it can buy a swimmer); the budget
-    /// left goes to the other candidates, best first. 0, or a `bandwidth` of P% or
-    /// more: the best cells. The rectangles come in the order taken. Default: 0 (5 gains
-    /// every detector recall at 1% and 2% pooled over the selection sequences, and loses
-    /// R@2 on some of them, `docs/decisions.md`, "Selecting cells").
+    /// Whole objects first at budgets below P% of the cells, P = 0..100: the best P% of
+    /// the cells form 8-connected blobs, and the budget takes the best half of each blob
+    /// first, the rest best cell first, in that order. 0 = the best cells
+    /// (`docs/decisions.md`, "Selecting cells"). Default: 0.
     pub whole_objects: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
@@ -330,12 +312,9 @@ pub struct mroi_rect {
     /// Height in pixels (> 0).
     pub height: u32,
     /// How anomalous the region is, higher = more likely an object; rectangles come
-    /// sorted by it. A typical error level of its cells in the detector's units (for
-    /// frame differencing and the mean filter a share of full scale, 0..1; for the
-    /// mixture, standard deviations): the `5^noise_passes`-th root of the cells' mean
-    /// noise-removed error (with `calibrate`, divided first by how much rougher than the
-    /// frame's typical water its row of cells is). Merged rectangles get the mean of their
-    /// cells.
+    /// sorted by it. A typical error level of its cells in the detector's units (a share
+    /// of full scale, 0..1, for frame differencing and the mean filter; standard
+    /// deviations for the mixture); merged rectangles get their cells' mean.
     pub score: f32,
 }
 

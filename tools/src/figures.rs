@@ -84,7 +84,10 @@ fn provenance(files: &[(String, &Value)]) -> Result<String, String> {
             measured.push(line);
         }
     }
-    let mut text = String::from("Reproduce (`cargo build --release --workspace`, then):\n\n");
+    let mut text = String::from(
+        "Reproduce (`cargo build --release --workspace`, then, with `mroi` = \
+         `target/release/mroi`):\n\n",
+    );
     for command in commands {
         let _ = writeln!(text, "- {command}");
     }
@@ -161,7 +164,9 @@ fn recall(root: &Path) -> Result<String, String> {
     }
     text += "\nR@1 / R@2 / R@5: percent of the objects found (at least half of the box \
              covered, the paper's rule) when the rectangles cover 1%, 2% and 5% of the \
-             frame; each detector at the library's defaults.\n\n";
+             frame; each detector at the library's defaults. The Lake Constance sequences \
+             are made first, from `../shared/data`, by `scripts/composite-sequences.sh \
+             out/sequences target/release/mroi 'real-[0-9]*'`.\n\n";
     text += &provenance(&files)?;
     Ok(text)
 }
