@@ -5,8 +5,9 @@
 # taken 0.5 s apart, so encoded at 2 fps): libx264 CBR without ROI over a bitrate
 # ladder, with each detector's rectangles and with the truth boxes (the oracle) at 200,
 # 400 and 800 kbit/s. The table goes to standard output and OUT_DIR/encode-bench.md; the
-# rate-quality plot to OUT_DIR/rate-quality.svg and, for the default sequence, to
-# docs/encode-rate-quality.svg (BENCHMARKS.md shows both).
+# rate-quality plot to OUT_DIR/rate-quality.svg. The default run (no arguments) also
+# writes results/encode-north-sea.json and docs/encode-rate-quality.svg, which
+# README.md and BENCHMARKS.md show (`mroi figures`).
 #   scripts/encode-bench.sh [DATASET_DIR [OUT_DIR [mroi encode-bench options...]]]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,7 +19,11 @@ scripts/install-deps.sh encode
 
 cargo build --release --workspace --locked --quiet
 make -s -C c_examples LIBDIR=../target/release roi_encode
-target/release/mroi encode-bench --dataset "$dataset" --roi-encode c_examples/roi_encode --out "$out" "$@"
 if [ "$dataset" = "$default" ] && [ $# -eq 0 ]; then
+    # The default run is the one the documents' tables are made from (`mroi figures`).
+    target/release/mroi encode-bench --dataset "$dataset" --roi-encode c_examples/roi_encode \
+        --out "$out" --json results/encode-north-sea.json
     cp "$out/rate-quality.svg" docs/encode-rate-quality.svg
+else
+    target/release/mroi encode-bench --dataset "$dataset" --roi-encode c_examples/roi_encode --out "$out" "$@"
 fi

@@ -18,7 +18,7 @@ pub const DOCUMENTS: [&str; 3] = ["README.md", "BENCHMARKS.md", "models/README.m
 pub const SCENES: [(&str, &str); 3] = [
     (
         "north-sea-holdout",
-        "North Sea video, its last 19 frames (held out from training)",
+        "North Sea video, last 19 frames, held out from training",
     ),
     (
         "lake-constance-real",
@@ -74,7 +74,7 @@ fn provenance(files: &[(String, &Value)]) -> Result<String, String> {
             .ok_or_else(|| format!("{name}: no provenance.command"))?;
         commands.push(format!("`{command}`"));
         let line = format!(
-            "commit {}, {} ({} threads), {}",
+            "commit {}, {} ({} CPUs), {}",
             record["commit"].as_str().unwrap_or("unknown"),
             record["cpu"].as_str().unwrap_or("unknown CPU"),
             record["threads"].as_u64().unwrap_or(0),
@@ -353,7 +353,8 @@ fn encode(root: &Path) -> Result<String, String> {
         "\nFrames {} of `{}` at {} fps, QP offset {}. Box dB: luma PSNR inside the truth \
          boxes; equivalent: the bitrate at which x264 without regions (its default AQ) \
          reaches the same box dB, on the ladder of no-ROI runs; gain: that over the run's \
-         own bitrate.\n\n",
+         own bitrate. `scripts/encode-bench.sh` builds `c_examples/roi_encode` (FFmpeg's \
+         development files) and runs the command below.\n\n",
         file["frames"].as_str().unwrap_or("?"),
         file["dataset"].as_str().unwrap_or("?"),
         file["fps"].as_u64().unwrap_or(0),
