@@ -4,7 +4,7 @@
 mod common;
 
 use maritime_roi::model::export::{onnx_bytes, Architecture, Skips};
-use maritime_roi::model::network::{decode, tract_plan, tract_run, Activation, PostOp};
+use maritime_roi::model::network::{decode, metadata, tract_plan, tract_run, Activation, PostOp};
 use maritime_roi::model::{Arithmetic, Executor, Input, Network, Output};
 use maritime_roi::CpuLevel;
 use tract_onnx::prelude::Framework;
@@ -853,10 +853,33 @@ fn a_chain_of_layers_keeps_its_tensors_in_two_shared_buffers() {
 fn fuzzer_found_models_are_refused_not_panicking() {
     // Found by the `model_bytes` fuzz target: a node without outputs made the parse
     // index out of bounds (a panic, which the C API would have reported as internal).
+    // The mutation also broke a name, which the check of the graph's names finds first.
     let bytes = include_bytes!("../fuzz/seeds/model_bytes/node-without-output.onnx");
     let proto = decode(bytes).unwrap();
     let error = Network::parse(&proto).expect_err("refused");
-    assert!(error.to_string().contains("outputs"), "{error}");
+    assert!(error.to_string().contains("which no input"), "{error}");
+    // Two nodes of one name (one bit of a name changed): tract refuses to load it, so the
+    // library must refuse it too.
+    let bytes = include_bytes!("../fuzz/seeds/model_bytes/duplicate-node-name.onnx");
+    let proto = decode(bytes).unwrap();
+    let error = Network::parse(&proto).expect_err("refused");
+    assert!(
+        error
+            .to_string()
+            .contains("named \"QuantizeLinear_conv3_q\""),
+        "{error}"
+    );
+    assert!(tract_plan(&proto, &metadata(&proto).unwrap()).is_err());
+    // A zero point renamed to a tensor nothing defines: tract refuses it, and the library
+    // no longer reads it as "no zero point".
+    let bytes = include_bytes!("../fuzz/seeds/model_bytes/unresolved-input.onnx");
+    let proto = decode(bytes).unwrap();
+    let error = Network::parse(&proto).expect_err("refused");
+    assert!(
+        error.to_string().contains("\"actr_ze6o\", which no input"),
+        "{error}"
+    );
+    assert!(tract_plan(&proto, &metadata(&proto).unwrap()).is_err());
 }
 
 /// A model of the analysis size rounded up to 64 (as the built-in model is re-targeted)

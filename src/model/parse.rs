@@ -434,6 +434,7 @@ impl Network {
             .graph
             .as_ref()
             .ok_or_else(|| model_error(format_args!("ONNX model has no graph")))?;
+        check_graph_names(graph)?;
         let lookups = Graph::new(graph);
         check_signature(graph, &lookups)?;
         let mut builder = Builder {
@@ -449,6 +450,47 @@ impl Network {
         }
         builder.finish()
     }
+}
+
+/// Node names, where given, are unique, and every input a node names is a graph input,
+/// an initializer or another node's output. Runtimes that build an engine from the same
+/// file (tract, the reference; a vendor's TensorRT) refuse a file that breaks either, so
+/// the library refuses it too rather than run what they cannot.
+fn check_graph_names(graph: &pb::GraphProto) -> Result<()> {
+    let mut names = std::collections::HashSet::new();
+    for node in &graph.node {
+        if !node.name.is_empty() && !names.insert(node.name.as_str()) {
+            return Err(model_error(format_args!(
+                "two nodes are named {:?}; node names must be unique",
+                node.name
+            )));
+        }
+    }
+    let defined: std::collections::HashSet<&str> = graph
+        .input
+        .iter()
+        .map(|i| i.name.as_str())
+        .chain(graph.initializer.iter().map(|t| t.name.as_str()))
+        .chain(
+            graph
+                .node
+                .iter()
+                .flat_map(|n| n.output.iter().map(String::as_str)),
+        )
+        .collect();
+    for node in &graph.node {
+        if let Some(missing) = node
+            .input
+            .iter()
+            .find(|input| !input.is_empty() && !defined.contains(input.as_str()))
+        {
+            return Err(model_error(format_args!(
+                "node {:?} reads {missing:?}, which no input, initializer or node defines",
+                node.name
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The history, channels and size the metadata declares are ones the executor runs.
