@@ -51,6 +51,9 @@ pub struct Sample {
     pub boxes: Vec<GroundTruth>,
     /// Camera attitude, when the metadata gives one.
     pub attitude: Option<Attitude>,
+    /// Its frame number in the video (`source.frame_no`; a clip's frame index; 0 for an
+    /// image of its own).
+    pub frame_no: i64,
 }
 
 /// Consecutive frames of one video.
@@ -193,6 +196,7 @@ impl Dataset {
                     pixels: Pixels::Image(root.join("images").join(file)),
                     boxes: boxes.remove(&id).unwrap_or_default(),
                     attitude,
+                    frame_no: order,
                 },
             ));
         }
@@ -294,6 +298,7 @@ impl Dataset {
                 pixels: Pixels::Y4mFrame(index),
                 boxes,
                 attitude: attitudes.get(index).copied(),
+                frame_no: index as i64,
             })
             .collect();
         Ok(Self {
@@ -356,6 +361,25 @@ impl Dataset {
         }
         sequence.samples.drain(..sequence.samples.len() - frames);
         self.sequences = vec![sequence];
+        Ok(self)
+    }
+
+    /// Only the frames whose video frame number lies in `range`, in every sequence;
+    /// sequences left without frames are dropped. Each part of a cut sequence fills the
+    /// detectors' history from its own first frames, as a video starting there would.
+    pub fn video_frames(mut self, range: std::ops::Range<i64>) -> Result<Self, String> {
+        for sequence in &mut self.sequences {
+            sequence.samples.retain(|s| range.contains(&s.frame_no));
+        }
+        self.sequences.retain(|s| !s.samples.is_empty());
+        if self.sequences.is_empty() {
+            return Err(format!(
+                "no frame of {} has a frame number in {}..{}",
+                self.root.display(),
+                range.start,
+                range.end
+            ));
+        }
         Ok(self)
     }
 
@@ -448,6 +472,36 @@ mod tests {
             .find(|s| s.name != "v.mp4")
             .unwrap();
         assert_eq!(single.samples[0].attitude.unwrap().altitude_m, 100.0);
+        // A range of video frame numbers keeps the video's frames in it, and drops the
+        // image of its own (frame number 0) and a video left empty.
+        let part = Dataset::load(&dir).unwrap().video_frames(15..30).unwrap();
+        assert_eq!(part.sequences.len(), 1);
+        assert_eq!(
+            part.sequences[0]
+                .samples
+                .iter()
+                .map(|s| s.id)
+                .collect::<Vec<_>>(),
+            [2]
+        );
+        let none = Dataset::load(&dir)
+            .unwrap()
+            .video_frames(30..40)
+            .err()
+            .unwrap();
+        assert!(none.contains("no frame"), "{none}");
+        // Holding out the last frame of the longest sequence keeps that one alone.
+        let held = Dataset::load(&dir).unwrap().held_out(1).unwrap();
+        assert_eq!(held.sequences.len(), 1);
+        assert_eq!(
+            held.sequences[0]
+                .samples
+                .iter()
+                .map(|s| s.frame_no)
+                .collect::<Vec<_>>(),
+            [20]
+        );
+        assert!(Dataset::load(&dir).unwrap().held_out(3).is_err());
         std::fs::remove_dir_all(&dir).ok();
     }
 

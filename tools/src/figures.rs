@@ -171,6 +171,50 @@ fn recall(root: &Path) -> Result<String, String> {
     Ok(text)
 }
 
+/// The parts of the Seagull sequence by its light: result file stem under
+/// `results/recall/` and what the row says.
+pub const SEAGULL_PARTS: [(&str, &str); 3] = [
+    ("seagull-jaieo1-dark", "dark water, video frames 1-379"),
+    (
+        "seagull-jaieo1-glitter-spreading",
+        "glitter spreading, 380-459",
+    ),
+    (
+        "seagull-jaieo1-glitter-half",
+        "glitter over half the frame, 460-520",
+    ),
+];
+
+/// `recall-seagull-parts`: R@1 / R@2 / R@5 per detector on each part of the Seagull
+/// sequence, each part scored as a video of its own (its first frames fill the history).
+fn recall_seagull_parts(root: &Path) -> Result<String, String> {
+    let mut text = String::from("| part (objects) |");
+    for (_, title) in DETECTORS {
+        let _ = write!(text, " {title} |");
+    }
+    text += "\n|---|";
+    text += &"---|".repeat(DETECTORS.len());
+    text += "\n";
+    let mut files = Vec::new();
+    for (stem, label) in SEAGULL_PARTS {
+        let name = format!("results/recall/{stem}.json");
+        let file = load(root, &name)?;
+        let objects = file["detectors"]["autoencoder"]["objects"]
+            .as_u64()
+            .ok_or_else(|| format!("{name}: no object count"))?;
+        let _ = write!(text, "| {label} ({objects}) |");
+        for (key, _) in DETECTORS {
+            let _ = write!(text, " {} |", recall_cell(&file["detectors"][key], &name)?);
+        }
+        text += "\n";
+        files.push((name, file));
+    }
+    text += "\n";
+    let refs: Vec<(String, &Value)> = files.iter().map(|(n, v)| (n.clone(), v)).collect();
+    text += &provenance(&refs)?;
+    Ok(text)
+}
+
 /// `recall-sequences`: the same per sequence, with R@15 and the average recall
 /// (AR, 5..95%) of each.
 fn recall_sequences(root: &Path) -> Result<String, String> {
@@ -412,6 +456,7 @@ pub fn render(root: &Path, name: &str) -> Result<String, String> {
     match name {
         "recall" => recall(root),
         "recall-sequences" => recall_sequences(root),
+        "recall-seagull-parts" => recall_seagull_parts(root),
         "speed" => speed(root),
         "speed-stages" => speed_stages(root),
         "encode" => encode(root),

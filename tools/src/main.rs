@@ -40,6 +40,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
                  [--focal-length-px F] [--progress true|false]
                  [--holdout-last N (only the last N frames of the longest sequence)]
+                 [--video-frames START..END (only frames numbered START to END-1 in their video)]
                  [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
@@ -518,6 +519,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "warmup",
             "predictions",
             "holdout-last",
+            "video-frames",
         ],
     )?;
     let roots: Vec<PathBuf> = options
@@ -586,10 +588,31 @@ fn eval(args: &[String]) -> Result<(), String> {
     let mut report: Option<mroi_tools::eval::Report> = None;
     let (mut frames, mut sequences) = (0, 0);
     let holdout: Option<usize> = options.optional("holdout-last")?;
+    let video_frames = match options.values.get("video-frames") {
+        None => None,
+        Some(text) => {
+            let (start, end) = text
+                .split_once("..")
+                .ok_or("--video-frames takes START..END (END may be left out)")?;
+            let start: i64 = start
+                .parse()
+                .map_err(|_| format!("--video-frames: bad start {start:?}"))?;
+            let end: i64 = if end.is_empty() {
+                i64::MAX
+            } else {
+                end.parse()
+                    .map_err(|_| format!("--video-frames: bad end {end:?}"))?
+            };
+            Some(start..end)
+        }
+    };
     for root in &roots {
         let mut dataset = mroi_tools::dataset::Dataset::load(root)?;
         if let Some(last) = holdout {
             dataset = dataset.held_out(last)?;
+        }
+        if let Some(range) = &video_frames {
+            dataset = dataset.video_frames(range.clone())?;
         }
         frames += dataset.frame_count();
         sequences += dataset.sequences.len();

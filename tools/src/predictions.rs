@@ -576,6 +576,7 @@ mod tests {
             pixels: Pixels::Y4mFrame(0),
             boxes,
             attitude: None,
+            frame_no: id as i64,
         };
         let object = |x: f64, y: f64| GroundTruth {
             x,
