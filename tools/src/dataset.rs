@@ -474,16 +474,12 @@ mod tests {
         assert_eq!(single.samples[0].attitude.unwrap().altitude_m, 100.0);
         // A range of video frame numbers keeps the video's frames in it, and drops the
         // image of its own (frame number 0) and a video left empty.
+        let frame_numbers = |dataset: &Dataset| -> Vec<Vec<i64>> {
+            let numbers = |s: &Sequence| s.samples.iter().map(|s| s.frame_no).collect();
+            dataset.sequences.iter().map(numbers).collect()
+        };
         let part = Dataset::load(&dir).unwrap().video_frames(15..30).unwrap();
-        assert_eq!(part.sequences.len(), 1);
-        assert_eq!(
-            part.sequences[0]
-                .samples
-                .iter()
-                .map(|s| s.id)
-                .collect::<Vec<_>>(),
-            [2]
-        );
+        assert_eq!(frame_numbers(&part), [[20]]);
         let none = Dataset::load(&dir)
             .unwrap()
             .video_frames(30..40)
@@ -492,15 +488,7 @@ mod tests {
         assert!(none.contains("no frame"), "{none}");
         // Holding out the last frame of the longest sequence keeps that one alone.
         let held = Dataset::load(&dir).unwrap().held_out(1).unwrap();
-        assert_eq!(held.sequences.len(), 1);
-        assert_eq!(
-            held.sequences[0]
-                .samples
-                .iter()
-                .map(|s| s.frame_no)
-                .collect::<Vec<_>>(),
-            [20]
-        );
+        assert_eq!(frame_numbers(&held), [[20]]);
         assert!(Dataset::load(&dir).unwrap().held_out(3).is_err());
         std::fs::remove_dir_all(&dir).ok();
     }

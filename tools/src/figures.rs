@@ -53,6 +53,27 @@ fn number(value: &Value, key: &str, file: &str) -> Result<f64, String> {
         .ok_or_else(|| format!("{file}: no number {key:?}"))
 }
 
+/// An array of a result file, or an error naming where it was missing.
+fn array<'a>(value: &'a Value, key: &str, file: &str) -> Result<&'a Vec<Value>, String> {
+    value[key]
+        .as_array()
+        .ok_or_else(|| format!("{file}: no {key}"))
+}
+
+/// The head of a table: `first`, one column per detector, then `extra` columns.
+fn detector_head(first: &str, extra: &[&str]) -> String {
+    let titles: Vec<&str> = DETECTORS.iter().map(|(_, title)| *title).collect();
+    let columns = [&[first], &titles[..], extra].concat();
+    format!(
+        "| {} |\n|{}\n",
+        columns.join(" | "),
+        "---|".repeat(columns.len())
+    )
+}
+
+/// The encoder benchmark's result file, which the encoder tables are made from.
+const ENCODE_FILE: &str = "results/encode-north-sea.json";
+
 /// "R@1 / R@2 / R@5" of one detector's entry, in percent with one decimal.
 fn recall_cell(entry: &Value, file: &str) -> Result<String, String> {
     let mut parts = Vec::new();
@@ -143,13 +164,7 @@ fn objects(defaults: &(String, Value), int8: &(String, Value)) -> Result<u64, St
 /// `recall`: R@1 / R@2 / R@5 per scene and detector, pooled over each scene's sequences.
 fn recall(root: &Path) -> Result<String, String> {
     let scenes = scene_files(root)?;
-    let mut text = String::from("| scene (objects) |");
-    for (_, title) in DETECTORS {
-        let _ = write!(text, " {title} |");
-    }
-    text += " autoencoder int8 |\n|---|";
-    text += &"---|".repeat(DETECTORS.len() + 1);
-    text += "\n";
+    let mut text = detector_head("scene (objects)", &["autoencoder int8"]);
     let mut files = Vec::new();
     for (label, defaults, int8) in &scenes {
         let _ = write!(text, "| {label} ({}) |", objects(defaults, int8)?);
@@ -188,13 +203,7 @@ pub const SEAGULL_PARTS: [(&str, &str); 3] = [
 /// `recall-seagull-parts`: R@1 / R@2 / R@5 per detector on each part of the Seagull
 /// sequence, each part scored as a video of its own (its first frames fill the history).
 fn recall_seagull_parts(root: &Path) -> Result<String, String> {
-    let mut text = String::from("| part (objects) |");
-    for (_, title) in DETECTORS {
-        let _ = write!(text, " {title} |");
-    }
-    text += "\n|---|";
-    text += &"---|".repeat(DETECTORS.len());
-    text += "\n";
+    let mut text = detector_head("part (objects)", &[]);
     let mut files = Vec::new();
     for (stem, label) in SEAGULL_PARTS {
         let name = format!("results/recall/{stem}.json");
@@ -326,9 +335,7 @@ fn speed(root: &Path) -> Result<String, String> {
 fn speed_stages(root: &Path) -> Result<String, String> {
     let name = "results/speed.json";
     let file = load(root, name)?;
-    let rows = file["rows"]
-        .as_array()
-        .ok_or_else(|| format!("{name}: no rows"))?;
+    let rows = array(&file, "rows", name)?;
     let stages: Vec<String> = rows
         .first()
         .and_then(|row| row["stage_ms"].as_object())
@@ -365,11 +372,9 @@ fn speed_stages(root: &Path) -> Result<String, String> {
 /// The encoder benchmark's runs at one target rate: the ROI runs with their equivalent
 /// bitrate.
 fn encode(root: &Path) -> Result<String, String> {
-    let name = "results/encode-north-sea.json".to_string();
+    let name = ENCODE_FILE.to_string();
     let file = load(root, &name)?;
-    let runs = file["runs"]
-        .as_array()
-        .ok_or_else(|| format!("{name}: no runs"))?;
+    let runs = array(&file, "runs", &name)?;
     let mut text = String::from(
         "| run | target kbit/s | kbit/s | frame dB | box dB | box SSIM | macroblocks offset | library ms | encoder ms | equivalent kbit/s without regions | gain |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
@@ -410,11 +415,9 @@ fn encode(root: &Path) -> Result<String, String> {
 
 /// `encode-gain`: one line per ROI run at 400 kbit/s (the README's summary).
 fn encode_gain(root: &Path) -> Result<String, String> {
-    let name = "results/encode-north-sea.json".to_string();
+    let name = ENCODE_FILE.to_string();
     let file = load(root, &name)?;
-    let runs = file["runs"]
-        .as_array()
-        .ok_or_else(|| format!("{name}: no runs"))?;
+    let runs = array(&file, "runs", &name)?;
     let mut text = String::from("| rectangles | box dB at 400 kbit/s | x264 without regions needs | gain |\n|---|---:|---:|---:|\n");
     let mut found = false;
     for run in runs {

@@ -386,6 +386,28 @@ fn recall(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+/// The range `START..END` of option `--key` (END left out: `open_end`).
+fn range<T: std::str::FromStr>(
+    key: &str,
+    text: &str,
+    open_end: T,
+) -> Result<std::ops::Range<T>, String> {
+    let (start, end) = text
+        .split_once("..")
+        .ok_or(format!("--{key} takes START..END (END may be left out)"))?;
+    let number = |v: &str| {
+        v.parse::<T>()
+            .map_err(|_| format!("--{key}: {v:?} is not a number"))
+    };
+    let start = number(start)?;
+    let end = if end.is_empty() {
+        open_end
+    } else {
+        number(end)?
+    };
+    Ok(start..end)
+}
+
 /// Writes a result file (pretty JSON) and says where it went.
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
     let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
@@ -478,9 +500,7 @@ fn eval_predictions(options: &Options, roots: &[PathBuf], path: &Path) -> Result
     if let Some(json) = options.values.get("json") {
         let mut value = scores.json();
         value["method"] = method.clone().into();
-        let text = serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?;
-        std::fs::write(json, text + "\n").map_err(|e| format!("cannot write {json}: {e}"))?;
-        println!("results: {json}");
+        write_json(Path::new(json), &value)?;
     }
     if let Some(plot) = options.values.get("plot") {
         let curve = mroi_tools::plot::Curve {
@@ -588,24 +608,11 @@ fn eval(args: &[String]) -> Result<(), String> {
     let mut report: Option<mroi_tools::eval::Report> = None;
     let (mut frames, mut sequences) = (0, 0);
     let holdout: Option<usize> = options.optional("holdout-last")?;
-    let video_frames = match options.values.get("video-frames") {
-        None => None,
-        Some(text) => {
-            let (start, end) = text
-                .split_once("..")
-                .ok_or("--video-frames takes START..END (END may be left out)")?;
-            let start: i64 = start
-                .parse()
-                .map_err(|_| format!("--video-frames: bad start {start:?}"))?;
-            let end: i64 = if end.is_empty() {
-                i64::MAX
-            } else {
-                end.parse()
-                    .map_err(|_| format!("--video-frames: bad end {end:?}"))?
-            };
-            Some(start..end)
-        }
-    };
+    let video_frames = options
+        .values
+        .get("video-frames")
+        .map(|text| range("video-frames", text, i64::MAX))
+        .transpose()?;
     for root in &roots {
         let mut dataset = mroi_tools::dataset::Dataset::load(root)?;
         if let Some(last) = holdout {
@@ -838,20 +845,11 @@ fn encode_bench(args: &[String]) -> Result<(), String> {
             .split(',')
             .map(String::from)
             .collect(),
-        frames: match options.get("frames", "0..".to_string())?.split_once("..") {
-            Some((start, end)) => {
-                let start = start
-                    .parse()
-                    .map_err(|e| format!("--frames {start}: {e}"))?;
-                let end = if end.is_empty() {
-                    usize::MAX
-                } else {
-                    end.parse().map_err(|e| format!("--frames {end}: {e}"))?
-                };
-                start..end
-            }
-            None => return Err("--frames takes START..END (END may be left out)".into()),
-        },
+        frames: range(
+            "frames",
+            &options.get("frames", "0..".to_string())?,
+            usize::MAX,
+        )?,
         fps: (options.get("fps", 2u32)?, 1),
         focal_length_px: options.get("focal-length-px", 0.0f32)?,
         qp_offset: options.get("qp-offset", -8)?,
