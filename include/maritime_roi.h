@@ -41,7 +41,7 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 1
+#define MROI_CONFIG_RESERVED_WORDS 7
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -143,6 +143,11 @@ typedef uint32_t mroi_motion;
  * Colour contrast (`mroi_config.color_contrast`).
  */
 typedef uint32_t mroi_color_contrast;
+
+/**
+ * The grid's local contrast (`mroi_config.local_contrast`).
+ */
+typedef uint32_t mroi_local_contrast;
 
 /**
  * Settings of a context. Fill it with `mroi_config_default`, then change fields.
@@ -284,6 +289,11 @@ typedef struct mroi_config {
    */
   uint32_t whole_objects;
   /**
+   * Local contrast of the grid's cells where the water is unevenly lit (sun
+   * glitter), `MROI_LOCAL_CONTRAST_*`. Default: `MROI_LOCAL_CONTRAST_AUTO`.
+   */
+  mroi_local_contrast local_contrast;
+  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
   uint32_t reserved[MROI_CONFIG_RESERVED_WORDS];
@@ -371,7 +381,9 @@ typedef struct mroi_rect {
    * How anomalous the region is, higher = more likely an object; rectangles come
    * sorted by it. A typical error level of its cells in the detector's units (a share
    * of full scale, 0..1, for frame differencing and the mean filter; standard
-   * deviations for the mixture); merged rectangles get their cells' mean.
+   * deviations for the mixture); in an unevenly lit frame with the local contrast on,
+   * how far its error stands out from its neighbourhood's (in their median absolute
+   * deviations, at least 0). Merged rectangles get their cells' mean.
    */
   float score;
 } mroi_rect;
@@ -545,6 +557,25 @@ typedef struct mroi_rect {
  * frame on one core.
  */
 #define MROI_COLOR_CONTRAST_ON 2
+
+/**
+ * The library's default: on, for every detector (`docs/decisions.md`, "Sun glitter").
+ */
+#define MROI_LOCAL_CONTRAST_AUTO 0
+
+/**
+ * Off: every cell ranked by its own error (the paper).
+ */
+#define MROI_LOCAL_CONTRAST_OFF 1
+
+/**
+ * On: in a frame whose water is unevenly lit (its brightest tenth of cells at least 3
+ * times as bright as its darkest, as where the sun glitters), rank every cell by how
+ * far its error stands out from the 11 x 11 cells around it: the distance from their
+ * median in units of their median absolute deviation. Evenly lit frames are ranked as
+ * with `OFF`; about 0.1 ms per frame for the light, 0.1 ms more in an uneven one.
+ */
+#define MROI_LOCAL_CONTRAST_ON 2
 
 /**
  * 32-bit IEEE floats.

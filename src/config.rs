@@ -151,6 +151,10 @@ pub struct Config {
     /// Colour contrast: multiply the error map by how far each place's colour stands
     /// out from its neighbourhood's ([`crate::color`]).
     pub color_contrast: ColorContrast,
+    /// Where the frame's water is unevenly lit (sun glitter), rank each grid cell by
+    /// how far its error stands out from the cells around it rather than by the error
+    /// itself ([`crate::Grid::compute_scores`]).
+    pub local_contrast: LocalContrast,
     /// Passes of the local noise remover (paper: 3).
     pub noise_passes: u32,
     /// Frames the mean filter averages (k); history of later detectors.
@@ -249,6 +253,27 @@ impl ColorContrast {
     }
 }
 
+/// Whether the grid ranks cells against their neighbourhood when the water is unevenly
+/// lit ([`crate::Grid::measure_light`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LocalContrast {
+    /// The library's default: on (for every detector), chosen by measurement
+    /// (`docs/decisions.md`, "Sun glitter").
+    #[default]
+    Auto,
+    /// Every cell ranked by its own error (the paper).
+    Off,
+    /// On.
+    On,
+}
+
+impl LocalContrast {
+    /// Whether the grid measures the light and, where it is uneven, the contrast.
+    pub fn is_on(self) -> bool {
+        self != LocalContrast::Off
+    }
+}
+
 /// Where the autoencoder's ONNX model comes from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ModelSource {
@@ -275,6 +300,7 @@ impl Config {
             momentum: 2,
             motion: Motion::Auto,
             color_contrast: ColorContrast::Auto,
+            local_contrast: LocalContrast::Auto,
             noise_passes: 3,
             history: 4,
             focal_length_px: 0.0,

@@ -1,4 +1,5 @@
-//! Grid and select: the mean error of every cell of an `m1 x m2` grid, and the `k`
+//! Grid and select: the mean error of every cell of an `m1 x m2` grid (in a frame with
+//! unevenly lit water, how far it stands out from the cells around it), and the `k`
 //! best cells for the bandwidth share, never a cell that lies wholly in the sky.
 
 use crate::error::{try_alloc, Result};
@@ -21,7 +22,9 @@ pub struct Grid {
     pub input_x_edges: Vec<u32>,
     /// Input-pixel row edges.
     pub input_y_edges: Vec<u32>,
-    /// Mean error per cell relative to the best cell (in [0, 1]), row-major.
+    /// Per cell, a typical error level in the detector's units ([`Grid::compute_scores`]),
+    /// row-major; in an unevenly lit frame with [`Grid::local_contrast`], how far it
+    /// stands out from its neighbourhood instead (at least 0).
     pub scores: Vec<f32>,
     /// `log2` of the mean error per cell, row-major; selection ranks by these.
     pub log_scores: Vec<f32>,
@@ -40,6 +43,25 @@ pub struct Grid {
     column_sum: Vec<f32>,
     /// Scale down rows of rougher water ([`Grid::compute_scores`]).
     pub calibrate: bool,
+    /// Rank the cells by how far each stands out from the cells around it when the
+    /// frame's water is unevenly lit ([`Grid::compute_scores`]).
+    pub local_contrast: bool,
+    /// The radius in cells of the square [`Grid::contrast_to_neighbourhood`] measures
+    /// against: [`LOCAL_RADIUS`] rows of the paper's 27, scaled to this grid's rows.
+    local_radius: usize,
+    /// Whether the last frame's water was unevenly lit ([`Grid::measure_light`]).
+    pub uneven_light: bool,
+    /// Per cell, the mean of the analysis luma (grey levels).
+    light: Vec<f32>,
+    /// The sea cells' means, for their percentiles.
+    light_values: Vec<f32>,
+    /// Per cell, its log score's bin ([`Grid::contrast_to_neighbourhood`]; [`NO_BIN`]:
+    /// not finite).
+    bins: Vec<u16>,
+    /// The bins' counts over one cell's window.
+    histogram: Vec<u32>,
+    /// Per cell, how far it stands out from its window, until all are known.
+    contrast: Vec<f32>,
     /// One row's finite log scores, for its median.
     row_values: Vec<f32>,
     /// Per row of cells, the median log score (NaN: no sea in the row).
@@ -61,6 +83,99 @@ pub struct Grid {
     blob_taken: Vec<bool>,
     /// The selection being built, best first.
     picked: Vec<u32>,
+}
+
+/// The smallest spread [`Grid::contrast_to_neighbourhood`] divides by, in `log2` of the
+/// error per factor of the noise remover's products: a neighbourhood of equal cells
+/// (flat synthetic water) does not make a tiny difference count as a large one.
+const MIN_SPREAD: f32 = 0.02;
+/// [`Grid::local_radius`] for the paper's 27 rows of cells: an 11 x 11 square, a
+/// quarter of the frame's width, so that an object covers a small part of it.
+const LOCAL_RADIUS: usize = 5;
+/// How many times brighter the brightest tenth of the water's cells must be than the
+/// darkest for [`Grid::uneven_light`]: 2.6x at most on the shared frames without sun
+/// glitter, 3.3x at least on those with it.
+const UNEVEN_LIGHT: f32 = 3.0;
+/// The least grey level [`Grid::measure_light`] takes the darkest tenth for, so that
+/// noise on nearly black water does not count as uneven light.
+const DARK_FLOOR: f32 = 16.0;
+/// Histogram bins of [`Grid::contrast_to_neighbourhood`].
+const CONTRAST_BINS: usize = 512;
+/// The range of scores its bins cover below the frame's best, in `log2` of the error per
+/// factor: a ratio of 2^8 between the best cell's error and the lowest bin's.
+const CONTRAST_SPAN: f32 = 8.0;
+/// [`Grid::bins`] of a cell without a finite score.
+const NO_BIN: u16 = u16::MAX;
+
+/// The histogram of one window of bins ([`Grid::contrast_to_neighbourhood`]), with its
+/// median tracked as the window slides: the median moves a few bins per step, so it is
+/// found without scanning the histogram.
+struct Window<'a> {
+    histogram: &'a mut [u32],
+    /// Values in the window.
+    count: u32,
+    /// The median's bin: the lowest bin with more than `count / 2` values at or below it.
+    median_bin: usize,
+    /// Values in the bins below `median_bin`.
+    below: u32,
+}
+
+impl<'a> Window<'a> {
+    /// An empty window over `histogram`, which is cleared.
+    fn new(histogram: &'a mut [u32]) -> Self {
+        histogram.fill(0);
+        Self {
+            histogram,
+            count: 0,
+            median_bin: 0,
+            below: 0,
+        }
+    }
+
+    /// Adds (`step` 1) or removes (-1) column `col` of the rows of cells in `band`
+    /// (`cols` wide).
+    fn add_column(&mut self, band: &[u16], cols: usize, col: usize, step: i32) {
+        for line in band.chunks_exact(cols) {
+            let bin = line[col];
+            if bin == NO_BIN {
+                continue;
+            }
+            let bin = bin as usize;
+            self.histogram[bin] = self.histogram[bin].wrapping_add_signed(step);
+            self.count = self.count.wrapping_add_signed(step);
+            if bin < self.median_bin {
+                self.below = self.below.wrapping_add_signed(step);
+            }
+        }
+    }
+
+    /// The median's bin (of the value of rank `count / 2`, as [`median_of_finite`]) and
+    /// the median absolute deviation in bins: the least distance from it within which
+    /// more than `count / 2` values lie. The window must not be empty.
+    fn median_and_deviation(&mut self) -> (usize, usize) {
+        let rank = self.count / 2;
+        while self.below > rank {
+            self.median_bin -= 1;
+            self.below -= self.histogram[self.median_bin];
+        }
+        while self.below + self.histogram[self.median_bin] <= rank {
+            self.below += self.histogram[self.median_bin];
+            self.median_bin += 1;
+        }
+        let median = self.median_bin;
+        let mut within = self.histogram[median];
+        let mut distance = 0;
+        while within <= rank {
+            distance += 1;
+            if distance <= median {
+                within += self.histogram[median - distance];
+            }
+            if median + distance < self.histogram.len() {
+                within += self.histogram[median + distance];
+            }
+        }
+        (median, distance)
+    }
 }
 
 /// [`Grid::blob_of`] of a cell that is not a candidate.
@@ -100,6 +215,14 @@ impl Grid {
             column_reference: try_alloc(analysis_size.0, "grid sums")?,
             column_sum: try_alloc(analysis_size.0, "grid sums")?,
             calibrate: false,
+            local_contrast: false,
+            local_radius: (LOCAL_RADIUS * rows).div_ceil(27).max(1),
+            uneven_light: false,
+            light: try_alloc(cells, "grid light")?,
+            light_values: try_alloc(cells, "grid light")?,
+            bins: try_alloc(cells, "grid neighbourhood")?,
+            histogram: try_alloc(CONTRAST_BINS, "grid neighbourhood")?,
+            contrast: try_alloc(cells, "grid neighbourhood")?,
             row_values: try_alloc(cols, "grid calibration")?,
             row_medians: try_alloc(rows, "grid calibration")?,
             median_values: try_alloc(rows, "grid calibration")?,
@@ -189,9 +312,123 @@ impl Grid {
         if self.calibrate {
             self.calibrate_rows();
         }
+        if self.local_contrast && self.uneven_light {
+            self.contrast_to_neighbourhood(degree);
+            for (score, &z) in self.scores.iter_mut().zip(&self.log_scores) {
+                *score = z.max(0.0);
+            }
+            return;
+        }
         let inv_degree = 1.0 / degree;
         for (score, &log_score) in self.scores.iter_mut().zip(&self.log_scores) {
             *score = (fast_exp2(log_score * inv_degree) - floor).max(0.0);
+        }
+    }
+
+    /// Measures the light of the frame's water from its analysis luma (`width` wide):
+    /// every cell's mean grey level, and [`Grid::uneven_light`]: whether the brightest
+    /// tenth of the eligible cells ([`Grid::compute_eligibility`] first) is at least
+    /// [`UNEVEN_LIGHT`] times as bright as the darkest tenth (that one counted as at
+    /// least [`DARK_FLOOR`]). Sun glitter makes part of the water many times brighter
+    /// than the rest, and every detector's error there many times larger; water under an
+    /// even sky varies far less (at most 2.6x on every shared frame without glitter).
+    pub fn measure_light(&mut self, luma: &[u8], width: usize) {
+        for row in 0..self.rows {
+            let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);
+            self.column_sum.fill(0.0);
+            for line in luma[y0 * width..y1 * width].chunks_exact(width) {
+                for (sum, &v) in self.column_sum.iter_mut().zip(line) {
+                    *sum += v as f32;
+                }
+            }
+            for col in 0..self.cols {
+                let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
+                let area = ((x1 - x0) * (y1 - y0)).max(1) as f32;
+                self.light[row * self.cols + col] =
+                    self.column_sum[x0..x1].iter().sum::<f32>() / area;
+            }
+        }
+        let mut count = 0;
+        for (&light, &eligible) in self.light.iter().zip(&self.eligible) {
+            if eligible {
+                self.light_values[count] = light;
+                count += 1;
+            }
+        }
+        self.uneven_light = false;
+        if count == 0 {
+            return;
+        }
+        let values = &mut self.light_values[..count];
+        let (_, &mut dark, _) = values.select_nth_unstable_by(count / 10, f32::total_cmp);
+        let (_, &mut bright, _) =
+            values.select_nth_unstable_by(count - 1 - count / 10, f32::total_cmp);
+        self.uneven_light = bright >= UNEVEN_LIGHT * dark.max(DARK_FLOOR);
+    }
+
+    /// Replaces every cell's log score by how far it stands out from the cells around
+    /// it: `(score - median) / spread` over the finite scores of the square of
+    /// `2 * local_radius + 1` cells centred on it (cut at the grid's edges), the spread
+    /// being their median absolute deviation from that median, at least [`MIN_SPREAD`]
+    /// per factor of the noise remover's products (`degree`). Sun glitter spreads a high
+    /// but uneven error over a wide area, so its cells stand out little from one another;
+    /// an object is small against its neighbourhood and stands out from it however calm
+    /// or rough the water around it is.
+    ///
+    /// The median and the deviation come from a histogram of the window's scores in
+    /// [`CONTRAST_BINS`] bins over the frame's top [`CONTRAST_SPAN`] (lower scores count
+    /// in the lowest bin), slid along each row of cells with its median tracked
+    /// ([`Window`]): a bin's width is below the smallest spread, and the cost is a few
+    /// operations per cell.
+    fn contrast_to_neighbourhood(&mut self, degree: f32) {
+        let (cols, rows, radius) = (self.cols, self.rows, self.local_radius);
+        let top = self
+            .log_scores
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+        if top == f32::NEG_INFINITY {
+            return;
+        }
+        let low = top - CONTRAST_SPAN * degree;
+        let per_bin = (CONTRAST_SPAN * degree / (CONTRAST_BINS - 1) as f32).max(f32::MIN_POSITIVE);
+        for (bin, &score) in self.bins.iter_mut().zip(&self.log_scores) {
+            *bin = match score.is_finite() {
+                true => (((score - low) / per_bin).max(0.0) as usize).min(CONTRAST_BINS - 1) as u16,
+                false => NO_BIN,
+            };
+        }
+        let min_spread = MIN_SPREAD * degree;
+        for row in 0..rows {
+            let band =
+                &self.bins[row.saturating_sub(radius) * cols..(row + radius + 1).min(rows) * cols];
+            let mut window = Window::new(&mut self.histogram);
+            for col in 0..radius.min(cols) {
+                window.add_column(band, cols, col, 1);
+            }
+            for col in 0..cols {
+                if col + radius < cols {
+                    window.add_column(band, cols, col + radius, 1);
+                }
+                if col > radius {
+                    window.add_column(band, cols, col - radius - 1, -1);
+                }
+                let cell = row * cols + col;
+                let score = self.log_scores[cell];
+                if !score.is_finite() {
+                    continue;
+                }
+                // The cell itself is in its window, so the window is never empty.
+                let (median_bin, distance) = window.median_and_deviation();
+                let median = low + (median_bin as f32 + 0.5) * per_bin;
+                let spread = (distance as f32 * per_bin).max(min_spread);
+                self.contrast[cell] = (score - median) / spread;
+            }
+        }
+        for (score, &contrast) in self.log_scores.iter_mut().zip(&self.contrast) {
+            if score.is_finite() {
+                *score = contrast;
+            }
         }
     }
 
@@ -422,6 +659,130 @@ mod tests {
 
     fn log2_map(values: &[f32]) -> Vec<f32> {
         values.iter().map(|v| v.log2()).collect()
+    }
+
+    /// A 48 x 27 grid of 2 x 2 pixel cells: sun glitter over the left half (log errors
+    /// 4..7, uneven from cell to cell), calm water right (0 +- 0.05) with one object of
+    /// log error 3 at row 13, column 36; the luma bright (200) under the glitter and
+    /// `right_luma` elsewhere. Returns the grid's two best cells.
+    fn glitter_and_object(local_contrast: bool, right_luma: u8) -> Vec<u32> {
+        let (cols, rows) = (48, 27);
+        let (width, height) = (2 * cols, 2 * rows);
+        let mut map = vec![0.0f32; width * height];
+        let mut luma = vec![right_luma; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let (row, col) = (y / 2, x / 2);
+                let hash = ((row * 7919 + col * 104_729) % 61) as f32 / 60.0;
+                map[y * width + x] = if col < cols / 2 {
+                    luma[y * width + x] = 200;
+                    4.0 + 3.0 * hash
+                } else if (row, col) == (13, 36) {
+                    3.0
+                } else {
+                    0.05 * (2.0 * hash - 1.0)
+                };
+            }
+        }
+        let mut grid = Grid::new(
+            cols,
+            rows,
+            (width, height),
+            (width as u32, height as u32),
+            1,
+        )
+        .unwrap();
+        grid.local_contrast = local_contrast;
+        grid.eligible.fill(true);
+        grid.measure_light(&luma, width);
+        grid.compute_scores(&map, width, 1.0, 0.0);
+        grid.select(2).to_vec()
+    }
+
+    #[test]
+    fn unevenly_lit_water_ranks_cells_against_their_neighbourhood() {
+        let object = 13 * 48 + 36;
+        let plain = glitter_and_object(false, 40);
+        assert!(
+            !plain.contains(&object),
+            "the glitter outranks the object: {plain:?}"
+        );
+        let contrast = glitter_and_object(true, 40);
+        assert_eq!(contrast[0], object, "{contrast:?}");
+        // Evenly lit (right half as bright as the glitter): ranked by the error itself.
+        assert_eq!(glitter_and_object(true, 200), plain);
+        assert_eq!(glitter_and_object(true, 100), plain);
+    }
+
+    #[test]
+    fn the_sliding_histogram_gives_the_exact_median_and_deviation_within_a_bin() {
+        let (cols, rows) = (48, 27);
+        let mut grid = Grid::new(cols, rows, (cols, rows), (cols as u32, rows as u32), 1).unwrap();
+        let mut state = 12345u32;
+        for score in grid.log_scores.iter_mut() {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            let unit = (state >> 8) as f32 / (1u32 << 24) as f32;
+            // A tenth of the cells in the sky; the rest 0..4, a few far below.
+            *score = match (state >> 4) % 10 {
+                0 => f32::NEG_INFINITY,
+                1 => -20.0 * unit,
+                _ => 4.0 * unit,
+            };
+        }
+        let raw = grid.log_scores.clone();
+        grid.contrast_to_neighbourhood(1.0);
+        let r = grid.local_radius;
+        for row in 0..rows {
+            for col in 0..cols {
+                let score = raw[row * cols + col];
+                if !score.is_finite() {
+                    assert_eq!(grid.log_scores[row * cols + col], score);
+                    continue;
+                }
+                let mut window: Vec<f32> = (row.saturating_sub(r)..(row + r + 1).min(rows))
+                    .flat_map(|y| {
+                        (col.saturating_sub(r)..(col + r + 1).min(cols)).map(move |x| (y, x))
+                    })
+                    .map(|(y, x)| raw[y * cols + x])
+                    .filter(|v| v.is_finite())
+                    .collect();
+                window.sort_by(f32::total_cmp);
+                let median = window[window.len() / 2];
+                let mut deviations: Vec<f32> = window.iter().map(|v| (v - median).abs()).collect();
+                deviations.sort_by(f32::total_cmp);
+                let spread = deviations[deviations.len() / 2].max(MIN_SPREAD);
+                let exact = (score - median) / spread;
+                let got = grid.log_scores[row * cols + col];
+                assert!(
+                    (got - exact).abs() <= 0.05 * (1.0 + exact.abs()),
+                    "cell ({row}, {col}): {got} against {exact}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_light_is_uneven_only_where_the_bright_tenth_is_three_times_the_dark() {
+        let mut grid = Grid::new(4, 5, (4, 5), (4, 5), 1).unwrap();
+        grid.eligible.fill(true);
+        let mut uneven = |luma: &[u8]| {
+            grid.measure_light(luma, 4);
+            grid.uneven_light
+        };
+        let mut luma = [50u8; 20];
+        assert!(!uneven(&luma));
+        luma[..4].fill(149); // 2.98x
+        assert!(!uneven(&luma));
+        luma[..4].fill(150);
+        assert!(uneven(&luma));
+        // Nearly black water counts as grey level 16: noise there is not uneven light.
+        let mut dark = [2u8; 20];
+        dark[..4].fill(40);
+        assert!(!uneven(&dark));
+        // Cells in the sky (not eligible) do not count.
+        grid.eligible[..4].fill(false);
+        grid.measure_light(&luma, 4);
+        assert!(!grid.uneven_light);
     }
 
     #[test]

@@ -78,7 +78,7 @@ mod qp_map;
 mod simd;
 
 pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
-pub use config::{ColorContrast, Motion, Simd};
+pub use config::{ColorContrast, LocalContrast, Motion, Simd};
 pub use config::{Config, DetectorKind, Layout, ModelSource, PixelFormat};
 pub use cpu::CpuLevel;
 pub use error::{Error, ErrorKind, Result};

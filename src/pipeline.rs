@@ -89,6 +89,7 @@ impl Pipeline {
         )?;
         grid.calibrate = config.calibrate;
         grid.whole_objects = config.whole_objects;
+        grid.local_contrast = config.local_contrast.is_on();
         let mut rois = Vec::new();
         rois.try_reserve_exact(layout.cells)
             .map_err(|_| error!(OutOfMemory, "cannot reserve {} rectangles", layout.cells))?;
@@ -259,13 +260,18 @@ impl Pipeline {
         self.mask
             .fill_sky(self.noise.log_map_mut(), analysis_width, f32::NEG_INFINITY);
         timer.lap(Stage::NoiseRemover);
+        self.grid.compute_eligibility(&self.mask);
+        if self.grid.local_contrast {
+            let plane = self.motion_plane..self.motion_plane + pixels;
+            self.grid
+                .measure_light(&self.detector.newest_frame()[plane], analysis_width);
+        }
         self.grid.compute_scores(
             self.noise.log_map(),
             analysis_width,
             self.noise.degree(),
             floor,
         );
-        self.grid.compute_eligibility(&self.mask);
         self.grid.select(self.layout.selected_cells);
         timer.lap(Stage::Grid);
         self.merger.run(

@@ -46,6 +46,7 @@ fn config_default_fills_every_documented_default() {
     assert_eq!(cfg.gmm_history, 500);
     assert_eq!((cfg.simd, cfg.threads), (MROI_SIMD_AUTO, 1));
     assert_eq!(cfg.whole_objects, 0);
+    assert_eq!(cfg.local_contrast, MROI_LOCAL_CONTRAST_AUTO);
     unsafe { mroi_config_default(null_mut()) };
 }
 
@@ -446,6 +447,11 @@ fn bad_configurations_are_rejected_with_a_message() {
             MROI_ERROR_INVALID_ARGUMENT,
         ),
         (
+            "local_contrast 3",
+            |c| c.local_contrast = 3,
+            MROI_ERROR_INVALID_ARGUMENT,
+        ),
+        (
             "whole_objects 101",
             |c| c.whole_objects = 101,
             MROI_ERROR_INVALID_ARGUMENT,
@@ -514,6 +520,24 @@ fn a_larger_config_from_a_newer_header_is_accepted_when_its_tail_is_zero() {
     assert_eq!(create_status(&newer.cfg), MROI_OK);
     newer.extra[2] = 5;
     assert_eq!(create_status(&newer.cfg), MROI_ERROR_STRUCT_SIZE);
+}
+
+#[test]
+fn a_config_of_version_0_2_is_read_with_the_defaults_of_the_fields_it_lacks() {
+    // Version 0.2's struct: 136 bytes on 64-bit targets, ending with one reserved word
+    // where `local_contrast` is now.
+    let size_0_2 = (core::mem::offset_of!(mroi_config, local_contrast) + 4)
+        .next_multiple_of(core::mem::align_of::<mroi_config>());
+    #[cfg(target_pointer_width = "64")]
+    assert_eq!(size_0_2, 136);
+    let mut old = config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_GMM);
+    old.struct_size = size_0_2 as u32;
+    // Bytes past its end are not the caller's: they are never read.
+    old.reserved[3] = 9;
+    assert_eq!(create_status(&old), MROI_OK, "{}", last_error(null()));
+    // Any other smaller size is refused.
+    old.struct_size = size_0_2 as u32 + 4;
+    assert_eq!(create_status(&old), MROI_ERROR_STRUCT_SIZE);
 }
 
 /// Pushes the same clip into a reference context and into a context that also receives

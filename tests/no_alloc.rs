@@ -60,11 +60,20 @@ struct Case {
 
 /// Creates a context for `cfg` with six synthetic frames of its size and format.
 fn add_case(cfg: &mroi_config, buffers: &mut Vec<Vec<TestFrame>>, cases: &mut Vec<Case>) {
+    let (w, h) = (cfg.width, cfg.height);
+    add_case_of(cfg, buffers, cases, |t| sea_luma(w, h, t).0);
+}
+
+/// [`add_case`] with the luma of frame `t` from `luma_of`.
+fn add_case_of(
+    cfg: &mroi_config,
+    buffers: &mut Vec<Vec<TestFrame>>,
+    cases: &mut Vec<Case>,
+    luma_of: impl Fn(u32) -> Vec<u8>,
+) {
     let (w, h, format) = (cfg.width, cfg.height, cfg.format);
     let ctx = create(cfg);
-    let frames: Vec<TestFrame> = (0..6)
-        .map(|t| pack(format, w, h, &sea_luma(w, h, t).0))
-        .collect();
+    let frames: Vec<TestFrame> = (0..6).map(|t| pack(format, w, h, &luma_of(t))).collect();
     cases.push(Case {
         ctx,
         frames: frames.iter().map(TestFrame::descriptor).collect(),
@@ -146,6 +155,23 @@ fn main() {
         // The online fit of the scale (on by default) off for some of the RGB model's.
         cfg.scale_fit = u32::from(merge == 1 || threads == 2);
         add_case(&cfg, &mut buffers, &mut cases);
+    }
+    // Sun glitter: the left half of every frame bright, so that the grid ranks the cells
+    // against their neighbourhood (the local contrast, on by default).
+    for detector in [MROI_DETECTOR_FRAME_DIFF, MROI_DETECTOR_AUTOENCODER] {
+        let cfg = config(w, h, MROI_PIXEL_GRAY8, detector);
+        add_case_of(&cfg, &mut buffers, &mut cases, |t| {
+            let mut luma = sea_luma(w, h, t).0;
+            for (i, v) in luma.iter_mut().enumerate() {
+                let bright = (i % w as usize) < w as usize / 2;
+                *v = if bright {
+                    v.saturating_add(150)
+                } else {
+                    *v / 4
+                };
+            }
+            luma
+        });
     }
     // The built-in model (it predicts its scale), on three threads.
     let mut cfg = config(w, h, MROI_PIXEL_GRAY8, MROI_DETECTOR_AUTOENCODER);

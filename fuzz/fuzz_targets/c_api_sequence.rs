@@ -82,6 +82,7 @@ fuzz_target!(|data: &[u8]| {
     cfg.calibrate = (bytes.u8() % 3) as u32;
     cfg.scale_fit = (bytes.u8() % 3) as u32;
     cfg.whole_objects = [0, 1, 5, 20, 100, 101][bytes.u8() as usize % 6];
+    cfg.local_contrast = (bytes.u8() % 4) as u32;
     let mut ctx = null_mut();
     let status = unsafe { mroi_create(&cfg, &mut ctx) };
     assert!(STATUSES.contains(&status));

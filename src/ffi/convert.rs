@@ -4,7 +4,9 @@
 
 use super::backend::CBackend;
 use super::types::*;
-use crate::config::{ColorContrast, Config, DetectorKind, ModelSource, Motion, PixelFormat, Simd};
+use crate::config::{
+    ColorContrast, Config, DetectorKind, LocalContrast, ModelSource, Motion, PixelFormat, Simd,
+};
 use crate::error::Error;
 use crate::horizon::Attitude;
 use crate::ingest::{plane_span, FrameView};
@@ -45,6 +47,12 @@ const COLOR_CONTRAST_CHOICES: [(mroi_color_contrast, ColorContrast); 3] = [
     (MROI_COLOR_CONTRAST_AUTO, ColorContrast::Auto),
     (MROI_COLOR_CONTRAST_OFF, ColorContrast::Off),
     (MROI_COLOR_CONTRAST_ON, ColorContrast::On),
+];
+/// The C value of every local-contrast choice.
+const LOCAL_CONTRAST_CHOICES: [(mroi_local_contrast, LocalContrast); 3] = [
+    (MROI_LOCAL_CONTRAST_AUTO, LocalContrast::Auto),
+    (MROI_LOCAL_CONTRAST_OFF, LocalContrast::Off),
+    (MROI_LOCAL_CONTRAST_ON, LocalContrast::On),
 ];
 /// The C value of every SIMD choice.
 const SIMD_CHOICES: [(mroi_simd, Simd); 2] =
@@ -91,6 +99,7 @@ impl mroi_config {
             whole_objects,
             motion,
             color_contrast,
+            local_contrast,
             scale_fit,
         } = Config::new(1920, 1080, PixelFormat::Nv12);
         mroi_config {
@@ -123,6 +132,7 @@ impl mroi_config {
             scale_fit: scale_fit as u32,
             color_contrast: to_c(&COLOR_CONTRAST_CHOICES, color_contrast),
             whole_objects,
+            local_contrast: to_c(&LOCAL_CONTRAST_CHOICES, local_contrast),
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -159,6 +169,7 @@ impl mroi_config {
             scale_fit,
             color_contrast,
             whole_objects,
+            local_contrast,
             reserved,
         } = self;
         let format = pixel_format(format)?;
@@ -189,6 +200,12 @@ impl mroi_config {
             error!(
                 InvalidArgument,
                 "color_contrast = {color_contrast} must be MROI_COLOR_CONTRAST_AUTO (0), MROI_COLOR_CONTRAST_OFF (1) or MROI_COLOR_CONTRAST_ON (2)"
+            )
+        })?;
+        let local_contrast = from_c(&LOCAL_CONTRAST_CHOICES, local_contrast).ok_or_else(|| {
+            error!(
+                InvalidArgument,
+                "local_contrast = {local_contrast} must be MROI_LOCAL_CONTRAST_AUTO (0), MROI_LOCAL_CONTRAST_OFF (1) or MROI_LOCAL_CONTRAST_ON (2)"
             )
         })?;
         let simd = from_c(&SIMD_CHOICES, simd).ok_or_else(|| {
@@ -233,6 +250,7 @@ impl mroi_config {
             whole_objects,
             motion,
             color_contrast,
+            local_contrast,
             scale_fit: scale_fit == 1,
         };
         let mut c_backend = None;
@@ -291,8 +309,14 @@ pub(super) fn pixel_format(value: mroi_pixel_format) -> Result<PixelFormat, Erro
 /// Largest `struct_size` accepted from a newer header (its extra bytes must be zero).
 const MAX_STRUCT_SIZE: u32 = 4096;
 
+/// `sizeof(mroi_config)` in version 0.2, whose last field before one reserved word was
+/// `whole_objects`: that word is `local_contrast` now, and 0 there is its default.
+const CONFIG_SIZE_0_2: u32 = (core::mem::offset_of!(mroi_config, local_contrast) + 4)
+    .next_multiple_of(core::mem::align_of::<mroi_config>()) as u32;
+
 /// Reads a caller's `mroi_config`, accepting a larger one from a newer header when the
-/// fields this version does not know are zero.
+/// fields this version does not know are zero, and version 0.2's smaller one (the
+/// fields it lacks are reserved words, zero).
 ///
 /// # Safety
 /// `cfg` must point to at least `struct_size` readable bytes.
@@ -300,6 +324,21 @@ pub(super) unsafe fn read_config(cfg: *const mroi_config) -> Result<mroi_config,
     let ours = core::mem::size_of::<mroi_config>() as u32;
     // The first field is read alone: the struct may be shorter than ours.
     let size = unsafe { core::ptr::read_unaligned(cfg.cast::<u32>()) };
+    if size == CONFIG_SIZE_0_2 && size < ours {
+        let mut config = mroi_config::defaults();
+        config.reserved = [0; MROI_CONFIG_RESERVED_WORDS];
+        // SAFETY: `cfg` has `size` readable bytes, and `config` is larger; every byte
+        // pattern of those fields is a valid value (integers, floats, raw pointers).
+        unsafe {
+            core::ptr::copy_nonoverlapping(
+                cfg.cast::<u8>(),
+                (&mut config as *mut mroi_config).cast::<u8>(),
+                size as usize,
+            )
+        };
+        config.struct_size = ours;
+        return Ok(config);
+    }
     if size < ours {
         return Err(error!(
             StructSize,

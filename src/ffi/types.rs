@@ -114,8 +114,21 @@ pub const MROI_COLOR_CONTRAST_OFF: mroi_color_contrast = 1;
 /// frame on one core.
 pub const MROI_COLOR_CONTRAST_ON: mroi_color_contrast = 2;
 
+/// The grid's local contrast (`mroi_config.local_contrast`).
+pub type mroi_local_contrast = u32;
+/// The library's default: on, for every detector (`docs/decisions.md`, "Sun glitter").
+pub const MROI_LOCAL_CONTRAST_AUTO: mroi_local_contrast = 0;
+/// Off: every cell ranked by its own error (the paper).
+pub const MROI_LOCAL_CONTRAST_OFF: mroi_local_contrast = 1;
+/// On: in a frame whose water is unevenly lit (its brightest tenth of cells at least 3
+/// times as bright as its darkest, as where the sun glitters), rank every cell by how
+/// far its error stands out from the 11 x 11 cells around it: the distance from their
+/// median in units of their median absolute deviation. Evenly lit frames are ranked as
+/// with `OFF`; about 0.1 ms per frame for the light, 0.1 ms more in an uneven one.
+pub const MROI_LOCAL_CONTRAST_ON: mroi_local_contrast = 2;
+
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 1;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 7;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -257,6 +270,9 @@ pub struct mroi_config {
     /// first, the rest best cell first, in that order. 0 = the best cells
     /// (`docs/decisions.md`, "Selecting cells"). Default: 0.
     pub whole_objects: u32,
+    /// Local contrast of the grid's cells where the water is unevenly lit (sun
+    /// glitter), `MROI_LOCAL_CONTRAST_*`. Default: `MROI_LOCAL_CONTRAST_AUTO`.
+    pub local_contrast: mroi_local_contrast,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -314,7 +330,9 @@ pub struct mroi_rect {
     /// How anomalous the region is, higher = more likely an object; rectangles come
     /// sorted by it. A typical error level of its cells in the detector's units (a share
     /// of full scale, 0..1, for frame differencing and the mean filter; standard
-    /// deviations for the mixture); merged rectangles get their cells' mean.
+    /// deviations for the mixture); in an unevenly lit frame with the local contrast on,
+    /// how far its error stands out from its neighbourhood's (in their median absolute
+    /// deviations, at least 0). Merged rectangles get their cells' mean.
     pub score: f32,
 }
 

@@ -21,15 +21,31 @@ fn median(values: &mut [f64]) -> f64 {
     values[values.len() / 2]
 }
 
-/// Synthetic frames (I420) of the given size, rendered once.
-pub fn frames(width: u32, height: u32, count: u32) -> Vec<Vec<u8>> {
+/// Synthetic frames (I420) of the given size, rendered once. With `glitter`, the left
+/// half of the luma is lit as by the sun (`100 + 2 y`, at most 255) and the right half
+/// darkened (`y / 3`): unevenly lit water, for the grid's local contrast.
+pub fn frames(width: u32, height: u32, count: u32, glitter: bool) -> Vec<Vec<u8>> {
     let synth = Synth::new(Params {
         width,
         height,
         frames: count,
         ..Params::default()
     });
-    (0..count).map(|t| synth.frame(t).yuv).collect()
+    (0..count)
+        .map(|t| {
+            let mut yuv = synth.frame(t).yuv;
+            if glitter {
+                let width = width as usize;
+                for (i, y) in yuv[..width * height as usize].iter_mut().enumerate() {
+                    *y = match i % width < width / 2 {
+                        true => (100 + 2 * *y as u32).min(255) as u8,
+                        false => *y / 3,
+                    };
+                }
+            }
+            yuv
+        })
+        .collect()
 }
 
 /// Median milliseconds of one copy of a frame of `bytes`.
@@ -105,6 +121,8 @@ pub struct Measured {
     pub color_contrast: ColorContrast,
     /// `cfg.downscale` (0: the library's choice).
     pub downscale: u32,
+    /// Whether the frames were unevenly lit ([`frames`]).
+    pub glitter: bool,
     /// Median milliseconds of one `memcpy` of a frame of this size.
     pub memcpy_ms: f64,
     /// The pipeline's times.
@@ -119,10 +137,11 @@ pub fn measure(
     downscales: &[u32],
     colors: &[ColorContrast],
     runs: usize,
+    glitter: bool,
 ) -> Result<Vec<Measured>, String> {
     let mut measured = Vec::new();
     for &(width, height) in sizes {
-        let frames = frames(width, height, 12);
+        let frames = frames(width, height, 12, glitter);
         let copy = memcpy_ms(&frames, runs.max(50));
         for &detector in detectors {
             for (&downscale, &color_contrast) in downscales
@@ -139,6 +158,7 @@ pub fn measure(
                     detector,
                     color_contrast,
                     downscale,
+                    glitter,
                     memcpy_ms: copy,
                     row: run(&config, &frames, 10, runs)?,
                 });
@@ -210,6 +230,7 @@ pub fn json(measured: &[Measured], runs: usize) -> serde_json::Value {
                 "detector": m.detector.name(),
                 "color_contrast": format!("{:?}", m.color_contrast).to_lowercase(),
                 "downscale": m.downscale,
+                "light": if m.glitter { "glitter" } else { "even" },
                 "label": m.row.label,
                 "total_ms": m.row.total_ms,
                 "memcpy_ms": m.memcpy_ms,
@@ -234,7 +255,15 @@ mod tests {
     #[test]
     fn the_table_has_a_column_per_stage_for_every_detector() {
         let detectors = [DetectorKind::FrameDiff, DetectorKind::Autoencoder];
-        let measured = measure(&[(320, 180)], &detectors, &[0], &[ColorContrast::Auto], 3).unwrap();
+        let measured = measure(
+            &[(320, 180)],
+            &detectors,
+            &[0],
+            &[ColorContrast::Auto],
+            3,
+            false,
+        )
+        .unwrap();
         let table = table(&measured);
         let json = json(&measured, 3);
         assert_eq!(json["rows"].as_array().unwrap().len(), detectors.len());
@@ -246,7 +275,7 @@ mod tests {
         for line in &lines[2..] {
             assert_eq!(line.matches('|').count(), columns, "{line}");
         }
-        let frames = frames(320, 180, 12);
+        let frames = frames(320, 180, 12, false);
         let mut config = Config::new(320, 180, PixelFormat::I420);
         config.detector = DetectorKind::Autoencoder;
         let row = run(&config, &frames, 4, 3).unwrap();

@@ -35,6 +35,9 @@ pub struct Options {
     pub progress: bool,
     /// Frames to keep for pictures (per detector).
     pub pictures: usize,
+    /// Video frame numbers to keep pictures of instead (every one of them, in every
+    /// sequence that has it); empty: the first [`Options::pictures`] of every 7th frame.
+    pub picture_frames: Vec<i64>,
     /// The autoencoder's model (`None`: the library's built-in default).
     pub model: Option<maritime_roi::ModelSource>,
     /// Frame momentum (`None`: the library's default, 2).
@@ -49,6 +52,8 @@ pub struct Options {
     pub motion: Option<maritime_roi::Motion>,
     /// The colour contrast's weights of the error map (`None`: the library's default).
     pub color_contrast: Option<maritime_roi::ColorContrast>,
+    /// The grid's local contrast in unevenly lit frames (`None`: the library's default).
+    pub local_contrast: Option<maritime_roi::LocalContrast>,
     /// The autoencoder's online fit of its scale (`None`: the library's default).
     pub scale_fit: Option<bool>,
     /// Frames at the start of every sequence that are pushed but not scored, so that
@@ -263,6 +268,7 @@ fn config(
     config.whole_objects = options.whole_objects.unwrap_or(config.whole_objects);
     config.motion = options.motion.unwrap_or(config.motion);
     config.color_contrast = options.color_contrast.unwrap_or(config.color_contrast);
+    config.local_contrast = options.local_contrast.unwrap_or(config.local_contrast);
     config.scale_fit = options.scale_fit.unwrap_or(config.scale_fit);
     config
 }
@@ -367,13 +373,7 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                     results[index].skipped += 1;
                     continue;
                 }
-                score_frame(
-                    &mut results[index],
-                    run,
-                    &sequence.name,
-                    sample,
-                    options.pictures,
-                );
+                score_frame(&mut results[index], run, &sequence.name, sample, options);
                 if run.by_share[HEADLINE].is_ready() {
                     let rois = run.by_share[HEADLINE].rois().to_vec();
                     dumped.push((sample.id, detector, rois));
@@ -469,7 +469,7 @@ fn score_frame(
     run: &Runs,
     sequence: &str,
     sample: &crate::dataset::Sample,
-    pictures: usize,
+    options: &Options,
 ) {
     let headline = &run.by_share[HEADLINE];
     if !headline.is_ready() {
@@ -532,7 +532,11 @@ fn score_frame(
         target.0 += (e * scale) as f64;
         target.1 += 1;
     }
-    if result.pictures.len() < pictures && result.frames % 7 == 1 {
+    let keep = match options.picture_frames.is_empty() {
+        true => result.pictures.len() < options.pictures && result.frames % 7 == 1,
+        false => options.picture_frames.contains(&sample.frame_no),
+    };
+    if keep {
         result.pictures.push(Picture {
             sequence: sequence.to_string(),
             id: sample.id,

@@ -34,14 +34,14 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi recall --truth TRUTH.jsonl --rois ROIS.jsonl
   How many of a clip's objects the C demo's rectangles found (the paper's rule).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
-                  [--downscales 0] [--color-contrast auto[,on,off]] [--runs 100] [--json OUT.json]
+                  [--downscales 0] [--color-contrast auto[,on,off]] [--runs 100] [--glitter 0|1] [--json OUT.json]
   Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
-                 [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0]
+                 [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0] [--picture-frames N,N,...]
                  [--focal-length-px F] [--progress true|false]
                  [--holdout-last N (only the last N frames of the longest sequence)]
                  [--video-frames START..END (only frames numbered START to END-1 in their video)]
-                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
+                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--local-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
@@ -437,6 +437,7 @@ fn bench(args: &[String]) -> Result<(), String> {
             "color-contrast",
             "runs",
             "json",
+            "glitter",
         ],
     )?;
     let sizes: Vec<(u32, u32)> = options
@@ -466,7 +467,9 @@ fn bench(args: &[String]) -> Result<(), String> {
         .map(|name| color_contrast(name).ok_or(format!("unknown colour contrast {name:?}")))
         .collect::<Result<_, String>>()?;
     let runs = options.get("runs", 100usize)?;
-    let measured = mroi_tools::bench::measure(&sizes, &detectors, &downscales, &colors, runs)?;
+    let glitter = options.get("glitter", 0u8)? == 1;
+    let measured =
+        mroi_tools::bench::measure(&sizes, &detectors, &downscales, &colors, runs, glitter)?;
     println!("{}", mroi_tools::bench::table(&measured));
     if let Some(path) = options.values.get("json") {
         write_json(Path::new(path), &mroi_tools::bench::json(&measured, runs))?;
@@ -526,6 +529,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "dump-rois",
             "pictures",
             "picture-frame",
+            "picture-frames",
             "focal-length-px",
             "progress",
             "model",
@@ -535,6 +539,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "whole-objects",
             "motion",
             "color-contrast",
+            "local-contrast",
             "scale-fit",
             "warmup",
             "predictions",
@@ -579,6 +584,16 @@ fn eval(args: &[String]) -> Result<(), String> {
             std::io::IsTerminal::is_terminal(&std::io::stderr()),
         )?,
         pictures: if pictures_dir.is_some() { 3 } else { 0 },
+        picture_frames: match options.values.get("picture-frames") {
+            Some(list) => list
+                .split(',')
+                .map(|n| n.trim().parse::<i64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| {
+                    format!("--picture-frames: {list:?} is not a list of frame numbers")
+                })?,
+            None => Vec::new(),
+        },
         model: match options.values.get("model") {
             Some(path) => Some(maritime_roi::ModelSource::Bytes(
                 std::fs::read(path).map_err(|e| format!("cannot read {path}: {e}"))?,
@@ -597,6 +612,17 @@ fn eval(args: &[String]) -> Result<(), String> {
             Some("off" | "0") => Some(maritime_roi::Motion::Off),
             Some("on" | "1") => Some(maritime_roi::Motion::On),
             Some(other) => return Err(format!("--motion takes auto, on or off, not {other}")),
+        },
+        local_contrast: match options.optional::<String>("local-contrast")?.as_deref() {
+            None => None,
+            Some("auto") => Some(maritime_roi::LocalContrast::Auto),
+            Some("off" | "0") => Some(maritime_roi::LocalContrast::Off),
+            Some("on" | "1") => Some(maritime_roi::LocalContrast::On),
+            Some(other) => {
+                return Err(format!(
+                    "--local-contrast takes auto, on or off, not {other}"
+                ))
+            }
         },
         color_contrast: match options.optional::<String>("color-contrast")?.as_deref() {
             None => None,
@@ -691,7 +717,7 @@ fn eval(args: &[String]) -> Result<(), String> {
                 let path = dir.join(format!(
                     "{}-{}-{}.png",
                     result.detector.name(),
-                    picture.sequence,
+                    picture.sequence.replace(['/', '\\'], "_"),
                     picture.id
                 ));
                 mroi_tools::plot::write_picture(&path, picture, picture_frame)?;

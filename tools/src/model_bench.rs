@@ -169,7 +169,7 @@ pub fn hook_overhead(
     let backend = unsafe { maritime_roi::ffi::CBackend::new(&hook) }.map_err(|e| e.to_string())?;
     let mut pipeline =
         Pipeline::with_backend(&config, Some(Box::new(backend))).map_err(|e| e.to_string())?;
-    let frames = crate::bench::frames(width, height, 6);
+    let frames = crate::bench::frames(width, height, 6, false);
     let mut samples = Vec::new();
     for i in 0..runs + 6 {
         let view = FrameView::packed(PixelFormat::I420, width, height, &frames[i % frames.len()])

@@ -52,6 +52,7 @@ pub fn benchmark(dir: &Path, detectors: &[DetectorKind]) -> (PathBuf, Vec<(Strin
         focal_length_px: None,
         progress: false,
         pictures: 0,
+        picture_frames: Vec::new(),
         model: None,
         momentum: None,
         noise_passes: None,
@@ -59,6 +60,7 @@ pub fn benchmark(dir: &Path, detectors: &[DetectorKind]) -> (PathBuf, Vec<(Strin
         whole_objects: None,
         motion: None,
         color_contrast: None,
+        local_contrast: None,
         scale_fit: None,
         warmup: WARMUP,
     };
