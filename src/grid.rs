@@ -93,8 +93,8 @@ const MIN_SPREAD: f32 = 0.02;
 /// quarter of the frame's width, so that an object covers a small part of it.
 const LOCAL_RADIUS: usize = 5;
 /// How many times brighter the brightest tenth of the water's cells must be than the
-/// darkest for [`Grid::uneven_light`]: 2.6x at most on the shared frames without sun
-/// glitter, 3.3x at least on those with it.
+/// darkest for [`Grid::uneven_light`]: at most 2.6x on the shared frames without sun
+/// glitter, at least 4.9x on those with it (`docs/decisions.md`, "Sun glitter").
 const UNEVEN_LIGHT: f32 = 3.0;
 /// The least grey level [`Grid::measure_light`] takes the darkest tenth for, so that
 /// noise on nearly black water does not count as uneven light.
@@ -331,7 +331,7 @@ impl Grid {
     /// [`UNEVEN_LIGHT`] times as bright as the darkest tenth (that one counted as at
     /// least [`DARK_FLOOR`]). Sun glitter makes part of the water many times brighter
     /// than the rest, and every detector's error there many times larger; water under an
-    /// even sky varies far less (at most 2.6x on every shared frame without glitter).
+    /// even sky varies far less (at most 2.6x on the shared frames without glitter).
     pub fn measure_light(&mut self, luma: &[u8], width: usize) {
         for row in 0..self.rows {
             let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);
