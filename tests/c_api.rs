@@ -522,6 +522,69 @@ fn a_larger_config_from_a_newer_header_is_accepted_when_its_tail_is_zero() {
     assert_eq!(create_status(&newer.cfg), MROI_ERROR_STRUCT_SIZE);
 }
 
+/// A 320 x 180 frame `t` of sun glitter over the left half (grey 150 with a new fifth of
+/// its pixels sparkling at 255 in every frame) and dark calm water right (grey 30 +- 2),
+/// with a dim boat of 8 x 8 pixels (grey 75) moving right by 1 pixel a frame.
+fn glitter_frame(t: u32) -> (Vec<u8>, (u32, u32)) {
+    let (x0, y0) = (230 + t, 120);
+    let mut luma = vec![0u8; (W * H) as usize];
+    for y in 0..H {
+        for x in 0..W {
+            let noise = hash(x, y, t);
+            luma[(y * W + x) as usize] = if x < W / 2 {
+                if noise < 0.2 {
+                    255
+                } else {
+                    150
+                }
+            } else if (x0..x0 + 8).contains(&x) && (y0..y0 + 8).contains(&y) {
+                75
+            } else {
+                (28.0 + 4.0 * noise) as u8
+            };
+        }
+    }
+    (luma, (x0, y0))
+}
+
+#[test]
+fn beside_sun_glitter_the_best_rectangle_is_on_the_boat() {
+    for detector in [MROI_DETECTOR_FRAME_DIFF, MROI_DETECTOR_GMM] {
+        let mut best_on_boat = Vec::new();
+        for local_contrast in [MROI_LOCAL_CONTRAST_AUTO, MROI_LOCAL_CONTRAST_OFF] {
+            let mut cfg = config(W, H, MROI_PIXEL_GRAY8, detector);
+            cfg.local_contrast = local_contrast;
+            cfg.bandwidth = 0.01;
+            let mut ctx = create(&cfg);
+            let mut on_boat = 0;
+            for t in 0..12 {
+                let (luma, (x0, y0)) = glitter_frame(t);
+                push(ctx, &pack(MROI_PIXEL_GRAY8, W, H, &luma), None);
+                let Some(best) = rois(ctx).first().copied() else {
+                    continue;
+                };
+                let overlaps = best.x < (x0 + 8) as i32
+                    && best.x + best.width as i32 > x0 as i32
+                    && best.y < (y0 + 8) as i32
+                    && best.y + best.height as i32 > y0 as i32;
+                on_boat += overlaps as u32;
+            }
+            unsafe { mroi_destroy(&mut ctx) };
+            best_on_boat.push(on_boat);
+        }
+        let name = if detector == MROI_DETECTOR_GMM {
+            "gmm"
+        } else {
+            "frame_diff"
+        };
+        assert!(best_on_boat[0] >= 6, "{name}: {best_on_boat:?}");
+        assert!(
+            best_on_boat[1] < best_on_boat[0],
+            "{name}: {best_on_boat:?}"
+        );
+    }
+}
+
 #[test]
 fn a_config_of_version_0_2_is_read_with_the_defaults_of_the_fields_it_lacks() {
     // Version 0.2's struct: 136 bytes on 64-bit targets, ending with one reserved word
