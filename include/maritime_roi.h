@@ -502,7 +502,8 @@ typedef struct mroi_rect {
 /**
  * Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
  * model of `model_path` or `model_data`, or with neither the built-in default model
- * (`models/default.onnx`, fitted at create to any analysis resolution; history 4). See
+ * (`models/default.onnx`; history 4). A model of the executor's family is fitted at
+ * create to any analysis resolution (its weights do not depend on the size); see
  * `models/README.md` for the contract and the model card.
  */
 #define MROI_DETECTOR_AUTOENCODER 3
@@ -570,10 +571,12 @@ typedef struct mroi_rect {
 
 /**
  * On: in a frame whose water is unevenly lit (its brightest tenth of cells at least 3
- * times as bright as its darkest, as where the sun glitters), rank every cell by how
- * far its error stands out from the 11 x 11 cells around it: the distance from their
- * median in units of their median absolute deviation. Evenly lit frames are ranked as
- * with `OFF`; about 0.1 ms per frame for the light, 0.1 ms more in an uneven one.
+ * times as bright as its darkest, as where the sun glitters; from then on, until it is
+ * less than 1.4 times, as glitter spreading over the view evens the light out), rank
+ * every cell by how far its error stands out from the 11 x 11 cells around it: the
+ * distance from their median in units of their median absolute deviation. Evenly lit
+ * frames are ranked as with `OFF`; about 0.1 ms per frame for the light, 0.1 ms more
+ * in an uneven one.
  */
 #define MROI_LOCAL_CONTRAST_ON 2
 

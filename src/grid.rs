@@ -51,17 +51,13 @@ pub struct Grid {
     local_radius: usize,
     /// Whether the last frame's water was unevenly lit ([`Grid::measure_light`]).
     pub uneven_light: bool,
-    /// Per cell, the mean of the analysis luma (grey levels).
-    light: Vec<f32>,
-    /// The sea cells' means, for their percentiles.
+    /// The sea cells' mean analysis luma (grey levels), for their percentiles.
     light_values: Vec<f32>,
     /// Per cell, its log score's bin ([`Grid::contrast_to_neighbourhood`]; [`NO_BIN`]:
     /// not finite).
     bins: Vec<u16>,
     /// The bins' counts over one cell's window.
     histogram: Vec<u32>,
-    /// Per cell, how far it stands out from its window, until all are known.
-    contrast: Vec<f32>,
     /// One row's finite log scores, for its median.
     row_values: Vec<f32>,
     /// Per row of cells, the median log score (NaN: no sea in the row).
@@ -96,6 +92,11 @@ const LOCAL_RADIUS: usize = 5;
 /// darkest for [`Grid::uneven_light`]: at most 2.6x on the shared frames without sun
 /// glitter, at least 4.9x on those with it (`docs/decisions.md`, "Sun glitter").
 const UNEVEN_LIGHT: f32 = 3.0;
+/// The ratio below which light that was uneven in the frame before counts as even again.
+/// Glitter that spreads over most of the frame evens the light out while it is still
+/// there: 1.45-2.2 on the shared Seagull frames 469 and 493 cut to their glitter alone
+/// (the middle 30-50% of their width), 1.24-1.77 on that sequence's dark water.
+const STILL_UNEVEN_LIGHT: f32 = 1.4;
 /// The least grey level [`Grid::measure_light`] takes the darkest tenth for, so that
 /// noise on nearly black water does not count as uneven light.
 const DARK_FLOOR: f32 = 16.0;
@@ -218,11 +219,9 @@ impl Grid {
             local_contrast: false,
             local_radius: (LOCAL_RADIUS * rows).div_ceil(27).max(1),
             uneven_light: false,
-            light: try_alloc(cells, "grid light")?,
             light_values: try_alloc(cells, "grid light")?,
             bins: try_alloc(cells, "grid neighbourhood")?,
             histogram: try_alloc(CONTRAST_BINS, "grid neighbourhood")?,
-            contrast: try_alloc(cells, "grid neighbourhood")?,
             row_values: try_alloc(cols, "grid calibration")?,
             row_medians: try_alloc(rows, "grid calibration")?,
             median_values: try_alloc(rows, "grid calibration")?,
@@ -325,14 +324,18 @@ impl Grid {
         }
     }
 
-    /// Measures the light of the frame's water from its analysis luma (`width` wide):
-    /// every cell's mean grey level, and [`Grid::uneven_light`]: whether the brightest
-    /// tenth of the eligible cells ([`Grid::compute_eligibility`] first) is at least
-    /// [`UNEVEN_LIGHT`] times as bright as the darkest tenth (that one counted as at
-    /// least [`DARK_FLOOR`]). Sun glitter makes part of the water many times brighter
-    /// than the rest, and every detector's error there many times larger; water under an
-    /// even sky varies far less (at most 2.6x on the shared frames without glitter).
+    /// Measures the light of the frame's water from its analysis luma (`width` wide)
+    /// into [`Grid::uneven_light`]: whether the brightest tenth of the eligible cells'
+    /// mean grey levels ([`Grid::compute_eligibility`] first) is at least
+    /// [`UNEVEN_LIGHT`] times the darkest tenth's (that one counted as at least
+    /// [`DARK_FLOOR`]), or, where the frame before was unevenly lit, at least
+    /// [`STILL_UNEVEN_LIGHT`] times. Sun glitter makes part of the water many times
+    /// brighter than the rest, and every detector's error there many times larger;
+    /// water under an even sky varies far less (at most 2.6x on the shared frames without
+    /// glitter). As the glitter spreads over the whole frame the ratio falls again, so
+    /// once the light is uneven it takes a nearly even frame to end it.
     pub fn measure_light(&mut self, luma: &[u8], width: usize) {
+        let mut count = 0;
         for row in 0..self.rows {
             let (y0, y1) = (self.y_edges[row] as usize, self.y_edges[row + 1] as usize);
             self.column_sum.fill(0.0);
@@ -342,19 +345,19 @@ impl Grid {
                 }
             }
             for col in 0..self.cols {
+                if !self.eligible[row * self.cols + col] {
+                    continue;
+                }
                 let (x0, x1) = (self.x_edges[col] as usize, self.x_edges[col + 1] as usize);
                 let area = ((x1 - x0) * (y1 - y0)).max(1) as f32;
-                self.light[row * self.cols + col] =
-                    self.column_sum[x0..x1].iter().sum::<f32>() / area;
-            }
-        }
-        let mut count = 0;
-        for (&light, &eligible) in self.light.iter().zip(&self.eligible) {
-            if eligible {
-                self.light_values[count] = light;
+                self.light_values[count] = self.column_sum[x0..x1].iter().sum::<f32>() / area;
                 count += 1;
             }
         }
+        let threshold = match self.uneven_light {
+            true => STILL_UNEVEN_LIGHT,
+            false => UNEVEN_LIGHT,
+        };
         self.uneven_light = false;
         if count == 0 {
             return;
@@ -363,7 +366,7 @@ impl Grid {
         let (_, &mut dark, _) = values.select_nth_unstable_by(count / 10, f32::total_cmp);
         let (_, &mut bright, _) =
             values.select_nth_unstable_by(count - 1 - count / 10, f32::total_cmp);
-        self.uneven_light = bright >= UNEVEN_LIGHT * dark.max(DARK_FLOOR);
+        self.uneven_light = bright >= threshold * dark.max(DARK_FLOOR);
     }
 
     /// Replaces every cell's log score by how far it stands out from the cells around
@@ -422,12 +425,8 @@ impl Grid {
                 let (median_bin, distance) = window.median_and_deviation();
                 let median = low + (median_bin as f32 + 0.5) * per_bin;
                 let spread = (distance as f32 * per_bin).max(min_spread);
-                self.contrast[cell] = (score - median) / spread;
-            }
-        }
-        for (score, &contrast) in self.log_scores.iter_mut().zip(&self.contrast) {
-            if score.is_finite() {
-                *score = contrast;
+                // The windows count the bins, so the cell's score can be replaced now.
+                self.log_scores[cell] = (score - median) / spread;
             }
         }
     }
@@ -769,20 +768,43 @@ mod tests {
             grid.measure_light(luma, 4);
             grid.uneven_light
         };
+        // Nearly black water counts as grey level 16: noise there is not uneven light.
+        let mut dark = [2u8; 20];
+        dark[..4].fill(40);
+        assert!(!uneven(&dark));
         let mut luma = [50u8; 20];
         assert!(!uneven(&luma));
         luma[..4].fill(149); // 2.98x
         assert!(!uneven(&luma));
         luma[..4].fill(150);
         assert!(uneven(&luma));
-        // Nearly black water counts as grey level 16: noise there is not uneven light.
-        let mut dark = [2u8; 20];
-        dark[..4].fill(40);
-        assert!(!uneven(&dark));
-        // Cells in the sky (not eligible) do not count.
+        // Cells in the sky (not eligible) do not count: the rest is even.
         grid.eligible[..4].fill(false);
         grid.measure_light(&luma, 4);
         assert!(!grid.uneven_light);
+    }
+
+    #[test]
+    fn uneven_light_lasts_while_the_glitter_spreads_and_ends_when_the_light_is_even() {
+        let mut grid = Grid::new(4, 5, (4, 5), (4, 5), 1).unwrap();
+        grid.eligible.fill(true);
+        let mut uneven = |bright_cells: usize, bright: u8, dark: u8| {
+            let mut luma = [dark; 20];
+            luma[..bright_cells].fill(bright);
+            grid.measure_light(&luma, 4);
+            grid.uneven_light
+        };
+        // 2x: even light, however long it lasts.
+        assert!(!uneven(4, 100, 50));
+        assert!(!uneven(4, 100, 50));
+        // Glitter comes in (4x), then covers more and more of the water: the darkest
+        // tenth brightens, the ratio falls to 2x and 1.5x, and the light counts as uneven
+        // until it is nearly even (1.2x).
+        assert!(uneven(4, 200, 50));
+        assert!(uneven(12, 200, 100));
+        assert!(uneven(17, 200, 133));
+        assert!(!uneven(17, 200, 167));
+        assert!(!uneven(12, 200, 100), "it takes 3x again to start");
     }
 
     #[test]

@@ -295,6 +295,29 @@ mod c_api {
     }
 
     #[test]
+    fn the_int8_file_by_path_serves_every_analysis_resolution() {
+        // models/default-int8.onnx declares 960x540; it is re-targeted at create as the
+        // built-in model is.
+        let path = CString::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/default-int8.onnx"
+        ))
+        .unwrap();
+        for (w, h) in [(1024, 768), (1920, 1080), (3840, 2160)] {
+            let mut cfg = config(w, h, MROI_PIXEL_I420, MROI_DETECTOR_AUTOENCODER);
+            cfg.model_path = path.as_ptr();
+            let (status, mut ctx) = create_with(&cfg);
+            assert_eq!(status, MROI_OK, "{w}x{h}: {}", last_error(std::ptr::null()));
+            for t in 0..6 {
+                let frame = pack(MROI_PIXEL_I420, w, h, &sea_luma(w, h, t).0);
+                push(ctx, &frame, None);
+                assert_eq!(rois(ctx).is_empty(), t < 4, "{w}x{h} frame {t}");
+            }
+            unsafe { mroi_destroy(&mut ctx) };
+        }
+    }
+
+    #[test]
     fn the_built_in_model_serves_every_analysis_resolution() {
         // model_path NULL, no model_data: the built-in default model, declared for
         // 960x540 and re-targeted at create to the analysis resolution in force.
@@ -334,6 +357,53 @@ mod c_api {
         prost::Message::encode_to_vec(&proto)
     }
 
+    /// The model with its first convolution's `kernel_shape` attribute dropped (the
+    /// executor reads the kernel's size from its weights; re-targeting needs it).
+    fn without_kernel_shape(model: &[u8]) -> Vec<u8> {
+        let mut proto = maritime_roi::model::network::decode(model).unwrap();
+        let graph = proto.graph.as_mut().unwrap();
+        let conv = graph.node.iter_mut().find(|n| n.op_type == "Conv").unwrap();
+        conv.attribute.retain(|a| a.name != "kernel_shape");
+        prost::Message::encode_to_vec(&proto)
+    }
+
+    #[test]
+    fn a_model_file_of_another_resolution_is_re_targeted_to_the_analysis_size() {
+        // A file exported at 640x360 serves 1080p input (analysis 960x540, padded to
+        // 960x576), as the built-in model does, and gives the rectangles of the same
+        // weights exported at that size.
+        let small = onnx_bytes(&Architecture::base(640, 360));
+        let exported = onnx_bytes(&Architecture::base(960, 576));
+        let rectangles = |bytes: &[u8]| {
+            let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+            cfg.model_data = bytes.as_ptr();
+            cfg.model_size = bytes.len();
+            let (status, mut ctx) = create_with(&cfg);
+            assert_eq!(status, MROI_OK, "{}", last_error(std::ptr::null()));
+            let mut found = Vec::new();
+            for t in 0..6 {
+                push(
+                    ctx,
+                    &pack(MROI_PIXEL_NV12, 1920, 1080, &sea_luma(1920, 1080, t).0),
+                    None,
+                );
+                found.extend(rois(ctx));
+            }
+            unsafe { mroi_destroy(&mut ctx) };
+            found
+        };
+        let from_small = rectangles(&small);
+        assert!(!from_small.is_empty());
+        assert_eq!(from_small, rectangles(&exported));
+        // What cannot be re-targeted is refused, and the message says why.
+        let stripped = without_kernel_shape(&small);
+        let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
+        cfg.model_data = stripped.as_ptr();
+        cfg.model_size = stripped.len();
+        assert_eq!(create_with(&cfg).0, MROI_ERROR_MODEL);
+        assert!(last_error(std::ptr::null()).contains("cannot be re-targeted"));
+    }
+
     #[test]
     fn bad_models_are_refused_with_a_message() {
         let good = onnx_bytes(&Architecture::base(960, 540));
@@ -349,8 +419,8 @@ mod c_api {
                 MROI_ERROR_MODEL,
             ),
             (
-                "wrong resolution",
-                onnx_bytes(&Architecture::base(640, 360)),
+                "another resolution, and a layer without its kernel shape (not re-targeted)",
+                without_kernel_shape(&onnx_bytes(&Architecture::base(640, 360))),
                 MROI_ERROR_MODEL,
             ),
             (
@@ -930,11 +1000,17 @@ fn a_model_of_the_padded_size_sees_the_edge_repeated_and_its_error_map_is_croppe
             assert_eq!(value.to_bits(), expected.to_bits(), "({x}, {y})");
         }
     }
-    // A model of neither size is refused, and says which sizes it could take.
+    // A model of neither size (the same weights) is re-targeted to the padded size and
+    // gives the same error map, bit for bit.
     config.model = Some(ModelSource::Bytes(onnx_bytes(&Architecture::base(
         pw + 64,
         ph,
     ))));
-    let message = Pipeline::new(&config).err().unwrap().to_string();
-    assert!(message.contains("256x128"), "{message}");
+    let mut other = Pipeline::new(&config).unwrap();
+    for frame in &frames {
+        let view = FrameView::packed(PixelFormat::Gray8, w as u32, h as u32, frame).unwrap();
+        other.push_frame(&view, None).unwrap();
+    }
+    let bits = |map: &[f32]| map.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(other.error_map()), bits(pipeline.error_map()));
 }

@@ -325,8 +325,8 @@ pub(super) unsafe fn read_config(cfg: *const mroi_config) -> Result<mroi_config,
     // The first field is read alone: the struct may be shorter than ours.
     let size = unsafe { core::ptr::read_unaligned(cfg.cast::<u32>()) };
     if size == CONFIG_SIZE_0_2 && size < ours {
+        // The defaults' reserved words are zero.
         let mut config = mroi_config::defaults();
-        config.reserved = [0; MROI_CONFIG_RESERVED_WORDS];
         // SAFETY: `cfg` has `size` readable bytes, and `config` is larger; every byte
         // pattern of those fields is a valid value (integers, floats, raw pointers).
         unsafe {

@@ -62,9 +62,37 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
         None => BUILT_IN_MODEL.into(),
     };
     let padded = padded_size(layout.analysis_width, layout.analysis_height);
-    if config.model.is_none() {
-        if let Some(resized) = network::retargeted_bytes(&bytes, padded.0, padded.1)? {
-            bytes = resized.into();
+    let analysis = (layout.analysis_width, layout.analysis_height);
+    let declared = network::metadata(&network::decode(&bytes)?)?;
+    let declared_size = (declared.width, declared.height);
+    // A file declared for the analysis size itself is taken as it is (on the CPU as on a
+    // backend, whose engine may be built for its shapes); any other size is re-targeted
+    // to the padded size: the executor's family does not depend on the size, so one
+    // file (the built-in model included) serves every analysis resolution.
+    let as_declared =
+        declared_size == padded || (config.model.is_some() && declared_size == analysis);
+    if !as_declared {
+        match network::retargeted_bytes(&bytes, padded.0, padded.1) {
+            Ok(Some(resized)) => bytes = resized.into(),
+            Ok(None) => {}
+            Err(e) => {
+                return Err(error!(
+                    Model,
+                    "the model takes {}x{} frames, the analysis resolution is {}x{} ({}x{} / \
+                     downscale {}; a model of {}x{} takes it padded), and the model cannot \
+                     be re-targeted to it: {}",
+                    declared.width,
+                    declared.height,
+                    layout.analysis_width,
+                    layout.analysis_height,
+                    config.width,
+                    config.height,
+                    layout.downscale,
+                    padded.0,
+                    padded.1,
+                    e
+                ))
+            }
         }
     }
     let proto = network::decode(&bytes)?;
@@ -85,23 +113,6 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
             "the model was trained on {} frames of history, the config's history is {}",
             info.history,
             config.history
-        ));
-    }
-    let analysis = (layout.analysis_width, layout.analysis_height);
-    if (info.width, info.height) != analysis && (info.width, info.height) != padded {
-        return Err(error!(
-            Model,
-            "the model takes {}x{} frames, the analysis resolution is {}x{} ({}x{} / downscale {}; \
-             a model of {}x{} takes it padded)",
-            info.width,
-            info.height,
-            layout.analysis_width,
-            layout.analysis_height,
-            config.width,
-            config.height,
-            layout.downscale,
-            padded.0,
-            padded.1
         ));
     }
     if for_backend {

@@ -218,7 +218,8 @@ struct Placed {
 /// The sequence: background, objects and motion.
 pub struct Composite {
     params: Params,
-    background: Rgb,
+    /// The background windows: frame `t` shows the `t`-th (modulo their count).
+    backgrounds: Vec<Rgb>,
     patches: Vec<Patch>,
     placed: Vec<Placed>,
     /// Output frame size.
@@ -228,10 +229,20 @@ pub struct Composite {
 
 impl Composite {
     /// Places `params.objects` objects (chosen from `patches`) over the background
-    /// window; the output frame is the window at `params.scale` less the pan's travel.
-    pub fn new(params: Params, background: Rgb, patches: Vec<Patch>) -> Result<Self, String> {
+    /// windows (one still, or a real video's frames, all of one size); the output frame
+    /// is the window at `params.scale` less the pan's travel.
+    pub fn new(params: Params, backgrounds: Vec<Rgb>, patches: Vec<Patch>) -> Result<Self, String> {
         if patches.is_empty() {
             return Err("no labelled object to paste".into());
+        }
+        let Some(background) = backgrounds.first() else {
+            return Err("no background".into());
+        };
+        if backgrounds
+            .iter()
+            .any(|b| (b.width, b.height) != (background.width, background.height))
+        {
+            return Err("the background frames differ in size".into());
         }
         let travel = (
             params.pan_px.0.abs() * params.frames as f32,
@@ -276,7 +287,7 @@ impl Composite {
         let waves = [wave(), wave(), wave()];
         Ok(Self {
             params,
-            background,
+            backgrounds,
             patches,
             placed,
             size,
@@ -313,6 +324,7 @@ impl Composite {
         let inv = 1.0 / self.params.scale;
         let mut pixels = vec![0u8; width * height * 3];
         let time = t as f32;
+        let background = &self.backgrounds[t as usize % self.backgrounds.len()];
         for y in 0..height {
             let amplitude = self.params.wave_px * (0.33 + 0.67 * y as f32 / height as f32);
             for x in 0..width {
@@ -329,7 +341,7 @@ impl Composite {
                 );
                 for c in 0..3 {
                     pixels[(y * width + x) * 3 + c] =
-                        self.background.sample(bx, by, c).round().clamp(0.0, 255.0) as u8;
+                        background.sample(bx, by, c).round().clamp(0.0, 255.0) as u8;
                 }
             }
         }
@@ -530,6 +542,29 @@ mod tests {
     }
 
     #[test]
+    fn a_video_background_shows_its_frames_in_turn_and_must_keep_one_size() {
+        let patch = Patch {
+            water: [60.0; 3],
+            image: flat(30, 30, 60),
+            object: (10.0, 10.0, 10.0, 10.0),
+            category: 1,
+        };
+        let params = Params {
+            frames: 3,
+            objects: 0,
+            wave_px: 0.0,
+            ..Params::default()
+        };
+        let video = vec![flat(400, 300, 40), flat(400, 300, 90)];
+        let composite = Composite::new(params.clone(), video, vec![patch.clone()]).unwrap();
+        let grey = |t: u32| composite.frame(t).0.pixels[0];
+        assert_eq!([grey(0), grey(1), grey(2)], [40, 90, 40]);
+        let sizes = vec![flat(400, 300, 40), flat(402, 300, 90)];
+        assert!(Composite::new(params.clone(), sizes, vec![patch.clone()]).is_err());
+        assert!(Composite::new(params, Vec::new(), vec![patch]).is_err());
+    }
+
+    #[test]
     fn objects_are_pasted_where_their_boxes_say_and_move_with_the_camera() {
         // A bright object on darker, rippled water (a checkerboard of 40 and 80), pasted
         // on flat water of another tone.
@@ -558,7 +593,7 @@ mod tests {
             object_scale: (1.0, 1.0),
             ..Params::default()
         };
-        let composite = Composite::new(params, flat(800, 600, 100), vec![patch]).unwrap();
+        let composite = Composite::new(params, vec![flat(800, 600, 100)], vec![patch]).unwrap();
         let (first, boxes) = composite.frame(0);
         assert!(!boxes.is_empty());
         for b in &boxes {
@@ -615,7 +650,8 @@ mod tests {
                 saturation,
                 ..Params::default()
             };
-            let composite = Composite::new(params, water.clone(), vec![patch.clone()]).unwrap();
+            let composite =
+                Composite::new(params, vec![water.clone()], vec![patch.clone()]).unwrap();
             let (frame, boxes) = composite.frame(0);
             let b = &boxes[0];
             let (cx, cy) = ((b.x + b.w / 2.0) as usize, (b.y + b.h / 2.0) as usize);
@@ -666,7 +702,7 @@ mod tests {
             object: (2.0, 2.0, 4.0, 4.0),
             category: 1,
         };
-        let composite = Composite::new(params, background, vec![patch]).unwrap();
+        let composite = Composite::new(params, vec![background], vec![patch]).unwrap();
         for t in [0, 5] {
             let (frame, boxes) = composite.frame(t);
             assert_eq!(boxes.len(), 1);

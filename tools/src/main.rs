@@ -5,25 +5,26 @@
 //! executor and backend path), `encode-bench` (the rectangles' effect on an encoded
 //! stream), `export-model`, `retarget-model` and `model-run` (models per the contract). `mroi --help` prints every option.
 
-use maritime_roi::DetectorKind;
+use maritime_roi::{DetectorKind, LocalContrast, Motion};
 use mroi_tools::clip::ClipWriter;
-use mroi_tools::synth::{Params, Synth};
+use mroi_tools::synth::{Params, Sun, Synth};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--frames N] [--seed S]
                   [--altitude M] [--pitch-deg D] [--roll-deg R] [--focal PX]
-                  [--swimmers N] [--boats N]
+                  [--swimmers N] [--boats N] [--sun ELEVATION,AZIMUTH[,END_AZIMUTH]] [--wind 5]
   Writes DIR/clip.y4m (I420), DIR/attitude.csv (one line per frame, SI units),
   DIR/truth.jsonl (boxes per frame) and DIR/clip.json (size, frames, focal length).
-       mroi composite --dataset DIR --background FILE.jpg --window X,Y,W,H --out DIR
+       mroi composite --dataset DIR --background FILE.jpg[,FILE.jpg...] --window X,Y,W,H --out DIR
                   [--frames 24] [--objects 14] [--seed 1] [--scale 0.5] [--pan 3,1.5]
                   [--wave 1.5] [--saturation 1] [--holdout-last N]
                   [--boxes X,Y,W,H,CATEGORY[;...]]
   A labelled clip from real pixels: the dataset's labelled objects (without the last N
   frames of its longest video) pasted, drifting and bobbing, into an object-free window
-  of a real frame, with camera pan and moving water. --saturation 0 pastes each object's
+  of a real frame (or of a real video's frames, one per output frame, cycling: several
+  --background files), with camera pan and moving water. --saturation 0 pastes each object's
   brightness only, on the water's colour. --boxes labels the frame's own
   objects (boxes in the background image's pixels, each wholly inside the window: a box
   that is not is refused), which then move with its water; --objects 0 pastes none.
@@ -124,6 +125,20 @@ impl Options {
             })
             .transpose()
     }
+
+    /// The option's comma-separated paths; `missing` is the message when it was not given.
+    fn paths(&self, key: &str, missing: &str) -> Result<Vec<PathBuf>, String> {
+        let text = self.values.get(key).ok_or(missing)?;
+        Ok(text.split(',').map(PathBuf::from).collect())
+    }
+
+    /// The three-way switch's value ([`switch`]), `None` when it was not given.
+    fn switch<T: Copy>(&self, key: &str, values: [T; 3]) -> Result<Option<T>, String> {
+        self.values
+            .get(key)
+            .map(|text| switch(key, text, values))
+            .transpose()
+    }
 }
 
 fn synth(args: &[String]) -> Result<(), String> {
@@ -139,6 +154,8 @@ fn synth(args: &[String]) -> Result<(), String> {
         "focal",
         "swimmers",
         "boats",
+        "sun",
+        "wind",
     ];
     let options = Options::parse(args, &known)?;
     let out: PathBuf = options
@@ -159,6 +176,10 @@ fn synth(args: &[String]) -> Result<(), String> {
         swimmers: options.get("swimmers", defaults.swimmers)?,
         boats: options.get("boats", defaults.boats)?,
         drift_px: defaults.drift_px,
+        sun: match options.values.get("sun") {
+            Some(text) => Some(sun(text, options.get("wind", 5.0f32)?)?),
+            None => None,
+        },
     };
     if params.width < 16
         || params.height < 16
@@ -193,6 +214,41 @@ fn synth(args: &[String]) -> Result<(), String> {
         out.display()
     );
     Ok(())
+}
+
+/// `--sun ELEVATION,AZIMUTH[,END_AZIMUTH]` (degrees) and the wind (m/s) as a [`Sun`].
+fn sun(text: &str, wind_m_s: f32) -> Result<Sun, String> {
+    let numbers: Vec<f32> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("--sun {text:?}: expected ELEVATION,AZIMUTH[,END_AZIMUTH]"))?;
+    let (elevation_deg, azimuth_deg, end_azimuth_deg) = match numbers[..] {
+        [e, a] => (e, a, a),
+        [e, a, end] => (e, a, end),
+        _ => {
+            return Err(format!(
+                "--sun {text:?}: expected ELEVATION,AZIMUTH[,END_AZIMUTH]"
+            ))
+        }
+    };
+    if !(0.0..=90.0).contains(&elevation_deg)
+        || !azimuth_deg.is_finite()
+        || !end_azimuth_deg.is_finite()
+    {
+        return Err(format!(
+            "--sun {text:?}: the elevation must be 0-90 degrees"
+        ));
+    }
+    if !(0.0..=30.0).contains(&wind_m_s) {
+        return Err("--wind must be 0-30 m/s".into());
+    }
+    Ok(Sun {
+        elevation_deg,
+        azimuth_deg,
+        end_azimuth_deg,
+        wind_m_s,
+    })
 }
 
 /// Two comma-separated numbers.
@@ -276,11 +332,8 @@ fn composite(args: &[String]) -> Result<(), String> {
             .map(PathBuf::from)
             .ok_or(format!("composite needs --{key}"))
     };
-    let (dataset_dir, background_path, out) = (
-        required("dataset")?,
-        required("background")?,
-        required("out")?,
-    );
+    let (dataset_dir, out) = (required("dataset")?, required("out")?);
+    let background_paths = options.paths("background", "composite needs --background")?;
     let window: Vec<usize> = options
         .values
         .get("window")
@@ -321,15 +374,20 @@ fn composite(args: &[String]) -> Result<(), String> {
     }
     let dataset = mroi_tools::dataset::Dataset::load(&dataset_dir)?;
     let objects = patches(&dataset, options.get("holdout-last", 0usize)?)?;
-    let (bw, bh, pixels) = mroi_tools::dataset::read_jpeg(&background_path)?;
-    let background = Rgb {
-        width: bw as usize,
-        height: bh as usize,
-        pixels,
-    }
-    .crop((x, y, w, h))?;
+    let backgrounds = background_paths
+        .iter()
+        .map(|path| {
+            let (bw, bh, pixels) = mroi_tools::dataset::read_jpeg(path)?;
+            Rgb {
+                width: bw as usize,
+                height: bh as usize,
+                pixels,
+            }
+            .crop((x, y, w, h))
+        })
+        .collect::<Result<Vec<_>, String>>()?;
     let patch_count = objects.len();
-    let composite = Composite::new(params.clone(), background, objects)?;
+    let composite = Composite::new(params.clone(), backgrounds, objects)?;
     let (width, height) = composite.size;
     let mut clip = ClipWriter::create(&out, width as u32, height as u32)?;
     for t in 0..params.frames {
@@ -342,7 +400,11 @@ fn composite(args: &[String]) -> Result<(), String> {
         "height": height,
         "fps": 30,
         "composite": {
-            "background": background_path.display().to_string(),
+            "background": background_paths
+                .iter()
+                .map(|path| path.display().to_string())
+                .collect::<Vec<_>>()
+                .join(","),
             "window": [x, y, w, h],
             "objects_from": dataset_dir.display().to_string(),
             "seed": params.seed,
@@ -417,15 +479,23 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
     Ok(())
 }
 
-/// The colour-contrast choice `auto`, `on` (`1`) or `off` (`0`).
-fn color_contrast(name: &str) -> Option<maritime_roi::ColorContrast> {
-    match name {
-        "auto" => Some(maritime_roi::ColorContrast::Auto),
-        "off" | "0" => Some(maritime_roi::ColorContrast::Off),
-        "on" | "1" => Some(maritime_roi::ColorContrast::On),
-        _ => None,
+/// The library's value for the three-way switch `--option`'s `auto`, `on` (`1`) or `off`
+/// (`0`), given as `[auto, on, off]`.
+fn switch<T: Copy>(option: &str, text: &str, [auto, on, off]: [T; 3]) -> Result<T, String> {
+    match text {
+        "auto" => Ok(auto),
+        "on" | "1" => Ok(on),
+        "off" | "0" => Ok(off),
+        _ => Err(format!("--{option} takes auto, on or off, not {text:?}")),
     }
 }
+
+/// [`switch`]'s values of the colour contrast.
+const COLOR_CONTRAST: [maritime_roi::ColorContrast; 3] = [
+    maritime_roi::ColorContrast::Auto,
+    maritime_roi::ColorContrast::On,
+    maritime_roi::ColorContrast::Off,
+];
 
 fn bench(args: &[String]) -> Result<(), String> {
     let options = Options::parse(
@@ -464,7 +534,7 @@ fn bench(args: &[String]) -> Result<(), String> {
     let colors: Vec<maritime_roi::ColorContrast> = options
         .get("color-contrast", "auto".to_string())?
         .split(',')
-        .map(|name| color_contrast(name).ok_or(format!("unknown colour contrast {name:?}")))
+        .map(|name| switch("color-contrast", name, COLOR_CONTRAST))
         .collect::<Result<_, String>>()?;
     let runs = options.get("runs", 100usize)?;
     let glitter = options.get("glitter", 0u8)? == 1;
@@ -547,13 +617,7 @@ fn eval(args: &[String]) -> Result<(), String> {
             "video-frames",
         ],
     )?;
-    let roots: Vec<PathBuf> = options
-        .values
-        .get("dataset")
-        .ok_or("eval needs --dataset DIR[,DIR...]")?
-        .split(',')
-        .map(PathBuf::from)
-        .collect();
+    let roots = options.paths("dataset", "eval needs --dataset DIR[,DIR...]")?;
     if let Some(path) = options.values.get("predictions") {
         return eval_predictions(&options, &roots, Path::new(path));
     }
@@ -606,30 +670,12 @@ fn eval(args: &[String]) -> Result<(), String> {
         calibrate: options.optional::<u8>("calibrate")?.map(|v| v == 1),
         whole_objects: options.optional::<u32>("whole-objects")?,
         scale_fit: options.optional::<u8>("scale-fit")?.map(|v| v == 1),
-        motion: match options.optional::<String>("motion")?.as_deref() {
-            None => None,
-            Some("auto") => Some(maritime_roi::Motion::Auto),
-            Some("off" | "0") => Some(maritime_roi::Motion::Off),
-            Some("on" | "1") => Some(maritime_roi::Motion::On),
-            Some(other) => return Err(format!("--motion takes auto, on or off, not {other}")),
-        },
-        local_contrast: match options.optional::<String>("local-contrast")?.as_deref() {
-            None => None,
-            Some("auto") => Some(maritime_roi::LocalContrast::Auto),
-            Some("off" | "0") => Some(maritime_roi::LocalContrast::Off),
-            Some("on" | "1") => Some(maritime_roi::LocalContrast::On),
-            Some(other) => {
-                return Err(format!(
-                    "--local-contrast takes auto, on or off, not {other}"
-                ))
-            }
-        },
-        color_contrast: match options.optional::<String>("color-contrast")?.as_deref() {
-            None => None,
-            Some(name) => Some(color_contrast(name).ok_or(format!(
-                "--color-contrast takes auto, on or off, not {name}"
-            ))?),
-        },
+        motion: options.switch("motion", [Motion::Auto, Motion::On, Motion::Off])?,
+        local_contrast: options.switch(
+            "local-contrast",
+            [LocalContrast::Auto, LocalContrast::On, LocalContrast::Off],
+        )?,
+        color_contrast: options.switch("color-contrast", COLOR_CONTRAST)?,
     };
     let mut report: Option<mroi_tools::eval::Report> = None;
     let (mut frames, mut sequences) = (0, 0);

@@ -1,10 +1,20 @@
 //! A deterministic synthetic maritime clip: a moving sea texture with waves, sensor noise
-//! and flickering sun glints, a drifting camera, a sky above the horizon that the
+//! and flickering sun glints (or, with a [`Sun`], a glitter shaped by the sun's place and
+//! the waves' slopes), a drifting camera, a sky above the horizon that the
 //! library's own horizon model computes for each frame's attitude, and swimmers and
 //! boats with ground-truth boxes. Same parameters, same pixels, on every machine.
 
 use maritime_roi::Attitude;
 use maritime_roi::Horizon;
+
+/// The part of the waves' slope variance from ripples too small to render ([`Sun`]); the
+/// rest is the large-scale waves'.
+const RIPPLE_SHARE: f32 = 0.5;
+
+/// How much darker than without a [`Sun`] the sea, sky and objects are rendered: the
+/// camera's exposure is set for the glitter, which leaves the water about grey level 35
+/// (as on the Seagull sequence's frames beside the glitter).
+const SUNLIT_EXPOSURE: f32 = 0.45;
 
 /// Category of a ground-truth object (SeaDronesSee's numbering).
 pub const SWIMMER: u32 = 1;
@@ -36,6 +46,25 @@ pub struct Params {
     pub boats: u32,
     /// Camera drift over the sea, pixels per frame.
     pub drift_px: (f32, f32),
+    /// The sun whose glitter lies on the water; `None`: sparse glints only.
+    pub sun: Option<Sun>,
+}
+
+/// The sun, for a glitter where the waves' facets mirror it into the camera (Cox and
+/// Munk's isotropic slope distribution): bright and dense where the mirroring facet is
+/// nearly level, sparse towards the rim, a new set of sparkles in every frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sun {
+    /// Elevation above the horizon, degrees.
+    pub elevation_deg: f32,
+    /// Azimuth against the camera's heading at the first frame, degrees (0: ahead,
+    /// positive: to the right).
+    pub azimuth_deg: f32,
+    /// Azimuth at the last frame (the aircraft turns at a constant rate in between).
+    pub end_azimuth_deg: f32,
+    /// Wind speed, m/s: the variance of the waves' slopes is `0.003 + 0.00512 * wind`
+    /// (Cox and Munk), so stronger wind spreads the glitter wider and sparser.
+    pub wind_m_s: f32,
 }
 
 impl Default for Params {
@@ -52,6 +81,7 @@ impl Default for Params {
             swimmers: 4,
             boats: 1,
             drift_px: (0.8, 0.4),
+            sun: None,
         }
     }
 }
@@ -215,6 +245,101 @@ impl Synth {
             .unwrap_or(0.0)
     }
 
+    /// Per pixel of frame `t`, the share of the water's facets there that mirror the sun
+    /// into the camera (0 without a sun, above the horizon or where the sun is behind
+    /// the facet). The camera looks along its pitch and roll from `altitude_m` over
+    /// level water; each pixel's ray meets the water, and the facet that mirrors the sun
+    /// along it has the normal halfway between the sun and the ray back to the camera.
+    /// The waves' slopes are Cox and Munk's isotropic Gaussian: a large-scale part, a
+    /// smooth field that drifts with the water (`sea`: the sea's offset in pixels), so
+    /// that the sparkles gather on the faces of the waves, and the rest from ripples too
+    /// small to see. The share is the ripples' slope density at the slope the facet
+    /// needs less the wave's, over the fourth power of the facet tilt's cosine and the
+    /// cosine of the ray's angle from the vertical (the glitter's radiance), scaled so
+    /// that its mean is 1 looking straight down at level water in a wind of 5 m/s (and
+    /// at most 1).
+    fn glitter_share(&self, attitude: &Attitude, t: u32, sea: (f32, f32)) -> Vec<f32> {
+        let p = &self.params;
+        let (w, h) = (p.width as usize, p.height as usize);
+        let Some(sun) = p.sun else {
+            return vec![0.0; w * h];
+        };
+        // World axes: x ahead (the camera's heading), y to the right, z up.
+        let along = t as f32 / (p.frames.max(2) - 1) as f32;
+        let azimuth =
+            (sun.azimuth_deg + (sun.end_azimuth_deg - sun.azimuth_deg) * along).to_radians();
+        let elevation = sun.elevation_deg.to_radians();
+        let to_sun = [
+            elevation.cos() * azimuth.cos(),
+            elevation.cos() * azimuth.sin(),
+            elevation.sin(),
+        ];
+        let slope_variance = |wind: f32| 0.003 + 0.00512 * wind.max(0.0);
+        let variance = slope_variance(sun.wind_m_s);
+        let ripple_variance = RIPPLE_SHARE * variance;
+        // Each component of the large-scale slope: the value noise's deviation from 0.5
+        // (about 0.2) scaled to that part's variance (half of it per component).
+        let wave_slope = ((1.0 - RIPPLE_SHARE) * variance / 2.0).sqrt() / 0.2;
+        let peak = slope_variance(5.0) / ripple_variance;
+        let (pitch, roll) = (attitude.pitch_rad, attitude.roll_rad);
+        let forward = [pitch.cos(), 0.0, pitch.sin()];
+        let (right0, down0) = ([0.0, 1.0, 0.0], [pitch.sin(), 0.0, -pitch.cos()]);
+        let mix = |a: [f32; 3], b: [f32; 3], ca: f32, cb: f32| {
+            [
+                ca * a[0] + cb * b[0],
+                ca * a[1] + cb * b[1],
+                ca * a[2] + cb * b[2],
+            ]
+        };
+        let right = mix(right0, down0, roll.cos(), roll.sin());
+        let down = mix(down0, right0, roll.cos(), -roll.sin());
+        let focal = p.focal();
+        let wave_scale = 2.5 * p.width as f32 / 1280.0;
+        let mut share = vec![0.0f32; w * h];
+        for y in 0..h {
+            let v = (y as f32 + 0.5 - h as f32 / 2.0) / focal;
+            for x in 0..w {
+                let u = (x as f32 + 0.5 - w as f32 / 2.0) / focal;
+                let ray = mix(mix(forward, right, 1.0, u), down, 1.0, v);
+                if ray[2] >= -1e-3 {
+                    continue; // above the horizon
+                }
+                let length = (ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2]).sqrt();
+                let back = [-ray[0] / length, -ray[1] / length, -ray[2] / length];
+                let half = [
+                    back[0] + to_sun[0],
+                    back[1] + to_sun[1],
+                    back[2] + to_sun[2],
+                ];
+                if half[2] <= 0.05 * (half[0] * half[0] + half[1] * half[1]).sqrt() {
+                    continue; // the facet would stand nearly upright
+                }
+                let needed = (-half[0] / half[2], -half[1] / half[2]);
+                let tan2 = needed.0 * needed.0 + needed.1 * needed.1;
+                let cos_tilt2 = 1.0 / (1.0 + tan2);
+                // Two wave systems on different courses, each with crests 2.5 times
+                // as long as its waves are wide: their sum changes shape from frame to
+                // frame as real waves do, so the glitter cannot be predicted from the
+                // frame before.
+                let slope = |seed: u32| {
+                    let mut sum = 0.0;
+                    for (course, speed) in [((0.87f32, 0.5f32), 0.9f32), ((0.5, -0.87), 1.3)] {
+                        let (sx, sy) = (x as f32 + sea.0, y as f32 + sea.1);
+                        let crest = (course.0 * sx + course.1 * sy) / 2.5;
+                        let across = -course.1 * sx + course.0 * sy - speed * t as f32;
+                        sum += value_noise(crest, across, wave_scale, seed) - 0.5;
+                    }
+                    wave_slope * sum * std::f32::consts::FRAC_1_SQRT_2
+                };
+                let wave = (slope(p.seed ^ 0x51de), slope(p.seed ^ 0x0b1e));
+                let (ex, ey) = (needed.0 - wave.0, needed.1 - wave.1);
+                let density = (-(ex * ex + ey * ey) / ripple_variance).exp();
+                share[y * w + x] = (peak * density / (cos_tilt2 * cos_tilt2 * back[2])).min(1.0);
+            }
+        }
+        share
+    }
+
     /// Renders frame `t`.
     #[allow(clippy::needless_range_loop)] // pixel loops read clearer with coordinates
     pub fn frame(&self, t: u32) -> Frame {
@@ -233,6 +358,12 @@ impl Synth {
             .collect();
         let (dx, dy) = (p.drift_px.0 * t as f32, p.drift_px.1 * t as f32);
         let time = t as f32;
+        let glitter = self.glitter_share(&attitude, t, (dx, dy));
+        // A camera exposed for the sun's glitter renders everything else darker.
+        let exposure = match p.sun {
+            Some(_) => SUNLIT_EXPOSURE,
+            None => 1.0,
+        };
         let mut y_plane = vec![0u8; w * h];
         let mut u_full = vec![0f32; w * h];
         let mut v_full = vec![0f32; w * h];
@@ -243,7 +374,11 @@ impl Synth {
                 let (luma, u, v) = if (y as u32) < sea_start[x] {
                     let above = (sea_start[x] as f32 - y as f32) / h as f32;
                     let cloud = value_noise(x as f32 + 2.0 * time, y as f32, 45.0, p.seed ^ 0xc10d);
-                    (185.0 + 40.0 * above + 35.0 * (cloud - 0.5), 135.0, 122.0)
+                    (
+                        exposure * (185.0 + 40.0 * above + 35.0 * (cloud - 0.5)),
+                        135.0,
+                        122.0,
+                    )
                 } else {
                     let waves = 7.0 * (sx * 0.11 + sy * 0.05 - time * 0.35).sin()
                         + 5.0 * (sx * -0.04 + sy * 0.13 - time * 0.22).sin()
@@ -257,7 +392,20 @@ impl Synth {
                         (sx - site.0 as f32 * 9.0) < 2.0 && (sy - site.1 as f32 * 9.0) < 2.0;
                     let lit = hash(site.0, site.1, (t / 2).wrapping_add(p.seed * 977)) > 0.99;
                     let glint = if in_speck && lit { 120.0 } else { 0.0 };
-                    (78.0 + waves + texture + grain + glint, 142.0, 112.0)
+                    // The sun's glitter: the pixel's share of mirroring facets, times the
+                    // ripples' own sparkle, new in every frame (0.5-1.5).
+                    let sparkle = match glitter[index] > 0.0 {
+                        true => {
+                            let ripple = hash(sx as i32, sy as i32, t.wrapping_mul(7919) ^ p.seed);
+                            230.0 * glitter[index] * (0.5 + ripple)
+                        }
+                        false => 0.0,
+                    };
+                    (
+                        exposure * (78.0 + waves + texture + grain + glint) + sparkle,
+                        142.0,
+                        112.0,
+                    )
                 };
                 y_plane[index] = luma.clamp(0.0, 255.0) as u8;
                 u_full[index] = u;
@@ -304,7 +452,7 @@ impl Synth {
                     } else {
                         (object.shade + detail, 126.0, 130.0) // hull
                     };
-                    y_plane[index] = luma.clamp(0.0, 255.0) as u8;
+                    y_plane[index] = (exposure * luma).clamp(0.0, 255.0) as u8;
                     u_full[index] = u;
                     v_full[index] = v;
                 }
@@ -385,5 +533,65 @@ mod tests {
         let sky = frame.yuv[column] as f32;
         let sea = frame.yuv[179 * 320 + column] as f32;
         assert!(sky > sea + 40.0, "sky {sky} sea {sea}");
+    }
+
+    /// Mean luma of a square of `size` pixels centred at (x, y).
+    fn mean_luma(frame: &Frame, width: usize, (x, y): (usize, usize), size: usize) -> f32 {
+        let mut sum = 0.0;
+        for row in y - size / 2..y + size / 2 {
+            for column in x - size / 2..x + size / 2 {
+                sum += frame.yuv[row * width + column] as f32;
+            }
+        }
+        sum / (size * size) as f32
+    }
+
+    fn sunny(azimuth_deg: f32) -> Params {
+        Params {
+            pitch_deg: -30.0,
+            roll_amplitude_deg: 0.0,
+            swimmers: 0,
+            boats: 0,
+            sun: Some(Sun {
+                elevation_deg: 30.0,
+                azimuth_deg,
+                end_azimuth_deg: azimuth_deg,
+                wind_m_s: 5.0,
+            }),
+            ..small()
+        }
+    }
+
+    #[test]
+    fn the_glitter_lies_where_the_water_mirrors_the_sun_and_sparkles_anew_each_frame() {
+        // The camera looks 30 degrees down, the sun is 30 degrees up ahead: level water
+        // mirrors it at the frame's centre.
+        let synth = Synth::new(sunny(0.0));
+        let (a, b) = (synth.frame(1), synth.frame(2));
+        let centre = mean_luma(&a, 320, (160, 90), 40);
+        let rim = mean_luma(&a, 320, (20, 170), 20);
+        assert!(centre > rim + 60.0, "centre {centre} rim {rim}");
+        let flipped = (60..120)
+            .flat_map(|y| (130..190).map(move |x| y * 320 + x))
+            .filter(|&i| a.yuv[i].abs_diff(b.yuv[i]) > 100)
+            .count();
+        assert!(flipped > 200, "{flipped} sparkles changed between frames");
+        let (centre_a, centre_b) = (centre, mean_luma(&b, 320, (160, 90), 40));
+        assert!(
+            (centre_a - centre_b).abs() < 15.0,
+            "{centre_a} then {centre_b}"
+        );
+    }
+
+    #[test]
+    fn a_sun_behind_the_camera_puts_no_glitter_on_the_water() {
+        // Without glitter the brightest water is the darkened sea with a sparse glint:
+        // 0.45 x (78 + 15 of waves + 7 of texture + 3 of grain + 120).
+        let brightest = |azimuth_deg: f32| {
+            let frame = Synth::new(sunny(azimuth_deg)).frame(1);
+            *frame.yuv[..320 * 180].iter().max().unwrap()
+        };
+        assert!(brightest(180.0) <= 101, "{}", brightest(180.0));
+        assert!(brightest(0.0) >= 250, "{}", brightest(0.0));
     }
 }
