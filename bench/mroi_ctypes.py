@@ -40,7 +40,8 @@ class Config(ctypes.Structure):
         ("scale_fit", ctypes.c_uint32),
         ("color_contrast", ctypes.c_uint32),
         ("whole_objects", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32 * 1),
+        ("local_contrast", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32 * 7),
     ]
 
 

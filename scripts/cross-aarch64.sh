@@ -11,9 +11,11 @@
 #     C++ tests among them built with the aarch64 cross compilers;
 #  3. `make install` of the aarch64 build into a sysroot prefix, the C demo built
 #     against it with pkg-config, and its rectangles (and overlay) compared with the
-#     x86-64 build's for every detector, both simd settings, the f32 and int8 models:
-#     they must be byte-identical.
-# Emulation checks correctness, not speed. Installs what it needs
+#     x86-64 build's for every detector, both simd settings, the int8 and f32 models:
+#     they must be byte-identical;
+#  4. the demo's guest instructions per frame (a TCG plugin, scripts/qemu-insn-count.c)
+#     with the integer executor's SDOT and SMLAL kernels against its portable code.
+# Emulation checks correctness, not speed (the instruction counts stand in for it). Installs what it needs
 # (scripts/install-deps.sh cross). With --build-only it builds what steps 1-2 need and
 # stops: .ci/run starts that beside scripts/test.sh, whose builds share nothing with
 # these (a cold build of either runs one large crate at a time for long stretches,
@@ -140,6 +142,15 @@ MROI_NO_ALLOC_ROUNDS=3 MROI_SOAK_FRAMES=3000 cross_test test 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
 echo "cross-aarch64: Rust tests under qemu: ${passed} passed, ${failed} failed"
+# qemu's default CPU (max) has the dot-product extension, so the integer executor took
+# its SDOT kernel above; a Cortex-A72 (Armv8.0) has none: the int8 tests again, on the
+# SMLAL kernel, each against the portable code and the f32 reference.
+log="$out/tests-a72.log"
+QEMU_CPU=cortex-a72 cross_test test --test autoencoder int8 2>&1 | tee "$log"
+a72=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
+a72_failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)
+echo "cross-aarch64: int8 tests on a Cortex-A72 (no SDOT, the SMLAL kernel): ${a72} passed, ${a72_failed} failed"
+failed=$((failed + a72_failed))
 
 step "install into an aarch64 sysroot prefix; the C demo built against it with pkg-config"
 sysroot="$out/sysroot"
@@ -157,16 +168,14 @@ make -s -B -C c_examples LIBDIR="$PWD/target/debug" WITH_LIBAV=0 \
 readelf -h "$out/demo-aarch64" | grep -q "AArch64" || { echo "demo-aarch64 is not an aarch64 program" >&2; exit 1; }
 
 step "the demo's rectangles, aarch64 under qemu against x86-64"
-# 960x540: the int8 model file is made for that analysis size (the built-in f32 model is
-# re-targeted to any).
 target/debug/mroi synth --out "$out/clip" --width 960 --height 540 --frames 12 >/dev/null
 clip="$out/clip/clip.y4m"
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$out/clip/clip.json")
 differ=0
 compared=0
-for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
+for run in frame_diff mean_filter gmm autoencoder autoencoder-f32; do
     case "$run" in
-        autoencoder-int8) args=(--detector autoencoder --model models/default-int8.onnx) ;;
+        autoencoder-f32) args=(--detector autoencoder --model models/default.onnx) ;;
         *) args=(--detector "$run") ;;
     esac
     for simd in auto off; do
@@ -194,5 +203,30 @@ for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
     done
 done
 echo "cross-aarch64: demo comparison: $((compared - differ)) identical, $differ different"
+
+step "instructions per frame under qemu: the integer executor's NEON kernels against its portable code"
+# A TCG plugin counts the guest instructions the demo executes (the autoencoder with the
+# built-in int8 model, one thread); the difference between a clip of 10 frames and one
+# of 6 (the same first frames) is 4 frames' whole work, without the start and the
+# history's first frames.
+gcc -shared -fPIC -O2 -Wall -Wextra -Werror scripts/qemu-insn-count.c -o "$out/insn-count.so"
+for frames in 6 10; do
+    target/debug/mroi synth --out "$out/clip-$frames" --width 960 --height 540 --frames "$frames" >/dev/null
+done
+count() {  # FRAMES QEMU_CPU MROI_CPU_LEVEL
+    LD_LIBRARY_PATH="$sysroot/usr/lib" QEMU_CPU=$2 MROI_CPU_LEVEL=$3 qemu-aarch64 \
+        -plugin "$out/insn-count.so" -d plugin -D "$out/insn-$1-$2-$3.log" \
+        "$out/demo-aarch64" "$out/clip-$1/clip.y4m" --detector autoencoder --out /dev/null >/dev/null 2>&1
+    sed -nE 's/^instructions: ([0-9]+)$/\1/p' "$out/insn-$1-$2-$3.log"
+}
+per_frame() {  # QEMU_CPU MROI_CPU_LEVEL
+    echo $(( ($(count 10 "$1" "$2") - $(count 6 "$1" "$2")) / 4 ))
+}
+portable=$(per_frame max portable)
+sdot=$(per_frame max baseline)
+smlal=$(per_frame cortex-a72 baseline)
+ratio() { echo "scale=3; $1 / $portable" | bc; }
+echo "cross-aarch64: instructions per 960x540 frame, whole pipeline: portable $portable," \
+    "SDOT $sdot ($(ratio "$sdot") of portable), SMLAL (Cortex-A72) $smlal ($(ratio "$smlal"))"
 step "done"
 [ "$failed" = 0 ] && [ "$differ" = 0 ]

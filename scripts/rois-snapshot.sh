@@ -3,12 +3,12 @@
 # by: a refactor must leave them byte-identical.
 #   scripts/rois-snapshot.sh OUT_DIR          # this checkout's debug build
 #   scripts/rois-snapshot.sh --compare A B    # byte-compares two snapshots, prints each file
-# A snapshot holds, for frame_diff, mean_filter, gmm, the autoencoder (built-in model) and
-# its int8 model, and both simd settings: the C demo's rectangles on the demo clip
+# A snapshot holds, for frame_diff, mean_filter, gmm, the autoencoder (built-in int8
+# model) and its f32 model, and both simd settings: the C demo's rectangles on the demo clip
 # (`mroi synth`, 960x540, 24 frames, with attitude and merging), and, when
 # ../shared/data exists beside the checkout, `mroi eval --dump-rois` on the labelled
 # frames of seadronessee/ and seagull-jaieo1/, every detector with the built-in model and
-# the autoencoder with the int8 model (the shared frames are not part of the repository).
+# the autoencoder with the f32 model (the shared frames are not part of the repository).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -42,9 +42,9 @@ clip=$(mktemp -d)
 trap 'rm -rf "$clip"' EXIT
 "$build/mroi" synth --out "$clip" --width 960 --height 540 --frames 24 >/dev/null
 focal=$(sed -E 's/.*"focal_length_px":([0-9.]+).*/\1/' "$clip/clip.json")
-for run in frame_diff mean_filter gmm autoencoder autoencoder-int8; do
+for run in frame_diff mean_filter gmm autoencoder autoencoder-f32; do
     case "$run" in
-        autoencoder-int8) args=(--detector autoencoder --model models/default-int8.onnx) ;;
+        autoencoder-f32) args=(--detector autoencoder --model models/default.onnx) ;;
         *) args=(--detector "$run") ;;
     esac
     for simd in auto off; do
@@ -59,8 +59,8 @@ for name in seadronessee seagull-jaieo1; do
     "$build/mroi" eval --dataset "$shared" --detectors frame_diff,mean_filter,gmm,autoencoder \
         --dump-rois "$out/$name.jsonl" --json "$out/$name-metrics.json" \
         --plot /dev/null --progress false >/dev/null
-    "$build/mroi" eval --dataset "$shared" --detectors autoencoder --model models/default-int8.onnx \
-        --dump-rois "$out/$name-int8.jsonl" --json "$out/$name-int8-metrics.json" \
+    "$build/mroi" eval --dataset "$shared" --detectors autoencoder --model models/default.onnx \
+        --dump-rois "$out/$name-f32.jsonl" --json "$out/$name-f32-metrics.json" \
         --plot /dev/null --progress false >/dev/null
 done
 echo "rois-snapshot: $(ls "$out" | wc -l) files in $out"

@@ -20,8 +20,10 @@
 //! (`docs/decisions.md`, "The colour stage").
 
 use crate::config::{Layout, PixelFormat};
+use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
 use crate::ingest::FrameView;
+use crate::threads::{at_level, share, Disjoint, Pool};
 
 /// Half the window, in grid points (32 analysis pixels).
 pub const RADIUS: usize = 16;
@@ -65,9 +67,10 @@ pub struct ColorContrastMap {
     factor: Vec<f32>,
     /// The mean distance of each grid row.
     row_means: Vec<f32>,
-    /// One grid row's factors at the analysis width.
-    expanded: Vec<f32>,
 }
+
+/// Analysis rows fewer than this per thread are multiplied by fewer threads.
+const MIN_ROWS_PER_PART: usize = 16;
 
 impl ColorContrastMap {
     /// Reserves the buffers for frames of `format` at the analysis size of `layout`
@@ -116,10 +119,6 @@ impl ColorContrastMap {
             },
             factor: try_alloc(points, "colour contrast")?,
             row_means: try_alloc(height, "colour contrast rows")?,
-            expanded: try_alloc(
-                if has_colour { layout.analysis_width } else { 0 },
-                "colour contrast row",
-            )?,
         })
     }
 
@@ -130,9 +129,16 @@ impl ColorContrastMap {
     }
 
     /// Multiplies `map` (analysis resolution) by [`OFFSET`] + the colour contrast of
-    /// `frame` (which has passed [`FrameView::check`]).
+    /// `frame` (which has passed [`FrameView::check`]); the map's rows are shared by
+    /// `pool`'s threads, compiled for `cpu`.
     #[inline(always)]
-    pub fn apply(&mut self, frame: &FrameView<'_>, map: &mut [f32]) {
+    pub fn apply(
+        &mut self,
+        frame: &FrameView<'_>,
+        map: &mut [f32],
+        pool: &mut Pool,
+        cpu: CpuLevel,
+    ) {
         if !self.is_active() {
             return;
         }
@@ -145,20 +151,23 @@ impl ColorContrastMap {
         self.window_row_sums();
         self.distances();
         self.contrast();
-        let (aw, w) = (self.analysis_width, self.width);
-        let rows = map.chunks_exact_mut(aw).take(self.analysis_height);
-        for (y, row) in rows.enumerate() {
-            if y % 2 == 0 {
-                // The grid row's factors, each for its two analysis columns.
-                let factors = &self.factor[(y / 2) * w..][..w];
-                for (pair, &factor) in self.expanded.chunks_mut(2).zip(factors) {
-                    pair.fill(factor);
+        let (aw, ah, w) = (self.analysis_width, self.analysis_height, self.width);
+        let parts = pool.threads().min(ah / MIN_ROWS_PER_PART).max(1);
+        let (map, factor) = (Disjoint::new(&mut map[..aw * ah]), &self.factor);
+        pool.run(parts, &|part| {
+            at_level(cpu, || {
+                let rows = share(ah, parts, part);
+                // SAFETY: each part multiplies its own rows.
+                let map = unsafe { map.range(rows.start * aw..rows.end * aw) };
+                for (y, row) in rows.zip(map.chunks_exact_mut(aw)) {
+                    // The grid row's factors, each for its two analysis columns.
+                    let factors = &factor[(y / 2) * w..][..w];
+                    for (pair, &factor) in row.chunks_mut(2).zip(factors) {
+                        pair.iter_mut().for_each(|e| *e *= factor);
+                    }
                 }
-            }
-            row.iter_mut()
-                .zip(&self.expanded)
-                .for_each(|(e, &factor)| *e *= factor);
-        }
+            })
+        });
     }
 
     /// Cb and Cr of every grid point from the U and V samples of its block: `downscale`
@@ -480,7 +489,7 @@ mod tests {
         let mut colour = ColorContrastMap::new(format, &layout).unwrap();
         let frame = FrameView::packed(format, width, height, data).unwrap();
         let mut map = vec![1.0f32; layout.analysis_pixels()];
-        colour.apply(&frame, &mut map);
+        colour.apply(&frame, &mut map, &mut Pool::none(), CpuLevel::Portable);
         if !colour.is_active() {
             assert!(map.iter().all(|&e| e == 1.0));
             return colour;
@@ -679,7 +688,7 @@ mod tests {
                 let mut colour = ColorContrastMap::new(format, &layout).unwrap();
                 let frame = FrameView::packed(format, width, height, &data).unwrap();
                 let mut map = vec![1.0f32; layout.analysis_pixels()];
-                colour.apply(&frame, &mut map);
+                colour.apply(&frame, &mut map, &mut Pool::none(), CpuLevel::Portable);
                 let size = (width as usize, height as usize);
                 let expected = reference_factors(format, &layout, size, &data);
                 assert_eq!(colour.factors().len(), expected.len());

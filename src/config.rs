@@ -18,7 +18,7 @@ pub const MAX_NOISE_PASSES: u32 = 8;
 pub const MAX_HISTORY: u32 = 64;
 /// Largest accepted block alignment, in pixels.
 pub const MAX_ALIGN: u32 = 512;
-/// Most threads of the autoencoder's CPU executor, the caller's included.
+/// Most threads of a pipeline, the caller's included.
 pub const MAX_THREADS: u32 = 8;
 /// Analysis width that the automatic downscale aims for.
 pub const AUTO_ANALYSIS_WIDTH: u32 = 960;
@@ -171,7 +171,8 @@ pub struct Config {
     pub model: Option<ModelSource>,
     /// Vector instructions of the kernels (the results are the same either way).
     pub simd: Simd,
-    /// Threads of the autoencoder's CPU executor, the caller's included (1..=8).
+    /// Threads of the pipeline, the caller's included (1..=8): the helpers share the
+    /// autoencoder's layers on the CPU and the rows of the stages around it.
     pub threads: u32,
     /// Scale down the rows of cells rougher than the frame's median row to it, so that a
     /// score means the same near the camera and far away ([`crate::Grid`] calibration).

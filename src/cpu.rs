@@ -11,6 +11,24 @@
 
 use crate::config::Simd;
 
+/// Whether the CPU has Armv8.2's dot-product extension (`SDOT`; the Xavier's Carmel
+/// cores do), as the kernel reports it in `getauxval(AT_HWCAP)` (`HWCAP_ASIMDDP`). At
+/// [`CpuLevel::Baseline`] the integer executor then takes its `SDOT` kernel, else its
+/// `SMLAL` one; both give the portable code's sums. A read of the process's auxiliary
+/// vector: no allocation, no system call.
+#[cfg(neon_kernels)]
+pub fn has_dotprod() -> bool {
+    #[cfg(any(target_os = "linux", target_os = "android"))]
+    {
+        // SAFETY: getauxval has no preconditions.
+        unsafe { libc::getauxval(libc::AT_HWCAP) & libc::HWCAP_ASIMDDP != 0 }
+    }
+    #[cfg(not(any(target_os = "linux", target_os = "android")))]
+    {
+        false
+    }
+}
+
 /// Vector instructions the kernels may use, from the least to the most.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum CpuLevel {
@@ -18,7 +36,8 @@ pub enum CpuLevel {
     /// baseline): `simd = off`.
     Portable,
     /// The target's baseline vector unit through its intrinsics: SSE2 on x86-64, NEON
-    /// on aarch64 (the mixture's four-lane kernel; the executor's plain code).
+    /// on aarch64 (the mixture's four-lane kernel; on aarch64 the integer executor's
+    /// `SMLAL` or `SDOT` kernel, [`has_dotprod`]; else the executor's plain code).
     Baseline,
     /// AVX2, 8 lanes (x86-64, detected at run time).
     Avx2,

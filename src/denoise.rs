@@ -18,8 +18,10 @@
 //! differencing half a grey level, the quantisation step's uncertainty): "no measurable
 //! difference" weighs like a small one instead of erasing its neighbourhood.
 
+use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
 use crate::fastmath::fast_log2;
+use crate::threads::{at_level, share, Disjoint, Pool};
 
 /// The noise remover with its log-domain maps.
 pub struct NoiseRemover {
@@ -49,14 +51,35 @@ impl NoiseRemover {
     }
 
     /// Writes `log2(map + floor)` and runs the passes on it; the result is
-    /// [`NoiseRemover::log_map`] (log2 of the products).
+    /// [`NoiseRemover::log_map`] (log2 of the products). Each pass's rows are shared by
+    /// `pool`'s threads (the same sums whatever their number), compiled for `cpu`.
     #[inline(always)]
-    pub fn run(&mut self, map: &[f32], floor: f32) {
-        for (dst, &v) in self.log.iter_mut().zip(map) {
-            *dst = fast_log2(v + floor);
-        }
+    pub fn run(&mut self, map: &[f32], floor: f32, pool: &mut Pool, cpu: CpuLevel) {
+        let (width, height) = (self.width, self.height);
+        let parts = pool.threads().min(height / MIN_ROWS_PER_PART).max(1);
+        let pixels = |part: usize| {
+            let rows = share(height, parts, part);
+            rows.start * width..rows.end * width
+        };
+        let log = Disjoint::new(&mut self.log);
+        pool.run(parts, &|part| {
+            at_level(cpu, || {
+                // SAFETY: each part writes its own rows.
+                let dst = unsafe { log.range(pixels(part)) };
+                for (dst, &v) in dst.iter_mut().zip(&map[pixels(part)]) {
+                    *dst = fast_log2(v + floor);
+                }
+            })
+        });
         for _ in 0..self.passes {
-            sum_pass(&self.log, &mut self.scratch, self.width, self.height);
+            let (src, dst) = (&self.log, Disjoint::new(&mut self.scratch));
+            pool.run(parts, &|part| {
+                at_level(cpu, || {
+                    // SAFETY: each part writes its own rows.
+                    let out = unsafe { dst.range(pixels(part)) };
+                    sum_rows(src, out, (width, height), share(height, parts, part));
+                })
+            });
             core::mem::swap(&mut self.log, &mut self.scratch);
         }
     }
@@ -73,15 +96,25 @@ impl NoiseRemover {
     }
 }
 
-/// `dst = src + left + right + up + down` (the log of the five-point product), borders replicated.
+/// Rows of a pass fewer than this per thread run on fewer threads.
+const MIN_ROWS_PER_PART: usize = 16;
+
+/// Rows `rows` of `dst = src + left + right + up + down` (the log of the five-point
+/// product), borders replicated; `dst` holds those rows of the `width x height` map.
 #[inline(always)]
-fn sum_pass(src: &[f32], dst: &mut [f32], width: usize, height: usize) {
-    for y in 0..height {
+fn sum_rows(
+    src: &[f32],
+    dst: &mut [f32],
+    (width, height): (usize, usize),
+    rows: core::ops::Range<usize>,
+) {
+    let first = rows.start;
+    for y in rows {
         let row = |r: usize| &src[r * width..(r + 1) * width];
         let up = row(y.saturating_sub(1));
         let cur = row(y);
         let down = row((y + 1).min(height - 1));
-        let out = &mut dst[y * width..(y + 1) * width];
+        let out = &mut dst[(y - first) * width..(y - first + 1) * width];
         if width == 1 {
             out[0] = 3.0 * cur[0] + up[0] + down[0];
             continue;
@@ -130,7 +163,7 @@ mod tests {
             .collect();
         let reference = plain_passes(&map.iter().map(|&v| v as f64).collect::<Vec<_>>(), w, h, 3);
         let mut remover = NoiseRemover::new(w, h, 3).unwrap();
-        remover.run(&map, 0.0);
+        remover.run(&map, 0.0, &mut Pool::none(), CpuLevel::Portable);
         for (r, l) in reference.iter().zip(remover.log_map()) {
             assert!((r.log2() - *l as f64).abs() < 1e-3, "{} vs {l}", r.log2());
         }
@@ -147,7 +180,7 @@ mod tests {
             }
         }
         let mut remover = NoiseRemover::new(w, h, 3).unwrap();
-        remover.run(&map, 0.0);
+        remover.run(&map, 0.0, &mut Pool::none(), CpuLevel::Portable);
         let log = remover.log_map();
         // 2^10 times stronger at the object's centre than at the glint.
         assert!(log[11 * w + 11] > log[3 * w + 3] + 10.0);
@@ -164,17 +197,35 @@ mod tests {
             }
         }
         let mut remover = NoiseRemover::new(w, h, 3).unwrap();
-        remover.run(&map, 0.5 / 255.0);
+        remover.run(&map, 0.5 / 255.0, &mut Pool::none(), CpuLevel::Portable);
         let log = remover.log_map();
         assert!(log.iter().all(|v| v.is_finite()));
         assert!(log[12 * w + 12] > log[2 * w + 2] + 20.0);
     }
 
     #[test]
+    fn threads_share_the_rows_and_give_the_same_bits() {
+        let (w, h) = (37, 101);
+        let map: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 1013) as f32 / 1013.0)
+            .collect();
+        let mut alone = NoiseRemover::new(w, h, 3).unwrap();
+        alone.run(&map, 0.5 / 255.0, &mut Pool::none(), CpuLevel::detect());
+        for threads in [2, 3, 8] {
+            let mut pool = Pool::new(threads).unwrap();
+            let mut shared = NoiseRemover::new(w, h, 3).unwrap();
+            shared.run(&map, 0.5 / 255.0, &mut pool, CpuLevel::detect());
+            let bits =
+                |m: &NoiseRemover| m.log_map().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&alone), bits(&shared), "{threads} threads");
+        }
+    }
+
+    #[test]
     fn no_passes_is_the_plain_log() {
         let map = [0.25f32, 1.0, 4.0];
         let mut remover = NoiseRemover::new(3, 1, 0).unwrap();
-        remover.run(&map, 0.0);
+        remover.run(&map, 0.0, &mut Pool::none(), CpuLevel::Portable);
         let log = remover.log_map();
         assert!((log[0] + 2.0).abs() < 1e-6 && log[1].abs() < 1e-6 && (log[2] - 2.0).abs() < 1e-6);
     }

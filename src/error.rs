@@ -168,7 +168,7 @@ macro_rules! zeroable {
     };
 }
 zeroable!(u8, u16, u32, u64, usize, i8, i16, i32, i64);
-zeroable!(f32, f64, bool, half::f16, [u32; 2]);
+zeroable!(f32, f64, bool, half::f16, [u32; 2], [f64; 4]);
 
 /// Reserves a zero-filled vector of `len` elements, reporting failure instead of
 /// aborting. The memory comes zeroed from the allocator (`calloc`): a large buffer is

@@ -30,6 +30,7 @@
 //! | the GPU backend | [`backend`] |
 //! | four-lane SIMD (SSE2, NEON) with a portable fallback | [`simd`] |
 //! | fast log2 and exp2 | [`fastmath`] |
+//! | the helper threads that share a frame's work | `threads` |
 //! | the whole frame | [`pipeline`] |
 //!
 //! Everything a frame needs is reserved when the pipeline is created; pushing frames and
@@ -76,6 +77,8 @@ mod pipeline;
 mod qp_map;
 /// cbindgen:ignore
 mod simd;
+/// cbindgen:ignore
+mod threads;
 
 pub use backend::{Backend, ElementType, Tensor, TensorDesc, TensorMut};
 pub use config::{ColorContrast, LocalContrast, Motion, Simd};

@@ -1,7 +1,12 @@
 //! Frame momentum: the mean of the last `m` error maps, so that wave and glint errors,
 //! which flicker, fade against objects, which persist.
 
+use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
+use crate::threads::{at_level, share, Disjoint, Pool};
+
+/// Pixels fewer than this per thread are averaged by fewer threads.
+const MIN_PIXELS_PER_PART: usize = 4096;
 
 /// A ring of the last `m` error maps.
 pub struct Momentum {
@@ -48,25 +53,37 @@ impl Momentum {
     }
 
     /// Keeps the map written into [`Momentum::next_map_mut`] and writes the mean of the
-    /// stored maps (up to `m`) into `out`.
+    /// stored maps (up to `m`) into `out`, its pixels shared by `pool`'s threads
+    /// (compiled for `cpu`; the same sums whatever their number).
     #[inline(always)]
-    pub fn push_and_average(&mut self, out: &mut [f32]) {
+    pub fn push_and_average(&mut self, out: &mut [f32], pool: &mut Pool, cpu: CpuLevel) {
         self.next = (self.next + 1) % self.slots;
         self.filled = (self.filled + 1).min(self.slots);
         let newest = (self.next + self.slots - 1) % self.slots;
-        let map = |slot: usize| &self.maps[slot * self.pixels..(slot + 1) * self.pixels];
-        out.copy_from_slice(map(newest));
-        if self.filled == 1 {
-            return;
-        }
-        for age in 1..self.filled {
-            let slot = (newest + self.slots - age) % self.slots;
-            for (sum, &value) in out.iter_mut().zip(map(slot)) {
-                *sum += value;
-            }
-        }
-        let inv = 1.0 / self.filled as f32;
-        out.iter_mut().for_each(|v| *v *= inv);
+        let (slots, filled, pixels) = (self.slots, self.filled, self.pixels);
+        let maps = &self.maps;
+        let parts = pool.threads().min(pixels / MIN_PIXELS_PER_PART).max(1);
+        let out = Disjoint::new(out);
+        pool.run(parts, &|part| {
+            at_level(cpu, || {
+                let range = share(pixels, parts, part);
+                let map = |slot: usize| &maps[slot * pixels..][range.clone()];
+                // SAFETY: each part writes its own pixels.
+                let out = unsafe { out.range(range.clone()) };
+                out.copy_from_slice(map(newest));
+                if filled == 1 {
+                    return;
+                }
+                for age in 1..filled {
+                    let slot = (newest + slots - age) % slots;
+                    for (sum, &value) in out.iter_mut().zip(map(slot)) {
+                        *sum += value;
+                    }
+                }
+                let inv = 1.0 / filled as f32;
+                out.iter_mut().for_each(|v| *v *= inv);
+            })
+        });
     }
 }
 
@@ -79,13 +96,13 @@ mod tests {
         let mut momentum = Momentum::new(2, 2).unwrap();
         let mut out = [0.0f32; 2];
         momentum.next_map_mut().copy_from_slice(&[1.0, 0.0]);
-        momentum.push_and_average(&mut out);
+        momentum.push_and_average(&mut out, &mut Pool::none(), CpuLevel::Portable);
         assert_eq!(out, [1.0, 0.0]);
         momentum.next_map_mut().copy_from_slice(&[3.0, 2.0]);
-        momentum.push_and_average(&mut out);
+        momentum.push_and_average(&mut out, &mut Pool::none(), CpuLevel::Portable);
         assert_eq!(out, [2.0, 1.0]);
         momentum.next_map_mut().copy_from_slice(&[5.0, 0.0]);
-        momentum.push_and_average(&mut out);
+        momentum.push_and_average(&mut out, &mut Pool::none(), CpuLevel::Portable);
         assert_eq!(out, [4.0, 1.0]);
     }
 
@@ -95,7 +112,7 @@ mod tests {
         let mut out = [0.0f32; 3];
         for value in [1.0f32, 7.0] {
             momentum.next_map_mut().fill(value);
-            momentum.push_and_average(&mut out);
+            momentum.push_and_average(&mut out, &mut Pool::none(), CpuLevel::Portable);
             assert_eq!(out, [value; 3]);
         }
     }

@@ -16,7 +16,10 @@
 //! there counts for less ([`MotionEstimator::discount_unseen`]) until every frame the
 //! detector compares has seen it.
 
+use crate::config::MAX_THREADS;
+use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
+use crate::threads::{at_level, share, Disjoint, Pool};
 
 /// Factor between the pyramid's levels (block means of `LEVEL_FACTOR` x `LEVEL_FACTOR`).
 const LEVEL_FACTOR: usize = 4;
@@ -143,8 +146,24 @@ fn row_sad(a: &[u8], b: &[u8]) -> u32 {
     total + tail
 }
 
+/// A candidate vector's cost and distance from (0, 0).
+type Candidate = (f32, i32, (i32, i32));
+
+/// Whether `candidate` beats `best`: a smaller cost, or the same cost nearer (0, 0).
+fn beats(candidate: Candidate, best: Option<Candidate>) -> bool {
+    match best {
+        None => true,
+        Some((best_cost, best_distance, _)) => {
+            candidate.0 < best_cost || (candidate.0 == best_cost && candidate.1 < best_distance)
+        }
+    }
+}
+
 /// The vector of smallest cost within `radius` of `center`, with its cost; ties go to
-/// the vector nearest (0, 0), so a still camera keeps (0, 0).
+/// the vector nearest (0, 0), so a still camera keeps (0, 0), then to the first in
+/// rows of `v`. The candidates are shared by `pool`'s threads in that order, and the
+/// parts' best are compared in it too: the same vector whatever their number.
+#[allow(clippy::too_many_arguments)]
 fn search(
     current: &[u8],
     previous: &[u8],
@@ -152,23 +171,36 @@ fn search(
     center: (i32, i32),
     (radius_x, radius_y): (i32, i32),
     row_step: usize,
+    pool: &mut Pool,
+    cpu: CpuLevel,
 ) -> Option<((i32, i32), f32)> {
-    let mut best: Option<(f32, i32, (i32, i32))> = None;
-    for v in center.1 - radius_y..=center.1 + radius_y {
-        for u in center.0 - radius_x..=center.0 + radius_x {
-            let Some(c) = cost(current, previous, width, height, (u, v), row_step) else {
-                continue;
-            };
-            let distance = u.abs() + v.abs();
-            let better = match best {
-                None => true,
-                Some((best_cost, best_distance, _)) => {
-                    c < best_cost || (c == best_cost && distance < best_distance)
+    let columns = (2 * radius_x + 1) as usize;
+    let candidates = columns * (2 * radius_y + 1) as usize;
+    let parts = pool.threads().min(candidates);
+    let mut bests: [Option<Candidate>; MAX_THREADS as usize] = [None; MAX_THREADS as usize];
+    let slots = Disjoint::new(&mut bests);
+    pool.run(parts, &|part| {
+        at_level(cpu, || {
+            let mut best = None;
+            for index in share(candidates, parts, part) {
+                let u = center.0 - radius_x + (index % columns) as i32;
+                let v = center.1 - radius_y + (index / columns) as i32;
+                let Some(c) = cost(current, previous, width, height, (u, v), row_step) else {
+                    continue;
+                };
+                let candidate = (c, u.abs() + v.abs(), (u, v));
+                if beats(candidate, best) {
+                    best = Some(candidate);
                 }
-            };
-            if better {
-                best = Some((c, distance, (u, v)));
             }
+            // SAFETY: each part writes its own slot.
+            unsafe { slots.range(part..part + 1)[0] = best };
+        })
+    });
+    let mut best = None;
+    for candidate in bests.into_iter().flatten() {
+        if beats(candidate, best) {
+            best = Some(candidate);
         }
     }
     best.map(|(c, _, vector)| (vector, c))
@@ -218,11 +250,22 @@ impl MotionEstimator {
     /// [`STILL_MARGIN`]. Call [`MotionEstimator::commit`] once
     /// the frame has been accepted.
     pub fn estimate(&mut self, frame: &[u8]) -> (i32, i32) {
-        self.estimated = self.estimate_shift(frame);
+        self.estimate_on(frame, &mut Pool::none(), CpuLevel::Portable)
+    }
+
+    /// As [`MotionEstimator::estimate`], the candidate vectors shared by `pool`'s
+    /// threads, compiled for `cpu` (the same vector either way).
+    pub(crate) fn estimate_on(
+        &mut self,
+        frame: &[u8],
+        pool: &mut Pool,
+        cpu: CpuLevel,
+    ) -> (i32, i32) {
+        self.estimated = self.estimate_shift(frame, pool, cpu);
         self.estimated
     }
 
-    fn estimate_shift(&mut self, frame: &[u8]) -> (i32, i32) {
+    fn estimate_shift(&mut self, frame: &[u8], pool: &mut Pool, cpu: CpuLevel) -> (i32, i32) {
         let (w, h) = (self.width, self.height);
         let [fine, coarse] = &mut self.levels;
         fine.downsample(frame, w);
@@ -243,6 +286,8 @@ impl MotionEstimator {
             (0, 0),
             radius,
             1,
+            pool,
+            cpu,
         ) else {
             return (0, 0);
         };
@@ -253,6 +298,8 @@ impl MotionEstimator {
             (v2.0 * f, v2.1 * f),
             (REFINE_RADIUS, REFINE_RADIUS),
             1,
+            pool,
+            cpu,
         ) else {
             return (0, 0);
         };
@@ -263,6 +310,8 @@ impl MotionEstimator {
             (v1.0 * f, v1.1 * f),
             (REFINE_RADIUS, REFINE_RADIUS),
             FINE_ROW_STEP,
+            pool,
+            cpu,
         ) else {
             return (0, 0);
         };
@@ -439,6 +488,15 @@ mod tests {
             estimator.commit(&first);
             let moved = texture(w, h, shift);
             assert_eq!(estimator.estimate(&moved), shift);
+            // Shared by helper threads, the same vector.
+            let mut shared = MotionEstimator::new(w, h).unwrap();
+            let mut pool = Pool::new(3).unwrap();
+            shared.estimate_on(&first, &mut pool, CpuLevel::detect());
+            shared.commit(&first);
+            assert_eq!(
+                shared.estimate_on(&moved, &mut pool, CpuLevel::detect()),
+                shift
+            );
         }
     }
 

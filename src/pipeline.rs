@@ -18,6 +18,7 @@ use crate::merge::{MergeOptions, Merger, Rect};
 use crate::momentum::Momentum;
 use crate::motion::MotionEstimator;
 use crate::qp_map::{self, QpMapSpec};
+use crate::threads::Pool;
 
 /// One region-of-interest proposer: feed it frames, read rectangles.
 pub struct Pipeline {
@@ -46,6 +47,9 @@ pub struct Pipeline {
     /// The vector level of every kernel (at [`CpuLevel::Avx2`] and above the per-frame
     /// stages run compiled for AVX2: same results, twice the lanes).
     cpu: CpuLevel,
+    /// The helper threads of `config.threads`, which share the model's layers and the
+    /// stages' rows.
+    pool: Pool,
 }
 
 // A pipeline may move between threads (a context is used by one thread at a time, not
@@ -125,6 +129,7 @@ impl Pipeline {
             frames_pushed: 0,
             ready: false,
             cpu,
+            pool: Pool::new(config.threads as usize)?,
             config: config.clone(),
             layout,
         })
@@ -214,12 +219,13 @@ impl Pipeline {
         let plane = self.motion_plane..self.motion_plane + pixels;
         let mut shift = (0, 0);
         if let Some(motion) = &mut self.motion {
-            shift = motion.estimate(&self.detector.next_frame_mut()[plane.clone()]);
+            let frame = &self.detector.next_frame_mut()[plane.clone()];
+            shift = motion.estimate_on(frame, &mut self.pool, self.cpu);
             self.detector.compensate(shift, analysis_width);
         }
         timer.lap(Stage::Motion);
         let error_map = self.momentum.next_map_mut();
-        let ready = self.detector.process(error_map)?;
+        let ready = self.detector.process(error_map, &mut self.pool)?;
         if let Some(motion) = &mut self.motion {
             motion.commit(&self.detector.newest_frame()[plane]);
         }
@@ -243,7 +249,12 @@ impl Pipeline {
             return Ok(());
         }
         if let Some(color) = &mut self.color {
-            color.apply(frame, self.momentum.next_map_mut());
+            color.apply(
+                frame,
+                self.momentum.next_map_mut(),
+                &mut self.pool,
+                self.cpu,
+            );
         }
         timer.lap(Stage::Color);
         if let Some(motion) = &self.motion {
@@ -252,11 +263,12 @@ impl Pipeline {
         }
         self.skies.apply_union(self.momentum.next_map_mut());
         self.momentum.shift_history(shift, analysis_width);
-        self.momentum.push_and_average(&mut self.map);
+        self.momentum
+            .push_and_average(&mut self.map, &mut self.pool, self.cpu);
         self.mask.apply(&mut self.map, analysis_width);
         timer.lap(Stage::Momentum);
         let floor = self.detector.error_floor();
-        self.noise.run(&self.map, floor);
+        self.noise.run(&self.map, floor, &mut self.pool, self.cpu);
         self.mask
             .fill_sky(self.noise.log_map_mut(), analysis_width, f32::NEG_INFINITY);
         timer.lap(Stage::NoiseRemover);
@@ -502,6 +514,53 @@ mod tests {
         }
         let scores = pipeline.cell_scores();
         (scores[4 * 16 + 4], scores[4 * 16 + 11])
+    }
+
+    /// Helper threads share the stages' rows and the model's layers: every map and
+    /// rectangle is the same bit for bit whatever their number, for every detector,
+    /// with the camera panning (the motion search) and colour (the colour contrast).
+    #[test]
+    fn every_thread_count_gives_the_same_maps_and_rectangles() {
+        let run = |detector: DetectorKind, threads: u32| {
+            let mut config = Config::new(W as u32, H as u32, PixelFormat::Nv12);
+            config.detector = detector;
+            config.threads = threads;
+            config.color_contrast = ColorContrast::On;
+            let mut pipeline = Pipeline::new(&config).unwrap();
+            let mut seen = Vec::new();
+            for t in 0..8u32 {
+                let mut data = frame(t);
+                // A pan of 3 pixels a frame, the luma's texture moving with it.
+                for (i, v) in data[..W * H].iter_mut().enumerate() {
+                    let (x, y) = (i % W + 3 * t as usize, i / W);
+                    *v = v.wrapping_add(((x * 7 + y * 13) % 23) as u8);
+                }
+                let view = FrameView::packed(PixelFormat::Nv12, W as u32, H as u32, &data).unwrap();
+                pipeline.push_frame(&view, None).unwrap();
+                let bits = |m: &[f32]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                seen.push((
+                    bits(pipeline.error_map()),
+                    bits(pipeline.cell_scores()),
+                    pipeline.rois().to_vec(),
+                ));
+            }
+            seen
+        };
+        for detector in [
+            DetectorKind::FrameDiff,
+            DetectorKind::MeanFilter,
+            DetectorKind::Gmm,
+            DetectorKind::Autoencoder,
+        ] {
+            let alone = run(detector, 1);
+            assert!(alone.last().is_some_and(|(_, _, rois)| !rois.is_empty()));
+            for threads in [2, 3] {
+                assert!(
+                    alone == run(detector, threads),
+                    "{detector:?}, {threads} threads"
+                );
+            }
+        }
     }
 
     #[test]

@@ -295,25 +295,46 @@ mod c_api {
     }
 
     #[test]
-    fn the_int8_file_by_path_serves_every_analysis_resolution() {
-        // models/default-int8.onnx declares 960x540; it is re-targeted at create as the
-        // built-in model is.
-        let path = CString::new(concat!(
+    fn the_built_in_model_is_the_int8_file_which_serves_every_analysis_resolution() {
+        // models/default-int8.onnx declares 960x540; by path it is re-targeted at create
+        // as the built-in model is, and gives the built-in model's rectangles and scores.
+        let int8 = CString::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/models/default-int8.onnx"
         ))
         .unwrap();
+        let f32 =
+            CString::new(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.onnx")).unwrap();
         for (w, h) in [(1024, 768), (1920, 1080), (3840, 2160)] {
-            let mut cfg = config(w, h, MROI_PIXEL_I420, MROI_DETECTOR_AUTOENCODER);
-            cfg.model_path = path.as_ptr();
-            let (status, mut ctx) = create_with(&cfg);
-            assert_eq!(status, MROI_OK, "{w}x{h}: {}", last_error(std::ptr::null()));
+            let built_in = config(w, h, MROI_PIXEL_I420, MROI_DETECTOR_AUTOENCODER);
+            let mut by_path = built_in;
+            by_path.model_path = int8.as_ptr();
+            let mut float = built_in;
+            float.model_path = f32.as_ptr();
+            let mut contexts = [&built_in, &by_path, &float].map(|cfg| {
+                let (status, ctx) = create_with(cfg);
+                assert_eq!(status, MROI_OK, "{w}x{h}: {}", last_error(std::ptr::null()));
+                ctx
+            });
+            let mut scores_differ = false;
             for t in 0..6 {
                 let frame = pack(MROI_PIXEL_I420, w, h, &sea_luma(w, h, t).0);
-                push(ctx, &frame, None);
-                assert_eq!(rois(ctx).is_empty(), t < 4, "{w}x{h} frame {t}");
+                let found = contexts.map(|ctx| {
+                    push(ctx, &frame, None);
+                    rois(ctx)
+                });
+                assert_eq!(found[0].is_empty(), t < 4, "{w}x{h} frame {t}");
+                assert_eq!(found[0], found[1], "{w}x{h} frame {t}");
+                scores_differ |= found[0] != found[2];
             }
-            unsafe { mroi_destroy(&mut ctx) };
+            // The f32 model, by path, is another model: its scores are not the int8's.
+            assert!(
+                scores_differ,
+                "{w}x{h}: the built-in model gives the f32 model's rectangles"
+            );
+            for ctx in &mut contexts {
+                unsafe { mroi_destroy(ctx) };
+            }
         }
     }
 
@@ -371,9 +392,10 @@ mod c_api {
     fn a_model_file_of_another_resolution_is_re_targeted_to_the_analysis_size() {
         // A file exported at 640x360 serves 1080p input (analysis 960x540, padded to
         // 960x576), as the built-in model does, and gives the rectangles of the same
-        // weights exported at that size.
+        // weights exported at that size; so does one exported for the analysis size.
         let small = onnx_bytes(&Architecture::base(640, 360));
         let exported = onnx_bytes(&Architecture::base(960, 576));
+        let at_analysis_size = onnx_bytes(&Architecture::base(960, 540));
         let rectangles = |bytes: &[u8]| {
             let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);
             cfg.model_data = bytes.as_ptr();
@@ -395,6 +417,7 @@ mod c_api {
         let from_small = rectangles(&small);
         assert!(!from_small.is_empty());
         assert_eq!(from_small, rectangles(&exported));
+        assert_eq!(from_small, rectangles(&at_analysis_size));
         // What cannot be re-targeted is refused, and the message says why.
         let stripped = without_kernel_shape(&small);
         let mut cfg = config(1920, 1080, MROI_PIXEL_NV12, MROI_DETECTOR_AUTOENCODER);

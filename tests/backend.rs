@@ -323,17 +323,18 @@ fn a_backend_running_the_cpu_executor_gives_the_built_in_rectangles() {
     // Also for a model that predicts its scale: the output tensor then has two planes
     // (prediction, scale) and the library scales the error by the second.
     for predicts_scale in [false, true] {
+        // At the padded size, which the CPU and the backend both take as it is.
+        let (pw, ph) = maritime_roi::model::padded_size(W as usize, H as usize);
         let arch = Architecture {
             predicts_scale,
-            ..Architecture::base(W as usize, H as usize)
+            ..Architecture::base(pw, ph)
         };
         let model = onnx_bytes(&arch);
         let executor = Executor::new(Network::parse(&decode(&model).unwrap()).unwrap()).unwrap();
         let mut s = state(Some(executor));
         let hook = backend(&mut s, MROI_TENSOR_F32, infer_cpu);
         let mut hooked = create(&autoencoder_config(&model, Some(&hook)));
-        let pixels = (W * H) as usize; // downscale 1 at this width
-        assert_eq!(s.output_len, pixels * (1 + usize::from(predicts_scale)));
+        assert_eq!(s.output_len, pw * ph * (1 + usize::from(predicts_scale)));
         let mut built_in = create(&autoencoder_config(&model, None));
         for (t, frame) in frames().iter().enumerate() {
             push(hooked, frame, None);

@@ -192,7 +192,7 @@ fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
         .arg(format!("-L{}", lib.display()))
         .arg("-lmaritime_roi")
         .arg(format!("-Wl,-rpath,{}", lib.display())));
-    // The autoencoder with the trainer's shipped model, from its file.
+    // The autoencoder with the f32 model (the built-in one is int8), from its file.
     let model = root().join("models/default.onnx");
     let out = run(Command::new(&exe).arg(&model));
     assert_eq!(out.lines().count(), 11, "{out}");

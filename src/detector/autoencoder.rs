@@ -9,6 +9,7 @@ use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
 use crate::model::error_map::ScaleFit;
 use crate::model::{Arithmetic, Executor, Input, LoadedModel, Output};
+use crate::threads::{Disjoint, Pool};
 
 /// What runs the model (one per context: the variants' sizes do not matter).
 #[allow(clippy::large_enum_variant)]
@@ -21,8 +22,8 @@ pub enum Engine {
 
 impl Engine {
     /// `backend` with the model's tensors (`[1, n*C, H, W]` in, `[1, C or 2C, H, W]`
-    /// out) after its `init`, or without one the CPU executor on `threads` threads with
-    /// its kernels at `cpu`.
+    /// out) after its `init`, or without one the CPU executor, with scratch for
+    /// `threads` threads of the pipeline's pool, its kernels at `cpu`.
     fn new(
         model: LoadedModel,
         cpu: CpuLevel,
@@ -51,7 +52,7 @@ impl Engine {
             }
             (None, Some(network)) => {
                 let mut executor =
-                    Executor::build(network, threads as usize, Arithmetic::for_environment())?;
+                    Executor::for_pool(network, threads as usize, Arithmetic::for_environment())?;
                 executor.set_cpu_level(cpu);
                 Ok(Engine::Cpu(executor))
             }
@@ -80,6 +81,8 @@ pub struct Autoencoder {
     /// that predicts its scale): the fit and its `log2(SCALE_FLOOR + scale)` map at the
     /// model's size.
     scale_fit: Option<(ScaleFit, Vec<f32>)>,
+    /// The vector level of the stages around the model.
+    cpu: CpuLevel,
 }
 
 /// The model's inputs, target and error map at its size (the analysis size rounded up,
@@ -96,29 +99,58 @@ struct Padding {
     error: Vec<f32>,
 }
 
+/// The most planes the model reads, its target's included: 64 frames of 3.
+const MAX_PLANES: usize = (crate::config::MAX_HISTORY as usize + 1) * 3;
+/// Rows fewer than this per thread are copied by fewer threads.
+const MIN_ROWS_PER_PART: usize = 16;
+
 impl Padding {
-    /// Copies each analysis plane of `sources` into the next model-size plane of
-    /// `planes` ([`pad_plane`]).
-    fn pad<'a>(&mut self, sources: impl Iterator<Item = &'a [u8]>) {
-        let model_pixels = self.model_size.0 * self.model_size.1;
-        for (source, dst) in sources.zip(self.planes.chunks_exact_mut(model_pixels)) {
-            pad_plane(source, self.size, self.model_size.0, dst);
-        }
+    /// Copies each analysis plane of `sources` (at most [`MAX_PLANES`]) into the next
+    /// model-size plane of `planes` ([`pad_rows`]), the rows shared by `pool`'s threads.
+    fn pad(&mut self, sources: &[&[u8]], pool: &mut Pool) {
+        let (size, (mw, mh)) = (self.size, self.model_size);
+        let parts = pool.threads().min(mh / MIN_ROWS_PER_PART).max(1);
+        let planes = Disjoint::new(&mut self.planes);
+        pool.run(parts, &|part| {
+            let rows = crate::threads::share(mh, parts, part);
+            for (plane, source) in sources.iter().enumerate() {
+                let first = plane * mw * mh;
+                // SAFETY: each part writes its own rows of each plane.
+                let dst = unsafe { planes.range(first + rows.start * mw..first + rows.end * mw) };
+                pad_rows(source, size, mw, rows.clone(), dst);
+            }
+        });
     }
 
-    /// Copies the analysis part of the model's error map into `error`.
-    fn crop(&self, error: &mut [f32]) {
-        let ((w, _), (mw, _)) = (self.size, self.model_size);
-        for (dst, src) in error.chunks_exact_mut(w).zip(self.error.chunks_exact(mw)) {
-            dst.copy_from_slice(&src[..w]);
-        }
+    /// Copies the analysis part of the model's error map into `error`, the rows shared
+    /// by `pool`'s threads.
+    fn crop(&self, error: &mut [f32], pool: &mut Pool) {
+        let ((w, h), (mw, _)) = (self.size, self.model_size);
+        let parts = pool.threads().min(h / MIN_ROWS_PER_PART).max(1);
+        let error = Disjoint::new(error);
+        pool.run(parts, &|part| {
+            let rows = crate::threads::share(h, parts, part);
+            // SAFETY: each part writes its own rows.
+            let dst = unsafe { error.range(rows.start * w..rows.end * w) };
+            let src = &self.error[rows.start * mw..];
+            for (dst, src) in dst.chunks_exact_mut(w).zip(src.chunks_exact(mw)) {
+                dst.copy_from_slice(&src[..w]);
+            }
+        });
     }
 }
 
-/// Copies the `w` x `h` plane `src` into `dst` (rows of `model_width`), repeating its
-/// last column to the right and its last row below.
-fn pad_plane(src: &[u8], (w, h): (usize, usize), model_width: usize, dst: &mut [u8]) {
-    for (y, row) in dst.chunks_exact_mut(model_width).enumerate() {
+/// Rows `rows` of the `w` x `h` plane `src` padded to `model_width` columns, into `dst`
+/// (those rows of the padded plane): its last column repeated to the right, its last
+/// row below.
+fn pad_rows(
+    src: &[u8],
+    (w, h): (usize, usize),
+    model_width: usize,
+    rows: core::ops::Range<usize>,
+    dst: &mut [u8],
+) {
+    for (y, row) in rows.zip(dst.chunks_exact_mut(model_width)) {
         let source = &src[y.min(h - 1) * w..][..w];
         row[..w].copy_from_slice(source);
         row[w..].fill(source[w - 1]);
@@ -157,7 +189,7 @@ impl Autoencoder {
         };
         let scale_fit = match scale_fit && predicts_scale {
             true => Some((
-                ScaleFit::default(),
+                ScaleFit::new(model_size.0 * model_size.1)?,
                 try_alloc(model_size.0 * model_size.1, "autoencoder log-scale map")?,
             )),
             false => None,
@@ -178,6 +210,7 @@ impl Autoencoder {
             predicts_scale,
             padding,
             scale_fit,
+            cpu,
         })
     }
 
@@ -223,7 +256,7 @@ impl Autoencoder {
     /// precede the newest.
     /// When the backend fails, the frame is dropped from the history again.
     #[inline(always)]
-    pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
+    pub fn process(&mut self, error: &mut [f32], pool: &mut Pool) -> Result<bool> {
         let grew = self.frames.advance();
         if self.frames.filled() < self.frames_compared() {
             self.frames.keep_shift();
@@ -232,7 +265,7 @@ impl Autoencoder {
         // The input planes, oldest frame first: ages n, n-1, ..., 1 (n-1, ..., 0 for a
         // reconstruction), each frame's channels adjacent; at most 64 frames of 3
         // planes, on the stack.
-        const MAX_PLANES: usize = crate::config::MAX_HISTORY as usize * 3;
+
         let mut inputs: [&[u8]; MAX_PLANES] = [&[]; MAX_PLANES];
         let newest_input = usize::from(!self.reconstructs);
         let ages = (newest_input..self.history + newest_input).rev();
@@ -248,11 +281,15 @@ impl Autoencoder {
         let mut model_error = &mut *error;
         if let Some(padding) = &mut self.padding {
             let model_pixels = padding.model_size.0 * padding.model_size.1;
-            let sources = inputs[..input_planes]
+            let mut sources: [&[u8]; MAX_PLANES] = [&[]; MAX_PLANES];
+            let planes = inputs[..input_planes]
                 .iter()
                 .copied()
                 .chain(target.chunks_exact(self.pixels).take(self.channels));
-            padding.pad(sources);
+            for (slot, plane) in sources.iter_mut().zip(planes) {
+                *slot = plane;
+            }
+            padding.pad(&sources[..input_planes + self.channels], pool);
             for (slot, plane) in inputs
                 .iter_mut()
                 .zip(padding.planes.chunks_exact(model_pixels))
@@ -266,7 +303,10 @@ impl Autoencoder {
         let log_scale = self.scale_fit.as_mut().map(|(_, map)| map.as_mut_slice());
         let result = match &mut self.engine {
             Engine::Cpu(executor) => {
-                executor.run(
+                let cpu = executor.cpu_level();
+                executor.run_on(
+                    pool,
+                    cpu,
                     Input::Frames(inputs),
                     Output::Error {
                         target,
@@ -279,10 +319,10 @@ impl Autoencoder {
             Engine::Backend(backend) => backend.run(inputs, target, &mut *model_error, log_scale),
         };
         if let (Ok(()), Some((fit, log_scale))) = (&result, &mut self.scale_fit) {
-            fit.apply(model_error, log_scale);
+            fit.apply(model_error, log_scale, pool, self.cpu);
         }
         if let (Ok(()), Some(padding)) = (&result, &self.padding) {
-            padding.crop(error);
+            padding.crop(error, pool);
         }
         if let Err(err) = result {
             self.frames.retreat(grew);
@@ -297,6 +337,7 @@ impl Autoencoder {
 #[cfg(test)]
 mod tests {
     use super::Padding;
+    use crate::threads::Pool;
 
     #[test]
     fn padding_repeats_the_last_column_and_row_and_the_crop_takes_the_frame_back() {
@@ -307,7 +348,7 @@ mod tests {
             error: (0..20).map(|i| i as f32).collect(),
         };
         let frame = [1, 2, 3, 4, 5, 6];
-        padding.pad([&frame[..]].into_iter());
+        padding.pad(&[&frame[..]], &mut Pool::none());
         let padded = &padding.planes[..];
         #[rustfmt::skip]
         let expected = [
@@ -318,7 +359,7 @@ mod tests {
         ];
         assert_eq!(padded, expected);
         let mut error = [0.0f32; 6];
-        padding.crop(&mut error);
+        padding.crop(&mut error, &mut Pool::none());
         assert_eq!(error, [0.0, 1.0, 2.0, 5.0, 6.0, 7.0]);
     }
 }

@@ -26,6 +26,7 @@ use crate::config::{Config, DetectorKind, Layout};
 use crate::cpu::CpuLevel;
 use crate::error::Result;
 use crate::model::LoadedModel;
+use crate::threads::Pool;
 
 /// The configured detector (static dispatch; no allocation per frame). It lives once
 /// per context, so the variants' different sizes cost nothing worth a box.
@@ -109,15 +110,16 @@ impl Detector {
     }
 
     /// Consumes the frame written into [`Detector::next_frame_mut`]; writes `error`
-    /// and returns `true` once the history is full, else returns `false`. Only a backend
-    /// hook can fail; the detector's history is then as before the call.
+    /// and returns `true` once the history is full, else returns `false`; the
+    /// autoencoder's CPU executor shares the model's layers among `pool`'s threads.
+    /// Only a backend hook can fail; the detector's history is then as before the call.
     #[inline(always)]
-    pub fn process(&mut self, error: &mut [f32]) -> Result<bool> {
+    pub fn process(&mut self, error: &mut [f32], pool: &mut Pool) -> Result<bool> {
         Ok(match self {
             Detector::FrameDiff(d) => d.process(error),
             Detector::MeanFilter(d) => d.process(error),
             Detector::Gmm(d) => d.process(error),
-            Detector::Autoencoder(d) => return d.process(error),
+            Detector::Autoencoder(d) => return d.process(error, pool),
         })
     }
 

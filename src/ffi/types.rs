@@ -64,9 +64,11 @@ pub const MROI_DETECTOR_MEAN_FILTER: mroi_detector = 1;
 pub const MROI_DETECTOR_GMM: mroi_detector = 2;
 /// Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
 /// model of `model_path` or `model_data`, or with neither the built-in default model
-/// (`models/default.onnx`; history 4). A model of the executor's family is fitted at
-/// create to any analysis resolution (its weights do not depend on the size); see
-/// `models/README.md` for the contract and the model card.
+/// (`models/default-int8.onnx`, int8, run in integers; history 4; the f32 model it was
+/// quantized from, `models/default.onnx`, through `model_path` or `model_data`). A model
+/// of the executor's family is fitted at create to any analysis resolution (its weights
+/// do not depend on the size); see `models/README.md` for the contract and the model
+/// card.
 pub const MROI_DETECTOR_AUTOENCODER: mroi_detector = 3;
 
 /// Major version of the library (the soname is `libmaritime_roi.so.MAJOR`).
@@ -251,9 +253,11 @@ pub struct mroi_config {
     pub backend: *const mroi_backend,
     /// Vector instructions, `MROI_SIMD_*`. Default: `MROI_SIMD_AUTO`.
     pub simd: mroi_simd,
-    /// Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the caller's
-    /// thread; N >= 2 = that thread and N - 1 helpers started by `mroi_create`. The
-    /// rectangles are the same for every N, and nothing is allocated per frame. Default: 1.
+    /// Threads of the pipeline, 0..8: 0 or 1 = only the caller's thread; N >= 2 = that
+    /// thread and N - 1 helpers started by `mroi_create`, which share each frame's work
+    /// (the autoencoder's layers on the CPU, the motion search, the momentum, the noise
+    /// remover). The rectangles are the same for every N, and nothing is allocated per
+    /// frame. Default: 1.
     pub threads: u32,
     /// 1 = scale each row of grid cells rougher than the frame's median row down to
     /// that median (waves near the camera are larger in pixels), so that a score means

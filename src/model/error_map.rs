@@ -3,7 +3,9 @@
 //! contract's floats, the (scaled) absolute error per pixel, the mean over channels,
 //! and the online fit of a predicted scale to the footage ([`ScaleFit`]).
 
+use crate::cpu::CpuLevel;
 use crate::fastmath::{fast_exp2, fast_log2};
+use crate::threads::{at_level, share, Disjoint, Pool};
 
 /// Added to a model's predicted scale before the error is divided by it (one grey
 /// level): keeps the scaled error finite and bounded by `255` whatever the model writes.
@@ -119,53 +121,83 @@ pub const SCALE_FIT_KEEP: f32 = 0.5;
 /// becomes `error / (SCALE_FLOOR + scale)^gamma`, with the slope of the frames before:
 /// where the scale explains this water's error (gamma near or above 1, as on the
 /// training video) it counts fully, where it does not (another lake's water, gamma
-/// near 0 or below) it counts less. No allocation; the sums run in a fixed order, so
-/// the result does not depend on the executor's threads.
-#[derive(Clone, Copy, Debug)]
+/// near 0 or below) it counts less. No allocation after [`ScaleFit::new`]; the sums
+/// run in a fixed order, so the result does not depend on the threads.
 pub struct ScaleFit {
     /// The running slope (1 until a frame was fitted: the plain scaled error).
     pub gamma: f32,
+    /// Each fitted block's sums ([`sums_of_block`]), added in order after the blocks
+    /// were shared by the threads.
+    block_sums: Vec<[f64; 4]>,
 }
 
-impl Default for ScaleFit {
-    fn default() -> Self {
-        Self { gamma: 1.0 }
-    }
-}
+/// Pixels per block of [`ScaleFit::apply`].
+const BLOCK: usize = 1024;
+/// The fit reads every `FIT_EVERY`-th block of pixels (a quarter of a 960x540 frame is
+/// 130 000 pixels, plenty for one slope); the map is scaled everywhere.
+const FIT_EVERY: usize = 4;
+/// Blocks fewer than this per thread are scaled by fewer threads.
+const MIN_BLOCKS_PER_PART: usize = 16;
 
 impl ScaleFit {
+    /// The fit for error maps of up to `pixels` (reserves its sums).
+    pub fn new(pixels: usize) -> crate::error::Result<Self> {
+        let blocks = pixels.div_ceil(BLOCK).div_ceil(FIT_EVERY);
+        Ok(Self {
+            gamma: 1.0,
+            block_sums: crate::error::try_alloc(blocks, "autoencoder scale fit")?,
+        })
+    }
+
     /// Turns `error` (the scaled error, [`scaled_error`]) into
     /// `error * (SCALE_FLOOR + scale)^(1 - gamma)`, `log_scale` holding
     /// `log2(SCALE_FLOOR + scale)` per pixel ([`log_scale_row`]), then fits this frame
-    /// and updates `gamma`.
+    /// and updates `gamma`. The blocks are shared by `pool`'s threads (compiled for
+    /// `cpu`); their sums are added in the blocks' order, so the slope does not depend
+    /// on the number of threads.
     #[inline(always)]
-    pub fn apply(&mut self, error: &mut [f32], log_scale: &[f32]) {
-        const BLOCK: usize = 1024;
-        // The fit reads every FIT_EVERY-th block of pixels (a quarter of a 960x540
-        // frame is 130 000 pixels, plenty for one slope); the map is scaled everywhere.
-        const FIT_EVERY: usize = 4;
+    pub fn apply(&mut self, error: &mut [f32], log_scale: &[f32], pool: &mut Pool, cpu: CpuLevel) {
         let exponent = 1.0 - self.gamma;
-        let count = error.len().min(log_scale.len());
-        let mut sums = [0f64; 4];
-        let mut fitted = 0usize;
-        let (error, log_scale) = (&mut error[..count], &log_scale[..count]);
-        let mut y_row = [0f32; BLOCK];
-        for (block, (errors, logs)) in error
-            .chunks_mut(BLOCK)
-            .zip(log_scale.chunks(BLOCK))
-            .enumerate()
-        {
-            if block.is_multiple_of(FIT_EVERY) {
-                // The fit reads the block before it is scaled.
-                fitted += errors.len();
-                sums_of_block(errors, logs, &mut y_row, &mut sums);
-            }
-            for (e, &x) in errors.iter_mut().zip(logs) {
-                *e *= fast_exp2(exponent * x);
-            }
-        }
-        if fitted == 0 {
+        let capacity = self.block_sums.len() * FIT_EVERY * BLOCK;
+        let count = error.len().min(log_scale.len()).min(capacity);
+        let blocks = count.div_ceil(BLOCK);
+        let parts = pool.threads().min(blocks / MIN_BLOCKS_PER_PART).max(1);
+        let (error, log_scale) = (Disjoint::new(&mut error[..count]), &log_scale[..count]);
+        let block_sums = Disjoint::new(&mut self.block_sums);
+        pool.run(parts, &|part| {
+            at_level(cpu, || {
+                let mut y_row = [0f32; BLOCK];
+                for block in share(blocks, parts, part) {
+                    let pixels = block * BLOCK..((block + 1) * BLOCK).min(count);
+                    // SAFETY: each part takes its own blocks, and their own sums.
+                    let errors = unsafe { error.range(pixels.clone()) };
+                    let logs = &log_scale[pixels];
+                    if block.is_multiple_of(FIT_EVERY) {
+                        // The fit reads the block before it is scaled.
+                        let at = block / FIT_EVERY;
+                        // SAFETY: as above.
+                        let sums = unsafe { &mut block_sums.range(at..at + 1)[0] };
+                        *sums = [0.0; 4];
+                        sums_of_block(errors, logs, &mut y_row, sums);
+                    }
+                    for (e, &x) in errors.iter_mut().zip(logs) {
+                        *e *= fast_exp2(exponent * x);
+                    }
+                }
+            })
+        });
+        let fitted_blocks = blocks.div_ceil(FIT_EVERY);
+        if fitted_blocks == 0 {
             return;
+        }
+        // Every fitted block is whole but perhaps the last.
+        let last_start = (fitted_blocks - 1) * FIT_EVERY * BLOCK;
+        let fitted = (fitted_blocks - 1) * BLOCK + (count - last_start).min(BLOCK);
+        let mut sums = [0f64; 4];
+        for block in &self.block_sums[..fitted_blocks] {
+            for (total, &value) in sums.iter_mut().zip(block) {
+                *total += value;
+            }
         }
         let n = fitted as f64;
         let [sx, sy, sxy, sxx] = sums;
@@ -242,10 +274,10 @@ mod tests {
     #[test]
     fn the_fit_learns_how_steeply_the_error_grows_with_the_scale() {
         // The residual proportional to (floor + scale)^1.5: the slope is 1.5.
-        let mut fit = ScaleFit::default();
+        let mut fit = ScaleFit::new(5000).unwrap();
         let (mut error, logs) = frame(5000, |s| 2.0 * (SCALE_FLOOR + s).powf(1.5));
         let before = error.clone();
-        fit.apply(&mut error, &logs);
+        fit.apply(&mut error, &logs, &mut Pool::none(), CpuLevel::Portable);
         assert_eq!(
             error, before,
             "the first frame is divided by the scale itself"
@@ -256,10 +288,10 @@ mod tests {
             fit.gamma
         );
         // A residual that does not grow with the scale: the slope is 0, clamped to 0.5.
-        let mut fit = ScaleFit::default();
+        let mut fit = ScaleFit::new(5000).unwrap();
         for _ in 0..12 {
             let (mut error, logs) = frame(5000, |_| 0.02);
-            fit.apply(&mut error, &logs);
+            fit.apply(&mut error, &logs, &mut Pool::none(), CpuLevel::Portable);
         }
         assert!(
             (fit.gamma - SCALE_FIT_MIN_SLOPE).abs() < 1e-3,
@@ -269,8 +301,28 @@ mod tests {
     }
 
     #[test]
+    fn threads_share_the_blocks_and_give_the_same_map_and_slope() {
+        // 70 blocks and a short one: several fitted blocks per part, the last short.
+        let n = 70 * BLOCK + 333;
+        let (error, logs) = frame(n, |s| 0.3 * (SCALE_FLOOR + s).powf(1.3));
+        let mut alone = ScaleFit::new(n).unwrap();
+        let mut shared = ScaleFit::new(n).unwrap();
+        let mut pool = Pool::new(3).unwrap();
+        let (mut a, mut b) = (error.clone(), error.clone());
+        for _ in 0..3 {
+            alone.apply(&mut a, &logs, &mut Pool::none(), CpuLevel::detect());
+            shared.apply(&mut b, &logs, &mut pool, CpuLevel::detect());
+            assert_eq!(alone.gamma.to_bits(), shared.gamma.to_bits());
+            let bits = |m: &[f32]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b));
+        }
+        assert!(alone.gamma > 1.0, "{}", alone.gamma);
+    }
+
+    #[test]
     fn the_map_is_divided_by_the_scale_to_the_fitted_power() {
-        let mut fit = ScaleFit { gamma: 0.75 };
+        let mut fit = ScaleFit::new(5).unwrap();
+        fit.gamma = 0.75;
         let scales = [0.0f32, 0.01, 0.1, 0.5, 1.0];
         let residual = 0.03;
         let mut error: Vec<f32> = scales
@@ -279,7 +331,7 @@ mod tests {
             .collect();
         let mut logs = vec![0.0; scales.len()];
         log_scale_row(0, &scales, &mut logs);
-        fit.apply(&mut error, &logs);
+        fit.apply(&mut error, &logs, &mut Pool::none(), CpuLevel::Portable);
         for (&e, &s) in error.iter().zip(&scales) {
             let expected = residual / (SCALE_FLOOR + s).powf(0.75);
             assert!(

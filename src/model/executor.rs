@@ -32,9 +32,9 @@
 use super::error_map::{error_row, log_scale_row, mean_of_channels, unit, unit_row};
 use super::int8::{self, InputCodes, IntLayer};
 use super::network::{Activation, Layer, LayerKind, Network, PostOp, Quantization};
-use super::threads::{Helper, WaitOnDrop, Work};
 use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
+use crate::threads::{share, PerPart, Pool};
 
 /// Where the first layer's input comes from.
 pub enum Input<'a> {
@@ -182,9 +182,10 @@ impl LayerPlan {
 
 /// A network with its reserved buffers.
 pub struct Executor {
-    /// Threads beside the caller's that compute a share of every layer's rows. First,
-    /// so that they are stopped and joined before the buffers they write are dropped.
-    helpers: Vec<Helper<ScratchBuffers>>,
+    /// The threads of [`Executor::run`] (only the caller's for an executor that runs on
+    /// its pipeline's pool, [`Executor::for_pool`]). First, so that they are stopped
+    /// and joined before the buffers they write are dropped.
+    pool: Pool,
     network: Network,
     /// What [`Executor::run`] uses.
     cpu: CpuLevel,
@@ -193,8 +194,8 @@ pub struct Executor {
     /// (the output of layer `t - 1`) is `activations.buffers[activations.of[t]]`, which
     /// it shares with the tensors whose lifetimes do not overlap its own.
     activations: Shared<f32>,
-    /// The calling thread's scratch rows.
-    scratch: ScratchBuffers,
+    /// Each thread's scratch rows (part `k` of a layer's rows uses the `k`-th).
+    scratch: PerPart<ScratchBuffers>,
     /// The integer path's plans and tensors, when it runs the model.
     int8: Option<Int8State>,
 }
@@ -437,6 +438,10 @@ struct LayerJob<'a> {
     int8: Option<(&'a IntLayer, &'a [u32])>,
 }
 
+// SAFETY: the threads only read the job; through `dest` each writes the rows of its own
+// part, which no other thread reads or writes while the layer runs.
+unsafe impl Sync for LayerJob<'_> {}
+
 /// One thread's scratch rows, reserved at create.
 struct ScratchBuffers {
     /// The prepared input rows of one output row, `[ic][ky][prepared_len]`.
@@ -529,8 +534,8 @@ impl Executor {
 
     /// Reserves the buffers for the network, and `threads - 1` helper threads
     /// (1..=[`MAX_THREADS`]) that compute a share of every layer's rows while the
-    /// caller's thread computes its own share; they wait on a condition variable
-    /// between layers and frames, and nothing is allocated per run. The results are
+    /// caller's thread computes its own share; between layers and frames they spin a
+    /// moment, then sleep on a condition variable, and nothing is allocated per run. The results are
     /// bit-identical whatever the number of threads. A QDQ int8 model runs on the
     /// integer path where it can ([`Arithmetic::Auto`]).
     pub fn with_threads(network: Network, threads: usize) -> Result<Self> {
@@ -539,6 +544,20 @@ impl Executor {
 
     /// As [`Executor::with_threads`], with the arithmetic for a QDQ int8 model chosen.
     pub fn build(network: Network, threads: usize, arithmetic: Arithmetic) -> Result<Self> {
+        let threads = threads.clamp(1, MAX_THREADS);
+        let mut executor = Self::for_pool(network, threads, arithmetic)?;
+        executor.pool = Pool::new(threads)?;
+        Ok(executor)
+    }
+
+    /// Reserves the buffers for the network, with scratch for `threads` threads
+    /// (1..=[`MAX_THREADS`]), to run on its pipeline's [`Pool`] ([`Executor::run_on`]);
+    /// [`Executor::run`] then runs on the caller's thread alone.
+    pub(crate) fn for_pool(
+        network: Network,
+        threads: usize,
+        arithmetic: Arithmetic,
+    ) -> Result<Self> {
         let mut plans = Vec::new();
         let mut sizes = ScratchSizes {
             prepared: 0,
@@ -601,14 +620,12 @@ impl Executor {
             }
         };
         sizes.int8 = int8.is_some();
-        let helpers = (1..threads.clamp(1, MAX_THREADS))
-            .map(|_| Helper::spawn(ScratchBuffers::new(sizes)?))
-            .collect::<Result<Vec<_>>>()?;
+        let scratch = PerPart::new(threads.clamp(1, MAX_THREADS), || ScratchBuffers::new(sizes))?;
         Ok(Self {
             activations,
             plans,
-            scratch: ScratchBuffers::new(sizes)?,
-            helpers,
+            scratch,
+            pool: Pool::new(1)?,
             network,
             cpu: CpuLevel::detect(),
             int8: int8.map(|(layers, input)| Int8State {
@@ -637,13 +654,18 @@ impl Executor {
 
     /// Threads that compute each run, the caller's included.
     pub fn threads(&self) -> usize {
-        self.helpers.len() + 1
+        self.pool.threads()
     }
 
     /// Makes [`Executor::run`] use the kernels of `cpu` (by default the highest level
     /// the CPU has).
     pub fn set_cpu_level(&mut self, cpu: CpuLevel) {
         self.cpu = cpu;
+    }
+
+    /// The level [`Executor::run`] uses.
+    pub fn cpu_level(&self) -> CpuLevel {
+        self.cpu
     }
 
     /// Runs the network once at the level set (by default the highest the CPU has).
@@ -657,6 +679,24 @@ impl Executor {
     /// # Panics
     /// If the input or the output is smaller than the network's shapes.
     pub fn run_with(&mut self, cpu: CpuLevel, input: Input<'_>, output: Output<'_>) {
+        // The executor's own pool, lent to `run_on` (moving it allocates nothing).
+        let mut pool = core::mem::replace(&mut self.pool, Pool::none());
+        self.run_on(&mut pool, cpu, input, output);
+        self.pool = pool;
+    }
+
+    /// As [`Executor::run_with`], every layer's rows shared by the threads of `pool` (as
+    /// many as this executor has scratch for).
+    ///
+    /// # Panics
+    /// If the input or the output is smaller than the network's shapes.
+    pub(crate) fn run_on(
+        &mut self,
+        pool: &mut Pool,
+        cpu: CpuLevel,
+        input: Input<'_>,
+        output: Output<'_>,
+    ) {
         let cpu = cpu.available();
         let count = self.network.layers.len();
         let last = &self.network.layers[count - 1];
@@ -743,30 +783,18 @@ impl Executor {
                 int8,
             };
             let rows = layer.out_size.0;
-            let threads = (self.helpers.len() + 1)
+            let parts = pool
+                .threads()
+                .min(self.scratch.len())
                 .min(rows / MIN_ROWS_PER_THREAD)
                 .max(1);
-            let share = |k: usize| k * rows / threads..(k + 1) * rows / threads;
-            let started = &self.helpers[..threads - 1];
-            let erased = (&job as *const LayerJob<'_>).cast::<LayerJob<'static>>();
-            for (k, helper) in started.iter().enumerate() {
-                // SAFETY: `waiting` below keeps the job alive until every helper is
-                // done; the shares are disjoint; `cpu` is available.
-                unsafe { helper.start(erased, share(k + 1), cpu) };
-            }
-            // Waits for the helpers even if this thread unwinds, so that no helper
-            // outlives the job it reads or writes into freed buffers.
-            let waiting = WaitOnDrop(started);
-            // SAFETY: the destinations hold the layer's output (checked above and at
-            // create); the threads' row ranges are disjoint; `cpu` is available.
-            unsafe { run_rows(cpu, &job, share(0), &mut self.scratch) };
-            drop(waiting);
-            // A panic in a helper is a bug in the executor; report it on the caller's
-            // thread (the C API turns it into an error status).
-            assert!(
-                started.iter().all(|h| !h.panicked()),
-                "an executor thread panicked"
-            );
+            let scratch = &self.scratch;
+            pool.run(parts, &|part| {
+                // SAFETY: the destinations hold the layer's output (checked above and at
+                // create); the parts' row ranges are disjoint and each reaches its own
+                // scratch; `cpu` is available.
+                unsafe { run_rows(cpu, &job, share(rows, parts, part), scratch.get(part)) };
+            });
             if stored {
                 match self.int8.as_mut() {
                     Some(state) => state.codes.put_back(index + 1, codes),
@@ -800,6 +828,15 @@ unsafe fn run_rows(
                 return unsafe { code_rows_avx2(job, int, input, rows, buffers) }
             }
             CpuLevel::Portable | CpuLevel::Baseline => {}
+        }
+        #[cfg(neon_kernels)]
+        if cpu >= CpuLevel::Baseline {
+            // SAFETY (both): the build's baseline has NEON; the dot-product extension
+            // where the CPU reports it.
+            if crate::cpu::has_dotprod() {
+                return unsafe { code_rows_dot(job, int, input, rows, buffers) };
+            }
+            return unsafe { code_rows_neon(job, int, input, rows, buffers) };
         }
         // SAFETY: the caller's contract.
         return unsafe { code_rows::<int8::Portable>(job, int, input, rows, buffers) };
@@ -840,6 +877,32 @@ unsafe fn code_rows_vnni(
 ) {
     // SAFETY: the caller's contract.
     unsafe { code_rows::<int8::Vnni>(job, int, input, rows, b) }
+}
+
+#[cfg(neon_kernels)]
+#[target_feature(enable = "neon")]
+unsafe fn code_rows_neon(
+    job: &LayerJob<'_>,
+    int: &IntLayer,
+    input: &[u32],
+    rows: core::ops::Range<usize>,
+    b: &mut ScratchBuffers,
+) {
+    // SAFETY: the caller's contract.
+    unsafe { code_rows::<int8::Smlal>(job, int, input, rows, b) }
+}
+
+#[cfg(neon_kernels)]
+#[target_feature(enable = "neon,dotprod")]
+unsafe fn code_rows_dot(
+    job: &LayerJob<'_>,
+    int: &IntLayer,
+    input: &[u32],
+    rows: core::ops::Range<usize>,
+    b: &mut ScratchBuffers,
+) {
+    // SAFETY: the caller's contract.
+    unsafe { code_rows::<int8::Dot>(job, int, input, rows, b) }
 }
 
 /// The integer path's rows: from the input codes `input`.
@@ -1218,20 +1281,6 @@ unsafe fn write_error_row(dest: Dest, last_rows: &[f32], (oy, oh, ow): (usize, u
             log_scale_row(c, &scales[c * ow..][..ow], logs);
         }
         mean_of_channels(channels, logs);
-    }
-}
-
-// SAFETY: `run_rows`'s contract is the one `Work::run` asks of its callers.
-unsafe impl Work for ScratchBuffers {
-    type Job = LayerJob<'static>;
-    unsafe fn run(
-        &mut self,
-        job: &LayerJob<'static>,
-        rows: core::ops::Range<usize>,
-        cpu: CpuLevel,
-    ) {
-        // SAFETY: the caller's contract.
-        unsafe { run_rows(cpu, job, rows, self) }
     }
 }
 

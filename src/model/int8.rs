@@ -783,6 +783,159 @@ mod x86 {
     }
 }
 
+#[cfg(neon_kernels)]
+pub(super) use neon::{Dot, Smlal};
+
+#[cfg(neon_kernels)]
+mod neon {
+    use super::{IntLayer, Kernel, Tap};
+    use std::arch::aarch64::*;
+
+    /// NEON: the bytes of 8 words deinterleaved by channel (`LD4`), widened to 16 bits
+    /// and multiplied by each channel's weight into 32-bit sums (`SMLAL`, `SMLAL2`),
+    /// exact; 8 columns per run.
+    pub struct Smlal;
+
+    impl Kernel for Smlal {
+        const COLUMNS: usize = 8;
+        #[target_feature(enable = "neon")]
+        #[inline]
+        unsafe fn run<const B: usize, const N: usize>(
+            prepared: &[u32],
+            taps: &[Tap],
+            layer: &IntLayer,
+            (oc0, q0): (usize, usize),
+            init: [i32; B],
+            stage: &mut [i32],
+            stride: usize,
+        ) {
+            let mut sums = init.map(|i| [[vdupq_n_s32(i); 2]; N]);
+            for tap in taps {
+                // SAFETY: in bounds by the caller's contract.
+                unsafe {
+                    let src = prepared.as_ptr().add(tap.offset + q0) as *const u8;
+                    // x[n][c]: channel c of the run's 8 columns, as 16-bit values.
+                    let mut x = [[vdupq_n_s16(0); 4]; N];
+                    for (n, channels) in x.iter_mut().enumerate() {
+                        let bytes = vld4_u8(src.add(32 * n));
+                        let planes = [bytes.0, bytes.1, bytes.2, bytes.3];
+                        for (channel, plane) in channels.iter_mut().zip(planes) {
+                            *channel = vreinterpretq_s16_u16(vmovl_u8(plane));
+                        }
+                    }
+                    let weights = layer
+                        .packed
+                        .as_ptr()
+                        .add(tap.weights * layer.out_padded + oc0);
+                    for (b, channel) in sums.iter_mut().enumerate() {
+                        let w = (*weights.add(b)).to_le_bytes().map(|v| i16::from(v as i8));
+                        for (run, xs) in channel.iter_mut().zip(&x) {
+                            for (xc, &wc) in xs.iter().zip(&w) {
+                                run[0] = vmlal_n_s16(run[0], vget_low_s16(*xc), wc);
+                                run[1] = vmlal_high_n_s16(run[1], *xc, wc);
+                            }
+                        }
+                    }
+                }
+            }
+            for (b, channel) in sums.iter().enumerate() {
+                for (n, run) in channel.iter().enumerate() {
+                    // SAFETY: in bounds by the caller's contract.
+                    unsafe {
+                        let dst = stage.as_mut_ptr().add(b * stride + 8 * n);
+                        vst1q_s32(dst, run[0]);
+                        vst1q_s32(dst.add(4), run[1]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// NEON with the dot-product extension (`SDOT`, Armv8.2; the Xavier's Carmel cores
+    /// have it): four byte products per lane added into 32 bits, 16 columns per run.
+    /// `SDOT` multiplies signed bytes, so the input codes (0..255) enter less 128 and
+    /// the sums start 128 times the taps' weights higher: the same exact sums.
+    pub struct Dot;
+
+    /// `acc += ` the dot products of `x`'s and `w`'s signed bytes, lane by lane (written
+    /// out: the intrinsic is not stable in this toolchain).
+    #[target_feature(enable = "neon,dotprod")]
+    #[inline]
+    fn sdot(mut acc: int32x4_t, x: int8x16_t, w: int8x16_t) -> int32x4_t {
+        // SAFETY: one register-only instruction of the CPU's dot-product extension.
+        unsafe {
+            core::arch::asm!(
+                "sdot {acc:v}.4s, {x:v}.16b, {w:v}.16b",
+                acc = inout(vreg) acc,
+                x = in(vreg) x,
+                w = in(vreg) w,
+                options(pure, nomem, nostack, preserves_flags)
+            );
+        }
+        acc
+    }
+
+    impl Kernel for Dot {
+        const COLUMNS: usize = 16;
+        #[target_feature(enable = "neon,dotprod")]
+        #[inline]
+        unsafe fn run<const B: usize, const N: usize>(
+            prepared: &[u32],
+            taps: &[Tap],
+            layer: &IntLayer,
+            (oc0, q0): (usize, usize),
+            init: [i32; B],
+            stage: &mut [i32],
+            stride: usize,
+        ) {
+            let mut sums: [[[int32x4_t; 4]; N]; B] = core::array::from_fn(|b| {
+                let weights: i32 = taps
+                    .iter()
+                    .map(|t| layer.sums[t.weights * layer.out_padded + oc0 + b])
+                    .sum();
+                [[vdupq_n_s32(init[b].wrapping_add(weights.wrapping_mul(128))); 4]; N]
+            });
+            let flip = vdupq_n_u8(0x80);
+            for tap in taps {
+                // SAFETY: in bounds by the caller's contract.
+                unsafe {
+                    let src = prepared.as_ptr().add(tap.offset + q0);
+                    let mut x = [[vdupq_n_s8(0); 4]; N];
+                    for (n, run) in x.iter_mut().enumerate() {
+                        for (k, quarter) in run.iter_mut().enumerate() {
+                            let words = vld1q_u32(src.add(16 * n + 4 * k));
+                            *quarter =
+                                vreinterpretq_s8_u8(veorq_u8(vreinterpretq_u8_u32(words), flip));
+                        }
+                    }
+                    let weights = layer
+                        .packed
+                        .as_ptr()
+                        .add(tap.weights * layer.out_padded + oc0);
+                    for (b, channel) in sums.iter_mut().enumerate() {
+                        let w = vreinterpretq_s8_u32(vdupq_n_u32(*weights.add(b)));
+                        for (run, xs) in channel.iter_mut().zip(&x) {
+                            for (sum, &quarter) in run.iter_mut().zip(xs) {
+                                *sum = sdot(*sum, quarter, w);
+                            }
+                        }
+                    }
+                }
+            }
+            for (b, channel) in sums.iter().enumerate() {
+                for (n, run) in channel.iter().enumerate() {
+                    for (k, &sum) in run.iter().enumerate() {
+                        // SAFETY: in bounds by the caller's contract.
+                        unsafe {
+                            vst1q_s32(stage.as_mut_ptr().add(b * stride + 16 * n + 4 * k), sum)
+                        };
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// `stage[oc][phase][q]` = the layer's exact sum for every output channel and
 /// computed column `q` of one output phase: bias, minus the input's zero code times
 /// the taps' weights, plus the kernel's products; `columns` per phase, `phases`

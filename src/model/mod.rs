@@ -11,7 +11,6 @@ mod int8;
 pub mod network;
 pub mod onnx;
 mod parse;
-mod threads;
 
 pub use executor::{Arithmetic, Executor, Input, Output};
 pub use network::{ModelInfo, Network};
@@ -20,10 +19,10 @@ use crate::config::{Config, Layout, ModelSource};
 use crate::error;
 use crate::error::Result;
 
-/// The built-in default model (`models/default.onnx`, see its card in
-/// `models/README.md`), used when the configuration names none; re-targeted at create to
-/// the analysis resolution in force.
-pub const BUILT_IN_MODEL: &[u8] = include_bytes!("../../models/default.onnx");
+/// The built-in default model (`models/default-int8.onnx`, the int8 quantization of
+/// `models/default.onnx`; see their card in `models/README.md`), used when the
+/// configuration names none; re-targeted at create to the analysis resolution in force.
+pub const BUILT_IN_MODEL: &[u8] = include_bytes!("../../models/default-int8.onnx");
 
 /// A model read and checked at create.
 pub struct LoadedModel {
@@ -65,12 +64,12 @@ pub fn load(config: &Config, layout: &Layout, for_backend: bool) -> Result<Loade
     let analysis = (layout.analysis_width, layout.analysis_height);
     let declared = network::metadata(&network::decode(&bytes)?)?;
     let declared_size = (declared.width, declared.height);
-    // A file declared for the analysis size itself is taken as it is (on the CPU as on a
-    // backend, whose engine may be built for its shapes); any other size is re-targeted
-    // to the padded size: the executor's family does not depend on the size, so one
-    // file (the built-in model included) serves every analysis resolution.
-    let as_declared =
-        declared_size == padded || (config.model.is_some() && declared_size == analysis);
+    // The executor's family does not depend on the size, so every model (the built-in
+    // one, a file) runs on the CPU re-targeted to the padded size: one file serves every
+    // analysis resolution, and the same file gives the same rectangles however it is
+    // passed. A backend takes a model declared for the analysis size itself as it is
+    // (it may run graphs outside that family, its engine built for those shapes).
+    let as_declared = declared_size == padded || (for_backend && declared_size == analysis);
     if !as_declared {
         match network::retargeted_bytes(&bytes, padded.0, padded.1) {
             Ok(Some(resized)) => bytes = resized.into(),

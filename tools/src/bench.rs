@@ -123,6 +123,8 @@ pub struct Measured {
     pub downscale: u32,
     /// Whether the frames were unevenly lit ([`frames`]).
     pub glitter: bool,
+    /// `cfg.threads`.
+    pub threads: u32,
     /// Median milliseconds of one `memcpy` of a frame of this size.
     pub memcpy_ms: f64,
     /// The pipeline's times.
@@ -136,6 +138,7 @@ pub fn measure(
     detectors: &[DetectorKind],
     downscales: &[u32],
     colors: &[ColorContrast],
+    threads: &[u32],
     runs: usize,
     glitter: bool,
 ) -> Result<Vec<Measured>, String> {
@@ -144,14 +147,16 @@ pub fn measure(
         let frames = frames(width, height, 12, glitter);
         let copy = memcpy_ms(&frames, runs.max(50));
         for &detector in detectors {
-            for (&downscale, &color_contrast) in downscales
+            for ((&downscale, &color_contrast), &threads) in downscales
                 .iter()
                 .flat_map(|d| colors.iter().map(move |c| (d, c)))
+                .flat_map(|dc| threads.iter().map(move |t| (dc, t)))
             {
                 let mut config = Config::new(width, height, PixelFormat::I420);
                 config.detector = detector;
                 config.downscale = downscale;
                 config.color_contrast = color_contrast;
+                config.threads = threads;
                 measured.push(Measured {
                     width,
                     height,
@@ -159,6 +164,7 @@ pub fn measure(
                     color_contrast,
                     downscale,
                     glitter,
+                    threads,
                     memcpy_ms: copy,
                     row: run(&config, &frames, 10, runs)?,
                 });
@@ -195,8 +201,12 @@ pub fn table(measured: &[Measured]) -> String {
             ColorContrast::On => ", color contrast on",
             ColorContrast::Off => ", color contrast off",
         };
+        let threads = match m.threads {
+            1 => String::new(),
+            n => format!(", {n} threads"),
+        };
         out += &format!(
-            "| {}{color} | {:.2} | {:.1} |",
+            "| {}{color}{threads} | {:.2} | {:.1} |",
             m.row.label,
             m.row.total_ms,
             m.row.total_ms / m.memcpy_ms
@@ -230,6 +240,7 @@ pub fn json(measured: &[Measured], runs: usize) -> serde_json::Value {
                 "detector": m.detector.name(),
                 "color_contrast": format!("{:?}", m.color_contrast).to_lowercase(),
                 "downscale": m.downscale,
+                "threads": m.threads,
                 "light": if m.glitter { "glitter" } else { "even" },
                 "label": m.row.label,
                 "total_ms": m.row.total_ms,
@@ -260,6 +271,7 @@ mod tests {
             &detectors,
             &[0],
             &[ColorContrast::Auto],
+            &[1],
             3,
             false,
         )

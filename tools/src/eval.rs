@@ -257,10 +257,8 @@ fn config(
     config.detector = detector;
     config.focal_length_px = focal;
     if detector == DetectorKind::Autoencoder {
-        config.model = options
-            .model
-            .as_ref()
-            .map(|model| retargeted(model, &config));
+        // The library re-targets the model to each sequence's analysis size at create.
+        config.model = options.model.clone();
     }
     config.momentum = options.momentum.unwrap_or(config.momentum);
     config.noise_passes = options.noise_passes.unwrap_or(config.noise_passes);
@@ -271,24 +269,6 @@ fn config(
     config.local_contrast = options.local_contrast.unwrap_or(config.local_contrast);
     config.scale_fit = options.scale_fit.unwrap_or(config.scale_fit);
     config
-}
-
-/// `model` re-targeted to the analysis resolution of `config` rounded up to the model's
-/// multiple where it declares another size (as the library does with its built-in model,
-/// [`maritime_roi::model::padded_size`]), so one file is evaluated on sequences of every
-/// size as the built-in model would be; unchanged where it cannot be (the library then
-/// says why).
-fn retargeted(model: &maritime_roi::ModelSource, config: &Config) -> maritime_roi::ModelSource {
-    use maritime_roi::model::network::retargeted_bytes;
-    let (maritime_roi::ModelSource::Bytes(bytes), Ok(layout)) = (model, config.layout()) else {
-        return model.clone();
-    };
-    let (width, height) =
-        maritime_roi::model::padded_size(layout.analysis_width, layout.analysis_height);
-    match retargeted_bytes(bytes, width, height) {
-        Ok(Some(resized)) => maritime_roi::ModelSource::Bytes(resized),
-        _ => model.clone(),
-    }
 }
 
 /// Runs the evaluation.

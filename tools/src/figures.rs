@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 pub const DOCUMENTS: [&str; 3] = ["README.md", "BENCHMARKS.md", "models/README.md"];
 
 /// The scenes of the recall tables: the result file's stem under `results/recall/` and
-/// what the row says. `STEM.json` holds every detector at the library's defaults and
-/// `STEM-int8.json` the autoencoder with `models/default-int8.onnx`.
+/// what the row says. `STEM.json` holds every detector at the library's defaults (the
+/// autoencoder with its built-in int8 model) and `STEM-f32.json` the autoencoder with
+/// the f32 model it was quantized from, `models/default.onnx`.
 pub const SCENES: [(&str, &str); 3] = [
     (
         "north-sea-holdout",
@@ -116,7 +117,7 @@ fn provenance(files: &[(String, &Value)]) -> Result<String, String> {
     Ok(text)
 }
 
-/// The scenes' result files: (scene label, defaults file, int8 file), each with its
+/// The scenes' result files: (scene label, defaults file, f32 file), each with its
 /// relative path.
 type SceneFiles = Vec<(&'static str, (String, Value), (String, Value))>;
 
@@ -125,24 +126,24 @@ fn scene_files(root: &Path) -> Result<SceneFiles, String> {
         .iter()
         .map(|&(stem, label)| {
             let defaults = format!("results/recall/{stem}.json");
-            let int8 = format!("results/recall/{stem}-int8.json");
+            let float = format!("results/recall/{stem}-f32.json");
             Ok((
                 label,
                 (defaults.clone(), load(root, &defaults)?),
-                (int8.clone(), load(root, &int8)?),
+                (float.clone(), load(root, &float)?),
             ))
         })
         .collect()
 }
 
 /// The objects a scene's files count: the same for every detector, or an error.
-fn objects(defaults: &(String, Value), int8: &(String, Value)) -> Result<u64, String> {
+fn objects(defaults: &(String, Value), float: &(String, Value)) -> Result<u64, String> {
     let mut counts = DETECTORS
         .iter()
         .map(|(key, _)| (&defaults.0, &defaults.1["detectors"][key]))
         .chain(std::iter::once((
-            &int8.0,
-            &int8.1["detectors"]["autoencoder"],
+            &float.0,
+            &float.1["detectors"]["autoencoder"],
         )))
         .map(|(file, entry)| {
             entry["objects"]
@@ -154,7 +155,7 @@ fn objects(defaults: &(String, Value), int8: &(String, Value)) -> Result<u64, St
         if count? != first {
             return Err(format!(
                 "{} and {} count different objects",
-                defaults.0, int8.0
+                defaults.0, float.0
             ));
         }
     }
@@ -164,18 +165,18 @@ fn objects(defaults: &(String, Value), int8: &(String, Value)) -> Result<u64, St
 /// `recall`: R@1 / R@2 / R@5 per scene and detector, pooled over each scene's sequences.
 fn recall(root: &Path) -> Result<String, String> {
     let scenes = scene_files(root)?;
-    let mut text = detector_head("scene (objects)", &["autoencoder int8"]);
+    let mut text = detector_head("scene (objects)", &["autoencoder f32"]);
     let mut files = Vec::new();
-    for (label, defaults, int8) in &scenes {
-        let _ = write!(text, "| {label} ({}) |", objects(defaults, int8)?);
+    for (label, defaults, float) in &scenes {
+        let _ = write!(text, "| {label} ({}) |", objects(defaults, float)?);
         for (key, _) in DETECTORS {
             let entry = &defaults.1["detectors"][key];
             let _ = write!(text, " {} |", recall_cell(entry, &defaults.0)?);
         }
-        let entry = &int8.1["detectors"]["autoencoder"];
-        let _ = writeln!(text, " {} |", recall_cell(entry, &int8.0)?);
+        let entry = &float.1["detectors"]["autoencoder"];
+        let _ = writeln!(text, " {} |", recall_cell(entry, &float.0)?);
         files.push((defaults.0.clone(), &defaults.1));
-        files.push((int8.0.clone(), &int8.1));
+        files.push((float.0.clone(), &float.1));
     }
     text += "\nR@1 / R@2 / R@5: percent of the objects found (at least half of the box \
              covered, the paper's rule) when the rectangles cover 1%, 2% and 5% of the \
@@ -230,14 +231,14 @@ fn recall_sequences(root: &Path) -> Result<String, String> {
     let scenes = scene_files(root)?;
     let mut text =
         String::from("| sequence (objects, frames scored) | detector | R@1 | R@2 | R@5 | R@15 | AR |\n|---|---|---:|---:|---:|---:|---:|\n");
-    for (_, defaults, int8) in &scenes {
+    for (_, defaults, float) in &scenes {
         let columns: Vec<(&str, &Value, &str)> = DETECTORS
             .iter()
             .map(|&(key, title)| (title, &defaults.1["detectors"][key], defaults.0.as_str()))
             .chain(std::iter::once((
-                "autoencoder int8",
-                &int8.1["detectors"]["autoencoder"],
-                int8.0.as_str(),
+                "autoencoder f32",
+                &float.1["detectors"]["autoencoder"],
+                float.0.as_str(),
             )))
             .collect();
         let names: Vec<String> = columns[0]
@@ -268,6 +269,45 @@ fn recall_sequences(root: &Path) -> Result<String, String> {
     Ok(text)
 }
 
+/// `threads`: the whole pipeline through the C API at 1 and 2 threads beside
+/// onnxruntime's f32 model alone (`bench/pipeline.py`), with the ratios.
+fn threads(root: &Path) -> Result<String, String> {
+    let name = "results/pipeline-speed.json".to_string();
+    let file = load(root, &name)?;
+    let best = &file["minimum_ms"];
+    let ms = |key: &str| number(best, key, &name);
+    let (one, two) = (ms("pipeline, 1 thread")?, ms("pipeline, 2 threads")?);
+    let peer = ms("onnxruntime f32 model alone, 2 threads")?;
+    let mut text =
+        String::from("| | 1 thread | 2 threads | 1 thread / 2 threads |\n|---|---:|---:|---:|\n");
+    let _ = writeln!(
+        text,
+        "| whole pipeline, built-in int8 model, {} (ms) | {one:.2} | {two:.2} | {:.2}x |",
+        file["size"].as_str().unwrap_or("1920x1080 NV12"),
+        one / two
+    );
+    let _ = writeln!(
+        text,
+        "| onnxruntime, the f32 model alone (ms) | | {peer:.2} | |"
+    );
+    let _ = writeln!(
+        text,
+        "| pipeline / onnxruntime | {:.2}x | {:.2}x | |",
+        one / peer,
+        two / peer
+    );
+    let _ = write!(
+        text,
+        "\nEach figure the minimum over {} alternating rounds of the median of {} calls \
+         ({}).\n\n",
+        array(&file, "rounds", &name)?.len(),
+        file["runs"].as_u64().unwrap_or(0),
+        file["machine"].as_str().unwrap_or("unknown machine")
+    );
+    text += &provenance(&[(name.clone(), &file)])?;
+    Ok(text)
+}
+
 /// The speed file's rows for the detectors at the library's defaults (colour contrast
 /// `auto`, downscale 0), by detector and frame height.
 fn speed_rows(file: &Value) -> Vec<&Value> {
@@ -276,6 +316,7 @@ fn speed_rows(file: &Value) -> Vec<&Value> {
         .map(|rows| {
             rows.iter()
                 .filter(|row| row["color_contrast"] == "auto" && row["downscale"] == 0)
+                .filter(|row| row["threads"].as_u64().unwrap_or(1) == 1)
                 .collect()
         })
         .unwrap_or_default()
@@ -462,6 +503,7 @@ pub fn render(root: &Path, name: &str) -> Result<String, String> {
         "recall-seagull-parts" => recall_seagull_parts(root),
         "speed" => speed(root),
         "speed-stages" => speed_stages(root),
+        "threads" => threads(root),
         "encode" => encode(root),
         "encode-gain" => encode_gain(root),
         _ => Err(format!("unknown table {name:?}")),

@@ -35,7 +35,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
        mroi recall --truth TRUTH.jsonl --rois ROIS.jsonl
   How many of a clip's objects the C demo's rectangles found (the paper's rule).
        mroi bench [--sizes 1920x1080,3840x2160] [--detectors frame_diff,mean_filter,gmm]
-                  [--downscales 0] [--color-contrast auto[,on,off]] [--runs 100] [--glitter 0|1] [--json OUT.json]
+                  [--downscales 0] [--color-contrast auto[,on,off]] [--threads 1[,2]] [--runs 100] [--glitter 0|1] [--json OUT.json]
   Median per-frame and per-stage milliseconds on synthetic frames, next to one memcpy.
        mroi eval --dataset DIR [--detectors frame_diff,mean_filter,gmm] [--json OUT.json]
                  [--plot OUT.svg] [--dump-rois ROIS.jsonl] [--pictures DIR] [--picture-frame 1|0] [--picture-frames N,N,...]
@@ -508,6 +508,7 @@ fn bench(args: &[String]) -> Result<(), String> {
             "runs",
             "json",
             "glitter",
+            "threads",
         ],
     )?;
     let sizes: Vec<(u32, u32)> = options
@@ -536,10 +537,22 @@ fn bench(args: &[String]) -> Result<(), String> {
         .split(',')
         .map(|name| switch("color-contrast", name, COLOR_CONTRAST))
         .collect::<Result<_, String>>()?;
+    let threads: Vec<u32> = options
+        .get("threads", "1".to_string())?
+        .split(',')
+        .map(|t| t.parse().map_err(|_| format!("bad thread count {t:?}")))
+        .collect::<Result<_, String>>()?;
     let runs = options.get("runs", 100usize)?;
     let glitter = options.get("glitter", 0u8)? == 1;
-    let measured =
-        mroi_tools::bench::measure(&sizes, &detectors, &downscales, &colors, runs, glitter)?;
+    let measured = mroi_tools::bench::measure(
+        &sizes,
+        &detectors,
+        &downscales,
+        &colors,
+        &threads,
+        runs,
+        glitter,
+    )?;
     println!("{}", mroi_tools::bench::table(&measured));
     if let Some(path) = options.values.get("json") {
         write_json(Path::new(path), &mroi_tools::bench::json(&measured, runs))?;
