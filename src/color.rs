@@ -23,7 +23,7 @@ use crate::config::{Layout, PixelFormat};
 use crate::cpu::CpuLevel;
 use crate::error::{try_alloc, Result};
 use crate::ingest::FrameView;
-use crate::threads::{at_level, share, Disjoint, Pool};
+use crate::threads::{at_level, share, Disjoint, PerPart, Pool};
 
 /// Half the window, in grid points (32 analysis pixels).
 pub const RADIUS: usize = 16;
@@ -39,43 +39,67 @@ const STEPS: f32 = 16.0;
 
 /// The colour contrast of the newest frame and its buffers, reserved at create.
 pub struct ColorContrastMap {
-    /// Grid points per row and rows (half the analysis size, rounded up).
-    width: usize,
-    height: usize,
-    analysis_width: usize,
-    analysis_height: usize,
-    downscale: usize,
+    shape: Shape,
     /// Cb and Cr of every grid point, in 1/16 steps.
     cb: Vec<i32>,
     cr: Vec<i32>,
     /// Sums of Cb and Cr over each point's window row (clamped).
     row_sums_cb: Vec<i32>,
     row_sums_cr: Vec<i32>,
+    windows: Windows,
+    /// Per grid point: the distance, then [`OFFSET`] + the contrast.
+    factor: Vec<f32>,
+    /// The mean distance of each grid row.
+    row_means: Vec<f32>,
+    /// Each thread's scratch rows.
+    scratch: PerPart<Scratch>,
+}
+
+/// The grid's and the analysis' sizes.
+#[derive(Clone, Copy)]
+struct Shape {
+    /// Grid points per row and rows (half the analysis size, rounded up).
+    width: usize,
+    height: usize,
+    analysis_width: usize,
+    analysis_height: usize,
+    downscale: usize,
+}
+
+/// The length of each point's window along its row and along its column.
+struct Windows {
+    cols: Vec<i32>,
+    rows: Vec<i32>,
+    /// `1 / cols`.
+    inverse_cols: Vec<f32>,
+}
+
+/// One thread's scratch rows.
+struct Scratch {
+    /// Sums of every byte column of the chroma (or packed RGB) over one row of blocks.
+    column_sums: Vec<u16>,
     /// Running sums of one grid row (one more than the row's points).
     prefix: Vec<i32>,
     /// Sums of `row_sums_*` over the window's rows, for the row being computed.
     window_cb: Vec<i32>,
     window_cr: Vec<i32>,
-    /// Sums of every byte column of the chroma (or packed RGB) over one row of blocks.
-    column_sums: Vec<u16>,
-    /// The length of each point's window along its row and along its column.
-    window_cols: Vec<i32>,
-    window_rows: Vec<i32>,
-    /// `1 / window_cols`.
-    inverse_cols: Vec<f32>,
-    /// Per grid point: the distance, then [`OFFSET`] + the contrast.
-    factor: Vec<f32>,
-    /// The mean distance of each grid row.
-    row_means: Vec<f32>,
 }
 
-/// Analysis rows fewer than this per thread are multiplied by fewer threads.
-const MIN_ROWS_PER_PART: usize = 16;
+/// The grid's Cb, Cr and their sums along the rows, read by [`distances`].
+struct Sums<'a> {
+    cb: &'a [i32],
+    cr: &'a [i32],
+    row_sums_cb: &'a [i32],
+    row_sums_cr: &'a [i32],
+}
+
+/// Grid rows fewer than this per thread are computed by fewer threads.
+const MIN_ROWS_PER_PART: usize = 8;
 
 impl ColorContrastMap {
     /// Reserves the buffers for frames of `format` at the analysis size of `layout`
-    /// (none for GRAY8, whose frames have no colour).
-    pub fn new(format: PixelFormat, layout: &Layout) -> Result<Self> {
+    /// (none for GRAY8, whose frames have no colour), for up to `threads` threads.
+    pub fn new(format: PixelFormat, layout: &Layout, threads: usize) -> Result<Self> {
         let has_colour = format != PixelFormat::Gray8;
         let (width, height) = match has_colour {
             true => (
@@ -94,43 +118,55 @@ impl ColorContrastMap {
             (true, _) => 2 * used_width.div_ceil(2),
         };
         let buffer = |len: usize| try_alloc::<i32>(len, "colour contrast");
+        let parts = if has_colour { threads.max(1) } else { 0 };
+        let scratch = PerPart::new(parts, || {
+            Ok(Scratch {
+                column_sums: try_alloc(column_bytes, "colour column sums")?,
+                prefix: buffer(width + 1)?,
+                window_cb: buffer(width)?,
+                window_cr: buffer(width)?,
+            })
+        })?;
         Ok(Self {
-            width,
-            height,
-            analysis_width: layout.analysis_width,
-            analysis_height: layout.analysis_height,
-            downscale: layout.downscale as usize,
+            shape: Shape {
+                width,
+                height,
+                analysis_width: layout.analysis_width,
+                analysis_height: layout.analysis_height,
+                downscale: layout.downscale as usize,
+            },
             cb: buffer(points)?,
             cr: buffer(points)?,
             row_sums_cb: buffer(points)?,
             row_sums_cr: buffer(points)?,
-            prefix: buffer(width + 1)?,
-            window_cb: buffer(width)?,
-            window_cr: buffer(width)?,
-            column_sums: try_alloc(column_bytes, "colour column sums")?,
-            window_cols: window_lengths(width)?,
-            window_rows: window_lengths(height)?,
-            inverse_cols: {
-                let mut inverses = try_alloc::<f32>(width, "colour window sizes")?;
-                for (inverse, n) in inverses.iter_mut().zip(window_lengths(width)?) {
-                    *inverse = 1.0 / n as f32;
-                }
-                inverses
+            windows: Windows {
+                cols: window_lengths(width)?,
+                rows: window_lengths(height)?,
+                inverse_cols: {
+                    let mut inverses = try_alloc::<f32>(width, "colour window sizes")?;
+                    for (inverse, n) in inverses.iter_mut().zip(window_lengths(width)?) {
+                        *inverse = 1.0 / n as f32;
+                    }
+                    inverses
+                },
             },
             factor: try_alloc(points, "colour contrast")?,
             row_means: try_alloc(height, "colour contrast rows")?,
+            scratch,
         })
     }
 
     /// Whether the frames have colour (not GRAY8), so that [`ColorContrastMap::apply`]
     /// changes the map.
     pub fn is_active(&self) -> bool {
-        self.width > 0
+        self.shape.width > 0
     }
 
     /// Multiplies `map` (analysis resolution) by [`OFFSET`] + the colour contrast of
-    /// `frame` (which has passed [`FrameView::check`]); the map's rows are shared by
-    /// `pool`'s threads, compiled for `cpu`.
+    /// `frame` (which has passed [`FrameView::check`]). The grid's rows are shared by
+    /// `pool`'s threads, compiled for `cpu`, in three passes: each row's Cb, Cr and their
+    /// sums along the row; each row's distances from its window's mean (which reads the
+    /// rows around it); each row's contrast and the map's rows it covers.
     #[inline(always)]
     pub fn apply(
         &mut self,
@@ -139,29 +175,89 @@ impl ColorContrastMap {
         pool: &mut Pool,
         cpu: CpuLevel,
     ) {
-        if !self.is_active() {
+        if !self.is_active() || frame.format == PixelFormat::Gray8 {
             return;
         }
-        match frame.format {
-            PixelFormat::Nv12 | PixelFormat::I420 => self.chroma_of_yuv(frame),
-            PixelFormat::Rgb24 => self.chroma_of_rgb(frame, [0, 1, 2]),
-            PixelFormat::Bgr24 => self.chroma_of_rgb(frame, [2, 1, 0]),
-            PixelFormat::Gray8 => return,
+        let shape = self.shape;
+        let (w, h) = (shape.width, shape.height);
+        let parts = pool
+            .threads()
+            .min(self.scratch.len())
+            .min(h / MIN_ROWS_PER_PART)
+            .max(1);
+        let scratch = &self.scratch;
+        {
+            let planes = [
+                &mut self.cb,
+                &mut self.cr,
+                &mut self.row_sums_cb,
+                &mut self.row_sums_cr,
+            ]
+            .map(|plane| Disjoint::new(plane.as_mut_slice()));
+            pool.run(parts, &|part| {
+                at_level(cpu, || {
+                    let rows = share(h, parts, part);
+                    // SAFETY: each part has its own scratch rows and writes its own rows.
+                    let scratch = unsafe { scratch.get(part) };
+                    let [cb, cr, sums_cb, sums_cr] = planes
+                        .each_ref()
+                        .map(|plane| unsafe { plane.range(rows.start * w..rows.end * w) });
+                    for (k, gy) in rows.enumerate() {
+                        let row = k * w..(k + 1) * w;
+                        let (cb, cr) = (&mut cb[row.clone()], &mut cr[row.clone()]);
+                        let sums = &mut scratch.column_sums;
+                        match frame.format {
+                            PixelFormat::Rgb24 => {
+                                chroma_of_rgb(shape, frame, [0, 1, 2], gy, sums, cb, cr)
+                            }
+                            PixelFormat::Bgr24 => {
+                                chroma_of_rgb(shape, frame, [2, 1, 0], gy, sums, cb, cr)
+                            }
+                            _ => chroma_of_yuv(shape, frame, gy, sums, cb, cr),
+                        }
+                        window_row_sums(cb, &mut scratch.prefix, &mut sums_cb[row.clone()]);
+                        window_row_sums(cr, &mut scratch.prefix, &mut sums_cr[row]);
+                    }
+                })
+            });
         }
-        self.window_row_sums();
-        self.distances();
-        self.contrast();
-        let (aw, ah, w) = (self.analysis_width, self.analysis_height, self.width);
-        let parts = pool.threads().min(ah / MIN_ROWS_PER_PART).max(1);
-        let (map, factor) = (Disjoint::new(&mut map[..aw * ah]), &self.factor);
+        {
+            let sums = Sums {
+                cb: &self.cb,
+                cr: &self.cr,
+                row_sums_cb: &self.row_sums_cb,
+                row_sums_cr: &self.row_sums_cr,
+            };
+            let windows = &self.windows;
+            let factor = Disjoint::new(self.factor.as_mut_slice());
+            let row_means = Disjoint::new(self.row_means.as_mut_slice());
+            pool.run(parts, &|part| {
+                at_level(cpu, || {
+                    let rows = share(h, parts, part);
+                    // SAFETY: each part has its own scratch rows and writes its own rows.
+                    let scratch = unsafe { scratch.get(part) };
+                    let factor = unsafe { factor.range(rows.start * w..rows.end * w) };
+                    let means = unsafe { row_means.range(rows.clone()) };
+                    distances(shape, windows, &sums, rows, scratch, factor, means);
+                })
+            });
+        }
+        let (aw, ah) = (shape.analysis_width, shape.analysis_height);
+        let map = Disjoint::new(&mut map[..aw * ah]);
+        let factor = Disjoint::new(self.factor.as_mut_slice());
+        let row_means = &self.row_means;
         pool.run(parts, &|part| {
             at_level(cpu, || {
-                let rows = share(ah, parts, part);
-                // SAFETY: each part multiplies its own rows.
-                let map = unsafe { map.range(rows.start * aw..rows.end * aw) };
-                for (y, row) in rows.zip(map.chunks_exact_mut(aw)) {
+                let rows = share(h, parts, part);
+                // SAFETY: each part writes its own grid rows and the analysis rows they
+                // cover.
+                let factor = unsafe { factor.range(rows.start * w..rows.end * w) };
+                let analysis_rows = 2 * rows.start..(2 * rows.end).min(ah);
+                let map = unsafe { map.range(analysis_rows.start * aw..analysis_rows.end * aw) };
+                contrast(shape, row_means, rows.clone(), factor);
+                for (y, row) in analysis_rows.zip(map.chunks_exact_mut(aw)) {
                     // The grid row's factors, each for its two analysis columns.
-                    let factors = &factor[(y / 2) * w..][..w];
+                    let factors = &factor[(y / 2 - rows.start) * w..][..w];
                     for (pair, &factor) in row.chunks_mut(2).zip(factors) {
                         pair.iter_mut().for_each(|e| *e *= factor);
                     }
@@ -170,175 +266,187 @@ impl ColorContrastMap {
         });
     }
 
-    /// Cb and Cr of every grid point from the U and V samples of its block: `downscale`
-    /// samples square (a grid point covers `2 downscale` input pixels), clamped to the
-    /// chroma of the input the analysis uses.
-    #[inline(always)]
-    fn chroma_of_yuv(&mut self, frame: &FrameView<'_>) {
-        let d = self.downscale;
-        let used_cols = (self.analysis_width * d).div_ceil(2);
-        let used_rows = (self.analysis_height * d).div_ceil(2);
-        let w = self.width;
-        for gy in 0..self.height {
-            let rows = gy * d..(gy * d + d).min(used_rows);
-            // The column sums of U, then of V: NV12's interleaved plane split while summed.
-            let (u_sums, v_sums) = self.column_sums.split_at_mut(used_cols);
-            let plane_rows = |plane: usize, bytes: usize| {
-                let (data, stride) = (frame.planes[plane], frame.strides[plane]);
-                rows.clone().map(move |y| &data[y * stride..][..bytes])
-            };
-            if frame.format == PixelFormat::Nv12 {
-                sum_interleaved_rows(u_sums, v_sums, plane_rows(1, 2 * used_cols));
-            } else {
-                sum_rows(u_sums, plane_rows(1, used_cols));
-                sum_rows(v_sums, plane_rows(2, used_cols));
-            }
-            let whole = MeanInSteps::of(rows.len() * d);
-            let last = MeanInSteps::of(rows.len() * (used_cols - (w - 1) * d));
-            let (cb, cr) = (&mut self.cb[gy * w..][..w], &mut self.cr[gy * w..][..w]);
-            for (sums, values) in [(&*u_sums, cb), (&*v_sums, cr)] {
-                // A literal block width for the usual factors, so that the sums vectorise.
-                match d {
-                    1 => block_means(sums, 1, whole, last, values),
-                    2 => block_means(sums, 2, whole, last, values),
-                    4 => block_means(sums, 4, whole, last, values),
-                    _ => block_means(sums, d, whole, last, values),
-                }
-            }
-        }
-    }
-
-    /// Cb and Cr of every grid point from the mean red, green and blue of its block of
-    /// `2 downscale` input pixels square, clamped to the input the analysis uses; `order`
-    /// gives the byte offsets of R, G and B.
-    #[inline(always)]
-    fn chroma_of_rgb(&mut self, frame: &FrameView<'_>, [ro, go, bo]: [usize; 3]) {
-        let block = 2 * self.downscale;
-        let used_cols = self.analysis_width * self.downscale;
-        let used_rows = self.analysis_height * self.downscale;
-        let (data, stride) = (frame.planes[0], frame.strides[0]);
-        for gy in 0..self.height {
-            let rows = gy * block..(gy * block + block).min(used_rows);
-            let sums = &mut self.column_sums[..3 * used_cols];
-            sum_rows(
-                sums,
-                rows.clone().map(|y| &data[y * stride..][..3 * used_cols]),
-            );
-            let count_rows = rows.len() as f32;
-            for (gx, pixels) in sums.chunks(3 * block).enumerate() {
-                let (mut r, mut g, mut b) = (0u32, 0u32, 0u32);
-                for px in pixels.chunks_exact(3) {
-                    r += px[ro] as u32;
-                    g += px[go] as u32;
-                    b += px[bo] as u32;
-                }
-                let count = count_rows * (pixels.len() / 3) as f32;
-                let [r, g, b] = [r, g, b].map(|sum| sum as f32 / count);
-                let at = gy * self.width + gx;
-                self.cb[at] = to_steps(-0.168736 * r - 0.331264 * g + 0.5 * b);
-                self.cr[at] = to_steps(0.5 * r - 0.418688 * g - 0.081312 * b);
-            }
-        }
-    }
-
-    /// `row_sums_*`: each point's sum of Cb and Cr over the points of its row within
-    /// `RADIUS` (clamped), as differences of the row's running sums.
-    #[inline(always)]
-    fn window_row_sums(&mut self) {
-        let w = self.width;
-        let prefix = &mut self.prefix;
-        let planes = [
-            (&self.cb, &mut self.row_sums_cb),
-            (&self.cr, &mut self.row_sums_cr),
-        ];
-        for (values, sums) in planes {
-            for (row, out) in values.chunks_exact(w).zip(sums.chunks_exact_mut(w)) {
-                // prefix[x] = the sum of row[..x].
-                let mut running = 0;
-                prefix[0] = 0;
-                for (next, &value) in prefix[1..].iter_mut().zip(row) {
-                    running += value;
-                    *next = running;
-                }
-                // out[x] = prefix[min(x + RADIUS, w - 1) + 1] - prefix[max(x, RADIUS) - RADIUS].
-                let inner = RADIUS.min(w)..w.saturating_sub(RADIUS).max(RADIUS.min(w));
-                for x in (0..inner.start).chain(inner.end..w) {
-                    out[x] = prefix[(x + RADIUS).min(w - 1) + 1] - prefix[x.saturating_sub(RADIUS)];
-                }
-                // (Nothing left for rows of 2 RADIUS points or fewer: all their points are ends.)
-                let ends = prefix.get(inner.start + RADIUS + 1..).unwrap_or(&[]);
-                let starts = &prefix[..];
-                for ((o, &end), &start) in out[inner].iter_mut().zip(ends).zip(starts) {
-                    *o = end - start;
-                }
-            }
-        }
-    }
-
-    /// `factor`: each point's (Cb, Cr) distance from its window's mean, and
-    /// `row_means`: the mean of each row.
-    #[inline(always)]
-    fn distances(&mut self) {
-        let (w, h) = (self.width, self.height);
-        self.window_cb.iter_mut().for_each(|s| *s = 0);
-        self.window_cr.iter_mut().for_each(|s| *s = 0);
-        for y in 0..(RADIUS + 1).min(h) {
-            add_row(&mut self.window_cb, &self.row_sums_cb[y * w..][..w], 1);
-            add_row(&mut self.window_cr, &self.row_sums_cr[y * w..][..w], 1);
-        }
-        for y in 0..h {
-            let window_rows = self.window_rows[y];
-            let row_scale = 1.0 / (window_rows as f32 * STEPS);
-            let row = y * w..(y + 1) * w;
-            let points = self.cb[row.clone()]
-                .iter()
-                .zip(&self.cr[row.clone()])
-                .zip(self.window_cb.iter().zip(&self.window_cr))
-                .zip(self.window_cols.iter().zip(&self.inverse_cols))
-                .zip(&mut self.factor[row.clone()]);
-            for ((((&cb, &cr), (&sum_cb, &sum_cr)), (&window_cols, &inverse_cols)), factor) in
-                points
-            {
-                // n times the distance from the window's mean, exact in integers.
-                let n = window_rows * window_cols;
-                let dcb = (cb * n - sum_cb) as f32;
-                let dcr = (cr * n - sum_cr) as f32;
-                *factor = (dcb * dcb + dcr * dcr).sqrt() * (row_scale * inverse_cols);
-            }
-            self.row_means[y] = sum_in_lanes(&self.factor[row]) / w as f32;
-            if y + RADIUS + 1 < h {
-                let entering = (y + RADIUS + 1) * w;
-                add_row(&mut self.window_cb, &self.row_sums_cb[entering..][..w], 1);
-                add_row(&mut self.window_cr, &self.row_sums_cr[entering..][..w], 1);
-            }
-            if y >= RADIUS {
-                let leaving = (y - RADIUS) * w;
-                add_row(&mut self.window_cb, &self.row_sums_cb[leaving..][..w], -1);
-                add_row(&mut self.window_cr, &self.row_sums_cr[leaving..][..w], -1);
-            }
-        }
-    }
-
-    /// `factor` = [`OFFSET`] + each point's distance over its rows' mean distance
-    /// (the rows within `RADIUS`) plus [`FLAT`].
-    #[inline(always)]
-    fn contrast(&mut self) {
-        let (w, h) = (self.width, self.height);
-        for y in 0..h {
-            let rows = &self.row_means[y.saturating_sub(RADIUS)..=(y + RADIUS).min(h - 1)];
-            let usual = rows.iter().sum::<f32>() / rows.len() as f32;
-            let scale = 1.0 / (usual + FLAT);
-            for factor in &mut self.factor[y * w..][..w] {
-                *factor = OFFSET + *factor * scale;
-            }
-        }
-    }
-
     /// [`OFFSET`] + the contrast of the last frame, per grid point (`width x height`,
     /// half the analysis size rounded up; empty for GRAY8).
     #[cfg(test)]
     pub fn factors(&self) -> &[f32] {
         &self.factor
+    }
+}
+
+/// Cb and Cr of grid row `gy` (`cb`, `cr`) from the U and V samples of each point's
+/// block: `downscale` samples square (a grid point covers `2 downscale` input pixels),
+/// clamped to the chroma of the input the analysis uses.
+#[inline(always)]
+fn chroma_of_yuv(
+    shape: Shape,
+    frame: &FrameView<'_>,
+    gy: usize,
+    column_sums: &mut [u16],
+    cb: &mut [i32],
+    cr: &mut [i32],
+) {
+    let d = shape.downscale;
+    let used_cols = (shape.analysis_width * d).div_ceil(2);
+    let used_rows = (shape.analysis_height * d).div_ceil(2);
+    let w = shape.width;
+    let rows = gy * d..(gy * d + d).min(used_rows);
+    // The column sums of U, then of V: NV12's interleaved plane split while summed.
+    let (u_sums, v_sums) = column_sums.split_at_mut(used_cols);
+    let plane_rows = |plane: usize, bytes: usize| {
+        let (data, stride) = (frame.planes[plane], frame.strides[plane]);
+        rows.clone().map(move |y| &data[y * stride..][..bytes])
+    };
+    if frame.format == PixelFormat::Nv12 {
+        sum_interleaved_rows(u_sums, v_sums, plane_rows(1, 2 * used_cols));
+    } else {
+        sum_rows(u_sums, plane_rows(1, used_cols));
+        sum_rows(v_sums, plane_rows(2, used_cols));
+    }
+    let whole = MeanInSteps::of(rows.len() * d);
+    let last = MeanInSteps::of(rows.len() * (used_cols - (w - 1) * d));
+    for (sums, values) in [(&*u_sums, cb), (&*v_sums, cr)] {
+        // A literal block width for the usual factors, so that the sums vectorise.
+        match d {
+            1 => block_means(sums, 1, whole, last, values),
+            2 => block_means(sums, 2, whole, last, values),
+            4 => block_means(sums, 4, whole, last, values),
+            _ => block_means(sums, d, whole, last, values),
+        }
+    }
+}
+
+/// Cb and Cr of grid row `gy` (`cb`, `cr`) from the mean red, green and blue of each
+/// point's block of `2 downscale` input pixels square, clamped to the input the analysis
+/// uses; `order` gives the byte offsets of R, G and B.
+#[inline(always)]
+fn chroma_of_rgb(
+    shape: Shape,
+    frame: &FrameView<'_>,
+    [ro, go, bo]: [usize; 3],
+    gy: usize,
+    column_sums: &mut [u16],
+    cb: &mut [i32],
+    cr: &mut [i32],
+) {
+    let block = 2 * shape.downscale;
+    let used_cols = shape.analysis_width * shape.downscale;
+    let used_rows = shape.analysis_height * shape.downscale;
+    let (data, stride) = (frame.planes[0], frame.strides[0]);
+    let rows = gy * block..(gy * block + block).min(used_rows);
+    let sums = &mut column_sums[..3 * used_cols];
+    sum_rows(
+        sums,
+        rows.clone().map(|y| &data[y * stride..][..3 * used_cols]),
+    );
+    let count_rows = rows.len() as f32;
+    let points = sums.chunks(3 * block).zip(cb.iter_mut().zip(cr.iter_mut()));
+    for (pixels, (cb, cr)) in points {
+        let (mut r, mut g, mut b) = (0u32, 0u32, 0u32);
+        for px in pixels.chunks_exact(3) {
+            r += px[ro] as u32;
+            g += px[go] as u32;
+            b += px[bo] as u32;
+        }
+        let count = count_rows * (pixels.len() / 3) as f32;
+        let [r, g, b] = [r, g, b].map(|sum| sum as f32 / count);
+        *cb = to_steps(-0.168736 * r - 0.331264 * g + 0.5 * b);
+        *cr = to_steps(0.5 * r - 0.418688 * g - 0.081312 * b);
+    }
+}
+
+/// `out`: each point's sum of one grid row's `values` over the points within `RADIUS`
+/// (clamped), as differences of the row's running sums (`prefix`, one longer).
+#[inline(always)]
+fn window_row_sums(row: &[i32], prefix: &mut [i32], out: &mut [i32]) {
+    let w = row.len();
+    // prefix[x] = the sum of row[..x].
+    let mut running = 0;
+    prefix[0] = 0;
+    for (next, &value) in prefix[1..].iter_mut().zip(row) {
+        running += value;
+        *next = running;
+    }
+    // out[x] = prefix[min(x + RADIUS, w - 1) + 1] - prefix[max(x, RADIUS) - RADIUS].
+    let inner = RADIUS.min(w)..w.saturating_sub(RADIUS).max(RADIUS.min(w));
+    for x in (0..inner.start).chain(inner.end..w) {
+        out[x] = prefix[(x + RADIUS).min(w - 1) + 1] - prefix[x.saturating_sub(RADIUS)];
+    }
+    // (Nothing left for rows of 2 RADIUS points or fewer: all their points are ends.)
+    let ends = prefix.get(inner.start + RADIUS + 1..).unwrap_or(&[]);
+    let starts = &prefix[..];
+    for ((o, &end), &start) in out[inner].iter_mut().zip(ends).zip(starts) {
+        *o = end - start;
+    }
+}
+
+/// `factor` (grid rows `rows`): each point's (Cb, Cr) distance from its window's mean,
+/// and `row_means`: the mean of each of those rows. The window's sums start from the
+/// rows around the first one and then slide, in integers: the same whatever row a
+/// thread starts at.
+#[inline(always)]
+fn distances(
+    shape: Shape,
+    windows: &Windows,
+    sums: &Sums<'_>,
+    rows: core::ops::Range<usize>,
+    scratch: &mut Scratch,
+    factor: &mut [f32],
+    row_means: &mut [f32],
+) {
+    let (w, h) = (shape.width, shape.height);
+    let (window_cb, window_cr) = (&mut scratch.window_cb, &mut scratch.window_cr);
+    window_cb.iter_mut().for_each(|s| *s = 0);
+    window_cr.iter_mut().for_each(|s| *s = 0);
+    for y in rows.start.saturating_sub(RADIUS)..(rows.start + RADIUS + 1).min(h) {
+        add_row(window_cb, &sums.row_sums_cb[y * w..][..w], 1);
+        add_row(window_cr, &sums.row_sums_cr[y * w..][..w], 1);
+    }
+    let first = rows.start;
+    for y in rows {
+        let window_rows = windows.rows[y];
+        let row_scale = 1.0 / (window_rows as f32 * STEPS);
+        let row = y * w..(y + 1) * w;
+        let out = &mut factor[(y - first) * w..][..w];
+        let points = sums.cb[row.clone()]
+            .iter()
+            .zip(&sums.cr[row])
+            .zip(window_cb.iter().zip(window_cr.iter()))
+            .zip(windows.cols.iter().zip(&windows.inverse_cols))
+            .zip(out.iter_mut());
+        for ((((&cb, &cr), (&sum_cb, &sum_cr)), (&window_cols, &inverse_cols)), factor) in points {
+            // n times the distance from the window's mean, exact in integers.
+            let n = window_rows * window_cols;
+            let dcb = (cb * n - sum_cb) as f32;
+            let dcr = (cr * n - sum_cr) as f32;
+            *factor = (dcb * dcb + dcr * dcr).sqrt() * (row_scale * inverse_cols);
+        }
+        row_means[y - first] = sum_in_lanes(out) / w as f32;
+        if y + RADIUS + 1 < h {
+            let entering = (y + RADIUS + 1) * w;
+            add_row(window_cb, &sums.row_sums_cb[entering..][..w], 1);
+            add_row(window_cr, &sums.row_sums_cr[entering..][..w], 1);
+        }
+        if y >= RADIUS {
+            let leaving = (y - RADIUS) * w;
+            add_row(window_cb, &sums.row_sums_cb[leaving..][..w], -1);
+            add_row(window_cr, &sums.row_sums_cr[leaving..][..w], -1);
+        }
+    }
+}
+
+/// `factor` (grid rows `rows`) = [`OFFSET`] + each point's distance over its rows' mean
+/// distance (the rows within `RADIUS`) plus [`FLAT`].
+#[inline(always)]
+fn contrast(shape: Shape, row_means: &[f32], rows: core::ops::Range<usize>, factor: &mut [f32]) {
+    let (w, h) = (shape.width, shape.height);
+    for (y, factors) in rows.zip(factor.chunks_exact_mut(w)) {
+        let rows = &row_means[y.saturating_sub(RADIUS)..=(y + RADIUS).min(h - 1)];
+        let usual = rows.iter().sum::<f32>() / rows.len() as f32;
+        let scale = 1.0 / (usual + FLAT);
+        for factor in factors {
+            *factor = OFFSET + *factor * scale;
+        }
     }
 }
 
@@ -486,7 +594,7 @@ mod tests {
         let (width, height) = (width as u32, height as u32);
         let config = Config::new(width, height, format);
         let layout = config.layout().unwrap();
-        let mut colour = ColorContrastMap::new(format, &layout).unwrap();
+        let mut colour = ColorContrastMap::new(format, &layout, 1).unwrap();
         let frame = FrameView::packed(format, width, height, data).unwrap();
         let mut map = vec![1.0f32; layout.analysis_pixels()];
         colour.apply(&frame, &mut map, &mut Pool::none(), CpuLevel::Portable);
@@ -497,7 +605,7 @@ mod tests {
         // The map is multiplied by the factor of the grid point covering each pixel.
         for (i, &e) in map.iter().enumerate() {
             let (x, y) = (i % layout.analysis_width, i / layout.analysis_width);
-            assert_eq!(e, colour.factors()[(y / 2) * colour.width + x / 2]);
+            assert_eq!(e, colour.factors()[(y / 2) * colour.shape.width + x / 2]);
         }
         colour
     }
@@ -525,7 +633,7 @@ mod tests {
             h,
             &nv12(w, h, (140, 110), patch, (90, 170)),
         );
-        let at = |x: usize, y: usize| colour.factors()[y * colour.width + x];
+        let at = |x: usize, y: usize| colour.factors()[y * colour.shape.width + x];
         let inside = at(210, 105);
         let far = at(50, 50);
         assert!(inside > OFFSET + 5.0, "the patch stands out: {inside}");
@@ -685,13 +793,25 @@ mod tests {
                         (100 + noise + block) as u8
                     })
                     .collect();
-                let mut colour = ColorContrastMap::new(format, &layout).unwrap();
+                let mut colour = ColorContrastMap::new(format, &layout, 1).unwrap();
                 let frame = FrameView::packed(format, width, height, &data).unwrap();
                 let mut map = vec![1.0f32; layout.analysis_pixels()];
                 colour.apply(&frame, &mut map, &mut Pool::none(), CpuLevel::Portable);
                 let size = (width as usize, height as usize);
                 let expected = reference_factors(format, &layout, size, &data);
                 assert_eq!(colour.factors().len(), expected.len());
+                // Three threads, each its share of the rows, give the same bits.
+                let mut shared = ColorContrastMap::new(format, &layout, 3).unwrap();
+                let mut shared_map = vec![1.0f32; layout.analysis_pixels()];
+                shared.apply(
+                    &frame,
+                    &mut shared_map,
+                    &mut Pool::new(3).unwrap(),
+                    CpuLevel::Portable,
+                );
+                let bits = |values: &[f32]| values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(shared.factors()), bits(colour.factors()));
+                assert_eq!(bits(&shared_map), bits(&map));
                 for (i, (&got, &want)) in colour.factors().iter().zip(&expected).enumerate() {
                     // The contrast, without the offset that would hide a difference.
                     let (got, want) = (got as f64 - OFFSET as f64, want - OFFSET as f64);

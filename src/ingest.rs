@@ -9,8 +9,11 @@
 //! the chroma sample nearest each analysis pixel's block centre; RGB of GRAY8 is grey.
 
 use crate::config::{Config, Layout, PixelFormat};
+use crate::cpu::CpuLevel;
 use crate::error;
 use crate::error::{try_alloc, Result};
+use crate::threads::{at_level, share, Disjoint, PerPart, Pool};
+use core::ops::Range;
 
 /// A borrowed input frame: planes with explicit strides, as the codec hands them over.
 #[derive(Clone, Copy, Debug)]
@@ -123,13 +126,20 @@ impl<'a> FrameView<'a> {
     }
 }
 
-/// Converts frames to analysis-resolution luma or RGB with buffers reserved up front.
+/// Converts frames to analysis-resolution luma or RGB with buffers reserved up front,
+/// each thread of the pipeline's pool converting its own share of the rows.
 pub struct Ingest {
     /// Planes written per frame: 1 (luma) or 3 (red, green, blue).
     channels: usize,
     downscale: usize,
     analysis_width: usize,
     analysis_height: usize,
+    /// Each thread's scratch rows.
+    scratch: PerPart<Scratch>,
+}
+
+/// One thread's scratch rows.
+struct Scratch {
     /// Column sums of the `downscale` input rows of one analysis row (max 16 x 255).
     column_sums: Vec<u16>,
     /// One input row converted to luma (packed RGB/BGR formats only).
@@ -140,10 +150,13 @@ pub struct Ingest {
     blue_sums: Vec<u16>,
 }
 
+/// Analysis rows fewer than this per thread are converted by fewer threads.
+const MIN_ROWS_PER_PART: usize = 16;
+
 impl Ingest {
     /// Reserves the scratch rows for the configuration, writing `channels` planes per
-    /// frame (1: luma, 3: red, green, blue).
-    pub fn new(config: &Config, layout: &Layout, channels: usize) -> Result<Self> {
+    /// frame (1: luma, 3: red, green, blue), for up to `threads` threads.
+    pub fn new(config: &Config, layout: &Layout, channels: usize, threads: usize) -> Result<Self> {
         let packed_rgb = matches!(config.format, PixelFormat::Rgb24 | PixelFormat::Bgr24);
         let used_width = layout.analysis_width * layout.downscale as usize;
         let rgb_sums = if packed_rgb && channels == 3 {
@@ -151,40 +164,81 @@ impl Ingest {
         } else {
             0
         };
+        let scratch = PerPart::new(threads.max(1), || {
+            Ok(Scratch {
+                column_sums: try_alloc(used_width, "ingest column sums")?,
+                luma_row: try_alloc(
+                    if packed_rgb { config.width as usize } else { 0 },
+                    "ingest luma row",
+                )?,
+                green_sums: try_alloc(rgb_sums, "ingest column sums")?,
+                blue_sums: try_alloc(rgb_sums, "ingest column sums")?,
+            })
+        })?;
         Ok(Self {
             channels: if channels == 3 { 3 } else { 1 },
-            green_sums: try_alloc(rgb_sums, "ingest column sums")?,
-            blue_sums: try_alloc(rgb_sums, "ingest column sums")?,
             downscale: layout.downscale as usize,
             analysis_width: layout.analysis_width,
             analysis_height: layout.analysis_height,
-            column_sums: try_alloc(used_width, "ingest column sums")?,
-            luma_row: try_alloc(
-                if packed_rgb { config.width as usize } else { 0 },
-                "ingest luma row",
-            )?,
+            scratch,
         })
     }
 
     /// Writes the frame's analysis planes into `out`: its luma, or its red, green and
     /// blue planes one after the other, each `analysis_width * analysis_height`. The
-    /// frame must have passed [`FrameView::check`].
+    /// frame must have passed [`FrameView::check`]. The rows are shared by `pool`'s
+    /// threads, compiled for `cpu`.
     #[inline(always)]
-    pub fn run(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
-        if self.channels == 1 {
-            return self.luma(frame, out);
-        }
-        let pixels = self.analysis_width * self.analysis_height;
-        let (red, rest) = out.split_at_mut(pixels);
-        let (green, blue) = rest.split_at_mut(pixels);
+    pub fn run(&mut self, frame: &FrameView<'_>, out: &mut [u8], pool: &mut Pool, cpu: CpuLevel) {
+        let (width, height) = (self.analysis_width, self.analysis_height);
+        let pixels = width * height;
+        let parts = pool
+            .threads()
+            .min(self.scratch.len())
+            .min(height / MIN_ROWS_PER_PART)
+            .max(1);
+        let out = Disjoint::new(&mut out[..self.channels * pixels]);
+        let this = &*self;
+        pool.run(parts, &|part| {
+            at_level(cpu, || {
+                let rows = share(height, parts, part);
+                // SAFETY: each part has its own scratch rows and writes its own rows of
+                // each plane.
+                let scratch = unsafe { this.scratch.get(part) };
+                let plane = |c: usize| {
+                    let first = c * pixels + rows.start * width;
+                    unsafe { out.range(first..first + rows.len() * width) }
+                };
+                if this.channels == 1 {
+                    let out_rows = plane(0).chunks_exact_mut(width);
+                    for (out_y, out_row) in rows.clone().zip(out_rows) {
+                        this.luma_row(frame, out_y, scratch, out_row);
+                    }
+                } else {
+                    this.rgb_rows(frame, rows.clone(), scratch, [plane(0), plane(1), plane(2)]);
+                }
+            })
+        });
+    }
+
+    /// Writes analysis rows `rows` of the red, green and blue planes (`out`, those rows
+    /// only).
+    #[inline(always)]
+    fn rgb_rows(
+        &self,
+        frame: &FrameView<'_>,
+        rows: Range<usize>,
+        scratch: &mut Scratch,
+        out: [&mut [u8]; 3],
+    ) {
         match frame.format {
-            PixelFormat::Rgb24 => self.packed_rgb(frame, [0, 1, 2], [red, green, blue]),
-            PixelFormat::Bgr24 => self.packed_rgb(frame, [2, 1, 0], [red, green, blue]),
+            PixelFormat::Rgb24 => self.packed_rgb(frame, [0, 1, 2], rows, scratch, out),
+            PixelFormat::Bgr24 => self.packed_rgb(frame, [2, 1, 0], rows, scratch, out),
             // Row by row: the analysis luma, then (in the same pass) its colour.
             PixelFormat::Gray8 | PixelFormat::Nv12 | PixelFormat::I420 => {
-                let (width, height) = (self.analysis_width, self.analysis_height);
-                for (out_y, [r, g, b]) in rgb_rows([red, green, blue], width, height).enumerate() {
-                    self.luma_row(frame, out_y, r);
+                let out_rows = rows_of_planes(out, self.analysis_width, rows.len());
+                for (out_y, [r, g, b]) in rows.zip(out_rows) {
+                    self.luma_row(frame, out_y, scratch, r);
                     if frame.format == PixelFormat::Gray8 {
                         g.copy_from_slice(r);
                         b.copy_from_slice(r);
@@ -196,23 +250,31 @@ impl Ingest {
         }
     }
 
-    /// The analysis red, green and blue planes of a packed RGB24 or BGR24 frame whose
-    /// bytes `order` gives the offsets of R, G and B in.
+    /// Analysis rows `rows` of the red, green and blue planes of a packed RGB24 or
+    /// BGR24 frame whose bytes `order` gives the offsets of R, G and B in.
     #[inline(always)]
-    fn packed_rgb(&mut self, frame: &FrameView<'_>, order: [usize; 3], out: [&mut [u8]; 3]) {
+    fn packed_rgb(
+        &self,
+        frame: &FrameView<'_>,
+        order: [usize; 3],
+        rows: Range<usize>,
+        scratch: &mut Scratch,
+        out: [&mut [u8]; 3],
+    ) {
         let (width, d) = (self.analysis_width, self.downscale);
         let used = width * d;
         let (stride, plane) = (frame.strides[0], frame.planes[0]);
         let [ro, go, bo] = order;
-        for (out_y, [r, g, b]) in rgb_rows(out, width, self.analysis_height).enumerate() {
+        let out_rows = rows_of_planes(out, width, rows.len());
+        for (out_y, [r, g, b]) in rows.zip(out_rows) {
             for dy in 0..d {
                 let start = (out_y * d + dy) * stride;
                 let pixels = plane[start..start + 3 * used].chunks_exact(3);
-                let sums = self
+                let sums = scratch
                     .column_sums
                     .iter_mut()
-                    .zip(self.green_sums.iter_mut())
-                    .zip(self.blue_sums.iter_mut());
+                    .zip(scratch.green_sums.iter_mut())
+                    .zip(scratch.blue_sums.iter_mut());
                 for (((sr, sg), sb), px) in sums.zip(pixels) {
                     let keep = u16::from(dy > 0);
                     *sr = *sr * keep + px[ro] as u16;
@@ -220,9 +282,9 @@ impl Ingest {
                     *sb = *sb * keep + px[bo] as u16;
                 }
             }
-            block_means(&self.column_sums, d, r);
-            block_means(&self.green_sums, d, g);
-            block_means(&self.blue_sums, d, b);
+            block_means(&scratch.column_sums, d, r);
+            block_means(&scratch.green_sums, d, g);
+            block_means(&scratch.blue_sums, d, b);
         }
     }
 
@@ -251,20 +313,15 @@ impl Ingest {
         }
     }
 
-    /// Writes the frame's analysis luma into `out` (`analysis_width * analysis_height`).
-    #[inline(always)]
-    fn luma(&mut self, frame: &FrameView<'_>, out: &mut [u8]) {
-        let rows = out
-            .chunks_exact_mut(self.analysis_width)
-            .take(self.analysis_height);
-        for (out_y, out_row) in rows.enumerate() {
-            self.luma_row(frame, out_y, out_row);
-        }
-    }
-
     /// Writes row `out_y` of the frame's analysis luma into `out_row`.
     #[inline(always)]
-    fn luma_row(&mut self, frame: &FrameView<'_>, out_y: usize, out_row: &mut [u8]) {
+    fn luma_row(
+        &self,
+        frame: &FrameView<'_>,
+        out_y: usize,
+        scratch: &mut Scratch,
+        out_row: &mut [u8],
+    ) {
         let (width, d) = (self.analysis_width, self.downscale);
         let used = width * d;
         let stride = frame.strides[0];
@@ -280,31 +337,31 @@ impl Ingest {
             let start = (out_y * d + dy) * stride;
             let luma: &[u8] = match frame.format {
                 PixelFormat::Rgb24 => {
-                    rgb_to_luma(&plane[start..], &mut self.luma_row, [0, 1, 2]);
-                    &self.luma_row[..used]
+                    rgb_to_luma(&plane[start..], &mut scratch.luma_row, [0, 1, 2]);
+                    &scratch.luma_row[..used]
                 }
                 PixelFormat::Bgr24 => {
-                    rgb_to_luma(&plane[start..], &mut self.luma_row, [2, 1, 0]);
-                    &self.luma_row[..used]
+                    rgb_to_luma(&plane[start..], &mut scratch.luma_row, [2, 1, 0]);
+                    &scratch.luma_row[..used]
                 }
                 _ => &plane[start..start + used],
             };
             if dy == 0 {
-                for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
+                for (sum, &v) in scratch.column_sums.iter_mut().zip(luma) {
                     *sum = v as u16;
                 }
             } else {
-                for (sum, &v) in self.column_sums.iter_mut().zip(luma) {
+                for (sum, &v) in scratch.column_sums.iter_mut().zip(luma) {
                     *sum += v as u16;
                 }
             }
         }
-        block_means(&self.column_sums, d, out_row);
+        block_means(&scratch.column_sums, d, out_row);
     }
 }
 
 /// The rows of three planes of `width` columns together, the first `rows` of them.
-fn rgb_rows(
+fn rows_of_planes(
     [red, green, blue]: [&mut [u8]; 3],
     width: usize,
     rows: usize,
@@ -378,9 +435,19 @@ mod tests {
     fn ingest_planes(config: &Config, frame: &FrameView<'_>, channels: usize) -> Vec<u8> {
         let layout = config.layout().unwrap();
         frame.check(config).unwrap();
-        let mut ingest = Ingest::new(config, &layout, channels).unwrap();
+        let mut ingest = Ingest::new(config, &layout, channels, 1).unwrap();
         let mut out = vec![0u8; channels * layout.analysis_pixels()];
-        ingest.run(frame, &mut out);
+        ingest.run(frame, &mut out, &mut Pool::none(), CpuLevel::Portable);
+        // Three threads, each its share of the rows, write the same planes.
+        let mut shared = Ingest::new(config, &layout, channels, 3).unwrap();
+        let mut shared_out = vec![0u8; out.len()];
+        shared.run(
+            frame,
+            &mut shared_out,
+            &mut Pool::new(3).unwrap(),
+            CpuLevel::Portable,
+        );
+        assert_eq!(shared_out, out);
         out
     }
 
@@ -456,6 +523,35 @@ mod tests {
                         plane.iter().all(|&p| (p as f32 - want).abs() <= 1.5),
                         "{format:?} d={d} channel {c}: {plane:?} vs {want}"
                     );
+                }
+            }
+        }
+    }
+
+    /// Frames tall enough for three threads to share the rows: every format, luma and
+    /// RGB planes, with and without downscaling (`ingest_planes` checks one thread
+    /// against three).
+    #[test]
+    fn threads_sharing_the_rows_write_the_same_planes() {
+        let (w, h) = (96u32, 100u32);
+        let bytes = |n: usize| (0..n).map(|i| ((i * 7919) >> 3) as u8).collect::<Vec<u8>>();
+        for format in [
+            PixelFormat::Gray8,
+            PixelFormat::Rgb24,
+            PixelFormat::Bgr24,
+            PixelFormat::Nv12,
+            PixelFormat::I420,
+        ] {
+            let size: usize = (0..format.plane_count())
+                .map(|p| format.row_bytes(p, w as usize) * format.plane_rows(p, h as usize))
+                .sum();
+            let data = bytes(size);
+            let frame = FrameView::packed(format, w, h, &data).unwrap();
+            for downscale in [1, 2] {
+                let config = config(w, h, format, downscale);
+                for channels in [1, 3] {
+                    let planes = ingest_planes(&config, &frame, channels);
+                    assert!(planes.iter().any(|&v| v != planes[0]), "{format:?}");
                 }
             }
         }

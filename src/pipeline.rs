@@ -102,11 +102,16 @@ impl Pipeline {
             false => None,
         };
         let color = match config.color_contrast.is_on_for(config.detector) {
-            true => Some(ColorContrastMap::new(config.format, &layout)?).filter(|c| c.is_active()),
+            true => Some(ColorContrastMap::new(
+                config.format,
+                &layout,
+                config.threads as usize,
+            )?)
+            .filter(|c| c.is_active()),
             false => None,
         };
         Ok(Self {
-            ingest: Ingest::new(config, &layout, channels)?,
+            ingest: Ingest::new(config, &layout, channels, config.threads as usize)?,
             color,
             detector,
             motion,
@@ -213,7 +218,12 @@ impl Pipeline {
         attitude: Option<&Attitude>,
         timer: &mut impl StageTimer,
     ) -> Result<()> {
-        self.ingest.run(frame, self.detector.next_frame_mut());
+        self.ingest.run(
+            frame,
+            self.detector.next_frame_mut(),
+            &mut self.pool,
+            self.cpu,
+        );
         timer.lap(Stage::Ingest);
         let (analysis_width, pixels) = (self.layout.analysis_width, self.layout.analysis_pixels());
         let plane = self.motion_plane..self.motion_plane + pixels;
