@@ -195,30 +195,34 @@ impl ColorContrastMap {
             ]
             .map(|plane| Disjoint::new(plane.as_mut_slice()));
             pool.run(parts, &|part| {
-                at_level(cpu, || {
-                    let rows = share(h, parts, part);
-                    // SAFETY: each part has its own scratch rows and writes its own rows.
-                    let scratch = unsafe { scratch.get(part) };
-                    let [cb, cr, sums_cb, sums_cr] = planes
-                        .each_ref()
-                        .map(|plane| unsafe { plane.range(rows.start * w..rows.end * w) });
-                    for (k, gy) in rows.enumerate() {
-                        let row = k * w..(k + 1) * w;
-                        let (cb, cr) = (&mut cb[row.clone()], &mut cr[row.clone()]);
-                        let sums = &mut scratch.column_sums;
-                        match frame.format {
-                            PixelFormat::Rgb24 => {
-                                chroma_of_rgb(shape, frame, [0, 1, 2], gy, sums, cb, cr)
+                at_level(
+                    cpu,
+                    #[inline(always)]
+                    || {
+                        let rows = share(h, parts, part);
+                        // SAFETY: each part has its own scratch rows and writes its own rows.
+                        let scratch = unsafe { scratch.get(part) };
+                        let [cb, cr, sums_cb, sums_cr] = planes
+                            .each_ref()
+                            .map(|plane| unsafe { plane.range(rows.start * w..rows.end * w) });
+                        for (k, gy) in rows.enumerate() {
+                            let row = k * w..(k + 1) * w;
+                            let (cb, cr) = (&mut cb[row.clone()], &mut cr[row.clone()]);
+                            let sums = &mut scratch.column_sums;
+                            match frame.format {
+                                PixelFormat::Rgb24 => {
+                                    chroma_of_rgb(shape, frame, [0, 1, 2], gy, sums, cb, cr)
+                                }
+                                PixelFormat::Bgr24 => {
+                                    chroma_of_rgb(shape, frame, [2, 1, 0], gy, sums, cb, cr)
+                                }
+                                _ => chroma_of_yuv(shape, frame, gy, sums, cb, cr),
                             }
-                            PixelFormat::Bgr24 => {
-                                chroma_of_rgb(shape, frame, [2, 1, 0], gy, sums, cb, cr)
-                            }
-                            _ => chroma_of_yuv(shape, frame, gy, sums, cb, cr),
+                            window_row_sums(cb, &mut scratch.prefix, &mut sums_cb[row.clone()]);
+                            window_row_sums(cr, &mut scratch.prefix, &mut sums_cr[row]);
                         }
-                        window_row_sums(cb, &mut scratch.prefix, &mut sums_cb[row.clone()]);
-                        window_row_sums(cr, &mut scratch.prefix, &mut sums_cr[row]);
-                    }
-                })
+                    },
+                )
             });
         }
         {
@@ -232,14 +236,18 @@ impl ColorContrastMap {
             let factor = Disjoint::new(self.factor.as_mut_slice());
             let row_means = Disjoint::new(self.row_means.as_mut_slice());
             pool.run(parts, &|part| {
-                at_level(cpu, || {
-                    let rows = share(h, parts, part);
-                    // SAFETY: each part has its own scratch rows and writes its own rows.
-                    let scratch = unsafe { scratch.get(part) };
-                    let factor = unsafe { factor.range(rows.start * w..rows.end * w) };
-                    let means = unsafe { row_means.range(rows.clone()) };
-                    distances(shape, windows, &sums, rows, scratch, factor, means);
-                })
+                at_level(
+                    cpu,
+                    #[inline(always)]
+                    || {
+                        let rows = share(h, parts, part);
+                        // SAFETY: each part has its own scratch rows and writes its own rows.
+                        let scratch = unsafe { scratch.get(part) };
+                        let factor = unsafe { factor.range(rows.start * w..rows.end * w) };
+                        let means = unsafe { row_means.range(rows.clone()) };
+                        distances(shape, windows, &sums, rows, scratch, factor, means);
+                    },
+                )
             });
         }
         let (aw, ah) = (shape.analysis_width, shape.analysis_height);
@@ -247,22 +255,27 @@ impl ColorContrastMap {
         let factor = Disjoint::new(self.factor.as_mut_slice());
         let row_means = &self.row_means;
         pool.run(parts, &|part| {
-            at_level(cpu, || {
-                let rows = share(h, parts, part);
-                // SAFETY: each part writes its own grid rows and the analysis rows they
-                // cover.
-                let factor = unsafe { factor.range(rows.start * w..rows.end * w) };
-                let analysis_rows = 2 * rows.start..(2 * rows.end).min(ah);
-                let map = unsafe { map.range(analysis_rows.start * aw..analysis_rows.end * aw) };
-                contrast(shape, row_means, rows.clone(), factor);
-                for (y, row) in analysis_rows.zip(map.chunks_exact_mut(aw)) {
-                    // The grid row's factors, each for its two analysis columns.
-                    let factors = &factor[(y / 2 - rows.start) * w..][..w];
-                    for (pair, &factor) in row.chunks_mut(2).zip(factors) {
-                        pair.iter_mut().for_each(|e| *e *= factor);
+            at_level(
+                cpu,
+                #[inline(always)]
+                || {
+                    let rows = share(h, parts, part);
+                    // SAFETY: each part writes its own grid rows and the analysis rows they
+                    // cover.
+                    let factor = unsafe { factor.range(rows.start * w..rows.end * w) };
+                    let analysis_rows = 2 * rows.start..(2 * rows.end).min(ah);
+                    let map =
+                        unsafe { map.range(analysis_rows.start * aw..analysis_rows.end * aw) };
+                    contrast(shape, row_means, rows.clone(), factor);
+                    for (y, row) in analysis_rows.zip(map.chunks_exact_mut(aw)) {
+                        // The grid row's factors, each for its two analysis columns.
+                        let factors = &factor[(y / 2 - rows.start) * w..][..w];
+                        for (pair, &factor) in row.chunks_mut(2).zip(factors) {
+                            pair.iter_mut().for_each(|e| *e *= factor);
+                        }
                     }
-                }
-            })
+                },
+            )
         });
     }
 

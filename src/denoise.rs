@@ -63,22 +63,30 @@ impl NoiseRemover {
         };
         let log = Disjoint::new(&mut self.log);
         pool.run(parts, &|part| {
-            at_level(cpu, || {
-                // SAFETY: each part writes its own rows.
-                let dst = unsafe { log.range(pixels(part)) };
-                for (dst, &v) in dst.iter_mut().zip(&map[pixels(part)]) {
-                    *dst = fast_log2(v + floor);
-                }
-            })
+            at_level(
+                cpu,
+                #[inline(always)]
+                || {
+                    // SAFETY: each part writes its own rows.
+                    let dst = unsafe { log.range(pixels(part)) };
+                    for (dst, &v) in dst.iter_mut().zip(&map[pixels(part)]) {
+                        *dst = fast_log2(v + floor);
+                    }
+                },
+            )
         });
         for _ in 0..self.passes {
             let (src, dst) = (&self.log, Disjoint::new(&mut self.scratch));
             pool.run(parts, &|part| {
-                at_level(cpu, || {
-                    // SAFETY: each part writes its own rows.
-                    let out = unsafe { dst.range(pixels(part)) };
-                    sum_rows(src, out, (width, height), share(height, parts, part));
-                })
+                at_level(
+                    cpu,
+                    #[inline(always)]
+                    || {
+                        // SAFETY: each part writes its own rows.
+                        let out = unsafe { dst.range(pixels(part)) };
+                        sum_rows(src, out, (width, height), share(height, parts, part));
+                    },
+                )
             });
             core::mem::swap(&mut self.log, &mut self.scratch);
         }

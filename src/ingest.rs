@@ -200,24 +200,28 @@ impl Ingest {
         let out = Disjoint::new(&mut out[..self.channels * pixels]);
         let this = &*self;
         pool.run(parts, &|part| {
-            at_level(cpu, || {
-                let rows = share(height, parts, part);
-                // SAFETY: each part has its own scratch rows and writes its own rows of
-                // each plane.
-                let scratch = unsafe { this.scratch.get(part) };
-                let plane = |c: usize| {
-                    let first = c * pixels + rows.start * width;
-                    unsafe { out.range(first..first + rows.len() * width) }
-                };
-                if this.channels == 1 {
-                    let out_rows = plane(0).chunks_exact_mut(width);
-                    for (out_y, out_row) in rows.clone().zip(out_rows) {
-                        this.luma_row(frame, out_y, scratch, out_row);
+            at_level(
+                cpu,
+                #[inline(always)]
+                || {
+                    let rows = share(height, parts, part);
+                    // SAFETY: each part has its own scratch rows and writes its own rows of
+                    // each plane.
+                    let scratch = unsafe { this.scratch.get(part) };
+                    let plane = |c: usize| {
+                        let first = c * pixels + rows.start * width;
+                        unsafe { out.range(first..first + rows.len() * width) }
+                    };
+                    if this.channels == 1 {
+                        let out_rows = plane(0).chunks_exact_mut(width);
+                        for (out_y, out_row) in rows.clone().zip(out_rows) {
+                            this.luma_row(frame, out_y, scratch, out_row);
+                        }
+                    } else {
+                        this.rgb_rows(frame, rows.clone(), scratch, [plane(0), plane(1), plane(2)]);
                     }
-                } else {
-                    this.rgb_rows(frame, rows.clone(), scratch, [plane(0), plane(1), plane(2)]);
-                }
-            })
+                },
+            )
         });
     }
 

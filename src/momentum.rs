@@ -65,24 +65,28 @@ impl Momentum {
         let parts = pool.threads().min(pixels / MIN_PIXELS_PER_PART).max(1);
         let out = Disjoint::new(out);
         pool.run(parts, &|part| {
-            at_level(cpu, || {
-                let range = share(pixels, parts, part);
-                let map = |slot: usize| &maps[slot * pixels..][range.clone()];
-                // SAFETY: each part writes its own pixels.
-                let out = unsafe { out.range(range.clone()) };
-                out.copy_from_slice(map(newest));
-                if filled == 1 {
-                    return;
-                }
-                for age in 1..filled {
-                    let slot = (newest + slots - age) % slots;
-                    for (sum, &value) in out.iter_mut().zip(map(slot)) {
-                        *sum += value;
+            at_level(
+                cpu,
+                #[inline(always)]
+                || {
+                    let range = share(pixels, parts, part);
+                    let map = |slot: usize| &maps[slot * pixels..][range.clone()];
+                    // SAFETY: each part writes its own pixels.
+                    let out = unsafe { out.range(range.clone()) };
+                    out.copy_from_slice(map(newest));
+                    if filled == 1 {
+                        return;
                     }
-                }
-                let inv = 1.0 / filled as f32;
-                out.iter_mut().for_each(|v| *v *= inv);
-            })
+                    for age in 1..filled {
+                        let slot = (newest + slots - age) % slots;
+                        for (sum, &value) in out.iter_mut().zip(map(slot)) {
+                            *sum += value;
+                        }
+                    }
+                    let inv = 1.0 / filled as f32;
+                    out.iter_mut().for_each(|v| *v *= inv);
+                },
+            )
         });
     }
 }

@@ -180,22 +180,26 @@ fn search(
     let mut bests: [Option<Candidate>; MAX_THREADS as usize] = [None; MAX_THREADS as usize];
     let slots = Disjoint::new(&mut bests);
     pool.run(parts, &|part| {
-        at_level(cpu, || {
-            let mut best = None;
-            for index in share(candidates, parts, part) {
-                let u = center.0 - radius_x + (index % columns) as i32;
-                let v = center.1 - radius_y + (index / columns) as i32;
-                let Some(c) = cost(current, previous, width, height, (u, v), row_step) else {
-                    continue;
-                };
-                let candidate = (c, u.abs() + v.abs(), (u, v));
-                if beats(candidate, best) {
-                    best = Some(candidate);
+        at_level(
+            cpu,
+            #[inline(always)]
+            || {
+                let mut best = None;
+                for index in share(candidates, parts, part) {
+                    let u = center.0 - radius_x + (index % columns) as i32;
+                    let v = center.1 - radius_y + (index / columns) as i32;
+                    let Some(c) = cost(current, previous, width, height, (u, v), row_step) else {
+                        continue;
+                    };
+                    let candidate = (c, u.abs() + v.abs(), (u, v));
+                    if beats(candidate, best) {
+                        best = Some(candidate);
+                    }
                 }
-            }
-            // SAFETY: each part writes its own slot.
-            unsafe { slots.range(part..part + 1)[0] = best };
-        })
+                // SAFETY: each part writes its own slot.
+                unsafe { slots.range(part..part + 1)[0] = best };
+            },
+        )
     });
     let mut best = None;
     for candidate in bests.into_iter().flatten() {

@@ -299,7 +299,10 @@ impl<'a, T> Disjoint<'a, T> {
 
 /// Calls `f` compiled for the per-frame stages' widest level of `cpu` (AVX2 on x86-64
 /// where the CPU has it, as [`crate::Pipeline`] runs them): a part handed to a helper
-/// runs outside the AVX2 function its task was written in.
+/// runs outside the AVX2 function its task was written in. Pass `f` as
+/// `#[inline(always)] || ...`: the closure is called at two places here, and a closure
+/// left out of line is compiled for the baseline level (SSE2 on x86-64) whatever `cpu`
+/// says.
 #[inline(always)]
 pub fn at_level<R>(cpu: crate::cpu::CpuLevel, f: impl FnOnce() -> R) -> R {
     #[cfg(x86_kernels)]

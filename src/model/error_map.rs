@@ -165,26 +165,30 @@ impl ScaleFit {
         let (error, log_scale) = (Disjoint::new(&mut error[..count]), &log_scale[..count]);
         let block_sums = Disjoint::new(&mut self.block_sums);
         pool.run(parts, &|part| {
-            at_level(cpu, || {
-                let mut y_row = [0f32; BLOCK];
-                for block in share(blocks, parts, part) {
-                    let pixels = block * BLOCK..((block + 1) * BLOCK).min(count);
-                    // SAFETY: each part takes its own blocks, and their own sums.
-                    let errors = unsafe { error.range(pixels.clone()) };
-                    let logs = &log_scale[pixels];
-                    if block.is_multiple_of(FIT_EVERY) {
-                        // The fit reads the block before it is scaled.
-                        let at = block / FIT_EVERY;
-                        // SAFETY: as above.
-                        let sums = unsafe { &mut block_sums.range(at..at + 1)[0] };
-                        *sums = [0.0; 4];
-                        sums_of_block(errors, logs, &mut y_row, sums);
+            at_level(
+                cpu,
+                #[inline(always)]
+                || {
+                    let mut y_row = [0f32; BLOCK];
+                    for block in share(blocks, parts, part) {
+                        let pixels = block * BLOCK..((block + 1) * BLOCK).min(count);
+                        // SAFETY: each part takes its own blocks, and their own sums.
+                        let errors = unsafe { error.range(pixels.clone()) };
+                        let logs = &log_scale[pixels];
+                        if block.is_multiple_of(FIT_EVERY) {
+                            // The fit reads the block before it is scaled.
+                            let at = block / FIT_EVERY;
+                            // SAFETY: as above.
+                            let sums = unsafe { &mut block_sums.range(at..at + 1)[0] };
+                            *sums = [0.0; 4];
+                            sums_of_block(errors, logs, &mut y_row, sums);
+                        }
+                        for (e, &x) in errors.iter_mut().zip(logs) {
+                            *e *= fast_exp2(exponent * x);
+                        }
                     }
-                    for (e, &x) in errors.iter_mut().zip(logs) {
-                        *e *= fast_exp2(exponent * x);
-                    }
-                }
-            })
+                },
+            )
         });
         let fitted_blocks = blocks.div_ceil(FIT_EVERY);
         if fitted_blocks == 0 {
