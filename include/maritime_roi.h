@@ -255,9 +255,11 @@ typedef struct mroi_config {
    */
   mroi_simd simd;
   /**
-   * Threads of the autoencoder's CPU executor, 0..8: 0 or 1 = only the caller's
-   * thread; N >= 2 = that thread and N - 1 helpers started by `mroi_create`. The
-   * rectangles are the same for every N, and nothing is allocated per frame. Default: 1.
+   * Threads of the pipeline, 0..8: 0 or 1 = only the caller's thread; N >= 2 = that
+   * thread and N - 1 helpers started by `mroi_create`, which share each frame's work
+   * (the ingest, the autoencoder's layers on the CPU, the motion search, the colour
+   * contrast, the momentum, the noise remover). The rectangles are the same for every
+   * N, and nothing is allocated per frame. Default: 1.
    */
   uint32_t threads;
   /**
@@ -502,9 +504,11 @@ typedef struct mroi_rect {
 /**
  * Future-frame-prediction autoencoder, `|F_t - model(F_t-n .. F_t-1)|`, with the ONNX
  * model of `model_path` or `model_data`, or with neither the built-in default model
- * (`models/default.onnx`; history 4). A model of the executor's family is fitted at
- * create to any analysis resolution (its weights do not depend on the size); see
- * `models/README.md` for the contract and the model card.
+ * (`models/default-int8.onnx`, int8, run in integers; history 4; the f32 model it was
+ * quantized from, `models/default.onnx`, through `model_path` or `model_data`). A model
+ * of the executor's family is fitted at create to any analysis resolution (its weights
+ * do not depend on the size); see `models/README.md` for the contract and the model
+ * card.
  */
 #define MROI_DETECTOR_AUTOENCODER 3
 

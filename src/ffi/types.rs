@@ -255,9 +255,9 @@ pub struct mroi_config {
     pub simd: mroi_simd,
     /// Threads of the pipeline, 0..8: 0 or 1 = only the caller's thread; N >= 2 = that
     /// thread and N - 1 helpers started by `mroi_create`, which share each frame's work
-    /// (the autoencoder's layers on the CPU, the motion search, the momentum, the noise
-    /// remover). The rectangles are the same for every N, and nothing is allocated per
-    /// frame. Default: 1.
+    /// (the ingest, the autoencoder's layers on the CPU, the motion search, the colour
+    /// contrast, the momentum, the noise remover). The rectangles are the same for every
+    /// N, and nothing is allocated per frame. Default: 1.
     pub threads: u32,
     /// 1 = scale each row of grid cells rougher than the frame's median row down to
     /// that median (waves near the camera are larger in pixels), so that a score means
