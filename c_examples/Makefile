@@ -1,4 +1,4 @@
-# Builds the C demo and the C++ example against libmaritime_roi, and, where FFmpeg's
+# Builds the C demo, the C++ example and the Jetson V4L2 example against libmaritime_roi, and, where FFmpeg's
 # development files are installed (Debian: libavcodec-dev libavformat-dev libavutil-dev)
 # and the C compiler links them, the encoder example roi_encode and its checker qp_dump.
 #   make                      # uses ../target/release (run `cargo build --release` first)
@@ -35,6 +35,7 @@ DEMO ?= demo
 EXAMPLE_CPP ?= example_cpp
 ROI_ENCODE ?= roi_encode
 QP_DUMP ?= qp_dump
+JETSON_V4L2_ROI ?= jetson_v4l2_roi
 # FFmpeg's libraries for roi_encode: WITH_LIBAV=auto builds it when pkg-config finds
 # them and $(CC) links them (not so in a cross build against the host's copies).
 WITH_LIBAV ?= auto
@@ -43,7 +44,7 @@ LIBAV_LIBS := $(shell $(PKG_CONFIG) --libs libavformat libavcodec libavutil 2>/d
 ifeq ($(WITH_LIBAV),auto)
 WITH_LIBAV := $(shell printf 'int main(void){return 0;}' | $(CC) -x c - $(LIBAV_LIBS) -o /dev/null 2>/dev/null && [ -n '$(LIBAV_LIBS)' ] && echo 1 || echo 0)
 endif
-ALL = $(DEMO) $(EXAMPLE_CPP)
+ALL = $(DEMO) $(EXAMPLE_CPP) $(JETSON_V4L2_ROI)
 ifeq ($(WITH_LIBAV),1)
 ALL += $(ROI_ENCODE) $(QP_DUMP)
 endif
@@ -61,10 +62,15 @@ $(QP_DUMP): qp_dump.c
 	@[ "$(WITH_LIBAV)" = 1 ] || { echo "qp_dump needs FFmpeg's development files (Debian: apt-get install libavcodec-dev libavformat-dev libavutil-dev)" >&2; exit 1; }
 	$(CC) $(WARN_C) $(CFLAGS) $(LIBAV_CFLAGS) -o $@ qp_dump.c $(LIBAV_LIBS)
 
+# The Jetson example builds anywhere (its V4L2 structure is declared locally); on a
+# Jetson, add CFLAGS+=-DMROI_WITH_NVIDIA_V4L2 and the NVIDIA headers' folder to use them.
+$(JETSON_V4L2_ROI): jetson_v4l2_roi.c y4m_io.h $(HEADER)
+	$(CC) $(WARN_C) $(CFLAGS) $(MROI_CFLAGS) -o $@ jetson_v4l2_roi.c $(LDLIBS)
+
 $(EXAMPLE_CPP): example.cpp $(HEADER)
 	$(CXX) $(WARN_CXX) $(CXXFLAGS) $(MROI_CFLAGS) -o $@ example.cpp $(LDLIBS)
 
 clean:
-	rm -f demo example_cpp roi_encode qp_dump
+	rm -f demo example_cpp roi_encode qp_dump jetson_v4l2_roi
 
 .PHONY: all clean

@@ -41,7 +41,43 @@
 /**
  * 32-bit words of reserved space at the end of `mroi_config`.
  */
-#define MROI_CONFIG_RESERVED_WORDS 7
+#define MROI_CONFIG_RESERVED_WORDS 5
+
+/**
+ * Samples the attitude stream keeps: the newest 64; a frame older than all of them is
+ * extrapolated from the oldest (or stale).
+ */
+#define MROI_ATTITUDE_STREAM_CAPACITY 64
+
+/**
+ * Widest gap between two samples, microseconds, that a frame between them is
+ * interpolated across (1 s).
+ */
+#define MROI_ATTITUDE_MAX_GAP_US 1000000
+
+/**
+ * How far ahead of the newest sample or frame a sample may lie, microseconds (10 s):
+ * later ones are refused as a clock error.
+ */
+#define MROI_ATTITUDE_MAX_LEAD_US 10000000
+
+/**
+ * MAVLink `GIMBAL_DEVICE_FLAGS_YAW_LOCK` (16): yaw held against north; without
+ * `MROI_GIMBAL_YAW_IN_VEHICLE_FRAME` it means the quaternion's yaw is in the earth frame.
+ */
+#define MROI_GIMBAL_YAW_LOCK 16
+
+/**
+ * MAVLink `GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME` (32): the quaternion's yaw is
+ * against the vehicle's heading.
+ */
+#define MROI_GIMBAL_YAW_IN_VEHICLE_FRAME 32
+
+/**
+ * MAVLink `GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME` (64): the quaternion's yaw is against
+ * north.
+ */
+#define MROI_GIMBAL_YAW_IN_EARTH_FRAME 64
 
 /**
  * A region-of-interest proposer (opaque). Create with `mroi_create`, free with
@@ -296,6 +332,23 @@ typedef struct mroi_config {
    */
   mroi_local_contrast local_contrast;
   /**
+   * For encoders that take only a few regions per frame (the Jetson's V4L2 encoder
+   * takes 8): cover the best cells with at most this many rectangles, their union
+   * holding no more grid cells than the bandwidth share selects (the budget stays an
+   * area, not a count of rectangles), each with the mean score of the best cells in
+   * it; `max_rois` and `align_px` apply after. 0 = off (`merge` and `max_rois` as
+   * documented). Default: 0.
+   */
+  uint32_t max_regions;
+  /**
+   * Attitude stream (`mroi_push_attitude`): how far past its first or last sample, in
+   * microseconds, a frame's attitude is extrapolated (from the rate of the two
+   * nearest samples, at most one sample interval ahead); a frame further away has no
+   * attitude (`MROI_ATTITUDE_STALE`). 0 = interpolate only; at most 10000000.
+   * Default: 100000.
+   */
+  uint32_t attitude_extrapolation_us;
+  /**
    * Reserved for later versions; must be zero. Default: zeros.
    */
   uint32_t reserved[MROI_CONFIG_RESERVED_WORDS];
@@ -326,16 +379,20 @@ typedef struct mroi_frame {
    */
   uint32_t strides[3];
   /**
-   * Capture time in microseconds (informational).
+   * Capture time in microseconds, in the clock of the attitude samples
+   * (`mroi_attitude_sample.pts_us`): a frame pushed without an attitude takes the
+   * stream's at this time.
    */
   int64_t timestamp_us;
 } mroi_frame;
 
 /**
- * Camera attitude, SI units; NaN = unknown (the horizon cutter is then off for the
- * frame). From MAVLink: `ATTITUDE.pitch` plus the gimbal's pitch gives `pitch_rad`,
- * `ATTITUDE.roll` (plus gimbal roll) gives `roll_rad`, `GLOBAL_POSITION_INT.relative_alt
- * / 1000.0` gives `altitude_m` over water at take-off level. From SeaDronesSee:
+ * Camera attitude passed with a frame, SI units; NaN = unknown (the frame then takes
+ * the attitude stream's, if any). Pitch and roll are the camera's own Z-Y-X angles
+ * against the horizon; a vehicle's and a gimbal's angles cannot simply be added (only
+ * with roll near zero), and a camera looking straight down has no unique roll: for
+ * telemetry from an aircraft push samples with `mroi_push_attitude` and the
+ * `mroi_attitude_from_*` adapters instead. From SeaDronesSee metadata:
  * `pitch_rad = -gimbal_pitch(degrees) * pi / 180`, `altitude_m = height_above_takeoff(meter)`.
  */
 typedef struct mroi_attitude {
@@ -389,6 +446,111 @@ typedef struct mroi_rect {
    */
   float score;
 } mroi_rect;
+
+/**
+ * One sample of the attitude stream (`mroi_push_attitude`): when, which way the
+ * camera looks, how high it is. Fill it from what the aircraft sends with the
+ * `mroi_attitude_from_*` adapters, or directly.
+ */
+typedef struct mroi_attitude_sample {
+  /**
+   * Time in the frames' clock (the clock of `mroi_frame.timestamp_us`), microseconds.
+   */
+  int64_t pts_us;
+  /**
+   * The camera's orientation as a unit quaternion `{w, x, y, z}` (norm within 0.001
+   * of 1) that rotates the camera's axes into the local level frame. Camera axes: x
+   * along the optical axis, y to the image's right, z to its bottom (forward-right-
+   * down, as an aircraft's body); local level frame: north, east, down (NED). `{1, 0,
+   * 0, 0}` is a level camera looking north; pitch -90 degrees looks straight down.
+   */
+  float orientation[4];
+  /**
+   * Height of the camera above the water in metres (negative is taken as 0). Over
+   * the sea take a height above the water (a barometric or GNSS height above mean
+   * sea level, MISB tag 15), not MAVLink's `GLOBAL_POSITION_INT.relative_alt`, which
+   * is above the home point (a ship's deck).
+   */
+  float height_m;
+} mroi_attitude_sample;
+
+/**
+ * Where a frame's attitude came from (`mroi_frame_info.attitude_source`).
+ */
+typedef uint32_t mroi_attitude_source;
+
+/**
+ * What the last pushed frame was given (`mroi_get_frame_info`).
+ */
+typedef struct mroi_frame_info {
+  /**
+   * `sizeof(mroi_frame_info)`, set by the caller.
+   */
+  uint32_t struct_size;
+  /**
+   * Where its attitude came from, `MROI_ATTITUDE_*`.
+   */
+  mroi_attitude_source attitude_source;
+  /**
+   * The frame's `timestamp_us`.
+   */
+  int64_t pts_us;
+  /**
+   * Microseconds from the frame to the nearest sample its attitude used (0 for
+   * `MROI_ATTITUDE_FRAME`; for `MROI_ATTITUDE_STALE` the nearest sample's distance;
+   * -1 for `MROI_ATTITUDE_NONE`).
+   */
+  int64_t attitude_age_us;
+  /**
+   * 1 when the horizon cutter ran on the frame (an attitude and a focal length).
+   */
+  uint32_t horizon_known;
+  /**
+   * Rectangles the frame gave (what `mroi_get_rois` copies).
+   */
+  uint32_t roi_count;
+} mroi_frame_info;
+
+/**
+ * The values of one MISB ST 0601 packet that make an attitude (`mroi_attitude_from_klv`);
+ * NaN where the packet lacks them.
+ */
+typedef struct mroi_klv_values {
+  /**
+   * Tag 2, microseconds since 1970-01-01 UTC; 0 when absent.
+   */
+  uint64_t precision_time_us;
+  /**
+   * Tag 5: platform heading, degrees clockwise from north, 0..360.
+   */
+  double platform_heading_deg;
+  /**
+   * Tag 6, or 90 where 6 is absent or out of range: platform pitch, degrees,
+   * positive nose up.
+   */
+  double platform_pitch_deg;
+  /**
+   * Tag 7, or 91 where 7 is absent or out of range: platform roll, degrees,
+   * positive right wing down.
+   */
+  double platform_roll_deg;
+  /**
+   * Tag 15: sensor true altitude, metres above mean sea level.
+   */
+  double sensor_true_altitude_m;
+  /**
+   * Tag 18: sensor azimuth relative to the platform's nose, degrees, 0..360.
+   */
+  double sensor_relative_azimuth_deg;
+  /**
+   * Tag 19: sensor elevation relative to the platform, degrees, -180..180.
+   */
+  double sensor_relative_elevation_deg;
+  /**
+   * Tag 20: sensor roll relative to the platform, degrees, 0..360.
+   */
+  double sensor_relative_roll_deg;
+} mroi_klv_values;
 
 /**
  * Success.
@@ -594,6 +756,35 @@ typedef struct mroi_rect {
  */
 #define MROI_TENSOR_F16 1
 
+/**
+ * No attitude: none passed with the frame and no samples in the stream (the horizon
+ * cutter was off).
+ */
+#define MROI_ATTITUDE_NONE 0
+
+/**
+ * The attitude passed with the frame to `mroi_push_frame`.
+ */
+#define MROI_ATTITUDE_FRAME 1
+
+/**
+ * Interpolated from the stream's samples around the frame's time.
+ */
+#define MROI_ATTITUDE_INTERPOLATED 2
+
+/**
+ * Extrapolated past the stream's first or last sample, within
+ * `mroi_config.attitude_extrapolation_us`.
+ */
+#define MROI_ATTITUDE_EXTRAPOLATED 3
+
+/**
+ * The stream has samples but none near enough to the frame's time (past the
+ * extrapolation limit, or in a gap wider than `MROI_ATTITUDE_MAX_GAP_US`): no attitude,
+ * the horizon cutter was off.
+ */
+#define MROI_ATTITUDE_STALE 4
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -663,6 +854,34 @@ mroi_status mroi_get_qp_map(const struct mroi_context *ctx,
                             int8_t weakest_offset);
 
 /**
+ * Writes the last frame's rectangles as a segment map, for encoders that take a
+ * segment per block and a QP offset per segment (SVT-AV1's ROI map: `block_px` 64,
+ * at most 8 segments; libvpx/VP9 segmentation: 8 segments): `segments[cols * rows]`,
+ * one segment index per block (row-major, `cols = ceil(width / block_px)`, `rows =
+ * ceil(height / block_px)`), and `seg_qp[0..*count]`, each segment's QP offset
+ * (-51..=51, negative = better). Segment 0 is offset 0, every block outside the
+ * rectangles; the blocks of a rectangle take the other segment whose offset is nearest
+ * to theirs in `mroi_get_qp_map`, with `max_segments - 1` (1..=7) levels spread evenly
+ * from `weakest_offset` to `best_offset` (equal levels merged, so `*count` may be
+ * less). `seg_qp` must hold `max_segments` (1..=8) entries. Never allocates; on an
+ * error nothing is written.
+ *
+ * # Safety
+ * `ctx` comes from `mroi_create`; `segments` has room for `cols * rows` bytes,
+ * `seg_qp` for `max_segments`; `count` is writable.
+ */
+mroi_status mroi_get_segment_map(const struct mroi_context *ctx,
+                                 uint32_t block_px,
+                                 uint8_t *segments,
+                                 uint32_t cols,
+                                 uint32_t rows,
+                                 int8_t best_offset,
+                                 int8_t weakest_offset,
+                                 uint32_t max_segments,
+                                 int8_t *seg_qp,
+                                 uint32_t *count);
+
+/**
  * The last frame's horizon line in input pixels: the row where it crosses x = 0
  * (`*y_left`) and x = width (`*y_right`); rows may lie outside the frame.
  * `MROI_ERROR_NO_HORIZON` when the last frame had no usable attitude or the config no
@@ -680,8 +899,9 @@ const char *mroi_status_str(mroi_status status);
 
 /**
  * The message of the last failed call on `ctx` (empty if none), in a fixed buffer inside
- * the context, valid until the next call on it. With NULL: the last failed
- * `mroi_create` on this thread. Never NULL.
+ * the context, valid until the next call on it. With NULL: the last failed call
+ * without a context on this thread (`mroi_create`, the `mroi_attitude_from_*`
+ * adapters). Never NULL.
  *
  * # Safety
  * `ctx` is NULL or comes from `mroi_create`.
@@ -701,6 +921,120 @@ uint32_t mroi_version(void);
  * `ctx` is NULL or points to NULL or to a context from `mroi_create`.
  */
 void mroi_destroy(struct mroi_context **ctx);
+
+/**
+ * Adds one sample to the context's attitude stream. Samples come in time order
+ * (`pts_us` strictly increasing); a duplicate or older time, NaN or infinity, a
+ * quaternion whose norm is not within 0.001 of 1, or a time more than
+ * `MROI_ATTITUDE_MAX_LEAD_US` ahead of the newest sample or frame is refused with
+ * `MROI_ERROR_INVALID_ARGUMENT` and the stream stays as it was. A frame pushed with
+ * a NULL attitude (or NaN in it) then takes the stream's attitude at its
+ * `timestamp_us`: interpolated between the samples around it, extrapolated at most
+ * `mroi_config.attitude_extrapolation_us` past them, otherwise none (see
+ * `mroi_get_frame_info`). Never allocates.
+ *
+ * # Safety
+ * `ctx` comes from `mroi_create`; `sample` is NULL or readable.
+ */
+mroi_status mroi_push_attitude(struct mroi_context *ctx, const struct mroi_attitude_sample *sample);
+
+/**
+ * Describes the last frame `mroi_push_frame` took: its time, where its attitude came
+ * from and how old it was, whether the horizon cutter ran, how many rectangles it
+ * gave. Before the first frame: `MROI_ATTITUDE_NONE` and zeros. `info->struct_size`
+ * must be at least `sizeof(mroi_frame_info)` (`MROI_ERROR_STRUCT_SIZE` otherwise); the
+ * fields of this version are written, `struct_size` is kept.
+ *
+ * # Safety
+ * `ctx` comes from `mroi_create`; `info` is NULL or points to `info->struct_size`
+ * writable bytes.
+ */
+mroi_status mroi_get_frame_info(const struct mroi_context *ctx, struct mroi_frame_info *info);
+
+/**
+ * A sample from MAVLink `ATTITUDE` (#30: `roll`, `pitch`, `yaw` in radians, Z-Y-X
+ * against north-east-down, pitch positive nose up, roll positive right wing down) for
+ * a camera on a fixed mount: `mount` is the camera's orientation against the
+ * vehicle's forward-right-down body axes as a unit quaternion `{w, x, y, z}` (NULL: the
+ * camera looks along the nose, upright; a camera looking straight down is a pitch of
+ * -90 degrees). The rotations are composed, not added, so a rolled vehicle tilts a
+ * down-looking camera sideways. `height_m` as in `mroi_attitude_sample`. NaN,
+ * infinity or a non-unit `mount`: `MROI_ERROR_INVALID_ARGUMENT`, `*out` untouched;
+ * the message in `mroi_last_error(NULL)`.
+ *
+ * # Safety
+ * `mount` is NULL or points to 4 floats; `out` is NULL or writable.
+ */
+mroi_status mroi_attitude_from_mavlink(int64_t pts_us,
+                                       float roll_rad,
+                                       float pitch_rad,
+                                       float yaw_rad,
+                                       const float *mount,
+                                       float height_m,
+                                       struct mroi_attitude_sample *out);
+
+/**
+ * A sample from MAVLink `GIMBAL_DEVICE_ATTITUDE_STATUS` (#285): `q` its quaternion
+ * `{w, x, y, z}` (the camera's forward-right-down axes, roll and pitch against the
+ * horizon) and `flags` its `flags`. With `MROI_GIMBAL_YAW_IN_EARTH_FRAME`, or
+ * `MROI_GIMBAL_YAW_LOCK` without `MROI_GIMBAL_YAW_IN_VEHICLE_FRAME`, its yaw is against
+ * north; otherwise against the vehicle's heading, and `vehicle_yaw_rad` (the latest
+ * `ATTITUDE.yaw`) is added (it must then be finite; the horizon does not depend on the
+ * heading, so an old value does no harm to it). `height_m` as in
+ * `mroi_attitude_sample`. Bad input: `MROI_ERROR_INVALID_ARGUMENT` (or
+ * `MROI_ERROR_NULL_POINTER`), `*out` untouched.
+ *
+ * # Safety
+ * `q` is NULL or points to 4 floats; `out` is NULL or writable.
+ */
+mroi_status mroi_attitude_from_mavlink_gimbal(int64_t pts_us,
+                                              const float *q,
+                                              uint32_t flags,
+                                              float vehicle_yaw_rad,
+                                              float height_m,
+                                              struct mroi_attitude_sample *out);
+
+/**
+ * A sample from DJI Payload SDK gimbal angles (`DJI_FC_SUBSCRIPTION_TOPIC_GIMBAL_ANGLES`,
+ * a `T_DjiVector3f` in degrees against the ground frame: `x` = pitch, positive up, -90
+ * = straight down; `y` = roll; `z` = yaw from north), applied yaw, then pitch, then
+ * roll (Z-Y-X). `height_m` as in `mroi_attitude_sample` (not the SDK's altitude above
+ * the take-off point when that was a deck). Bad input: `MROI_ERROR_INVALID_ARGUMENT`,
+ * `*out` untouched.
+ *
+ * # Safety
+ * `out` is NULL or writable.
+ */
+mroi_status mroi_attitude_from_dji_gimbal(int64_t pts_us,
+                                          float x_pitch_deg,
+                                          float y_roll_deg,
+                                          float z_yaw_deg,
+                                          float height_m,
+                                          struct mroi_attitude_sample *out);
+
+/**
+ * Parses one MISB ST 0601 UAS Datalink Local Set packet (`packet[0..size]`: the 16-byte
+ * key through the checksum, as FFmpeg's demuxer gives a KLV data stream's packet) and
+ * makes the sample at `pts_us` (the packet's time in the frames' clock, from the
+ * demuxer; the packet's own tag 2 time is in `values`). Reads tags 2, 5, 6, 7, 15, 18,
+ * 19, 20, 90, 91 (90 and 91 where 6 and 7 hold their out-of-range value); skips unknown
+ * tags; verifies the checksum (tag 1, last). The camera is the platform's rotation
+ * (heading, pitch, roll) times the sensor's relative one (azimuth, elevation, roll);
+ * its height is the sensor's true altitude (tag 15, above mean sea level). `values`
+ * (may be NULL) receives every value read, also when no sample can be made. A
+ * truncated or malformed packet, a wrong checksum, or one without platform pitch,
+ * roll or sensor altitude: `MROI_ERROR_INVALID_ARGUMENT` with a message in
+ * `mroi_last_error(NULL)`, `*out` untouched. Never allocates.
+ *
+ * # Safety
+ * `packet` points to `size` readable bytes; `out` is writable; `values` is NULL or
+ * writable.
+ */
+mroi_status mroi_attitude_from_klv(const uint8_t *packet,
+                                   size_t size,
+                                   int64_t pts_us,
+                                   struct mroi_attitude_sample *out,
+                                   struct mroi_klv_values *values);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../fuzz"
 seconds=${1:-60}
-for target in c_api_sequence model_bytes readers; do
+for target in c_api_sequence model_bytes readers klv; do
     corpus=corpus/$target
     mkdir -p "$corpus"
     seeds=()

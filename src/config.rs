@@ -22,6 +22,10 @@ pub const MAX_ALIGN: u32 = 512;
 pub const MAX_THREADS: u32 = 8;
 /// Analysis width that the automatic downscale aims for.
 pub const AUTO_ANALYSIS_WIDTH: u32 = 960;
+/// Default of [`Config::attitude_extrapolation_us`]: 100 ms, two samples at 20 Hz.
+pub const DEFAULT_ATTITUDE_EXTRAPOLATION_US: u32 = 100_000;
+/// Largest [`Config::attitude_extrapolation_us`]: 10 s.
+pub const MAX_ATTITUDE_EXTRAPOLATION_US: u32 = 10_000_000;
 
 /// Layout of the pixels of an input frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -140,6 +144,14 @@ pub struct Config {
     pub bandwidth: f32,
     /// At most this many rectangles; 0 = no limit beyond the selected cells.
     pub max_rois: u32,
+    /// Cover the selected cells' budget with at most this many rectangles, their union
+    /// no larger than the selection (for encoders that take only a few regions; see
+    /// [`crate::merge`]); 0 = off.
+    pub max_regions: u32,
+    /// How far, in microseconds, a frame's attitude may be extrapolated past the
+    /// attitude stream's first or last sample; frames further from every sample get no
+    /// attitude (0 = interpolate only).
+    pub attitude_extrapolation_us: u32,
     /// Merge selected cells that touch (also at corners) into one rectangle.
     pub merge: bool,
     /// Error maps averaged by the frame momentum (paper: 2).
@@ -297,6 +309,8 @@ impl Config {
             grid_rows: 27,
             bandwidth: 0.05,
             max_rois: 0,
+            max_regions: 0,
+            attitude_extrapolation_us: DEFAULT_ATTITUDE_EXTRAPOLATION_US,
             merge: false,
             momentum: 2,
             motion: Motion::Auto,
@@ -369,6 +383,18 @@ impl Config {
         in_range("gmm_history", self.gmm_history, 1, 1_000_000)?;
         in_range("threads", self.threads, 1, MAX_THREADS)?;
         in_range("whole_objects", self.whole_objects, 0, 100)?;
+        in_range(
+            "max_regions",
+            self.max_regions,
+            0,
+            MAX_GRID_SIDE * MAX_GRID_SIDE,
+        )?;
+        in_range(
+            "attitude_extrapolation_us",
+            self.attitude_extrapolation_us,
+            0,
+            MAX_ATTITUDE_EXTRAPOLATION_US,
+        )?;
         if !(self.bandwidth > 0.0 && self.bandwidth <= 1.0) {
             return Err(error!(
                 InvalidArgument,
@@ -477,7 +503,7 @@ mod tests {
     #[test]
     fn rejects_out_of_range_fields() {
         let base = Config::new(640, 480, PixelFormat::Nv12);
-        let cases: [fn(&mut Config); 18] = [
+        let cases: [fn(&mut Config); 19] = [
             |c| c.width = 0,
             |c| c.height = MAX_FRAME_SIDE + 1,
             |c| c.width = 641,
@@ -496,6 +522,7 @@ mod tests {
             |c| c.downscale = 17,
             |c| c.downscale = 16,
             |c| c.whole_objects = 101,
+            |c| c.attitude_extrapolation_us = MAX_ATTITUDE_EXTRAPOLATION_US + 1,
         ];
         for (index, mutate) in cases.iter().enumerate() {
             let mut config = base.clone();

@@ -4,7 +4,9 @@
 //! `acos(R / (R + h))`; the line is solved per column, so the Earth's curvature and a
 //! camera rolled past 90 degrees are handled too.
 
-use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
+use nalgebra::{Matrix3, Vector3};
+
+use crate::attitude::{euler_zyx, CameraPose};
 
 /// Mean Earth radius in metres.
 pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
@@ -26,6 +28,23 @@ impl Attitude {
     /// Whether the fields the cutter needs are known (not NaN).
     pub fn is_known(&self) -> bool {
         !(self.altitude_m.is_nan() || self.pitch_rad.is_nan() || self.roll_rad.is_nan())
+    }
+
+    /// The pose of a known attitude: pitch and roll as Z-Y-X angles of the camera's
+    /// axes (forward-right-down) against north-east-down, yaw 0 where unknown.
+    pub fn pose(&self) -> Option<CameraPose> {
+        if !self.is_known() {
+            return None;
+        }
+        let yaw = if self.yaw_rad.is_finite() {
+            self.yaw_rad
+        } else {
+            0.0
+        };
+        Some(CameraPose {
+            camera_to_ned: euler_zyx(self.roll_rad as f64, self.pitch_rad as f64, yaw as f64),
+            height_m: (self.altitude_m as f64).max(0.0),
+        })
     }
 
     /// An attitude from SeaDronesSee-style metadata: altitude in metres and gimbal
@@ -63,23 +82,28 @@ impl Horizon {
     /// The horizon of a `width x height` pinhole camera with focal length `focal_px`
     /// (principal point at the centre), or `None` if the attitude is unknown.
     pub fn new(attitude: &Attitude, focal_px: f64, width: f64, height: f64) -> Option<Self> {
-        if !attitude.is_known() || focal_px.is_nan() || focal_px <= 0.0 {
+        Self::from_pose(&attitude.pose()?, focal_px, width, height)
+    }
+
+    /// The horizon of a camera in `pose` (its full rotation: no Euler angles, so a
+    /// camera looking straight down is exact), or `None` without a focal length.
+    pub fn from_pose(pose: &CameraPose, focal_px: f64, width: f64, height: f64) -> Option<Self> {
+        if focal_px.is_nan() || focal_px <= 0.0 {
             return None;
         }
-        // Level camera: right = -y, down = -z, forward = x (columns of the matrix).
-        let level = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
-        let pitch = Rotation3::from_axis_angle(&Vector3::y_axis(), -(attitude.pitch_rad as f64));
-        let roll = Rotation3::from_axis_angle(
-            &Unit::new_unchecked(Vector3::z()),
-            attitude.roll_rad as f64,
-        );
-        let rotation = pitch.matrix() * level * roll.matrix();
+        // Pixel ray (right, down, along the axis) to the camera's forward-right-down
+        // axes, then to north-east-down, then to this module's world (x forward =
+        // north, y left = west, z up).
+        let pixel_to_camera = Matrix3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+        let ned_to_world = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+        let camera_to_ned = pose.camera_to_ned.to_rotation_matrix();
+        let rotation = ned_to_world * camera_to_ned.matrix() * pixel_to_camera;
         Some(Self {
             rotation,
             focal_px,
             cx: width / 2.0,
             cy: height / 2.0,
-            sin_dip: dip_angle(attitude.altitude_m as f64).sin(),
+            sin_dip: dip_angle(pose.height_m).sin(),
         })
     }
 
@@ -449,6 +473,36 @@ mod tests {
         assert_eq!(start, 0.0);
         assert!(end > 0.0 && end < H, "{end}");
         assert!(horizon.sees_sea(W / 2.0, 1.0));
+    }
+
+    #[test]
+    fn a_pose_looking_straight_down_sees_sea_everywhere_whatever_its_heading() {
+        for yaw_deg in [0.0f64, 37.0, 180.0] {
+            let pose = CameraPose {
+                camera_to_ned: euler_zyx(0.0, -core::f64::consts::FRAC_PI_2, yaw_deg.to_radians()),
+                height_m: 80.0,
+            };
+            let horizon = Horizon::from_pose(&pose, F, W, H).unwrap();
+            for (x, y) in [(0.0, 0.0), (W, 0.0), (W / 2.0, H / 2.0), (0.0, H), (W, H)] {
+                assert!(horizon.sees_sea(x, y), "yaw {yaw_deg}: ({x}, {y})");
+            }
+            assert_eq!(horizon.sea_rows(W / 2.0, H, 0.0), (0.0, H));
+        }
+    }
+
+    #[test]
+    fn the_pose_of_an_attitude_gives_its_horizon_and_the_heading_does_not_move_it() {
+        let a = attitude(30.0, -12.0, 20.0);
+        let line = |h: &Horizon| (h.row_at(0.0).unwrap(), h.row_at(W).unwrap());
+        let from_attitude = Horizon::new(&a, F, W, H).unwrap();
+        let mut turned = a;
+        turned.yaw_rad = 2.0;
+        let from_turned = Horizon::new(&turned, F, W, H).unwrap();
+        let (l1, r1) = line(&from_attitude);
+        let (l2, r2) = line(&from_turned);
+        assert!((l1 - l2).abs() < 1e-6 && (r1 - r2).abs() < 1e-6);
+        // Roll 20 degrees: the line's slope is tan(20 degrees), right side up.
+        assert!(((l1 - r1) / W - 20f64.to_radians().tan()).abs() < 1e-3);
     }
 
     #[test]

@@ -16,6 +16,7 @@
 //! | C API: checks, status codes, panics | [`ffi`] |
 //! | errors that never allocate | [`error`] |
 //! | configuration | [`config`] |
+//! | the attitude stream and what aircraft send | [`attitude`] |
 //! | the CPU's vector level | [`cpu`] |
 //! | frame ingest and downscale | [`ingest`] |
 //! | camera-motion compensation | [`motion`] |
@@ -40,6 +41,8 @@
 // large `Err` variant is the price, paid only on the error path.
 #![allow(clippy::result_large_err)]
 
+/// cbindgen:ignore
+pub mod attitude;
 /// cbindgen:ignore
 mod backend;
 /// cbindgen:ignore

@@ -1,7 +1,17 @@
 //! Merge and align: selected cells become rectangles in input pixels. With merging,
 //! cells that touch (also at corners) become one rectangle, ranked by the mean score of
-//! its cells and trimmed to `max_rois`; rectangles are cut to the sea side of the
-//! horizon and optionally grown to the encoder's block size.
+//! its cells and trimmed to `max_rois`; with a region limit (`max_regions`, for
+//! encoders that take only a few rectangles), the best cells are covered by at most
+//! that many rectangles whose union holds no more cells than were selected. Rectangles
+//! are cut to the sea side of the horizon and optionally grown to the encoder's block
+//! size.
+//!
+//! The region limit: the selection's best `k` cells are grouped into 8-connected
+//! components, whose bounding boxes are merged pairwise, always the pair whose union
+//! adds the least area, until at most `max_regions` remain; `k` is the largest count
+//! (found by bisection) whose cover fits the area of the whole selection. So the budget
+//! stays an area (the bandwidth share), and the boxes hold the most of the best cells a
+//! greedy cover can. Each box is scored by the mean of the chosen cells inside it.
 //!
 //! Merging labels the 8-connected components of the selected cells with a flood fill.
 //! For bounding rectangles this is equivalent to Suzuki & Abe's border following
@@ -47,6 +57,22 @@ struct CellBox {
 }
 
 impl CellBox {
+    /// Area in cells.
+    fn area(&self) -> u32 {
+        (self.col1 - self.col0) * (self.row1 - self.row0)
+    }
+
+    /// The bounding box of both (score: 0, set later).
+    fn union(&self, other: &CellBox) -> CellBox {
+        CellBox {
+            col0: self.col0.min(other.col0),
+            row0: self.row0.min(other.row0),
+            col1: self.col1.max(other.col1),
+            row1: self.row1.max(other.row1),
+            score: 0.0,
+        }
+    }
+
     fn contains(&self, other: &CellBox) -> bool {
         self.col0 <= other.col0
             && self.row0 <= other.row0
@@ -62,6 +88,9 @@ pub struct MergeOptions {
     pub merge: bool,
     /// At most this many rectangles (0 = no limit).
     pub max_rois: usize,
+    /// Cover the best cells with at most this many rectangles within the selection's
+    /// area (0 = off).
+    pub max_regions: usize,
     /// Block size to grow rectangles to (0 = off).
     pub align_px: u32,
     /// Input frame size.
@@ -106,7 +135,9 @@ impl Merger {
         out: &mut Vec<Rect>,
     ) {
         self.boxes.clear();
-        if options.merge {
+        if options.max_regions > 0 {
+            self.cover_with_regions(grid, selected, options.max_regions);
+        } else if options.merge {
             self.merge_components(grid, selected);
         } else {
             for &cell in selected {
@@ -134,6 +165,94 @@ impl Merger {
                 out.push(rect);
             }
         }
+    }
+
+    /// The boxes of the region limit (module documentation) in `self.boxes`, best first.
+    fn cover_with_regions(&mut self, grid: &Grid, selected: &[u32], max_regions: usize) {
+        let budget = selected.len();
+        if budget == 0 {
+            return;
+        }
+        // One cell always fits; the cover's area grows with k, so bisect for the largest
+        // k within the budget.
+        let mut fits = 1;
+        if self.cover(grid, &selected[..budget], max_regions) <= budget {
+            fits = budget;
+        } else {
+            let mut too_many = budget;
+            while too_many - fits > 1 {
+                let middle = fits + (too_many - fits) / 2;
+                if self.cover(grid, &selected[..middle], max_regions) <= budget {
+                    fits = middle;
+                } else {
+                    too_many = middle;
+                }
+            }
+            self.cover(grid, &selected[..fits], max_regions);
+        }
+        // Each box's score: the mean of the chosen cells inside it.
+        let cols = grid.cols as u32;
+        for cell_box in &mut self.boxes {
+            let (mut sum, mut count) = (0.0f32, 0u32);
+            for &cell in &selected[..fits] {
+                let (col, row) = (cell % cols, cell / cols);
+                if (cell_box.col0..cell_box.col1).contains(&col)
+                    && (cell_box.row0..cell_box.row1).contains(&row)
+                {
+                    sum += grid.scores[cell as usize];
+                    count += 1;
+                }
+            }
+            cell_box.score = sum / count.max(1) as f32;
+        }
+        sort_best_first(&mut self.boxes);
+    }
+
+    /// Covers `cells` with at most `max_regions` boxes in `self.boxes` (their components'
+    /// bounding boxes, merged pairwise by least added area); returns the cells their
+    /// union holds.
+    fn cover(&mut self, grid: &Grid, cells: &[u32], max_regions: usize) -> usize {
+        self.boxes.clear();
+        self.merge_components(grid, cells);
+        while self.boxes.len() > max_regions {
+            let (mut best, mut best_added) = ((0, 1), i64::MAX);
+            for first in 0..self.boxes.len() {
+                for second in first + 1..self.boxes.len() {
+                    let (a, b) = (&self.boxes[first], &self.boxes[second]);
+                    let added = a.union(b).area() as i64 - a.area() as i64 - b.area() as i64;
+                    if added < best_added {
+                        (best, best_added) = ((first, second), added);
+                    }
+                }
+            }
+            let union = self.boxes[best.0].union(&self.boxes[best.1]);
+            self.boxes[best.0] = union;
+            self.boxes.swap_remove(best.1);
+            // Boxes the union now holds add nothing.
+            let mut kept = 0;
+            for index in 0..self.boxes.len() {
+                let candidate = self.boxes[index];
+                if index == best.0 || !union.contains(&candidate) {
+                    self.boxes[kept] = candidate;
+                    kept += 1;
+                }
+            }
+            self.boxes.truncate(kept);
+        }
+        // The union's cells, counted on the (free again) visited flags.
+        self.visited.fill(false);
+        let cols = grid.cols;
+        let mut covered = 0;
+        for cell_box in &self.boxes {
+            for row in cell_box.row0..cell_box.row1 {
+                for col in cell_box.col0..cell_box.col1 {
+                    let flag = &mut self.visited[row as usize * cols + col as usize];
+                    covered += usize::from(!*flag);
+                    *flag = true;
+                }
+            }
+        }
+        covered
     }
 
     fn merge_components(&mut self, grid: &Grid, selected: &[u32]) {
@@ -204,13 +323,18 @@ impl Merger {
             }
         }
         self.boxes.truncate(kept);
-        self.boxes.sort_unstable_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then(a.row0.cmp(&b.row0))
-                .then(a.col0.cmp(&b.col0))
-        });
+        sort_best_first(&mut self.boxes);
     }
+}
+
+/// Sorts boxes by score, best first; ties top-left first.
+fn sort_best_first(boxes: &mut [CellBox]) {
+    boxes.sort_unstable_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(a.row0.cmp(&b.row0))
+            .then(a.col0.cmp(&b.col0))
+    });
 }
 
 /// A cell box in input pixels, cut to the sea rows of its columns and aligned.
@@ -306,6 +430,7 @@ mod tests {
         MergeOptions {
             merge,
             max_rois,
+            max_regions: 0,
             align_px,
             frame_size: size,
             downscale: 1,
@@ -393,6 +518,37 @@ mod tests {
             &mut out,
         );
         assert_eq!(out.len(), 1);
+    }
+
+    #[test]
+    fn the_region_limit_merges_the_nearest_boxes_and_keeps_the_union_within_the_budget() {
+        // 10 x 4 grid: blob A = cells (0,0) and (1,0), B = (3,0), C = (9,3); budget 4.
+        let mut scores = [0.0f32; 40];
+        let cells = [0u32, 1, 3, 39];
+        for (cell, score) in cells.iter().zip([0.9, 0.8, 0.7, 0.6]) {
+            scores[*cell as usize] = score;
+        }
+        let grid = grid_with_scores(10, 4, &scores);
+        let mut merger = Merger::new(40).unwrap();
+        let mut out = Vec::with_capacity(40);
+        let mut limited = options(false, 0, 0, (100, 40));
+        limited.max_regions = 2;
+        merger.run(&grid, &cells, &inactive_mask(100, 40), &limited, &mut out);
+        // Covering C as well would need a third box or 2 + 1 + 1 + the gap's cells:
+        // the best three cells fit in A and B (3 cells), all four do not.
+        let boxes: Vec<_> = out.iter().map(|r| (r.x, r.y, r.width, r.height)).collect();
+        assert_eq!(boxes, [(0, 0, 20, 10), (30, 0, 10, 10)]);
+        assert!((out[0].score - 0.85).abs() < 1e-6 && (out[1].score - 0.7).abs() < 1e-6);
+        // One region: A and B merged (the cheapest union, 4 cells), C left out.
+        limited.max_regions = 1;
+        merger.run(&grid, &cells, &inactive_mask(100, 40), &limited, &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (0, 0, 40, 10));
+        assert!((out[0].score - 0.8).abs() < 1e-6);
+        // Enough regions: every component its own box, as merging gives.
+        limited.max_regions = 8;
+        merger.run(&grid, &cells, &inactive_mask(100, 40), &limited, &mut out);
+        assert_eq!(out.len(), 3);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! contrast -> momentum -> sky mask -> noise remover -> grid -> select -> merge / align.
 //! This is the safe Rust API; the C API wraps it.
 
+use crate::attitude::{AttitudeSample, AttitudeSource, AttitudeStream, CameraPose, FrameAttitude};
 use crate::backend::Backend;
 use crate::color::ColorContrastMap;
 use crate::config::{Config, DetectorKind, Layout};
@@ -44,6 +45,10 @@ pub struct Pipeline {
     rois: Vec<Rect>,
     frames_pushed: u64,
     ready: bool,
+    /// The attitude samples pushed with [`Pipeline::push_attitude`].
+    stream: AttitudeStream,
+    /// The last frame's time and attitude.
+    last_frame: (i64, FrameAttitude),
     /// The vector level of every kernel (at [`CpuLevel::Avx2`] and above the per-frame
     /// stages run compiled for AVX2: same results, twice the lanes).
     cpu: CpuLevel,
@@ -126,6 +131,7 @@ impl Pipeline {
             merge_options: MergeOptions {
                 merge: config.merge,
                 max_rois: config.max_rois as usize,
+                max_regions: config.max_regions as usize,
                 align_px: config.align_px,
                 frame_size: (config.width, config.height),
                 downscale: layout.downscale,
@@ -133,6 +139,15 @@ impl Pipeline {
             rois,
             frames_pushed: 0,
             ready: false,
+            stream: AttitudeStream::new(config.attitude_extrapolation_us),
+            last_frame: (
+                0,
+                FrameAttitude {
+                    pose: None,
+                    source: AttitudeSource::None,
+                    age_us: -1,
+                },
+            ),
             cpu,
             pool: Pool::new(config.threads as usize)?,
             config: config.clone(),
@@ -141,11 +156,44 @@ impl Pipeline {
     }
 
     /// Processes one frame. A rejected frame (wrong size, format, strides, an infinite
-    /// attitude value, or a failing backend hook) changes nothing. `attitude = None`, or NaN in it, turns
-    /// the horizon cutter off for this frame.
+    /// attitude value, or a failing backend hook) changes nothing. Its attitude is
+    /// `attitude`, or where that is `None` or has NaN in it, the attitude stream's at
+    /// the frame's `timestamp_us` ([`Pipeline::push_attitude`]); without either the
+    /// horizon cutter is off for this frame.
     pub fn push_frame(&mut self, frame: &FrameView<'_>, attitude: Option<&Attitude>) -> Result<()> {
         self.check(frame, attitude)?;
-        self.run_stages(frame, attitude, &mut NoTimer)
+        let frame_attitude = self.frame_attitude(frame, attitude);
+        self.run_stages(frame, frame_attitude.pose.as_ref(), &mut NoTimer)?;
+        self.taken(frame, frame_attitude);
+        Ok(())
+    }
+
+    /// Adds a sample to the attitude stream (checked; a refused sample changes nothing).
+    pub fn push_attitude(&mut self, sample: &AttitudeSample) -> Result<()> {
+        self.stream.push(sample)
+    }
+
+    /// The last frame's time (`timestamp_us`) and attitude.
+    pub fn last_frame(&self) -> (i64, &FrameAttitude) {
+        (self.last_frame.0, &self.last_frame.1)
+    }
+
+    /// A frame's attitude: its own, else the stream's at its time.
+    fn frame_attitude(&self, frame: &FrameView<'_>, attitude: Option<&Attitude>) -> FrameAttitude {
+        match attitude.and_then(Attitude::pose) {
+            Some(pose) => FrameAttitude {
+                pose: Some(pose),
+                source: AttitudeSource::Frame,
+                age_us: 0,
+            },
+            None => self.stream.at(frame.timestamp_us),
+        }
+    }
+
+    /// Records a frame the stages took.
+    fn taken(&mut self, frame: &FrameView<'_>, attitude: FrameAttitude) {
+        self.stream.note_frame(frame.timestamp_us);
+        self.last_frame = (frame.timestamp_us, attitude);
     }
 
     /// Every check of a pushed frame; nothing is changed before they all pass.
@@ -178,7 +226,10 @@ impl Pipeline {
         self.check(frame, attitude)?;
         times.seconds = [0.0; Stage::ALL.len()];
         times.last = std::time::Instant::now();
-        self.run_stages(frame, attitude, times)
+        let frame_attitude = self.frame_attitude(frame, attitude);
+        self.run_stages(frame, frame_attitude.pose.as_ref(), times)?;
+        self.taken(frame, frame_attitude);
+        Ok(())
     }
 
     /// Runs every stage, with the stages compiled for AVX2 where the CPU has it (and
@@ -186,15 +237,15 @@ impl Pipeline {
     fn run_stages(
         &mut self,
         frame: &FrameView<'_>,
-        attitude: Option<&Attitude>,
+        pose: Option<&CameraPose>,
         timer: &mut impl StageTimer,
     ) -> Result<()> {
         #[cfg(x86_kernels)]
         if self.cpu >= CpuLevel::Avx2 {
             // SAFETY: the level is only this high when the CPU has AVX2.
-            return unsafe { self.run_stages_avx2(frame, attitude, timer) };
+            return unsafe { self.run_stages_avx2(frame, pose, timer) };
         }
-        self.stages(frame, attitude, timer)
+        self.stages(frame, pose, timer)
     }
 
     #[cfg(x86_kernels)]
@@ -202,10 +253,10 @@ impl Pipeline {
     unsafe fn run_stages_avx2(
         &mut self,
         frame: &FrameView<'_>,
-        attitude: Option<&Attitude>,
+        pose: Option<&CameraPose>,
         timer: &mut impl StageTimer,
     ) -> Result<()> {
-        self.stages(frame, attitude, timer)
+        self.stages(frame, pose, timer)
     }
 
     /// Runs every stage. Only the detector can fail (a backend hook's error); it then
@@ -215,7 +266,7 @@ impl Pipeline {
     fn stages(
         &mut self,
         frame: &FrameView<'_>,
-        attitude: Option<&Attitude>,
+        pose: Option<&CameraPose>,
         timer: &mut impl StageTimer,
     ) -> Result<()> {
         self.ingest.run(
@@ -244,8 +295,8 @@ impl Pipeline {
         self.ready = ready;
         self.rois.clear();
         let (width, height) = (self.config.width as f64, self.config.height as f64);
-        let horizon = attitude
-            .and_then(|a| Horizon::new(a, self.config.focal_length_px as f64, width, height));
+        let horizon = pose
+            .and_then(|p| Horizon::from_pose(p, self.config.focal_length_px as f64, width, height));
         self.mask.update(
             horizon.as_ref(),
             width,
@@ -321,6 +372,39 @@ impl Pipeline {
         spec.check((self.config.width, self.config.height), map.len())?;
         qp_map::write(&self.rois, spec, map);
         Ok(())
+    }
+
+    /// The last frame's rectangles as a segment map ([`qp_map::write_segments`]); the
+    /// number of segments used. Checked before anything is written; never allocates.
+    pub fn segment_map(
+        &self,
+        spec: &QpMapSpec,
+        max_segments: u32,
+        map: &mut [u8],
+        seg_qp: &mut [i8],
+    ) -> Result<usize> {
+        spec.check((self.config.width, self.config.height), map.len())?;
+        if !(1..=qp_map::MAX_SEGMENTS).contains(&max_segments) {
+            return Err(error!(
+                InvalidArgument,
+                "max_segments = {max_segments} must be 1..={}",
+                qp_map::MAX_SEGMENTS
+            ));
+        }
+        if seg_qp.len() < max_segments as usize {
+            return Err(error!(
+                InvalidArgument,
+                "seg_qp holds {} offsets, max_segments = {max_segments}",
+                seg_qp.len()
+            ));
+        }
+        Ok(qp_map::write_segments(
+            &self.rois,
+            spec,
+            max_segments,
+            map,
+            seg_qp,
+        ))
     }
 
     /// The last frame's horizon, input rows at x = 0 and x = width, if it was known.

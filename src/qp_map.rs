@@ -113,6 +113,61 @@ pub fn write(rois: &[Rect], spec: &QpMapSpec, map: &mut [i8]) {
     }
 }
 
+/// Most segments of a segment map (SVT-AV1's ROI map, AV1's segmentation: 8).
+pub const MAX_SEGMENTS: u32 = 8;
+
+/// Writes the map as segments (for SVT-AV1's ROI map and libvpx's segmentation, which
+/// take a segment per block and a QP offset per segment): the offsets of [`write`],
+/// each block given the segment of the nearest of at most `max_segments` levels
+/// (segment 0 = offset 0, the blocks outside every rectangle; the others spread evenly
+/// from the weakest to the best offset, and a rectangle's block takes the nearest of
+/// those). Writes each segment's offset to
+/// `seg_qp[..count]` and returns `count`. `max_segments` is 1..=[`MAX_SEGMENTS`],
+/// `seg_qp` holds at least that many, `map` is checked by [`QpMapSpec::check`].
+pub fn write_segments(
+    rois: &[Rect],
+    spec: &QpMapSpec,
+    max_segments: u32,
+    map: &mut [u8],
+    seg_qp: &mut [i8],
+) -> usize {
+    let blocks = spec.cols as usize * spec.rows as usize;
+    // The offsets first, in place (i8 and u8 share their layout).
+    // SAFETY: same size and alignment; every bit pattern is valid for both.
+    let offsets = unsafe { core::slice::from_raw_parts_mut(map.as_mut_ptr().cast::<i8>(), blocks) };
+    write(rois, spec, offsets);
+    let mut levels = [0i8; MAX_SEGMENTS as usize];
+    let mut count = 1;
+    let others = max_segments.clamp(1, MAX_SEGMENTS) as usize - 1;
+    let (strong, weak) = (f32::from(spec.best_offset), f32::from(spec.weakest_offset));
+    for k in 0..others {
+        let t = if others == 1 {
+            1.0
+        } else {
+            k as f32 / (others - 1) as f32
+        };
+        let level = (weak + t * (strong - weak)).round() as i8;
+        if !levels[..count].contains(&level) {
+            levels[count] = level;
+            count += 1;
+        }
+    }
+    // A rectangle's block never falls back to segment 0 (the background) while
+    // another segment exists.
+    for value in offsets.iter_mut() {
+        let offset = *value;
+        let segment = match offset {
+            0 => 0,
+            _ => (1..count)
+                .min_by_key(|&s| (i16::from(levels[s]) - i16::from(offset)).abs())
+                .unwrap_or(0),
+        };
+        *value = segment as i8;
+    }
+    seg_qp[..count].copy_from_slice(&levels[..count]);
+    count
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -174,6 +229,38 @@ mod tests {
         assert_eq!(map, [-6; 4]);
         write(&[], &s, &mut map);
         assert_eq!(map, [0; 4]);
+    }
+
+    #[test]
+    fn segments_take_the_nearest_of_at_most_eight_levels_and_zero_is_segment_0() {
+        // 64-pixel superblocks of a 256 x 64 frame: 4 blocks; three rectangles.
+        let s = spec(64, 4, 1, -20, -4);
+        let rois = [
+            rect(0, 0, 64, 64, 9.0),
+            rect(64, 0, 64, 64, 5.0),
+            rect(128, 0, 64, 64, 1.0),
+        ];
+        let (mut map, mut seg_qp) = ([0u8; 4], [99i8; 8]);
+        let count = write_segments(&rois, &s, 8, &mut map, &mut seg_qp);
+        // Levels: 0, then -4 .. -20 in 7 steps.
+        assert_eq!(count, 8);
+        assert_eq!(seg_qp[0], 0);
+        assert_eq!(seg_qp[1], -4);
+        assert_eq!(seg_qp[7], -20);
+        assert_eq!(map[3], 0, "outside every rectangle");
+        assert_eq!(seg_qp[map[0] as usize], -20);
+        assert_eq!(seg_qp[map[2] as usize], -4);
+        assert_eq!(seg_qp[map[1] as usize], -12);
+        // Two segments: background and the best offset for every rectangle.
+        let count = write_segments(&rois, &s, 2, &mut map, &mut seg_qp);
+        assert_eq!((count, &seg_qp[..2]), (2, &[0, -20][..]));
+        assert_eq!(map, [1, 1, 1, 0]);
+        // One segment: everything background.
+        let count = write_segments(&rois, &s, 1, &mut map, &mut seg_qp);
+        assert_eq!((count, map), (1, [0; 4]));
+        // Equal offsets collapse to one level besides 0.
+        let count = write_segments(&rois, &spec(64, 4, 1, -6, -6), 8, &mut map, &mut seg_qp);
+        assert_eq!((count, &seg_qp[..2], map), (2, &[0, -6][..], [1, 1, 1, 0]));
     }
 
     #[test]

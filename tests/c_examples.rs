@@ -76,7 +76,11 @@ fn build(out_dir: &Path) -> (PathBuf, PathBuf) {
             "ROI_ENCODE={}",
             out_dir.join("roi_encode").display()
         ))
-        .arg(format!("QP_DUMP={}", out_dir.join("qp_dump").display())));
+        .arg(format!("QP_DUMP={}", out_dir.join("qp_dump").display()))
+        .arg(format!(
+            "JETSON_V4L2_ROI={}",
+            out_dir.join("jetson_v4l2_roi").display()
+        )));
     (out_dir.join("demo"), out_dir.join("example_cpp"))
 }
 
@@ -175,6 +179,61 @@ fn c_demo_and_cpp_example_build_and_run() {
     assert_eq!(output.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&output.stderr).contains("not a valid Y4M"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_jetson_example_fills_at_most_eight_regions_inside_the_frame() {
+    let dir = scratch("jetson-v4l2");
+    build(&dir);
+    let example = dir.join("jetson_v4l2_roi");
+    let out = run(Command::new(&example).arg("--self-test"));
+    assert!(out.contains("self-test: ok"), "{out}");
+    let (w, h, frames) = (384u32, 216u32, 8u32);
+    let clip = dir.join("clip.y4m");
+    let boxes = write_y4m(&clip, w, h, frames);
+    let out = run(Command::new(&example).arg(&clip).args([
+        "--bandwidth",
+        "0.2",
+        "--best-qp",
+        "-12",
+        "--weakest-qp",
+        "-4",
+        "--detector",
+        "frame_diff",
+    ]));
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), frames as usize, "{out}");
+    let mut found = 0;
+    for (t, line) in lines.iter().enumerate() {
+        let regions: Vec<Vec<i64>> = line
+            .split("[[")
+            .nth(1)
+            .map(|rest| {
+                rest.trim_end_matches("]]}")
+                    .split("],[")
+                    .map(|r| r.split(',').map(|v| v.parse().unwrap()).collect())
+                    .collect()
+            })
+            .unwrap_or_default();
+        assert!(regions.len() <= 8, "{line}");
+        let (bx, by, size) = boxes[t];
+        let (bx, by, size) = (bx as i64, by as i64, size as i64);
+        for r in &regions {
+            let [x, y, rw, rh, qp] = [r[0], r[1], r[2], r[3], r[4]];
+            assert!(
+                x >= 0 && y >= 0 && x + rw <= w as i64 && y + rh <= h as i64,
+                "{line}"
+            );
+            // Aligned to 16-pixel macroblocks (or to the frame's edge).
+            assert!(x % 16 == 0 && y % 16 == 0, "{line}");
+            assert!((-12..=-4).contains(&qp), "{line}");
+            if x <= bx && bx + size <= x + rw && y <= by && by + size <= y + rh {
+                found += 1;
+            }
+        }
+    }
+    // Once the history is full, the moving square is inside a region on most frames.
+    assert!(found >= 4, "square covered on {found} frames:\n{out}");
 }
 
 #[test]

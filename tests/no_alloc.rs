@@ -94,6 +94,10 @@ fn main() {
             cfg.merge = (index % 2) as u32;
             cfg.align_px = if format == MROI_PIXEL_NV12 { 16 } else { 0 };
             cfg.max_rois = if cfg.merge == 1 { 8 } else { 0 };
+            // The region limit: the budget covered by at most 4 rectangles.
+            if format == MROI_PIXEL_BGR24 || format == MROI_PIXEL_I420 {
+                cfg.max_regions = 4;
+            }
             cfg.calibrate = u32::from(format == MROI_PIXEL_I420 || format == MROI_PIXEL_GRAY8);
             // The camera-motion compensation (off by default):
             // the random frames move it by random shifts.
@@ -213,6 +217,13 @@ fn main() {
     // QP maps of 16-pixel blocks, for the largest frame.
     let mut qp_map = vec![0i8; 1920usize.div_ceil(16) * 1080usize.div_ceil(16)];
     let (mut left, mut right) = (0.0f32, 0.0f32);
+    // Segment maps of 64-pixel superblocks, their offsets, and the frame's description.
+    let mut segments = vec![0u8; 1920usize.div_ceil(64) * 1080usize.div_ceil(64)];
+    let mut seg_qp = [0i8; 8];
+    let mut frame_info = mroi_frame_info {
+        struct_size: core::mem::size_of::<mroi_frame_info>() as u32,
+        ..Default::default()
+    };
 
     // Warm up: every context past its history, every code path once.
     for case in &cases {
@@ -226,15 +237,45 @@ fn main() {
     COUNTING.store(true, Ordering::SeqCst);
     let mut pushes = 0usize;
     let mut rejected = 0usize;
+    // The attitude stream's clock: frames 40 ms apart, samples 10 ms ahead of them.
+    let mut clock_us = 0i64;
+    let mut klv_packet = [0u8; 128];
+    let klv_len = maritime_roi::attitude::klv::encode_attitude(
+        0,
+        10.0,
+        2.0,
+        -3.0,
+        -40.0,
+        30.0,
+        &mut klv_packet,
+    )
+    .unwrap();
     for round in 0..rounds {
         for case in &cases {
             for (t, frame) in case.frames.iter().enumerate() {
                 let attitude = &attitudes[(round + t) % attitudes.len()];
+                // Every fourth frame without an attitude of its own: from the stream.
                 let attitude_ptr = if t % 4 == 3 {
                     null()
                 } else {
                     attitude as *const _
                 };
+                clock_us += 40_000;
+                let mut frame = *frame;
+                frame.timestamp_us = clock_us;
+                let frame = &frame;
+                let mut sample = mroi_attitude_sample::default();
+                let status = unsafe {
+                    mroi_attitude_from_klv(
+                        klv_packet.as_ptr(),
+                        klv_len,
+                        clock_us + 10_000,
+                        &mut sample,
+                        null_mut(),
+                    )
+                };
+                assert_eq!(status, MROI_OK);
+                assert_eq!(unsafe { mroi_push_attitude(case.ctx, &sample) }, MROI_OK);
                 let status = unsafe { mroi_push_frame(case.ctx, frame, attitude_ptr) };
                 assert_eq!(status, MROI_OK);
                 pushes += 1;
@@ -257,6 +298,27 @@ fn main() {
                 assert!(qp_map.iter().any(|&v| v < 0));
                 unsafe { mroi_get_horizon(case.ctx, &mut left, &mut right) };
                 unsafe { mroi_last_error(case.ctx) };
+                let (sb_cols, sb_rows) = (case.width.div_ceil(64), case.height.div_ceil(64));
+                let status = unsafe {
+                    mroi_get_segment_map(
+                        case.ctx,
+                        64,
+                        segments.as_mut_ptr(),
+                        sb_cols,
+                        sb_rows,
+                        best,
+                        weakest,
+                        8,
+                        seg_qp.as_mut_ptr(),
+                        &mut count,
+                    )
+                };
+                assert_eq!(status, MROI_OK);
+                assert_eq!(
+                    unsafe { mroi_get_frame_info(case.ctx, &mut frame_info) },
+                    MROI_OK
+                );
+                assert_ne!(frame_info.attitude_source, MROI_ATTITUDE_NONE);
 
                 // Error paths: each must be rejected without touching the heap.
                 let mut bad = *frame;
@@ -290,6 +352,28 @@ fn main() {
                         mroi_get_qp_map(case.ctx, 0, qp_map.as_mut_ptr(), 1, 1, -8, -8),
                         mroi_get_qp_map(case.ctx, 16, null_mut(), 1, 1, -8, -8),
                         mroi_get_qp_map(case.ctx, 16, qp_map.as_mut_ptr(), 20, 12, -99, -8),
+                        mroi_push_attitude(case.ctx, &sample),
+                        mroi_push_attitude(case.ctx, null()),
+                        mroi_attitude_from_klv(
+                            klv_packet.as_ptr(),
+                            klv_len - 1,
+                            0,
+                            &mut sample,
+                            null_mut(),
+                        ),
+                        mroi_attitude_from_mavlink(0, f32::NAN, 0.0, 0.0, null(), 1.0, &mut sample),
+                        mroi_get_segment_map(
+                            case.ctx,
+                            64,
+                            segments.as_mut_ptr(),
+                            1,
+                            1,
+                            -8,
+                            -8,
+                            8,
+                            seg_qp.as_mut_ptr(),
+                            &mut count,
+                        ),
                     ]
                 };
                 for status in statuses {

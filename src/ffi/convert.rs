@@ -101,6 +101,8 @@ impl mroi_config {
             color_contrast,
             local_contrast,
             scale_fit,
+            max_regions,
+            attitude_extrapolation_us,
         } = Config::new(1920, 1080, PixelFormat::Nv12);
         mroi_config {
             struct_size: core::mem::size_of::<mroi_config>() as u32,
@@ -133,6 +135,8 @@ impl mroi_config {
             color_contrast: to_c(&COLOR_CONTRAST_CHOICES, color_contrast),
             whole_objects,
             local_contrast: to_c(&LOCAL_CONTRAST_CHOICES, local_contrast),
+            max_regions,
+            attitude_extrapolation_us,
             reserved: [0; MROI_CONFIG_RESERVED_WORDS],
         }
     }
@@ -170,6 +174,8 @@ impl mroi_config {
             color_contrast,
             whole_objects,
             local_contrast,
+            max_regions,
+            attitude_extrapolation_us,
             reserved,
         } = self;
         let format = pixel_format(format)?;
@@ -252,6 +258,8 @@ impl mroi_config {
             color_contrast,
             local_contrast,
             scale_fit: scale_fit == 1,
+            max_regions,
+            attitude_extrapolation_us,
         };
         let mut c_backend = None;
         if autoencoder {

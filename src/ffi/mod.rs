@@ -8,6 +8,8 @@
 //!   [`crate::ErrorKind`] to the `MROI_ERROR_*` statuses;
 //! - `convert`: the configuration, the frame's planes, the attitude and the rectangles
 //!   between their C and Rust forms;
+//! - `attitude`: the attitude stream's entry points and the adapters from what
+//!   aircraft send (context-free);
 //! - `backend`: the C backend hook as an implementation of the core's
 //!   [`crate::backend::Backend`];
 //! - here: the entry points, each behind one guard (`with_context` or `guarded`)
@@ -18,10 +20,12 @@
 
 #![allow(non_camel_case_types)]
 
+mod attitude;
 mod backend;
 mod convert;
 mod types;
 
+pub use attitude::*;
 pub use backend::CBackend;
 pub use types::*;
 
@@ -266,6 +270,69 @@ pub unsafe extern "C" fn mroi_get_qp_map(
     }
 }
 
+/// Writes the last frame's rectangles as a segment map, for encoders that take a
+/// segment per block and a QP offset per segment (SVT-AV1's ROI map: `block_px` 64,
+/// at most 8 segments; libvpx/VP9 segmentation: 8 segments): `segments[cols * rows]`,
+/// one segment index per block (row-major, `cols = ceil(width / block_px)`, `rows =
+/// ceil(height / block_px)`), and `seg_qp[0..*count]`, each segment's QP offset
+/// (-51..=51, negative = better). Segment 0 is offset 0, every block outside the
+/// rectangles; the blocks of a rectangle take the other segment whose offset is nearest
+/// to theirs in `mroi_get_qp_map`, with `max_segments - 1` (1..=7) levels spread evenly
+/// from `weakest_offset` to `best_offset` (equal levels merged, so `*count` may be
+/// less). `seg_qp` must hold `max_segments` (1..=8) entries. Never allocates; on an
+/// error nothing is written.
+///
+/// # Safety
+/// `ctx` comes from `mroi_create`; `segments` has room for `cols * rows` bytes,
+/// `seg_qp` for `max_segments`; `count` is writable.
+#[no_mangle]
+pub unsafe extern "C" fn mroi_get_segment_map(
+    ctx: *const mroi_context,
+    block_px: u32,
+    segments: *mut u8,
+    cols: u32,
+    rows: u32,
+    best_offset: i8,
+    weakest_offset: i8,
+    max_segments: u32,
+    seg_qp: *mut i8,
+    count: *mut u32,
+) -> mroi_status {
+    unsafe {
+        with_context(ctx.cast_mut(), |context| {
+            if segments.is_null() || seg_qp.is_null() || count.is_null() {
+                return Err(error!(
+                    NullPointer,
+                    "mroi_get_segment_map: segments, seg_qp or count is NULL"
+                ));
+            }
+            let spec = QpMapSpec {
+                block_px,
+                cols,
+                rows,
+                best_offset,
+                weakest_offset,
+            };
+            let config = context.pipeline.config();
+            spec.check((config.width, config.height), usize::MAX)?;
+            if !(1..=crate::qp_map::MAX_SEGMENTS).contains(&max_segments) {
+                return Err(error!(
+                    InvalidArgument,
+                    "max_segments = {max_segments} must be 1..=8"
+                ));
+            }
+            // The check bounds cols * rows by the frame's pixels.
+            let map = core::slice::from_raw_parts_mut(segments, cols as usize * rows as usize);
+            let seg_qp = core::slice::from_raw_parts_mut(seg_qp, max_segments as usize);
+            let used = context
+                .pipeline
+                .segment_map(&spec, max_segments, map, seg_qp)?;
+            count.write(used as u32);
+            Ok(())
+        })
+    }
+}
+
 /// The last frame's horizon line in input pixels: the row where it crosses x = 0
 /// (`*y_left`) and x = width (`*y_right`); rows may lie outside the frame.
 /// `MROI_ERROR_NO_HORIZON` when the last frame had no usable attitude or the config no
@@ -326,8 +393,9 @@ pub extern "C" fn mroi_status_str(status: mroi_status) -> *const c_char {
 }
 
 /// The message of the last failed call on `ctx` (empty if none), in a fixed buffer inside
-/// the context, valid until the next call on it. With NULL: the last failed
-/// `mroi_create` on this thread. Never NULL.
+/// the context, valid until the next call on it. With NULL: the last failed call
+/// without a context on this thread (`mroi_create`, the `mroi_attitude_from_*`
+/// adapters). Never NULL.
 ///
 /// # Safety
 /// `ctx` is NULL or comes from `mroi_create`.

@@ -133,7 +133,7 @@ pub const MROI_LOCAL_CONTRAST_OFF: mroi_local_contrast = 1;
 pub const MROI_LOCAL_CONTRAST_ON: mroi_local_contrast = 2;
 
 /// 32-bit words of reserved space at the end of `mroi_config`.
-pub const MROI_CONFIG_RESERVED_WORDS: usize = 7;
+pub const MROI_CONFIG_RESERVED_WORDS: usize = 5;
 
 /// Element type of a backend tensor (one of the `MROI_TENSOR_*` values).
 pub type mroi_element_type = u32;
@@ -280,6 +280,19 @@ pub struct mroi_config {
     /// Local contrast of the grid's cells where the water is unevenly lit (sun
     /// glitter), `MROI_LOCAL_CONTRAST_*`. Default: `MROI_LOCAL_CONTRAST_AUTO`.
     pub local_contrast: mroi_local_contrast,
+    /// For encoders that take only a few regions per frame (the Jetson's V4L2 encoder
+    /// takes 8): cover the best cells with at most this many rectangles, their union
+    /// holding no more grid cells than the bandwidth share selects (the budget stays an
+    /// area, not a count of rectangles), each with the mean score of the best cells in
+    /// it; `max_rois` and `align_px` apply after. 0 = off (`merge` and `max_rois` as
+    /// documented). Default: 0.
+    pub max_regions: u32,
+    /// Attitude stream (`mroi_push_attitude`): how far past its first or last sample, in
+    /// microseconds, a frame's attitude is extrapolated (from the rate of the two
+    /// nearest samples, at most one sample interval ahead); a frame further away has no
+    /// attitude (`MROI_ATTITUDE_STALE`). 0 = interpolate only; at most 10000000.
+    /// Default: 100000.
+    pub attitude_extrapolation_us: u32,
     /// Reserved for later versions; must be zero. Default: zeros.
     pub reserved: [u32; MROI_CONFIG_RESERVED_WORDS],
 }
@@ -298,14 +311,18 @@ pub struct mroi_frame {
     pub planes: [*const u8; 3],
     /// Bytes from one row of each plane to the next; at least the row's bytes.
     pub strides: [u32; 3],
-    /// Capture time in microseconds (informational).
+    /// Capture time in microseconds, in the clock of the attitude samples
+    /// (`mroi_attitude_sample.pts_us`): a frame pushed without an attitude takes the
+    /// stream's at this time.
     pub timestamp_us: i64,
 }
 
-/// Camera attitude, SI units; NaN = unknown (the horizon cutter is then off for the
-/// frame). From MAVLink: `ATTITUDE.pitch` plus the gimbal's pitch gives `pitch_rad`,
-/// `ATTITUDE.roll` (plus gimbal roll) gives `roll_rad`, `GLOBAL_POSITION_INT.relative_alt
-/// / 1000.0` gives `altitude_m` over water at take-off level. From SeaDronesSee:
+/// Camera attitude passed with a frame, SI units; NaN = unknown (the frame then takes
+/// the attitude stream's, if any). Pitch and roll are the camera's own Z-Y-X angles
+/// against the horizon; a vehicle's and a gimbal's angles cannot simply be added (only
+/// with roll near zero), and a camera looking straight down has no unique roll: for
+/// telemetry from an aircraft push samples with `mroi_push_attitude` and the
+/// `mroi_attitude_from_*` adapters instead. From SeaDronesSee metadata:
 /// `pitch_rad = -gimbal_pitch(degrees) * pi / 180`, `altitude_m = height_above_takeoff(meter)`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
@@ -319,6 +336,109 @@ pub struct mroi_attitude {
     pub roll_rad: f32,
     /// Heading in radians (not used by the horizon cutter; may be NaN).
     pub yaw_rad: f32,
+}
+
+/// One sample of the attitude stream (`mroi_push_attitude`): when, which way the
+/// camera looks, how high it is. Fill it from what the aircraft sends with the
+/// `mroi_attitude_from_*` adapters, or directly.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct mroi_attitude_sample {
+    /// Time in the frames' clock (the clock of `mroi_frame.timestamp_us`), microseconds.
+    pub pts_us: i64,
+    /// The camera's orientation as a unit quaternion `{w, x, y, z}` (norm within 0.001
+    /// of 1) that rotates the camera's axes into the local level frame. Camera axes: x
+    /// along the optical axis, y to the image's right, z to its bottom (forward-right-
+    /// down, as an aircraft's body); local level frame: north, east, down (NED). `{1, 0,
+    /// 0, 0}` is a level camera looking north; pitch -90 degrees looks straight down.
+    pub orientation: [f32; 4],
+    /// Height of the camera above the water in metres (negative is taken as 0). Over
+    /// the sea take a height above the water (a barometric or GNSS height above mean
+    /// sea level, MISB tag 15), not MAVLink's `GLOBAL_POSITION_INT.relative_alt`, which
+    /// is above the home point (a ship's deck).
+    pub height_m: f32,
+}
+
+/// Where a frame's attitude came from (`mroi_frame_info.attitude_source`).
+pub type mroi_attitude_source = u32;
+/// No attitude: none passed with the frame and no samples in the stream (the horizon
+/// cutter was off).
+pub const MROI_ATTITUDE_NONE: mroi_attitude_source = 0;
+/// The attitude passed with the frame to `mroi_push_frame`.
+pub const MROI_ATTITUDE_FRAME: mroi_attitude_source = 1;
+/// Interpolated from the stream's samples around the frame's time.
+pub const MROI_ATTITUDE_INTERPOLATED: mroi_attitude_source = 2;
+/// Extrapolated past the stream's first or last sample, within
+/// `mroi_config.attitude_extrapolation_us`.
+pub const MROI_ATTITUDE_EXTRAPOLATED: mroi_attitude_source = 3;
+/// The stream has samples but none near enough to the frame's time (past the
+/// extrapolation limit, or in a gap wider than `MROI_ATTITUDE_MAX_GAP_US`): no attitude,
+/// the horizon cutter was off.
+pub const MROI_ATTITUDE_STALE: mroi_attitude_source = 4;
+
+/// Samples the attitude stream keeps: the newest 64; a frame older than all of them is
+/// extrapolated from the oldest (or stale).
+pub const MROI_ATTITUDE_STREAM_CAPACITY: u32 = 64;
+/// Widest gap between two samples, microseconds, that a frame between them is
+/// interpolated across (1 s).
+pub const MROI_ATTITUDE_MAX_GAP_US: i64 = 1_000_000;
+/// How far ahead of the newest sample or frame a sample may lie, microseconds (10 s):
+/// later ones are refused as a clock error.
+pub const MROI_ATTITUDE_MAX_LEAD_US: i64 = 10_000_000;
+
+/// MAVLink `GIMBAL_DEVICE_FLAGS_YAW_LOCK` (16): yaw held against north; without
+/// `MROI_GIMBAL_YAW_IN_VEHICLE_FRAME` it means the quaternion's yaw is in the earth frame.
+pub const MROI_GIMBAL_YAW_LOCK: u32 = 16;
+/// MAVLink `GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME` (32): the quaternion's yaw is
+/// against the vehicle's heading.
+pub const MROI_GIMBAL_YAW_IN_VEHICLE_FRAME: u32 = 32;
+/// MAVLink `GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME` (64): the quaternion's yaw is against
+/// north.
+pub const MROI_GIMBAL_YAW_IN_EARTH_FRAME: u32 = 64;
+
+/// What the last pushed frame was given (`mroi_get_frame_info`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct mroi_frame_info {
+    /// `sizeof(mroi_frame_info)`, set by the caller.
+    pub struct_size: u32,
+    /// Where its attitude came from, `MROI_ATTITUDE_*`.
+    pub attitude_source: mroi_attitude_source,
+    /// The frame's `timestamp_us`.
+    pub pts_us: i64,
+    /// Microseconds from the frame to the nearest sample its attitude used (0 for
+    /// `MROI_ATTITUDE_FRAME`; for `MROI_ATTITUDE_STALE` the nearest sample's distance;
+    /// -1 for `MROI_ATTITUDE_NONE`).
+    pub attitude_age_us: i64,
+    /// 1 when the horizon cutter ran on the frame (an attitude and a focal length).
+    pub horizon_known: u32,
+    /// Rectangles the frame gave (what `mroi_get_rois` copies).
+    pub roi_count: u32,
+}
+
+/// The values of one MISB ST 0601 packet that make an attitude (`mroi_attitude_from_klv`);
+/// NaN where the packet lacks them.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct mroi_klv_values {
+    /// Tag 2, microseconds since 1970-01-01 UTC; 0 when absent.
+    pub precision_time_us: u64,
+    /// Tag 5: platform heading, degrees clockwise from north, 0..360.
+    pub platform_heading_deg: f64,
+    /// Tag 6, or 90 where 6 is absent or out of range: platform pitch, degrees,
+    /// positive nose up.
+    pub platform_pitch_deg: f64,
+    /// Tag 7, or 91 where 7 is absent or out of range: platform roll, degrees,
+    /// positive right wing down.
+    pub platform_roll_deg: f64,
+    /// Tag 15: sensor true altitude, metres above mean sea level.
+    pub sensor_true_altitude_m: f64,
+    /// Tag 18: sensor azimuth relative to the platform's nose, degrees, 0..360.
+    pub sensor_relative_azimuth_deg: f64,
+    /// Tag 19: sensor elevation relative to the platform, degrees, -180..180.
+    pub sensor_relative_elevation_deg: f64,
+    /// Tag 20: sensor roll relative to the platform, degrees, 0..360.
+    pub sensor_relative_roll_deg: f64,
 }
 
 /// A proposed region in input pixels, right/bottom exclusive: columns

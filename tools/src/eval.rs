@@ -56,6 +56,13 @@ pub struct Options {
     pub local_contrast: Option<maritime_roi::LocalContrast>,
     /// The autoencoder's online fit of its scale (`None`: the library's default).
     pub scale_fit: Option<bool>,
+    /// `Config::merge` of the runs per share (`None`: off; the 5% run beside them
+    /// always merges).
+    pub merge: Option<bool>,
+    /// `Config::max_rois` (`None`: the library's default, no limit).
+    pub max_rois: Option<u32>,
+    /// `Config::max_regions` (`None`: the library's default, off).
+    pub max_regions: Option<u32>,
     /// Frames at the start of every sequence that are pushed but not scored, so that
     /// detectors with different histories are scored on the same frames.
     pub warmup: usize,
@@ -268,6 +275,8 @@ fn config(
     config.color_contrast = options.color_contrast.unwrap_or(config.color_contrast);
     config.local_contrast = options.local_contrast.unwrap_or(config.local_contrast);
     config.scale_fit = options.scale_fit.unwrap_or(config.scale_fit);
+    config.max_rois = options.max_rois.unwrap_or(config.max_rois);
+    config.max_regions = options.max_regions.unwrap_or(config.max_regions);
     config
 }
 
@@ -327,7 +336,7 @@ pub fn evaluate(dataset: &Dataset, options: &Options) -> Result<Report, String> 
                             let size = (sample.width, sample.height);
                             let mut c = config(options, detector, size, format, focal);
                             c.bandwidth = share;
-                            c.merge = merge;
+                            c.merge = merge || options.merge.unwrap_or(false);
                             Pipeline::new(&c).map_err(|e| format!("{}: {e}", sequence.name))
                         };
                         let by_share = SHARES

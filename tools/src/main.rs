@@ -42,7 +42,7 @@ const USAGE: &str = "usage: mroi synth --out DIR [--width W] [--height H] [--fra
                  [--focal-length-px F] [--progress true|false]
                  [--holdout-last N (only the last N frames of the longest sequence)]
                  [--video-frames START..END (only frames numbered START to END-1 in their video)]
-                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--local-contrast auto|on|off] [--scale-fit 0|1] [--warmup 0]
+                 [--model FILE.onnx (re-targeted to each sequence)] [--momentum 2] [--noise-passes 3] [--calibrate 0|1] [--whole-objects 0|P (percent of the cells)] [--motion auto|on|off] [--color-contrast auto|on|off] [--local-contrast auto|on|off] [--scale-fit 0|1] [--merge 0|1] [--max-rois 0|N] [--max-regions 0|N] [--warmup 0]
        mroi eval --dataset DIR[,DIR...] --predictions ROIS.jsonl [--warmup 0] [--json OUT.json] [--plot OUT.svg]
                  scores a predictions file (--dump-rois format) as the benchmark server does
   The paper's metrics (R@5%..R@95%, AR, boxes with and without merging, err_b/err_r)
@@ -624,6 +624,9 @@ fn eval(args: &[String]) -> Result<(), String> {
             "color-contrast",
             "local-contrast",
             "scale-fit",
+            "merge",
+            "max-rois",
+            "max-regions",
             "warmup",
             "predictions",
             "holdout-last",
@@ -682,6 +685,9 @@ fn eval(args: &[String]) -> Result<(), String> {
         noise_passes: options.optional("noise-passes")?,
         calibrate: options.optional::<u8>("calibrate")?.map(|v| v == 1),
         whole_objects: options.optional::<u32>("whole-objects")?,
+        merge: options.optional::<u8>("merge")?.map(|v| v == 1),
+        max_rois: options.optional::<u32>("max-rois")?,
+        max_regions: options.optional::<u32>("max-regions")?,
         scale_fit: options.optional::<u8>("scale-fit")?.map(|v| v == 1),
         motion: options.switch("motion", [Motion::Auto, Motion::On, Motion::Off])?,
         local_contrast: options.switch(

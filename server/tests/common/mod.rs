@@ -62,6 +62,9 @@ pub fn benchmark(dir: &Path, detectors: &[DetectorKind]) -> (PathBuf, Vec<(Strin
         color_contrast: None,
         local_contrast: None,
         scale_fit: None,
+        merge: None,
+        max_rois: None,
+        max_regions: None,
         warmup: WARMUP,
     };
     let report = mroi_tools::eval::evaluate(&dataset, &options).unwrap();
