@@ -1,6 +1,7 @@
 # Builds the C demo, the C++ example and the Jetson V4L2 example against libmaritime_roi, and, where FFmpeg's
 # development files are installed (Debian: libavcodec-dev libavformat-dev libavutil-dev)
-# and the C compiler links them, the encoder example roi_encode and its checker qp_dump.
+# and the C compiler links them, the encoder example roi_encode, its checker qp_dump
+# and the KLV example klv_roi.
 #   make                      # uses ../target/release (run `cargo build --release` first)
 #   make LIBDIR=../target/debug
 #   make USE_PKG_CONFIG=1     # against an installed copy (`make install` at the top):
@@ -36,6 +37,7 @@ EXAMPLE_CPP ?= example_cpp
 ROI_ENCODE ?= roi_encode
 QP_DUMP ?= qp_dump
 JETSON_V4L2_ROI ?= jetson_v4l2_roi
+KLV_ROI ?= klv_roi
 # FFmpeg's libraries for roi_encode: WITH_LIBAV=auto builds it when pkg-config finds
 # them and $(CC) links them (not so in a cross build against the host's copies).
 WITH_LIBAV ?= auto
@@ -46,7 +48,7 @@ WITH_LIBAV := $(shell printf 'int main(void){return 0;}' | $(CC) -x c - $(LIBAV_
 endif
 ALL = $(DEMO) $(EXAMPLE_CPP) $(JETSON_V4L2_ROI)
 ifeq ($(WITH_LIBAV),1)
-ALL += $(ROI_ENCODE) $(QP_DUMP)
+ALL += $(ROI_ENCODE) $(QP_DUMP) $(KLV_ROI)
 endif
 
 all: $(ALL)
@@ -57,6 +59,10 @@ $(DEMO): demo.c y4m_io.h $(HEADER)
 $(ROI_ENCODE): roi_encode.c y4m_io.h $(HEADER)
 	@[ "$(WITH_LIBAV)" = 1 ] || { echo "roi_encode needs FFmpeg's development files (Debian: apt-get install libavcodec-dev libavformat-dev libavutil-dev)" >&2; exit 1; }
 	$(CC) $(WARN_C) $(CFLAGS) $(MROI_CFLAGS) $(LIBAV_CFLAGS) -o $@ roi_encode.c $(LIBAV_LIBS) $(LDLIBS)
+
+$(KLV_ROI): klv_roi.c y4m_io.h $(HEADER)
+	@[ "$(WITH_LIBAV)" = 1 ] || { echo "klv_roi needs FFmpeg's development files (Debian: apt-get install libavcodec-dev libavformat-dev libavutil-dev)" >&2; exit 1; }
+	$(CC) $(WARN_C) $(CFLAGS) $(MROI_CFLAGS) $(LIBAV_CFLAGS) -o $@ klv_roi.c $(LIBAV_LIBS) $(LDLIBS)
 
 $(QP_DUMP): qp_dump.c
 	@[ "$(WITH_LIBAV)" = 1 ] || { echo "qp_dump needs FFmpeg's development files (Debian: apt-get install libavcodec-dev libavformat-dev libavutil-dev)" >&2; exit 1; }
@@ -71,6 +77,6 @@ $(EXAMPLE_CPP): example.cpp $(HEADER)
 	$(CXX) $(WARN_CXX) $(CXXFLAGS) $(MROI_CFLAGS) -o $@ example.cpp $(LDLIBS)
 
 clean:
-	rm -f demo example_cpp roi_encode qp_dump jetson_v4l2_roi
+	rm -f demo example_cpp roi_encode qp_dump jetson_v4l2_roi klv_roi
 
 .PHONY: all clean

@@ -6,12 +6,15 @@
 //! are cut to the sea side of the horizon and optionally grown to the encoder's block
 //! size.
 //!
-//! The region limit: the selection's best `k` cells are grouped into 8-connected
-//! components, whose bounding boxes are merged pairwise, always the pair whose union
-//! adds the least area, until at most `max_regions` remain; `k` is the largest count
-//! (found by bisection) whose cover fits the area of the whole selection. So the budget
-//! stays an area (the bandwidth share), and the boxes hold the most of the best cells a
-//! greedy cover can. Each box is scored by the mean of the chosen cells inside it.
+//! The region limit, greedy over the selected cells, best first: a cell inside a box
+//! costs nothing; a cell touching boxes (also at a corner) grows the one it enlarges
+//! least; the best other cells start new boxes while fewer than `max_regions` exist;
+//! after that a cell grows the box that its addition enlarges least, if the union of the boxes then still holds no more cells than were selected,
+//! and is passed over otherwise (a later cell may be cheaper). A box grown over another
+//! absorbs it, freeing its place. So the budget stays an area (the bandwidth share), the
+//! few boxes sit on the strongest places and grow over their neighbours, and isolated
+//! weaker cells are given up first. Each box is scored by the mean of the selected
+//! cells inside it.
 //!
 //! Merging labels the 8-connected components of the selected cells with a flood fill.
 //! For bounding rectangles this is equivalent to Suzuki & Abe's border following
@@ -57,11 +60,6 @@ struct CellBox {
 }
 
 impl CellBox {
-    /// Area in cells.
-    fn area(&self) -> u32 {
-        (self.col1 - self.col0) * (self.row1 - self.row0)
-    }
-
     /// The bounding box of both (score: 0, set later).
     fn union(&self, other: &CellBox) -> CellBox {
         CellBox {
@@ -91,6 +89,9 @@ pub struct MergeOptions {
     /// Cover the best cells with at most this many rectangles within the selection's
     /// area (0 = off).
     pub max_regions: usize,
+    /// The region limit's area in cells (the bandwidth share's); its candidates, the
+    /// selected cells, may be more.
+    pub budget_cells: usize,
     /// Block size to grow rectangles to (0 = off).
     pub align_px: u32,
     /// Input frame size.
@@ -136,7 +137,7 @@ impl Merger {
     ) {
         self.boxes.clear();
         if options.max_regions > 0 {
-            self.cover_with_regions(grid, selected, options.max_regions);
+            self.cover_with_regions(grid, selected, options.max_regions, options.budget_cells);
         } else if options.merge {
             self.merge_components(grid, selected);
         } else {
@@ -168,33 +169,78 @@ impl Merger {
     }
 
     /// The boxes of the region limit (module documentation) in `self.boxes`, best first.
-    fn cover_with_regions(&mut self, grid: &Grid, selected: &[u32], max_regions: usize) {
-        let budget = selected.len();
-        if budget == 0 {
-            return;
-        }
-        // One cell always fits; the cover's area grows with k, so bisect for the largest
-        // k within the budget.
-        let mut fits = 1;
-        if self.cover(grid, &selected[..budget], max_regions) <= budget {
-            fits = budget;
-        } else {
-            let mut too_many = budget;
-            while too_many - fits > 1 {
-                let middle = fits + (too_many - fits) / 2;
-                if self.cover(grid, &selected[..middle], max_regions) <= budget {
-                    fits = middle;
-                } else {
-                    too_many = middle;
+    fn cover_with_regions(
+        &mut self,
+        grid: &Grid,
+        selected: &[u32],
+        max_regions: usize,
+        budget: usize,
+    ) {
+        let cols = grid.cols as u32;
+        // The union of the boxes, cell by cell, and its area.
+        let covered = &mut self.visited;
+        covered.fill(false);
+        let mut area = 0;
+        for &cell in selected {
+            if covered[cell as usize] {
+                continue;
+            }
+            let (col, row) = (cell % cols, cell / cols);
+            let single = CellBox {
+                col0: col,
+                row0: row,
+                col1: col + 1,
+                row1: row + 1,
+                score: 0.0,
+            };
+            // A cell touching a box (also at a corner) belongs to its blob: it grows that
+            // box; any other starts a box while there is room.
+            let touches = |b: &CellBox| {
+                col + 1 >= b.col0 && col <= b.col1 && row + 1 >= b.row0 && row <= b.row1
+            };
+            let touching = self.boxes.iter().any(touches);
+            if !touching && self.boxes.len() < max_regions && area < budget {
+                self.boxes.push(single);
+                covered[cell as usize] = true;
+                area += 1;
+                continue;
+            }
+            // The box whose growth to this cell adds the fewest cells, within the budget.
+            let mut cheapest: Option<(usize, usize)> = None;
+            for (index, cell_box) in self.boxes.iter().enumerate() {
+                if touching && !touches(cell_box) {
+                    continue;
+                }
+                let limit = cheapest.map_or(budget - area, |(_, added)| added.saturating_sub(1));
+                if let Some(added) = uncovered_cells(covered, cols, &cell_box.union(&single), limit)
+                {
+                    if cheapest.is_none_or(|(_, best)| added < best) {
+                        cheapest = Some((index, added));
+                    }
                 }
             }
-            self.cover(grid, &selected[..fits], max_regions);
+            let Some((index, added)) = cheapest else {
+                continue;
+            };
+            let grown = self.boxes[index].union(&single);
+            paint(covered, cols, &grown);
+            area += added;
+            self.boxes[index] = grown;
+            // Boxes the grown one now holds add nothing: their places are free again.
+            let mut kept = 0;
+            for other in 0..self.boxes.len() {
+                let candidate = self.boxes[other];
+                if other == index || !grown.contains(&candidate) {
+                    self.boxes[kept] = candidate;
+                    kept += 1;
+                }
+            }
+            self.boxes.truncate(kept);
         }
-        // Each box's score: the mean of the chosen cells inside it.
-        let cols = grid.cols as u32;
+        // Each box's score: the mean of the selected cells inside it.
         for cell_box in &mut self.boxes {
             let (mut sum, mut count) = (0.0f32, 0u32);
-            for &cell in &selected[..fits] {
+            for &cell in selected {
                 let (col, row) = (cell % cols, cell / cols);
                 if (cell_box.col0..cell_box.col1).contains(&col)
                     && (cell_box.row0..cell_box.row1).contains(&row)
@@ -206,53 +252,6 @@ impl Merger {
             cell_box.score = sum / count.max(1) as f32;
         }
         sort_best_first(&mut self.boxes);
-    }
-
-    /// Covers `cells` with at most `max_regions` boxes in `self.boxes` (their components'
-    /// bounding boxes, merged pairwise by least added area); returns the cells their
-    /// union holds.
-    fn cover(&mut self, grid: &Grid, cells: &[u32], max_regions: usize) -> usize {
-        self.boxes.clear();
-        self.merge_components(grid, cells);
-        while self.boxes.len() > max_regions {
-            let (mut best, mut best_added) = ((0, 1), i64::MAX);
-            for first in 0..self.boxes.len() {
-                for second in first + 1..self.boxes.len() {
-                    let (a, b) = (&self.boxes[first], &self.boxes[second]);
-                    let added = a.union(b).area() as i64 - a.area() as i64 - b.area() as i64;
-                    if added < best_added {
-                        (best, best_added) = ((first, second), added);
-                    }
-                }
-            }
-            let union = self.boxes[best.0].union(&self.boxes[best.1]);
-            self.boxes[best.0] = union;
-            self.boxes.swap_remove(best.1);
-            // Boxes the union now holds add nothing.
-            let mut kept = 0;
-            for index in 0..self.boxes.len() {
-                let candidate = self.boxes[index];
-                if index == best.0 || !union.contains(&candidate) {
-                    self.boxes[kept] = candidate;
-                    kept += 1;
-                }
-            }
-            self.boxes.truncate(kept);
-        }
-        // The union's cells, counted on the (free again) visited flags.
-        self.visited.fill(false);
-        let cols = grid.cols;
-        let mut covered = 0;
-        for cell_box in &self.boxes {
-            for row in cell_box.row0..cell_box.row1 {
-                for col in cell_box.col0..cell_box.col1 {
-                    let flag = &mut self.visited[row as usize * cols + col as usize];
-                    covered += usize::from(!*flag);
-                    *flag = true;
-                }
-            }
-        }
-        covered
     }
 
     fn merge_components(&mut self, grid: &Grid, selected: &[u32]) {
@@ -324,6 +323,30 @@ impl Merger {
         }
         self.boxes.truncate(kept);
         sort_best_first(&mut self.boxes);
+    }
+}
+
+/// The cells of `cell_box` not yet `covered` (a grid `cols` wide), or `None` when more
+/// than `limit`.
+fn uncovered_cells(covered: &[bool], cols: u32, cell_box: &CellBox, limit: usize) -> Option<usize> {
+    let mut count = 0;
+    for row in cell_box.row0..cell_box.row1 {
+        for col in cell_box.col0..cell_box.col1 {
+            count += usize::from(!covered[(row * cols + col) as usize]);
+        }
+        if count > limit {
+            return None;
+        }
+    }
+    Some(count)
+}
+
+/// Marks the cells of `cell_box` covered (a grid `cols` wide).
+fn paint(covered: &mut [bool], cols: u32, cell_box: &CellBox) {
+    for row in cell_box.row0..cell_box.row1 {
+        for col in cell_box.col0..cell_box.col1 {
+            covered[(row * cols + col) as usize] = true;
+        }
     }
 }
 
@@ -431,6 +454,7 @@ mod tests {
             merge,
             max_rois,
             max_regions: 0,
+            budget_cells: 0,
             align_px,
             frame_size: size,
             downscale: 1,
@@ -533,6 +557,7 @@ mod tests {
         let mut out = Vec::with_capacity(40);
         let mut limited = options(false, 0, 0, (100, 40));
         limited.max_regions = 2;
+        limited.budget_cells = 4;
         merger.run(&grid, &cells, &inactive_mask(100, 40), &limited, &mut out);
         // Covering C as well would need a third box or 2 + 1 + 1 + the gap's cells:
         // the best three cells fit in A and B (3 cells), all four do not.
@@ -543,7 +568,10 @@ mod tests {
         limited.max_regions = 1;
         merger.run(&grid, &cells, &inactive_mask(100, 40), &limited, &mut out);
         assert_eq!(out.len(), 1);
-        assert_eq!((out[0].x, out[0].y, out[0].width, out[0].height), (0, 0, 40, 10));
+        assert_eq!(
+            (out[0].x, out[0].y, out[0].width, out[0].height),
+            (0, 0, 40, 10)
+        );
         assert!((out[0].score - 0.8).abs() < 1e-6);
         // Enough regions: every component its own box, as merging gives.
         limited.max_regions = 8;

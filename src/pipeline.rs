@@ -21,6 +21,9 @@ use crate::motion::MotionEstimator;
 use crate::qp_map::{self, QpMapSpec};
 use crate::threads::Pool;
 
+/// How many times the selection's cells the region limit chooses its cells from.
+const REGION_CANDIDATES: usize = 2;
+
 /// One region-of-interest proposer: feed it frames, read rectangles.
 pub struct Pipeline {
     config: Config,
@@ -132,6 +135,7 @@ impl Pipeline {
                 merge: config.merge,
                 max_rois: config.max_rois as usize,
                 max_regions: config.max_regions as usize,
+                budget_cells: layout.selected_cells,
                 align_px: config.align_px,
                 frame_size: (config.width, config.height),
                 downscale: layout.downscale,
@@ -345,7 +349,13 @@ impl Pipeline {
             self.noise.degree(),
             floor,
         );
-        self.grid.select(self.layout.selected_cells);
+        // The region limit spends the same area on the best of twice as many candidates
+        // (cells next to its boxes cost less than isolated ones).
+        let candidates = match self.merge_options.max_regions {
+            0 => self.layout.selected_cells,
+            _ => (REGION_CANDIDATES * self.layout.selected_cells).min(self.layout.cells),
+        };
+        self.grid.select(candidates);
         timer.lap(Stage::Grid);
         self.merger.run(
             &self.grid,

@@ -393,7 +393,11 @@ fn the_region_limit_covers_the_budget_with_at_most_that_many_rectangles() {
                 "{rects:?}"
             );
             // The union holds no more cells than the budget, round(0.05 * 1296) = 65.
-            assert!(union_cells(&rects) <= 65, "{} cells: {rects:?}", union_cells(&rects));
+            assert!(
+                union_cells(&rects) <= 65,
+                "{} cells: {rects:?}",
+                union_cells(&rects)
+            );
             for pair in rects.windows(2) {
                 assert!(pair[0].score >= pair[1].score);
             }

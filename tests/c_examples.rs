@@ -80,7 +80,8 @@ fn build(out_dir: &Path) -> (PathBuf, PathBuf) {
         .arg(format!(
             "JETSON_V4L2_ROI={}",
             out_dir.join("jetson_v4l2_roi").display()
-        )));
+        ))
+        .arg(format!("KLV_ROI={}", out_dir.join("klv_roi").display())));
     (out_dir.join("demo"), out_dir.join("example_cpp"))
 }
 
@@ -237,6 +238,75 @@ fn the_jetson_example_fills_at_most_eight_regions_inside_the_frame() {
 }
 
 #[test]
+fn klv_in_a_transport_stream_drives_the_attitude_like_the_attitude_passed_per_frame() {
+    if cfg!(not(target_arch = "x86_64")) {
+        eprintln!("klv_roi: skipped on this target (no FFmpeg libraries for it)");
+        return;
+    }
+    let dir = scratch("klv-roi");
+    let example = dir.join("klv_roi");
+    run(Command::new("make")
+        .args(["-s", "-B", "-C"])
+        .arg(root().join("c_examples"))
+        .arg(format!("LIBDIR={}", library_dir().display()))
+        .arg(format!("INCLUDE={}", root().join("include").display()))
+        .arg("WITH_LIBAV=1")
+        .arg(format!("KLV_ROI={}", example.display()))
+        .arg(&example));
+    // The synthetic clip, its camera pitching down and rolling a little.
+    let (w, h, frames) = (384u32, 216u32, 12u32);
+    let clip = dir.join("clip.y4m");
+    write_y4m(&clip, w, h, frames);
+    let mut lines = String::from("altitude_m,pitch_rad,roll_rad,yaw_rad\n");
+    for t in 0..frames {
+        let (height, pitch, roll) = (
+            20.0 + 0.5 * t as f32,
+            -0.3 - 0.01 * t as f32,
+            0.05 * (t as f32).sin(),
+        );
+        lines += &format!("{height},{pitch},{roll},nan\n");
+    }
+    let csv = dir.join("attitude.csv");
+    std::fs::write(&csv, lines).unwrap();
+    // A transport stream with its KLV data stream, and the attitude its packets carry.
+    let (ts, decoded) = (dir.join("clip.ts"), dir.join("decoded.csv"));
+    run(Command::new(&example)
+        .arg("--make-clip")
+        .args([&clip, &csv, &ts, &decoded]));
+    let args = ["--focal", "300", "--detector", "frame_diff"];
+    let streamed = run(Command::new(&example).arg(&ts).args(args));
+    let per_frame = run(Command::new(&example)
+        .arg(&ts)
+        .args(args)
+        .arg("--attitude")
+        .arg(&decoded));
+    let (a, b): (Vec<&str>, Vec<&str>) = (streamed.lines().collect(), per_frame.lines().collect());
+    assert_eq!(a.len(), frames as usize, "{streamed}");
+    assert_eq!(b.len(), frames as usize, "{per_frame}");
+    let rois = |line: &str| line.split("\"rois\":").nth(1).unwrap().to_string();
+    for (x, y) in a.iter().zip(&b) {
+        // Every frame's attitude comes from the KLV stream, and gives the rectangles
+        // the same attitude passed with the frame gives.
+        assert!(x.contains("\"attitude\":\"interpolated\""), "{x}");
+        assert!(y.contains("\"attitude\":\"frame\""), "{y}");
+        assert_eq!(rois(x), rois(y));
+    }
+    // The horizon was used: in frames 1 and 2 it crosses the image at rows 12 and 9
+    // (f tan(pitch) above the centre), and no rectangle reaches above it.
+    assert!(a.iter().skip(1).any(|l| l.contains("[[")), "{streamed}");
+    for line in a.iter().skip(1).take(2) {
+        for rect in rois(line)
+            .trim_matches(['[', ']'])
+            .split("],[")
+            .filter(|r| r.contains(','))
+        {
+            let y: i64 = rect.split(',').nth(1).unwrap().parse().unwrap();
+            assert!(y >= 8, "{line}");
+        }
+    }
+}
+
+#[test]
 fn an_interposed_malloc_sees_no_call_between_the_first_and_the_last_push() {
     let dir = scratch("no-malloc");
     let lib = library_dir();
@@ -305,7 +375,7 @@ fn the_shared_library_exports_only_the_c_api_under_its_soname() {
         .collect();
     exported.sort();
     let declared = header_functions();
-    assert_eq!(declared.len(), 10, "{declared:?}");
+    assert_eq!(declared.len(), 17, "{declared:?}");
     assert_eq!(
         exported, declared,
         "the .so must export exactly the header's functions:\n{table}"

@@ -104,6 +104,9 @@ pub struct DetectorResult {
     pub boxes_unmerged: usize,
     /// Rectangles at p = 5% with merging, summed over frames.
     pub boxes_merged: usize,
+    /// Share of the frame the union of the rectangles at p = 5% (without merging)
+    /// covers, summed over frames.
+    pub area_share: f64,
     /// Error inside ground-truth boxes and elsewhere: sums and pixel counts.
     error_in: (f64, u64),
     error_out: (f64, u64),
@@ -179,6 +182,7 @@ impl DetectorResult {
             skipped: 0,
             boxes_unmerged: 0,
             boxes_merged: 0,
+            area_share: 0.0,
             error_in: (0.0, 0),
             error_out: (0.0, 0),
             found_merged: 0,
@@ -489,6 +493,8 @@ fn score_frame(
     result.found_merged += objects.iter().filter(|o| is_found(o, &merged)).count();
     result.boxes_unmerged += headline.rois().len();
     result.boxes_merged += run.merged.rois().len();
+    let frame = BoxF::new(0.0, 0.0, sample.width as f64, sample.height as f64);
+    result.area_share += crate::metric::coverage(&frame, &to_boxes(headline.rois()));
 
     // err_b / err_r on the error map the grid saw, in grey levels or sigmas.
     let layout = headline.layout();
@@ -579,6 +585,7 @@ impl Report {
             mine.skipped += theirs.skipped;
             mine.boxes_unmerged += theirs.boxes_unmerged;
             mine.boxes_merged += theirs.boxes_merged;
+            mine.area_share += theirs.area_share;
             mine.error_in.0 += theirs.error_in.0;
             mine.error_in.1 += theirs.error_in.1;
             mine.error_out.0 += theirs.error_out.0;
@@ -688,6 +695,10 @@ impl Report {
             entry.insert("R@5_merged".into(), r.recall_merged().into());
             entry.insert("boxes_per_frame".into(), unmerged.into());
             entry.insert("boxes_per_frame_merged".into(), merged.into());
+            entry.insert(
+                "area_share".into(),
+                (r.area_share / r.frames.max(1) as f64).into(),
+            );
             entry.insert("err_b".into(), err_b.into());
             entry.insert("err_r".into(), err_r.into());
             entry.insert("delta".into(), (err_b - err_r).into());

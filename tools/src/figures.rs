@@ -495,12 +495,74 @@ fn encode_gain(root: &Path) -> Result<String, String> {
     Ok(text)
 }
 
+/// The rectangle limits of the `regions` table: the result file's suffix under
+/// `results/regions/STEM-` and the column's title.
+pub const REGION_LIMITS: [(&str, &str); 4] = [
+    ("max-rois-8", "merge + max_rois 8"),
+    ("max-regions-4", "max_regions 4"),
+    ("max-regions-8", "max_regions 8"),
+    ("max-regions-16", "max_regions 16"),
+];
+
+/// `regions`: the built-in autoencoder's R@1 / R@2 / R@5 per scene with no limit on the
+/// rectangles (the recall table's files), with today's way to get few rectangles
+/// (merging, the best 8 kept) and with the region limit at 4, 8 and 16.
+fn regions(root: &Path) -> Result<String, String> {
+    let mut text = String::from("| scene | no limit |");
+    for (_, title) in REGION_LIMITS {
+        let _ = write!(text, " {title} |");
+    }
+    let _ = writeln!(text, "\n|{}", "---|".repeat(REGION_LIMITS.len() + 2));
+    let mut files = Vec::new();
+    for &(stem, label) in SCENES.iter() {
+        let unlimited = format!("results/recall/{stem}.json");
+        let value = load(root, &unlimited)?;
+        let _ = write!(
+            text,
+            "| {label} | {} |",
+            regions_cell(&value["detectors"]["autoencoder"], &unlimited)?
+        );
+        files.push((unlimited, value));
+        for (suffix, _) in REGION_LIMITS {
+            let name = format!("results/regions/{stem}-{suffix}.json");
+            let value = load(root, &name)?;
+            let _ = write!(
+                text,
+                " {} |",
+                regions_cell(&value["detectors"]["autoencoder"], &name)?
+            );
+            files.push((name, value));
+        }
+        text += "\n";
+    }
+    text += "\nThe built-in autoencoder at its defaults: R@1 / R@2 / R@5, and in brackets the \
+             share of the frame the rectangles of the 5% budget cover (their union, mean \
+             over frames). No limit: one rectangle per selected cell. merge + max_rois 8: \
+             touching cells merged and the best 8 kept (their boxes may cover more than the \
+             cells). max_regions N: at most N rectangles whose union holds no more cells than \
+             the selection.\n\n";
+    let refs: Vec<(String, &Value)> = files.iter().map(|(n, v)| (n.clone(), v)).collect();
+    text += &provenance(&refs)?;
+    Ok(text)
+}
+
+/// "R@1 / R@2 / R@5 (area)" of an entry, with the 5% budget's covered share.
+fn regions_cell(entry: &Value, file: &str) -> Result<String, String> {
+    let area = number(entry, "area_share", file)?;
+    Ok(format!(
+        "{} ({:.1}%)",
+        recall_cell(entry, file)?,
+        100.0 * area
+    ))
+}
+
 /// The table of one block name.
 pub fn render(root: &Path, name: &str) -> Result<String, String> {
     match name {
         "recall" => recall(root),
         "recall-sequences" => recall_sequences(root),
         "recall-seagull-parts" => recall_seagull_parts(root),
+        "regions" => regions(root),
         "speed" => speed(root),
         "speed-stages" => speed_stages(root),
         "threads" => threads(root),
