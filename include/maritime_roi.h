@@ -840,7 +840,11 @@ mroi_status mroi_get_rois(const struct mroi_context *ctx,
  * Each block a rectangle overlaps gets its offset, from `best_offset` for the best to
  * `weakest_offset` for the weakest, linear in score (the best wins overlaps); other
  * blocks, and every block while the history fills, get 0. Never allocates; on an
- * error nothing is written (README.md, "Feeding an encoder").
+ * error nothing is written (README.md, "Feeding an encoder"). Block sizes by encoder:
+ * 16 for H.264 macroblocks (NVENC's H.264 QP-delta map; x264's `quant_offsets` and
+ * x265's `quantOffsets`, floats per 16x16 block, take the offset as it is); 32 for
+ * HEVC CTBs on NVENC; 64 for AV1 superblocks. For a segment map with at most 8 QP
+ * offsets (SVT-AV1, libvpx/VP9 segmentation) use `mroi_get_segment_map`.
  *
  * # Safety
  * `ctx` comes from `mroi_create`; `map` has room for `cols * rows` bytes.
