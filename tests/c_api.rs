@@ -869,8 +869,9 @@ fn qp_map_marks_exactly_the_rectangles_blocks_with_offsets_by_score() {
     assert_eq!(status, MROI_OK);
     assert_eq!(map, expected_qp_map(&rects, &offsets, 16));
     assert!(map.contains(&-12) && map.contains(&-4));
-    // Blocks as large as the frame's cells and larger: still the rectangles' blocks.
-    for block in [1, 7, 64, 512] {
+    // Blocks of every encoder and larger than the frame's cells: still the rectangles' blocks.
+    // 16: H.264 macroblocks, x264/x265 offsets; 32: HEVC CTBs on NVENC; 64: AV1 superblocks.
+    for block in [1, 7, 16, 32, 64, 512] {
         let (c, r) = (W.div_ceil(block), H.div_ceil(block));
         let mut other = vec![99i8; (c * r) as usize];
         let status = unsafe { mroi_get_qp_map(ctx, block, other.as_mut_ptr(), c, r, -6, -6) };
