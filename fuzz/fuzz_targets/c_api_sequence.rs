@@ -83,6 +83,8 @@ fuzz_target!(|data: &[u8]| {
     cfg.scale_fit = (bytes.u8() % 3) as u32;
     cfg.whole_objects = [0, 1, 5, 20, 100, 101][bytes.u8() as usize % 6];
     cfg.local_contrast = (bytes.u8() % 4) as u32;
+    cfg.max_regions = [0, 1, 4, 8, 16][bytes.u8() as usize % 5];
+    cfg.attitude_extrapolation_us = [0, 40_000, 100_000, 10_000_000, 10_000_001][bytes.u8() as usize % 5];
     let mut ctx = null_mut();
     let status = unsafe { mroi_create(&cfg, &mut ctx) };
     assert!(STATUSES.contains(&status));
@@ -97,7 +99,7 @@ fuzz_target!(|data: &[u8]| {
         if bytes.0.is_empty() {
             break;
         }
-        match bytes.u8() % 5 {
+        match bytes.u8() % 6 {
             0 | 1 => {
                 let mut frame = mroi_frame {
                     format: if bytes.u8() % 8 == 0 { bytes.u8() as u32 } else { cfg.format },
@@ -105,7 +107,7 @@ fuzz_target!(|data: &[u8]| {
                     height: if bytes.u8() % 8 == 0 { bytes.u16() as u32 } else { cfg.height },
                     planes: [null(); 3],
                     strides: [0; 3],
-                    timestamp_us: 0,
+                    timestamp_us: bytes.u16() as i64 * 1000,
                 };
                 for plane in 0..3 {
                     let row = if plane == 0 { cfg.width * 3 } else { cfg.width };
@@ -178,6 +180,29 @@ fuzz_target!(|data: &[u8]| {
                         assert!(offset == 0 || (low..=high).contains(&offset), "offset {offset}");
                     }
                 }
+            }
+            4 => {
+                // Attitude samples: random (often refused) or from the DJI adapter.
+                let mut sample = mroi_attitude_sample {
+                    pts_us: bytes.u16() as i64 * 1000,
+                    orientation: [bytes.f32(), bytes.f32(), bytes.f32(), bytes.f32()],
+                    height_m: bytes.f32(),
+                };
+                if bytes.u8() % 2 == 0 {
+                    let (pitch, roll, height) = (bytes.f32(), bytes.f32(), bytes.f32());
+                    let status = unsafe {
+                        mroi_attitude_from_dji_gimbal(sample.pts_us, pitch, roll, 0.0, height, &mut sample)
+                    };
+                    assert!(status == MROI_OK || status == MROI_ERROR_INVALID_ARGUMENT);
+                }
+                let status = unsafe { mroi_push_attitude(ctx, &sample) };
+                assert!(status == MROI_OK || status == MROI_ERROR_INVALID_ARGUMENT, "{status}");
+                let mut info = mroi_frame_info {
+                    struct_size: core::mem::size_of::<mroi_frame_info>() as u32,
+                    ..Default::default()
+                };
+                assert_eq!(unsafe { mroi_get_frame_info(ctx, &mut info) }, MROI_OK);
+                assert!(info.attitude_source <= MROI_ATTITUDE_STALE);
             }
             _ => {
                 let (mut left, mut right) = (0.0f32, 0.0f32);
