@@ -176,12 +176,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(arg, "--bandwidth")) cfg.bandwidth = strtof(value, NULL);
         else if (!strcmp(arg, "--best-qp")) best_qp = atoi(value);
         else if (!strcmp(arg, "--weakest-qp")) weakest_qp = atoi(value);
-        else if (!strcmp(arg, "--detector")) {
-            static const char *names[] = {"frame_diff", "mean_filter", "gmm", "autoencoder"};
-            cfg.detector = 99;
-            for (uint32_t d = 0; d < 4; d++)
-                if (!strcmp(value, names[d])) cfg.detector = d;
-        }
+        else if (!strcmp(arg, "--detector")) cfg.detector = detector_from_name(value);
         else {
             fprintf(stderr, "jetson_v4l2_roi: unknown option %s\n", arg);
             return 2;

@@ -242,12 +242,8 @@ int main(int argc, char **argv) {
     for (int i = 2; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--focal")) cfg.focal_length_px = strtof(argv[i + 1], NULL);
         else if (!strcmp(argv[i], "--attitude")) csv_path = argv[i + 1];
-        else if (!strcmp(argv[i], "--detector")) {
-            static const char *names[] = {"frame_diff", "mean_filter", "gmm", "autoencoder"};
-            cfg.detector = 99;
-            for (uint32_t d = 0; d < 4; d++)
-                if (!strcmp(argv[i + 1], names[d])) cfg.detector = d;
-        } else return fail("unknown option", argv[i]);
+        else if (!strcmp(argv[i], "--detector")) cfg.detector = detector_from_name(argv[i + 1]);
+        else return fail("unknown option", argv[i]);
     }
     FILE *csv = csv_path ? fopen(csv_path, "r") : NULL;
     if (csv_path && !csv) return fail("cannot read", csv_path);

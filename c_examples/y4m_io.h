@@ -1,7 +1,8 @@
 /*
  * y4m_io.h - what the C examples share: reading 8-bit Y4M video (4:2:0 or mono) and
  * the attitude CSV (one line per frame: altitude_m,pitch_rad,roll_rad,yaw_rad; a header
- * line and empty or "nan" fields are allowed). Header-only, for copying with an example.
+ * line and empty or "nan" fields are allowed), and detector names. Header-only, for
+ * copying with an example.
  */
 #ifndef MROI_Y4M_IO_H
 #define MROI_Y4M_IO_H
@@ -95,6 +96,17 @@ static inline const mroi_attitude *read_attitude(FILE *csv, mroi_attitude *att) 
         if (parse_attitude(line, att) || line[0] == ',') return att;
     }
     return NULL;
+}
+
+/* The detector of a name (autoencoder, frame_diff, mean_filter, gmm), or an invalid
+ * value that mroi_create refuses with MROI_ERROR_UNSUPPORTED. */
+static inline mroi_detector detector_from_name(const char *name) {
+    static const struct { const char *name; mroi_detector detector; } names[] = {
+        {"frame_diff", MROI_DETECTOR_FRAME_DIFF}, {"mean_filter", MROI_DETECTOR_MEAN_FILTER},
+        {"gmm", MROI_DETECTOR_GMM}, {"autoencoder", MROI_DETECTOR_AUTOENCODER}};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (!strcmp(name, names[i].name)) return names[i].detector;
+    return 99;
 }
 
 #endif /* MROI_Y4M_IO_H */

@@ -68,6 +68,21 @@ fn attitude(pitch_deg: f32, roll_deg: f32, height_m: f32) -> mroi_attitude {
     }
 }
 
+/// Both contexts' last frames have the same horizon (within 0.05 rows) and rectangles.
+fn assert_same_horizon_and_rectangles(streamed: *const mroi_context, given: *const mroi_context) {
+    let (l1, r1) = horizon(streamed).unwrap();
+    let (l2, r2) = horizon(given).unwrap();
+    assert!(
+        (l1 - l2).abs() < 0.05 && (r1 - r2).abs() < 0.05,
+        "{l1} {r1} vs {l2} {r2}"
+    );
+    let (a, b) = (rois(streamed), rois(given));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!((x.x, x.y, x.width, x.height), (y.x, y.y, y.width, y.height));
+    }
+}
+
 fn context() -> *mut mroi_context {
     let mut cfg = config(W, H, MROI_PIXEL_GRAY8, MROI_DETECTOR_FRAME_DIFF);
     cfg.focal_length_px = FOCAL;
@@ -104,18 +119,8 @@ fn frames_without_an_attitude_take_the_streams_and_match_it_passed_per_frame() {
         let a = attitude(pitch(pts), roll(pts), 30.0);
         push_at(given, &f, pts, &a);
         assert_eq!(info(given).attitude_source, MROI_ATTITUDE_FRAME);
-        let (l1, r1) = horizon(streamed).unwrap();
-        let (l2, r2) = horizon(given).unwrap();
-        assert!(
-            (l1 - l2).abs() < 0.05 && (r1 - r2).abs() < 0.05,
-            "{l1} {r1} vs {l2} {r2}"
-        );
-        let (a, b) = (rois(streamed), rois(given));
-        assert_eq!(a.len(), b.len());
-        for (x, y) in a.iter().zip(&b) {
-            assert_eq!((x.x, x.y, x.width, x.height), (y.x, y.y, y.width, y.height));
-        }
-        assert_eq!(i.roi_count as usize, a.len());
+        assert_same_horizon_and_rectangles(streamed, given);
+        assert_eq!(i.roi_count as usize, rois(streamed).len());
     }
     for mut ctx in [streamed, given] {
         unsafe { mroi_destroy(&mut ctx) };
@@ -266,17 +271,7 @@ fn klv_packets_drive_the_stream_like_the_attitude_passed_per_frame() {
         push_at(streamed, &f, pts, null());
         let a = attitude(elevation as f32, 0.0, values.sensor_true_altitude_m as f32);
         push_at(given, &f, pts, &a);
-        let (l1, r1) = horizon(streamed).unwrap();
-        let (l2, r2) = horizon(given).unwrap();
-        assert!(
-            (l1 - l2).abs() < 0.05 && (r1 - r2).abs() < 0.05,
-            "{l1} {r1} vs {l2} {r2}"
-        );
-        let (a, b) = (rois(streamed), rois(given));
-        assert_eq!(a.len(), b.len());
-        for (x, y) in a.iter().zip(&b) {
-            assert_eq!((x.x, x.y, x.width, x.height), (y.x, y.y, y.width, y.height));
-        }
+        assert_same_horizon_and_rectangles(streamed, given);
     }
     // A broken packet: refused, `out` untouched, a message for the thread.
     let mut packet = [0u8; 128];

@@ -319,15 +319,11 @@ pub unsafe extern "C" fn mroi_get_segment_map(
             };
             let config = context.pipeline.config();
             spec.check((config.width, config.height), usize::MAX)?;
-            if !(1..=crate::qp_map::MAX_SEGMENTS).contains(&max_segments) {
-                return Err(error!(
-                    InvalidArgument,
-                    "max_segments = {max_segments} must be 1..=8"
-                ));
-            }
-            // The check bounds cols * rows by the frame's pixels.
+            // The check bounds cols * rows by the frame's pixels; the pipeline refuses a
+            // max_segments outside 1..=8, so at most 8 offsets are ever in view.
             let map = core::slice::from_raw_parts_mut(segments, cols as usize * rows as usize);
-            let seg_qp = core::slice::from_raw_parts_mut(seg_qp, max_segments as usize);
+            let held = max_segments.min(crate::qp_map::MAX_SEGMENTS) as usize;
+            let seg_qp = core::slice::from_raw_parts_mut(seg_qp, held);
             let used = context
                 .pipeline
                 .segment_map(&spec, max_segments, map, seg_qp)?;
