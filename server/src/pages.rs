@@ -25,11 +25,8 @@ fn page(title: &str, body: &str) -> String {
     )
 }
 
-/// `2026-12-17 03:04 UTC` for seconds since 1970.
-fn date(seconds: i64) -> String {
-    let days = seconds.div_euclid(86_400);
-    let minute = seconds.rem_euclid(86_400) / 60;
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+/// (year, month, day) of a day counted from 1970-01-01 (Howard Hinnant's algorithm).
+pub(crate) fn civil_date(days: i64) -> (i64, i64, i64) {
     let z = days + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z - era * 146_097;
@@ -38,12 +35,71 @@ fn date(seconds: i64) -> String {
     let mp = (5 * doy + 2) / 153;
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
+    (yoe + era * 400 + i64::from(month <= 2), month, day)
+}
+
+/// `2026-12-17 03:04 UTC` for seconds since 1970.
+pub(crate) fn date(seconds: i64) -> String {
+    let (year, month, day) = civil_date(seconds.div_euclid(86_400));
+    let minute = seconds.rem_euclid(86_400) / 60;
     format!(
         "{year:04}-{month:02}-{day:02} {:02}:{:02} UTC",
         minute / 60,
         minute % 60
     )
+}
+
+/// `2026-12-17 03:04:05 UTC` for seconds since 1970.
+pub(crate) fn date_seconds(seconds: i64) -> String {
+    let (year, month, day) = civil_date(seconds.div_euclid(86_400));
+    let second = seconds.rem_euclid(86_400);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC",
+        second / 3600,
+        second / 60 % 60,
+        second % 60
+    )
+}
+
+/// The benchmark's two parts, as the pages describe them.
+pub struct Parts {
+    /// Scored frames and objects of the public part.
+    pub public_frames: usize,
+    /// ...
+    pub public_objects: usize,
+    /// Scored frames and objects of the private part.
+    pub private_frames: usize,
+    /// ...
+    pub private_objects: usize,
+    /// Whether the private part's scores are served.
+    pub published: bool,
+}
+
+impl Parts {
+    fn ranked_by_private(&self) -> bool {
+        self.published && self.private_frames > 0
+    }
+
+    fn sentence(&self) -> String {
+        let public = format!(
+            "The public part ({} frames, {} objects) is scored at once",
+            self.public_frames, self.public_objects
+        );
+        if self.private_frames == 0 {
+            return format!("{public}; this benchmark has no private part.");
+        }
+        format!(
+            "{public}; the private part ({} frames, {} objects) {}.",
+            self.private_frames,
+            self.private_objects,
+            if self.published {
+                "has been published, and the leaderboard ranks by it"
+            } else {
+                "is scored too but shown only when the operator publishes it; until then the \
+                 leaderboard ranks by the public part"
+            }
+        )
+    }
 }
 
 fn percent(results: &serde_json::Value, name: &str) -> String {
@@ -52,13 +108,19 @@ fn percent(results: &serde_json::Value, name: &str) -> String {
         .map_or("-".into(), |v| format!("{:.1}", 100.0 * v))
 }
 
-/// `/`: each method's latest scored submission.
-pub fn leaderboard(rows: &[Submission], benchmark: &Benchmark) -> String {
+/// `/`: each method's latest scored submission, with the scores of the part it is
+/// ranked by.
+pub fn leaderboard(
+    rows: &[(Submission, Option<serde_json::Value>)],
+    benchmark: &Benchmark,
+    parts: &Parts,
+) -> String {
     let mut body = format!(
         "<p>Recall R@p: the share of objects whose box is at least half covered by the proposals \
          when they may cover p of the frame (a method's rectangles in order of falling score; p in whole cells of a 48 x 27 grid). \
          {} frames of {} are scored ({} objects; the first {} frames of each sequence \
-         only warm a detector up). The annotations stay on the server.</p>\n\
+         only warm a detector up). The annotations stay on the server. {}</p>\n\
+         <p id=\"ranked-by\">Ranked by the {} part.</p>\n\
          <table id=\"leaderboard\"><tr><th>#</th><th class=\"name\">method</th><th>R@1</th><th>R@2</th><th>R@5</th>\
          <th>AR (5..95)</th><th>boxes per frame</th><th>submitted</th></tr>\n",
         benchmark.scored_frames(),
@@ -67,10 +129,16 @@ pub fn leaderboard(rows: &[Submission], benchmark: &Benchmark) -> String {
             n => format!("{n} sequences"),
         },
         benchmark.objects(),
-        benchmark.warmup
+        benchmark.warmup,
+        parts.sentence(),
+        if parts.ranked_by_private() {
+            "private"
+        } else {
+            "public"
+        }
     );
-    for (rank, s) in rows.iter().enumerate() {
-        let Some(r) = &s.results else { continue };
+    for (rank, (s, ranked)) in rows.iter().enumerate() {
+        let Some(r) = ranked else { continue };
         let _ = writeln!(
             body,
             "<tr><td>{}</td><td class=\"name\"><a href=\"/methods/{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td>\
@@ -122,6 +190,7 @@ pub fn upload(methods: &[Method], settings: &Settings) -> String {
          in input pixels, every scored frame once, at most {} bytes.</p>\
          <form method=\"post\" action=\"/upload\" enctype=\"multipart/form-data\">\
          <label>Method <select name=\"method\" id=\"method\">{options}</select></label>\
+         <label>The method's token (registration showed it) <input type=\"password\" name=\"token\" id=\"token\" required autocomplete=\"off\"></label>\
          <label>Predictions <input type=\"file\" name=\"predictions\" id=\"predictions\" required></label>\
          <button type=\"submit\" id=\"upload\">Upload</button></form>{}",
         settings.max_upload_bytes,
@@ -134,24 +203,32 @@ pub fn upload(methods: &[Method], settings: &Settings) -> String {
     page("Upload predictions", &body)
 }
 
-fn submission_rows(submissions: &[Submission]) -> String {
+fn submission_rows(submissions: &[Submission], published: bool) -> String {
     let mut rows = String::from(
-        "<table><tr><th>submission</th><th>status</th><th>R@1</th><th>R@2</th><th>R@5</th><th>AR</th><th>uploaded</th></tr>\n",
+        "<table><tr><th>submission</th><th>status</th><th>R@1</th><th>R@2</th><th>R@5</th><th>AR</th>",
     );
+    if published {
+        rows += "<th>private R@1</th><th>private R@2</th><th>private R@5</th><th>private AR</th>";
+    }
+    rows += "<th>uploaded</th></tr>\n";
     for s in submissions {
-        let results = s.results.clone().unwrap_or_default();
-        let _ = writeln!(
+        let _ = write!(
             rows,
-            "<tr><td><a href=\"/submissions/{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td><a href=\"/submissions/{}\">{}</a></td><td>{}</td>",
             s.id,
             s.id,
             status_name(s.status),
-            percent(&results, "R@1"),
-            percent(&results, "R@2"),
-            percent(&results, "R@5"),
-            percent(&results, "AR"),
-            date(s.created)
         );
+        let mut parts = vec![s.results.clone().unwrap_or_default()];
+        if published {
+            parts.push(s.private_results.clone().unwrap_or_default());
+        }
+        for results in &parts {
+            for name in ["R@1", "R@2", "R@5", "AR"] {
+                let _ = write!(rows, "<td>{}</td>", percent(results, name));
+            }
+        }
+        let _ = writeln!(rows, "<td>{}</td></tr>", date(s.created));
     }
     rows + "</table>\n"
 }
@@ -164,70 +241,98 @@ fn status_name(status: Status) -> &'static str {
     }
 }
 
-/// `/methods/{id}`.
-pub fn method(method: &Method, submissions: &[Submission]) -> String {
+/// `/methods/{id}`; right after registration with the method's token, shown this once.
+pub fn method(
+    method: &Method,
+    submissions: &[Submission],
+    token: Option<&str>,
+    published: bool,
+) -> String {
+    let token = token.map_or(String::new(), |t| {
+        format!(
+            "<p class=\"token\">The method's upload token, shown only now: keep it, uploads \
+             need it. <code id=\"token\">{}</code></p>",
+            escape(t)
+        )
+    });
     let body = format!(
-        "<p>{}</p><p>Registered {}.</p><h2>Submissions</h2>{}",
+        "{token}<p>{}</p><p>Registered {}.</p><h2>Submissions</h2>{}",
         escape(&method.description),
         date(method.created),
-        submission_rows(submissions)
+        submission_rows(submissions, published)
     );
     page(&method.name, &body)
 }
 
-/// `/submissions/{id}`: the scores, per sequence, and the area-recall plot.
-pub fn submission(s: &Submission) -> String {
+/// One part's scores: every share, AR, boxes per frame, frames, objects, and the same
+/// per sequence.
+fn scores_tables(body: &mut String, results: &serde_json::Value, id: &str) {
+    let _ = write!(body, "<table id=\"{id}\"><tr>");
+    for p in SHARES {
+        let _ = write!(body, "<th>{}</th>", share_name(p));
+    }
+    *body += "<th>AR</th><th>boxes per frame</th><th>frames</th><th>objects</th></tr><tr>";
+    for p in SHARES {
+        let _ = write!(body, "<td>{}</td>", percent(results, &share_name(p)));
+    }
+    let _ = writeln!(
+        body,
+        "<td>{}</td><td>{:.1}</td><td>{}</td><td>{}</td></tr></table>",
+        percent(results, "AR"),
+        results["boxes_per_frame"].as_f64().unwrap_or(0.0),
+        results["frames_evaluated"],
+        results["objects"]
+    );
+    *body += "<table><tr><th>sequence</th><th>R@1</th><th>R@2</th><th>R@5</th><th>AR</th><th>frames</th><th>objects</th></tr>\n";
+    if let Some(sequences) = results["sequences"].as_object() {
+        for (name, r) in sequences {
+            let _ = writeln!(
+                body,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                escape(name),
+                percent(r, "R@1"),
+                percent(r, "R@2"),
+                percent(r, "R@5"),
+                percent(r, "AR"),
+                r["frames_evaluated"],
+                r["objects"]
+            );
+        }
+    }
+    *body += "</table>\n";
+}
+
+fn curve(name: &str, results: &serde_json::Value) -> Curve {
+    Curve {
+        name: name.to_string(),
+        recall: std::array::from_fn(|i| results[share_name(SHARES[i])].as_f64().unwrap_or(0.0)),
+        average_recall: results["AR"].as_f64().unwrap_or(0.0),
+    }
+}
+
+/// `/submissions/{id}`: the scores of each part shown (per sequence too) and the
+/// area-recall plot.
+pub fn submission(s: &Submission, parts: &Parts) -> String {
     let mut body = format!(
-        "<p>Method <a href=\"/methods/{}\">{}</a>, uploaded {}, {} lines, SHA-256 <code>{}</code>.</p>\n",
+        "<p>Method <a href=\"/methods/{}\">{}</a>, uploaded {}, {} lines, SHA-256 <code>{}</code>.</p>\n<p>{}</p>\n",
         s.method_id,
         escape(&s.method),
         date(s.created),
         s.lines,
-        s.sha256
+        s.sha256,
+        parts.sentence()
     );
     match (&s.results, s.status) {
         (Some(results), _) => {
-            body += "<table id=\"scores\"><tr>";
-            for p in SHARES {
-                let _ = write!(body, "<th>{}</th>", share_name(p));
+            body += "<h2>Public part</h2>\n";
+            scores_tables(&mut body, results, "scores");
+            let mut curves = vec![curve(&format!("{} (public)", s.method), results)];
+            if let Some(private) = &s.private_results {
+                body += "<h2>Private part</h2>\n";
+                scores_tables(&mut body, private, "private-scores");
+                curves.push(curve(&format!("{} (private)", s.method), private));
             }
-            body += "<th>AR</th><th>boxes per frame</th><th>frames</th><th>objects</th></tr><tr>";
-            for p in SHARES {
-                let _ = write!(body, "<td>{}</td>", percent(results, &share_name(p)));
-            }
-            let _ = writeln!(
-                body,
-                "<td>{}</td><td>{:.1}</td><td>{}</td><td>{}</td></tr></table>",
-                percent(results, "AR"),
-                results["boxes_per_frame"].as_f64().unwrap_or(0.0),
-                results["frames_evaluated"],
-                results["objects"]
-            );
-            body += "<h2>Per sequence</h2><table><tr><th>sequence</th><th>R@1</th><th>R@2</th><th>R@5</th><th>AR</th><th>frames</th><th>objects</th></tr>\n";
-            if let Some(sequences) = results["sequences"].as_object() {
-                for (name, r) in sequences {
-                    let _ = writeln!(
-                        body,
-                        "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-                        escape(name),
-                        percent(r, "R@1"),
-                        percent(r, "R@2"),
-                        percent(r, "R@5"),
-                        percent(r, "AR"),
-                        r["frames_evaluated"],
-                        r["objects"]
-                    );
-                }
-            }
-            body += "</table>\n";
-            let curve = Curve {
-                name: s.method.clone(),
-                recall: std::array::from_fn(|i| {
-                    results[share_name(SHARES[i])].as_f64().unwrap_or(0.0)
-                }),
-                average_recall: results["AR"].as_f64().unwrap_or(0.0),
-            };
-            body += &curves_svg(&[curve], &format!("Area recall of {}", s.method));
+            body += &curves_svg(&curves, &format!("Area recall of {}", s.method));
         }
         (None, Status::Failed) => {
             let _ = write!(

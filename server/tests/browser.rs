@@ -62,27 +62,15 @@ async fn a_browser_registers_uploads_and_sees_its_row_on_the_leaderboard() {
         DetectorKind::Autoencoder,
     ];
     let (clip, files) = common::benchmark(&dir, &detectors);
-    let server = common::start(&dir, &clip, |_| {}).await;
+    let server = common::start(&common::Engine::Sqlite, &dir, &clip, |_| {}).await;
     let url = server.url.clone();
 
     // The classical detectors arrive through the API first, so the board has rows.
     let http = reqwest::Client::new();
     for (name, file) in &files[..3] {
-        let method: serde_json::Value = http
-            .post(format!("{url}/api/methods"))
-            .json(&serde_json::json!({"name": name, "description": "classical"}))
-            .send()
+        let (method, token) = common::register(&http, &url, name).await;
+        let status = common::upload(&http, &url, method, Some(&token), file)
             .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
-        let status = http
-            .post(format!("{url}/api/methods/{}/submissions", method["id"]))
-            .body(file.clone())
-            .send()
-            .await
-            .unwrap()
             .status();
         assert_eq!(status, reqwest::StatusCode::ACCEPTED);
     }
@@ -135,12 +123,15 @@ async fn a_browser_registers_uploads_and_sees_its_row_on_the_leaderboard() {
         .for_element(Locator::XPath(&format!("//h1[text()='{method_name}']")))
         .await
         .unwrap();
-    assert!(browser
-        .current_url()
+    // The page that registration answers with shows the method's token, once.
+    let token = browser
+        .find(Locator::Id("token"))
         .await
         .unwrap()
-        .path()
-        .starts_with("/methods/"));
+        .text()
+        .await
+        .unwrap();
+    assert!(token.starts_with(mroi_server::token::PREFIX), "{token}");
 
     // Upload through the form: pick the method, attach the file.
     browser.goto(&format!("{url}/upload")).await.unwrap();
@@ -151,6 +142,13 @@ async fn a_browser_registers_uploads_and_sees_its_row_on_the_leaderboard() {
         .await
         .unwrap()
         .click()
+        .await
+        .unwrap();
+    browser
+        .find(Locator::Id("token"))
+        .await
+        .unwrap()
+        .send_keys(&token)
         .await
         .unwrap();
     browser

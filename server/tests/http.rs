@@ -1,7 +1,9 @@
-//! The benchmark server over HTTP on a loopback port with a temporary SQLite file:
-//! uploads are scored exactly as `mroi eval --predictions` scores them, and every kind of
-//! bad upload gets a 4xx that says what is wrong (and on which line) while the database
-//! stays as it was.
+//! The benchmark server over HTTP on a loopback port, against SQLite and (where
+//! `MROI_TEST_POSTGRES_URL` is set, as scripts/test.sh sets it) PostgreSQL: uploads are
+//! scored exactly as `mroi eval --predictions` scores them; every kind of bad upload
+//! gets a 4xx that says what is wrong (and on which line) while the database stays as it
+//! was; a method's writes need its token; the submission policy holds; the private
+//! part's scores stay out of every response until published; every write is logged.
 
 mod common;
 
@@ -9,49 +11,35 @@ use maritime_roi::DetectorKind;
 use mroi_tools::predictions::Benchmark;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
-use std::time::Duration;
 
-/// Registers a method through the JSON API; returns its id.
-async fn register(client: &reqwest::Client, url: &str, name: &str) -> i64 {
-    let response = client
-        .post(format!("{url}/api/methods"))
-        .json(&json!({"name": name, "description": "the library's detector"}))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(response.status(), StatusCode::CREATED);
-    response.json::<Value>().await.unwrap()["id"]
-        .as_i64()
-        .unwrap()
-}
+use common::{register, scored, Engine};
 
-async fn upload(client: &reqwest::Client, url: &str, method: i64, file: &str) -> reqwest::Response {
-    client
-        .post(format!("{url}/api/methods/{method}/submissions"))
-        .body(file.to_string())
-        .send()
-        .await
-        .unwrap()
-}
-
-/// Polls a submission until the worker has scored it.
-async fn scored(client: &reqwest::Client, url: &str, id: i64) -> Value {
-    for _ in 0..600 {
-        let s: Value = common::get_json(client, &format!("{url}/api/submissions/{id}")).await;
-        if s["status"] != "queued" {
-            return s;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("submission {id} was not scored within 30 s");
+async fn upload(
+    client: &reqwest::Client,
+    url: &str,
+    method: (i64, &str),
+    file: &str,
+) -> reqwest::Response {
+    common::upload(client, url, method.0, Some(method.1), file).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing() {
-    let dir = common::temp_dir("server-http");
+    for engine in common::engines() {
+        scored_as_mroi_eval_and_bad_uploads_change_nothing(&engine).await;
+    }
+}
+
+async fn scored_as_mroi_eval_and_bad_uploads_change_nothing(engine: &Engine) {
+    let dir = common::temp_dir(&format!("server-http-{}", engine.name()));
     let detectors = [DetectorKind::FrameDiff, DetectorKind::Gmm];
     let (clip, files) = common::benchmark(&dir, &detectors);
-    let server = common::start(&dir, &clip, |_| {}).await;
+    let server = common::start(engine, &dir, &clip, |_| {}).await;
+    assert_eq!(
+        server.store.schema_version().await.unwrap(),
+        mroi_server::db::SCHEMA_VERSION,
+        "a new database gets every migration"
+    );
     let (url, client) = (server.url.as_str(), reqwest::Client::new());
 
     // What `mroi eval --predictions FILE --warmup 4` computes (the same function).
@@ -60,8 +48,8 @@ async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing
 
     let mut ids = Vec::new();
     for (name, file) in &files {
-        let method = register(&client, url, name).await;
-        let response = upload(&client, url, method, file).await;
+        let (method, token) = register(&client, url, name).await;
+        let response = upload(&client, url, (method, &token), file).await;
         assert_eq!(response.status(), StatusCode::ACCEPTED);
         let id = response.json::<Value>().await.unwrap()["id"]
             .as_i64()
@@ -77,14 +65,14 @@ async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing
             expected["R@5"].as_f64().unwrap() > 0.3,
             "{name}: {expected}"
         );
-        ids.push((name.clone(), method, id));
+        ids.push((name.clone(), method, id, token));
     }
 
     // The leaderboard shows both, in the JSON and on the page; the pages name them.
     let board: Value = common::get_json(&client, &format!("{url}/api/leaderboard")).await;
     assert_eq!(board.as_array().unwrap().len(), 2, "{board}");
     let page = common::get_text(&client, &format!("{url}/")).await;
-    for (name, method, id) in &ids {
+    for (name, method, id, _) in &ids {
         assert!(
             page.contains(&format!("<a href=\"/methods/{method}\">{name}</a>")),
             "{page}"
@@ -107,7 +95,8 @@ async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing
     }
 
     // Bad uploads: the status, a message naming the fault, and nothing stored.
-    let (_, method, _) = ids[0].clone();
+    let (_, method, _, token) = ids[0].clone();
+    let method = (method, token.as_str());
     let good = &files[0].1;
     let lines: Vec<&str> = good.lines().collect();
     let with_line = |index: usize, replacement: &str| {
@@ -227,7 +216,8 @@ async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing
     }
     // Not UTF-8 at all.
     let response = client
-        .post(format!("{url}/api/methods/{method}/submissions"))
+        .post(format!("{url}/api/methods/{}/submissions", method.0))
+        .bearer_auth(method.1)
         .body(vec![0xffu8, 0xfe, 0x00])
         .send()
         .await
@@ -235,7 +225,7 @@ async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing
     assert_eq!(response.status(), StatusCode::UNPROCESSABLE_ENTITY);
     assert!(response.text().await.unwrap().contains("not UTF-8"));
     // No such method; a taken name; a bad registration.
-    let response = upload(&client, url, 12345, good).await;
+    let response = upload(&client, url, (12345, method.1), good).await;
     assert_eq!(response.status(), StatusCode::NOT_FOUND);
     let response = client
         .post(format!("{url}/api/methods"))
@@ -263,21 +253,27 @@ async fn uploads_are_scored_as_mroi_eval_scores_them_and_bad_ones_change_nothing
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn large_uploads_and_fast_clients_are_refused_with_a_message() {
-    let dir = common::temp_dir("server-limits");
+    for engine in common::engines() {
+        large_uploads_and_fast_clients(&engine).await;
+    }
+}
+
+async fn large_uploads_and_fast_clients(engine: &Engine) {
+    let dir = common::temp_dir(&format!("server-limits-{}", engine.name()));
     let (clip, files) = common::benchmark(&dir, &[DetectorKind::FrameDiff]);
     let file = &files[0].1;
-    let server = common::start(&dir, &clip, |s| {
+    let server = common::start(engine, &dir, &clip, |s| {
         s.max_upload_bytes = file.len() - 1;
         s.writes_per_minute = 1.0;
         s.write_burst = 3.0;
     })
     .await;
     let (url, client) = (server.url.as_str(), reqwest::Client::new());
-    let method = register(&client, url, "frame_diff").await;
+    let (method, token) = register(&client, url, "frame_diff").await;
     let before = server.store.counts().await.unwrap();
 
     // One byte over the limit: 413, through the API and through the form.
-    let response = upload(&client, url, method, file).await;
+    let response = upload(&client, url, (method, &token), file).await;
     assert_eq!(response.status(), StatusCode::PAYLOAD_TOO_LARGE);
     assert!(response
         .text()
@@ -286,6 +282,7 @@ async fn large_uploads_and_fast_clients_are_refused_with_a_message() {
         .contains("larger than this server accepts"));
     let form = reqwest::multipart::Form::new()
         .text("method", method.to_string())
+        .text("token", token.clone())
         .part(
             "predictions",
             reqwest::multipart::Part::bytes(file.as_bytes().to_vec()).file_name("rois.jsonl"),
@@ -306,7 +303,7 @@ async fn large_uploads_and_fast_clients_are_refused_with_a_message() {
 
     // Three writes at once were allowed (a registration and the two uploads); the
     // fourth is refused with the time to wait, and reading is not limited.
-    let response = upload(&client, url, method, file).await;
+    let response = upload(&client, url, (method, &token), file).await;
     assert_eq!(response.status(), StatusCode::TOO_MANY_REQUESTS);
     assert!(response.headers().get("retry-after").is_some());
     assert!(response
@@ -323,10 +320,16 @@ async fn large_uploads_and_fast_clients_are_refused_with_a_message() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_upload_form_stores_and_scores_a_file_and_survives_a_restart() {
-    let dir = common::temp_dir("server-form");
+async fn the_upload_form_stores_and_scores_a_file_with_the_token_registration_showed() {
+    for engine in common::engines() {
+        upload_form(&engine).await;
+    }
+}
+
+async fn upload_form(engine: &Engine) {
+    let dir = common::temp_dir(&format!("server-form-{}", engine.name()));
     let (clip, files) = common::benchmark(&dir, &[DetectorKind::MeanFilter]);
-    let server = common::start(&dir, &clip, |_| {}).await;
+    let server = common::start(engine, &dir, &clip, |_| {}).await;
     let (url, client) = (server.url.as_str(), reqwest::Client::new());
     let response = client
         .post(format!("{url}/register"))
@@ -340,16 +343,43 @@ async fn the_upload_form_stores_and_scores_a_file_and_survives_a_restart() {
         page.contains("mean &lt;filter&gt;") && page.contains("3x3 &amp; more"),
         "{page}"
     );
+    // The page shows the token once; the upload form needs it.
+    let token = page
+        .split("<code id=\"token\">")
+        .nth(1)
+        .and_then(|rest| rest.split("</code>").next())
+        .expect("the registration page shows the token")
+        .to_string();
+    assert!(token.starts_with(mroi_server::token::PREFIX), "{token}");
     let method = server.store.methods().await.unwrap()[0].id;
-    let form = reqwest::multipart::Form::new()
-        .text("method", method.to_string())
-        .part(
-            "predictions",
-            reqwest::multipart::Part::bytes(files[0].1.as_bytes().to_vec()).file_name("rois.jsonl"),
-        );
+    let form = |token: &str| {
+        reqwest::multipart::Form::new()
+            .text("method", method.to_string())
+            .text("token", token.to_string())
+            .part(
+                "predictions",
+                reqwest::multipart::Part::bytes(files[0].1.as_bytes().to_vec())
+                    .file_name("rois.jsonl"),
+            )
+    };
+    for (token, status, message) in [
+        ("", StatusCode::UNAUTHORIZED, "needs its token"),
+        ("mroi_0123", StatusCode::FORBIDDEN, "is not the token of"),
+    ] {
+        let response = client
+            .post(format!("{url}/upload"))
+            .multipart(form(token))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(response.status(), status);
+        let page = response.text().await.unwrap();
+        assert!(page.contains(message), "{page}");
+        assert_eq!(server.store.counts().await.unwrap(), (1, 0));
+    }
     let response = client
         .post(format!("{url}/upload"))
-        .multipart(form)
+        .multipart(form(&token))
         .send()
         .await
         .unwrap();
@@ -374,7 +404,11 @@ async fn the_upload_form_stores_and_scores_a_file_and_survives_a_restart() {
     // A form error is a page with the message.
     let response = client
         .post(format!("{url}/upload"))
-        .multipart(reqwest::multipart::Form::new().text("method", method.to_string()))
+        .multipart(
+            reqwest::multipart::Form::new()
+                .text("method", method.to_string())
+                .text("token", token.clone()),
+        )
         .send()
         .await
         .unwrap();

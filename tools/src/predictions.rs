@@ -267,6 +267,14 @@ impl Benchmark {
         self.scored.len()
     }
 
+    /// The scored frames in dataset order: (image id, sequence index, objects).
+    pub fn scored(&self) -> impl Iterator<Item = (u64, usize, usize)> + '_ {
+        self.scored.iter().map(|id| {
+            let frame = &self.frames[id];
+            (*id, frame.sequence, frame.objects.len())
+        })
+    }
+
     /// Objects in the scored frames.
     pub fn objects(&self) -> usize {
         self.scored
