@@ -7,7 +7,8 @@
 #                                    #   development files (roi_encode), clippy,
 #                                    #   rustfmt, the trainer's Python packages,
 #                                    #   Chromium and its WebDriver (the benchmark
-#                                    #   server's browser test)
+#                                    #   server's browser test), PostgreSQL's server
+#                                    #   (its HTTP tests against PostgreSQL)
 #   scripts/install-deps.sh encode   # C compiler, make, pkg-config and FFmpeg's
 #                                    #   development files (scripts/encode-bench.sh)
 #   scripts/install-deps.sh sanitize # + Valgrind
@@ -58,7 +59,8 @@ case "$what" in
         ;;
     test)
         apt_install gcc g++ libc6-dev make bc pkg-config cmake binutils \
-            libavcodec-dev libavformat-dev libavutil-dev chromium chromium-driver fonts-dejavu-core
+            libavcodec-dev libavformat-dev libavutil-dev chromium chromium-driver fonts-dejavu-core \
+            postgresql
         if command -v rustup >/dev/null 2>&1; then
             rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy
             rustup component list --installed 2>/dev/null | grep -q '^rustfmt' || rustup component add rustfmt

@@ -2,7 +2,8 @@
 # The project's whole test command: formatting, lints, and every test of the workspace
 # (Rust unit and integration tests, the header check, the C demo and the C++ example
 # built with -Werror and run, the no-allocation proof, the synthetic end-to-end test)
-# and the trainer's pytest suite. Installs what it needs first (scripts/install-deps.sh
+# and the trainer's pytest suite; the benchmark server's tests against SQLite and a
+# PostgreSQL server started for them. Installs what it needs first (scripts/install-deps.sh
 # test: Debian packages and the trainer's Python packages), so it runs on a fresh machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -31,7 +32,13 @@ cargo build --workspace --all-targets --locked
 # (checked and linted only: their code without the feature's items).
 cargo check -p maritime-roi -p mroi-tools --no-default-features --locked
 log=$(mktemp)
-trap 'rm -f "$log"' EXIT
+# The benchmark server's tests run against SQLite and against a PostgreSQL server
+# started here for them (scripts/postgres.sh: a throwaway cluster on loopback).
+pg_dir=$(mktemp -d /tmp/mroi-pg.XXXXXX)
+trap 'rm -f "$log"; scripts/postgres.sh stop "$pg_dir"' EXIT
+MROI_TEST_POSTGRES_URL=$(scripts/postgres.sh start "$pg_dir")
+export MROI_TEST_POSTGRES_URL
+echo "test.sh: PostgreSQL for the server's tests at $MROI_TEST_POSTGRES_URL"
 cargo test --workspace --locked 2>&1 | tee "$log"
 passed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) passed.*/\1/' | paste -sd+ | bc)
 failed=$(grep -E '^test result:' "$log" | sed -E 's/.* ([0-9]+) failed.*/\1/' | paste -sd+ | bc)

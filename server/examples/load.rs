@@ -1,10 +1,15 @@
 //! A bounded load test of the benchmark server on loopback (BENCHMARKS.md, "The benchmark server under load"):
-//! 20 methods upload a 100-frame predictions file at the same moment while pages are
+//! 20 methods (each with the token its registration returned) upload a 100-frame
+//! predictions file at the same moment while pages are
 //! requested at 200 per second for 30 s; reports errors and the page latency's
 //! percentiles, and how long the worker took to score every upload.
 //!
 //! `cargo run --release -p mroi-server --example load [-- --uploads 20 --frames 100
-//! --rate 200 --seconds 30]`
+//! --rate 200 --seconds 30] [--json FILE --label NAME]`: with `--json`, the run's
+//! figures are added to FILE's `runs` under NAME (scripts/server-load.sh makes
+//! results/server-load.json so, in rounds alternating with a build of another commit);
+//! `--import-output TEXT --json FILE --label NAME` adds the figures that a run printed
+//! (another commit's build of this test prints the same two summary lines).
 //!
 //! The server runs in this process (its own runtime threads), with a temporary SQLite
 //! file, on a synthetic benchmark: one 1920x1080 sequence of `frames` scored frames
@@ -44,9 +49,89 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() as f64 * p).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
 
+fn text_option<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .map(String::as_str)
+}
+
+/// The number after `before` in `text` (up to the next space or comma).
+fn number_after(text: &str, before: &str) -> f64 {
+    let rest = &text[text
+        .find(before)
+        .unwrap_or_else(|| panic!("no {before:?} in {text:?}"))
+        + before.len()..];
+    let end = rest.find([' ', ',', ';']).unwrap_or(rest.len());
+    rest[..end]
+        .parse()
+        .unwrap_or_else(|_| panic!("no number after {before:?} in {text:?}"))
+}
+
+/// A run's figures from the two summary lines it printed.
+fn figures_of(output: &str) -> serde_json::Value {
+    let uploads = output
+        .lines()
+        .find(|l| l.contains(" uploads of a "))
+        .expect("the uploads' line");
+    let pages = output
+        .lines()
+        .find(|l| l.contains(" page requests ("))
+        .expect("the pages' line");
+    serde_json::json!({
+        "page_requests": number_after(&format!(" {pages}"), " "),
+        "page_errors": number_after(pages, "s): "),
+        "p50_ms": number_after(pages, "latency p50 "),
+        "p99_ms": number_after(pages, "p99 "),
+        "max_ms": number_after(pages, "max "),
+        "uploads": number_after(&format!(" {uploads}"), " "),
+        "uploads_accepted": number_after(uploads, "at once: "),
+        "upload_p50_ms": number_after(uploads, "upload answers p50 "),
+        "upload_max_ms": number_after(uploads, "max "),
+        "scored_after_s": number_after(uploads, "all scored "),
+    })
+}
+
+/// Adds a run's figures to the result file `path` under `label`.
+fn record(path: &str, label: &str, output: &str) {
+    let mut file: serde_json::Value = std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_else(|| serde_json::json!({"runs": []}));
+    let mut run = figures_of(output);
+    run["label"] = label.into();
+    if let Some(runs) = file["runs"].as_array_mut() {
+        runs.push(run);
+    }
+    file["provenance"] = mroi_tools::results::provenance();
+    // The command that made the whole file (scripts/server-load.sh says), else this one.
+    file["provenance"]["command"] = std::env::var("MROI_LOAD_COMMAND")
+        .unwrap_or_else(|_| {
+            let args: Vec<String> = std::env::args().skip(1).collect();
+            format!(
+                "cargo run --release -p mroi-server --example load -- {}",
+                args.join(" ")
+            )
+        })
+        .into();
+    file["machine"] = "loopback, the server and its clients in one process".into();
+    std::fs::write(path, serde_json::to_string_pretty(&file).unwrap() + "\n").unwrap();
+}
+
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() {
     let args: Vec<String> = std::env::args().collect();
+    let json = text_option(&args, "--json");
+    let label = text_option(&args, "--label").unwrap_or("this build");
+    if let Some(text) = text_option(&args, "--import-output") {
+        let output = std::fs::read_to_string(text).unwrap();
+        record(
+            json.expect("--import-output needs --json FILE"),
+            label,
+            &output,
+        );
+        return;
+    }
     let uploads = option(&args, "--uploads", 20);
     let frames = option(&args, "--frames", 100);
     let rate = option(&args, "--rate", 200);
@@ -116,11 +201,11 @@ async fn main() {
             .await
             .unwrap();
         assert_eq!(response.status(), 201);
-        methods.push(
-            response.json::<serde_json::Value>().await.unwrap()["id"]
-                .as_i64()
-                .unwrap(),
-        );
+        let body: serde_json::Value = response.json().await.unwrap();
+        methods.push((
+            body["id"].as_i64().unwrap(),
+            body["token"].as_str().unwrap().to_string(),
+        ));
     }
 
     // Pages at `rate` per second for `seconds`, beside the uploads (a submission's page
@@ -139,7 +224,7 @@ async fn main() {
                 let path = match n % 4 {
                     0 => "/".to_string(),
                     1 => "/api/leaderboard".to_string(),
-                    2 => format!("/methods/{}", methods[n / 4 % methods.len()]),
+                    2 => format!("/methods/{}", methods[n / 4 % methods.len()].0),
                     _ => {
                         let ids = accepted.lock().unwrap();
                         match ids.len() {
@@ -172,13 +257,15 @@ async fn main() {
     let upload_tasks: Vec<_> = methods
         .iter()
         .zip(&files)
-        .map(|(&method, file)| {
+        .map(|((method, token), file)| {
             let (client, url, file) = (client.clone(), url.clone(), file.clone());
+            let (method, token) = (*method, token.clone());
             let accepted = accepted.clone();
             tokio::spawn(async move {
                 let begin = Instant::now();
                 let response = client
                     .post(format!("{url}/api/methods/{method}/submissions"))
+                    .bearer_auth(&token)
                     .body(file)
                     .send()
                     .await
@@ -244,24 +331,26 @@ async fn main() {
     let mut latencies: Vec<f64> = results.iter().map(|(ms, _)| *ms).collect();
     latencies.sort_by(f64::total_cmp);
     upload_ms.sort_by(f64::total_cmp);
-    println!(
+    let summary = format!(
         "{} uploads of a {frames}-frame file ({} bytes each) at once: {} accepted, {upload_errors} refused; \
-         upload answers p50 {:.0} ms, max {:.0} ms; all scored {:.1} s after they started",
+         upload answers p50 {:.0} ms, max {:.0} ms; all scored {:.1} s after they started\n\
+         {} page requests ({rate} per second for {seconds} s): {page_errors} errors; latency p50 {:.1} ms, \
+         p99 {:.1} ms, max {:.1} ms",
         uploads,
         files[0].len(),
         ids.len(),
         percentile(&upload_ms, 0.5),
         percentile(&upload_ms, 1.0),
-        scored_after.unwrap()
-    );
-    println!(
-        "{} page requests ({rate} per second for {seconds} s): {page_errors} errors; latency p50 {:.1} ms, \
-         p99 {:.1} ms, max {:.1} ms",
+        scored_after.unwrap(),
         results.len(),
         percentile(&latencies, 0.5),
         percentile(&latencies, 0.99),
         percentile(&latencies, 1.0)
     );
+    println!("{summary}");
+    if let Some(path) = json {
+        record(path, label, &summary);
+    }
     std::fs::remove_dir_all(&dir).ok();
     if upload_errors + page_errors > 0 {
         std::process::exit(1);

@@ -477,8 +477,8 @@ impl Store {
         .bind(private)
         .bind(error)
         .bind(id)
-            .execute(&self.pool)
-            .await?;
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 
@@ -530,7 +530,10 @@ pub async fn backup(url: &str, to: &std::path::Path) -> Result<(), String> {
         return Err(format!("no database file {file}"));
     }
     if to.exists() {
-        return Err(format!("{} exists: a backup goes to a new file", to.display()));
+        return Err(format!(
+            "{} exists: a backup goes to a new file",
+            to.display()
+        ));
     }
     let to_text = to
         .to_str()
@@ -569,7 +572,9 @@ pub async fn restore(from: &std::path::Path, url: &str) -> Result<(), String> {
         .and_then(|r| r.try_get(0))
         .map_err(|e| format!("{from_text} is not a readable SQLite database: {e}"))?;
     if check != "ok" {
-        return Err(format!("{from_text} fails SQLite's integrity check: {check}"));
+        return Err(format!(
+            "{from_text} fails SQLite's integrity check: {check}"
+        ));
     }
     let version: Option<i64> =
         sqlx::query("SELECT MAX(version) FROM _sqlx_migrations WHERE success = TRUE")

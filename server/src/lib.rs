@@ -567,10 +567,7 @@ async fn quota(state: &Shared, method: &Method) -> Result<(), Failure> {
         .for_method(method.id));
     }
     let now = db::seconds_now();
-    let recent: Vec<i64> = times
-        .into_iter()
-        .filter(|&t| t > now - 86_400)
-        .collect();
+    let recent: Vec<i64> = times.into_iter().filter(|&t| t > now - 86_400).collect();
     if per_day > 0 && recent.len() >= per_day {
         // Possible again once enough of the last day's submissions are a day old.
         let next = recent[recent.len() - per_day] + 86_400;
@@ -922,15 +919,11 @@ async fn describe_json(
 ) -> Result<(Extension<Logged>, Json<Method>), Failure> {
     let id = parse_id(&id, "method")?;
     let mut method = owner(&state, id, bearer(&headers).as_deref()).await?;
-    let Json(change) = body.map_err(|e| {
-        Failure::new(StatusCode::BAD_REQUEST, e.body_text()).for_method(id)
-    })?;
+    let Json(change) =
+        body.map_err(|e| Failure::new(StatusCode::BAD_REQUEST, e.body_text()).for_method(id))?;
     check_description(&change.description).map_err(|f| f.for_method(id))?;
     method.description = change.description.trim().to_string();
-    state
-        .store
-        .set_description(id, &method.description)
-        .await?;
+    state.store.set_description(id, &method.description).await?;
     let logged = Logged {
         method: Some(id),
         ..Logged::default()

@@ -109,8 +109,8 @@ fn serve(args: &[String]) -> Result<(), String> {
     }
     settings.publish_private = values.contains_key("publish-private");
     if let Some(file) = values.get("admin-token-file") {
-        let text = std::fs::read_to_string(file)
-            .map_err(|e| format!("--admin-token-file {file}: {e}"))?;
+        let text =
+            std::fs::read_to_string(file).map_err(|e| format!("--admin-token-file {file}: {e}"))?;
         let token = text.lines().next().unwrap_or("").trim().to_string();
         if token.len() < 16 {
             return Err(format!(

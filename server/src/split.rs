@@ -100,7 +100,11 @@ impl Split {
 
     /// A checked file's scores on the public part and (where there is one) the
     /// private part.
-    pub fn score(&self, benchmark: &Benchmark, predictions: &Predictions) -> (Scores, Option<Scores>) {
+    pub fn score(
+        &self,
+        benchmark: &Benchmark,
+        predictions: &Predictions,
+    ) -> (Scores, Option<Scores>) {
         let part = |private: bool| Predictions {
             method: predictions.method.clone(),
             frames: predictions

@@ -116,12 +116,17 @@ impl Engine {
         match self {
             Engine::Sqlite => format!(
                 "sqlite://{}",
-                dir.join(format!("bench-{}.sqlite", rand_suffix())).display()
+                dir.join(format!("bench-{}.sqlite", rand_suffix()))
+                    .display()
             ),
             Engine::Postgres(server) => {
                 use sqlx::migrate::MigrateDatabase;
                 sqlx::any::install_default_drivers();
-                let url = format!("{server}/mroi_test_{}_{}", std::process::id(), rand_suffix());
+                let url = format!(
+                    "{server}/mroi_test_{}_{}",
+                    std::process::id(),
+                    rand_suffix()
+                );
                 sqlx::Any::create_database(&url)
                     .await
                     .unwrap_or_else(|e| panic!("cannot create a database {url}: {e}"));
