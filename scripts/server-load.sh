@@ -27,14 +27,18 @@ main=$PWD
 if [ -n "$baseline" ]; then
     label=$(git rev-parse --short=12 "$baseline")
     git worktree add --detach --quiet "$work/baseline" "$baseline"
-    # Built in this checkout's target folder (the registry crates are shared; the
-    # example's binary is copied out before this checkout's build replaces it).
+    # Built in this checkout's target folder, so that the registry crates build once.
+    # Cargo names the workspace's own crates by their path inside the workspace, so
+    # the baseline's artifacts take the same names as this checkout's: the example is
+    # copied out and the workspace's crates cleaned before this checkout is built.
     (cd "$work/baseline" && CARGO_TARGET_DIR="$main/target" \
         cargo build --release -p mroi-server --example load --locked --quiet)
     cp target/release/examples/load "$work/load-baseline"
+    cargo clean --release --quiet -p maritime-roi -p mroi-tools -p mroi-server
 fi
-cargo build --release -p mroi-server --example load -p mroi-tools --locked --quiet
+cargo build --release -p mroi-server --example load --locked --quiet
 cp target/release/examples/load "$work/load"
+cargo build --release -p mroi-tools --bin mroi --locked --quiet
 export MROI_LOAD_COMMAND="scripts/server-load.sh --rounds $rounds${baseline:+ --baseline $baseline}"
 out=results/server-load.json
 rm -f "$out"

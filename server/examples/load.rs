@@ -184,6 +184,10 @@ async fn main() {
         vec![dir.clone()],
         &format!("sqlite://{}", dir.join("load.sqlite").display()),
     );
+    // The structured log as in service, into a file (not the terminal).
+    settings.log = mroi_server::log::Log::to(Box::new(
+        std::fs::File::create(dir.join("server.log")).unwrap(),
+    ));
     settings.writes_per_minute = 600.0;
     settings.write_burst = (2 * uploads) as f64 + 1.0;
     let server = Server::start(settings).await.unwrap();

@@ -144,6 +144,15 @@ pub struct Submission {
     pub created: i64,
 }
 
+/// A newly stored submission's id and time.
+#[derive(Clone, Copy, Debug)]
+pub struct Stored {
+    /// Its id.
+    pub id: i64,
+    /// When it was stored, seconds since 1970 (UTC).
+    pub created: i64,
+}
+
 /// Why a store operation failed.
 #[derive(Debug)]
 pub enum StoreError {
@@ -360,15 +369,16 @@ impl Store {
         Ok(row.map(|r| r.try_get(0)).transpose()?)
     }
 
-    /// Stores a checked file as a queued submission, in one transaction;
-    /// [`StoreError::Conflict`] when the method already has this file.
+    /// Stores a checked file as a queued submission, in one transaction; returns its id
+    /// and time. [`StoreError::Conflict`] when the method already has this file.
     pub async fn add_submission(
         &self,
         method_id: i64,
         sha256: &str,
         lines: i64,
         predictions: &str,
-    ) -> Result<i64, StoreError> {
+    ) -> Result<Stored, StoreError> {
+        let created = seconds_now();
         let mut tx = self.pool.begin().await?;
         let row = sqlx::query(
             "INSERT INTO submissions (method_id, sha256, lines, predictions, status, created) \
@@ -379,11 +389,14 @@ impl Store {
         .bind(lines)
         .bind(predictions)
         .bind(Status::Queued.as_str())
-        .bind(seconds_now())
+        .bind(created)
         .fetch_one(&mut *tx)
         .await?;
         tx.commit().await?;
-        Ok(row.try_get(0)?)
+        Ok(Stored {
+            id: row.try_get(0)?,
+            created,
+        })
     }
 
     fn submission_from(row: &AnyRow) -> Result<Submission, sqlx::Error> {

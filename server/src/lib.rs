@@ -592,7 +592,6 @@ async fn quota(state: &Shared, method: &Method) -> Result<(), Failure> {
 /// Checks a file (off the request threads: a large file takes a while to parse) and
 /// stores it as a queued submission of `method` (whose token was checked).
 async fn submit(state: &Shared, method: &Method, body: Vec<u8>) -> Result<Submission, Failure> {
-    quota(state, method).await?;
     if body.len() > state.settings.max_upload_bytes {
         return Err(too_large(state));
     }
@@ -627,7 +626,10 @@ async fn submit(state: &Shared, method: &Method, body: Vec<u8>) -> Result<Submis
     if let Some(id) = state.store.find_file(method.id, &sha256).await? {
         return Err(duplicate(id));
     }
-    let id = {
+    // The quota is checked here, after the file, so that an upload costs the database
+    // no more queries than it did before the policy; a file refused for its content
+    // (4xx above) is not stored whatever the quota says.
+    let stored = {
         let _one_at_a_time = state.submit_lock.lock().await;
         quota(state, method).await?;
         match state
@@ -647,13 +649,19 @@ async fn submit(state: &Shared, method: &Method, body: Vec<u8>) -> Result<Submis
             other => other?,
         }
     };
-    let _ = state.queue.send(id);
-    state
-        .store
-        .submission(id)
-        .await?
-        .map(|s| state.view(s))
-        .ok_or_else(|| Failure::not_found("submission"))
+    let _ = state.queue.send(stored.id);
+    Ok(Submission {
+        id: stored.id,
+        method_id: method.id,
+        method: method.name.clone(),
+        sha256,
+        lines,
+        status: db::Status::Queued,
+        results: None,
+        private_results: None,
+        error: None,
+        created: stored.created,
+    })
 }
 
 fn too_large(state: &Shared) -> Failure {

@@ -130,17 +130,32 @@ fn serve(args: &[String]) -> Result<(), String> {
             .await
             .map_err(|e| format!("cannot listen on {listen}: {e}"))?;
         let address = listener.local_addr().map_err(|e| e.to_string())?;
-        println!("mroi serve: http://{address}/ (Ctrl-C stops)");
+        println!("mroi serve: http://{address}/ (Ctrl-C or SIGTERM stops)");
         log.write(&serde_json::json!({"event": "start", "listen": format!("http://{address}/")}));
         server
-            .serve(listener, async {
-                let _ = tokio::signal::ctrl_c().await;
-            })
+            .serve(listener, stop_signal())
             .await
             .map_err(|e| e.to_string())?;
         log.write(&serde_json::json!({"event": "stop"}));
         Ok(())
     })
+}
+
+/// Ctrl-C (SIGINT) or SIGTERM (what systemd and container runtimes send): the server
+/// then finishes the requests in flight and stops.
+async fn stop_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            return;
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime, String> {

@@ -556,6 +556,62 @@ fn regions_cell(entry: &Value, file: &str) -> Result<String, String> {
     ))
 }
 
+/// `server-load`: the benchmark server's load test, every run of every round
+/// (`scripts/server-load.sh`), and each build's median page p99 with their ratio.
+fn server_load(root: &Path) -> Result<String, String> {
+    let name = "results/server-load.json".to_string();
+    let file = load(root, &name)?;
+    let runs = array(&file, "runs", &name)?;
+    let mut text = String::from(
+        "| build | page requests | errors | p50 | p99 | max | uploads accepted | \
+         upload answer p50 / max | all scored after |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let mut p99: Vec<(String, Vec<f64>)> = Vec::new();
+    for run in runs {
+        let label = run["label"].as_str().unwrap_or("?").to_string();
+        let n = |key: &str| number(run, key, &name);
+        let _ = writeln!(
+            text,
+            "| {label} | {:.0} | {:.0} | {:.1} ms | {:.1} ms | {:.1} ms | {:.0} of {:.0} | {:.0} / {:.0} ms | {:.1} s |",
+            n("page_requests")?,
+            n("page_errors")?,
+            n("p50_ms")?,
+            n("p99_ms")?,
+            n("max_ms")?,
+            n("uploads_accepted")?,
+            n("uploads")?,
+            n("upload_p50_ms")?,
+            n("upload_max_ms")?,
+            n("scored_after_s")?
+        );
+        match p99.iter_mut().find(|(l, _)| *l == label) {
+            Some((_, values)) => values.push(n("p99_ms")?),
+            None => p99.push((label, vec![n("p99_ms")?])),
+        }
+    }
+    let median = |values: &[f64]| {
+        let mut sorted = values.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        sorted[sorted.len() / 2]
+    };
+    let medians: Vec<String> = p99
+        .iter()
+        .map(|(label, values)| format!("{label} {:.1} ms", median(values)))
+        .collect();
+    let _ = write!(
+        text,
+        "\nRuns in the order they ran (rounds alternate the builds). Page p99, the median \
+         of each build's runs: {}",
+        medians.join(", ")
+    );
+    if let [(_, before), (_, after)] = &p99[..] {
+        let _ = write!(text, " ({:.2}x)", median(after) / median(before));
+    }
+    text += ".\n\n";
+    text += &provenance(&[(name.clone(), &file)])?;
+    Ok(text)
+}
+
 /// The table of one block name.
 pub fn render(root: &Path, name: &str) -> Result<String, String> {
     match name {
@@ -568,6 +624,7 @@ pub fn render(root: &Path, name: &str) -> Result<String, String> {
         "threads" => threads(root),
         "encode" => encode(root),
         "encode-gain" => encode_gain(root),
+        "server-load" => server_load(root),
         _ => Err(format!("unknown table {name:?}")),
     }
 }
