@@ -592,7 +592,12 @@ fn server_load(root: &Path) -> Result<String, String> {
     let median = |values: &[f64]| {
         let mut sorted = values.to_vec();
         sorted.sort_by(f64::total_cmp);
-        sorted[sorted.len() / 2]
+        let half = sorted.len() / 2;
+        if sorted.len().is_multiple_of(2) {
+            (sorted[half - 1] + sorted[half]) / 2.0
+        } else {
+            sorted[half]
+        }
     };
     let medians: Vec<String> = p99
         .iter()
@@ -600,8 +605,8 @@ fn server_load(root: &Path) -> Result<String, String> {
         .collect();
     let _ = write!(
         text,
-        "\nRuns in the order they ran (rounds alternate the builds). Page p99, the median \
-         of each build's runs: {}",
+        "\nRuns in the order they ran (each round runs every build once). Page p99, the \
+         median of each build's runs: {}",
         medians.join(", ")
     );
     if let [(_, before), (_, after)] = &p99[..] {
