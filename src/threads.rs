@@ -34,6 +34,9 @@ struct Shared {
     sleeping: AtomicBool,
     quit: AtomicBool,
     panicked: AtomicBool,
+    /// The helper runs its loop: the thread's start-up (where the system and the
+    /// standard library allocate for a new thread) is over.
+    ready: AtomicBool,
     lock: Mutex<()>,
     wake: Condvar,
 }
@@ -62,6 +65,13 @@ impl Pool {
         let helpers = (1..threads.max(1))
             .map(|_| Helper::spawn())
             .collect::<Result<Vec<_>>>()?;
+        // Returns once every helper has started, so that a thread's start-up never
+        // falls after create (on a busy machine a new thread may first run much later).
+        for helper in &helpers {
+            while !helper.shared.ready.load(Ordering::Acquire) {
+                std::thread::yield_now();
+            }
+        }
         Ok(Self { helpers })
     }
 
@@ -126,6 +136,7 @@ impl Helper {
             sleeping: AtomicBool::new(false),
             quit: AtomicBool::new(false),
             panicked: AtomicBool::new(false),
+            ready: AtomicBool::new(false),
             lock: Mutex::new(()),
             wake: Condvar::new(),
         });
@@ -173,6 +184,7 @@ impl Helper {
 }
 
 fn helper_loop(shared: &Shared) {
+    shared.ready.store(true, Ordering::Release);
     let mut done = 0u64;
     loop {
         // Spin a while for the next round, then sleep until it comes.
