@@ -1,8 +1,9 @@
 //! Storage: methods and submissions, in SQLite (the embedded default) or PostgreSQL,
 //! through one code path (sqlx's `Any` driver; the URL picks the database). The schema
-//! is versioned: the migrations in `server/migrations/{sqlite,postgres}/` (the same
-//! steps, only the id columns' types differ) are compiled in and applied at start, each
-//! once, in order (sqlx's `_sqlx_migrations` table records them).
+//! is versioned: the migrations in `server/migrations/` (one file for both engines, or
+//! one per engine in `sqlite/` and `postgres/` where the text differs: the first step's
+//! id columns) are compiled in and applied at start, each once, in order (sqlx's
+//! `_sqlx_migrations` table records them).
 
 use sqlx::any::{AnyPoolOptions, AnyRow};
 use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
@@ -10,7 +11,8 @@ use sqlx::AnyPool;
 use sqlx::Row;
 use std::borrow::Cow;
 
-/// The schema's steps, (version, description, SQLite text, PostgreSQL text).
+/// The schema's steps, (version, description, SQLite text, PostgreSQL text); a step
+/// whose text is the same for both names one file twice.
 const MIGRATIONS: &[(i64, &str, &str, &str)] = &[
     (
         1,
@@ -21,8 +23,8 @@ const MIGRATIONS: &[(i64, &str, &str, &str)] = &[
     (
         2,
         "owners and private part",
-        include_str!("../migrations/sqlite/0002_owners_and_private_part.sql"),
-        include_str!("../migrations/postgres/0002_owners_and_private_part.sql"),
+        include_str!("../migrations/0002_owners_and_private_part.sql"),
+        include_str!("../migrations/0002_owners_and_private_part.sql"),
     ),
 ];
 

@@ -36,7 +36,6 @@ use axum::routing::{get, post};
 use axum::{Extension, Form, Json, Router};
 use db::{Method, StoreError, Submission};
 use mroi_tools::predictions::{Benchmark, InputError};
-use sha2::Digest;
 use split::Split;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -128,7 +127,7 @@ impl Shared {
     /// A submission as the server serves it: without its private part's scores until
     /// they are published.
     fn view(&self, mut submission: Submission) -> Submission {
-        if !self.published.load(Ordering::Acquire) {
+        if !self.published() {
             submission.private_results = None;
         }
         submission
@@ -355,6 +354,12 @@ impl IntoResponse for Failure {
     }
 }
 
+/// A request that may change what is stored: every one but GET and HEAD (logged and
+/// rate-limited).
+fn is_write(method: &HttpMethod) -> bool {
+    method != HttpMethod::GET && method != HttpMethod::HEAD
+}
+
 /// One JSON line per write (every request that is not GET or HEAD), refused ones too:
 /// client, route, status, method and submission where known, the refusal's message,
 /// and the time taken.
@@ -364,7 +369,7 @@ async fn log_writes(
     request: Request,
     next: Next,
 ) -> Response {
-    if request.method() == HttpMethod::GET || request.method() == HttpMethod::HEAD {
+    if !is_write(request.method()) {
         return next.run(request).await;
     }
     let route = format!("{} {}", request.method(), request.uri().path());
@@ -395,7 +400,7 @@ async fn limit_writes(
     request: Request,
     next: Next,
 ) -> Response {
-    if request.method() != HttpMethod::GET && request.method() != HttpMethod::HEAD {
+    if is_write(request.method()) {
         if let Err(wait) = state.limit.take(client.ip()) {
             let html = !request.uri().path().starts_with("/api/");
             let mut failure = Failure::new(
@@ -605,10 +610,7 @@ async fn submit(state: &Shared, method: &Method, body: Vec<u8>) -> Result<Submis
     let (text, lines, sha256) = tokio::task::spawn_blocking(move || {
         let predictions = mroi_tools::predictions::parse(&text)?;
         benchmark.check(&predictions)?;
-        let sha256 = sha2::Sha256::digest(text.as_bytes())
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect::<String>();
+        let sha256 = token::sha256_hex(text.as_bytes());
         Ok::<_, InputError>((text, predictions.frames.len() as i64, sha256))
     })
     .await
@@ -674,16 +676,6 @@ fn too_large(state: &Shared) -> Failure {
     )
 }
 
-/// The scores the leaderboard ranks by: the private part's once published, the
-/// public part's before.
-fn ranked_results<'a>(state: &Shared, s: &'a Submission) -> Option<&'a serde_json::Value> {
-    if state.published() && state.split.private_frames > 0 {
-        s.private_results.as_ref()
-    } else {
-        s.results.as_ref()
-    }
-}
-
 /// The leaderboard: each method's latest scored submission, by AR, then R@2, then R@1
 /// (the shares a thin link lives on), of the part it ranks by.
 async fn leaderboard(state: &Shared) -> Result<Vec<Submission>, Failure> {
@@ -695,8 +687,9 @@ async fn leaderboard(state: &Shared) -> Result<Vec<Submission>, Failure> {
             latest.push(state.view(submission));
         }
     }
+    let parts = part_summary(state);
     let key = |s: &Submission| {
-        let results = ranked_results(state, s);
+        let results = parts.ranked(s);
         let value = |name: &str| results.and_then(|r| r[name].as_f64()).unwrap_or(0.0);
         (value("AR"), value("R@2"), value("R@1"))
     };
@@ -730,15 +723,8 @@ fn parse_id(text: &str, what: &str) -> Result<i64, Failure> {
 
 async fn leaderboard_page(State(state): State<AppState>) -> Result<Html<String>, Failure> {
     let rows = leaderboard(&state).await.map_err(Failure::into_html)?;
-    let ranked: Vec<(Submission, Option<serde_json::Value>)> = rows
-        .into_iter()
-        .map(|s| {
-            let r = ranked_results(&state, &s).cloned();
-            (s, r)
-        })
-        .collect();
     Ok(Html(pages::leaderboard(
-        &ranked,
+        &rows,
         &state.benchmark,
         &part_summary(&state),
     )))
@@ -891,7 +877,7 @@ async fn benchmark_json(State(state): State<AppState>) -> Json<serde_json::Value
         "public": {"frames": split.public_frames, "objects": split.public_objects},
         "private": {"frames": split.private_frames, "objects": split.private_objects},
         "private_published": published,
-        "ranked_by": if published && split.private_frames > 0 { "private" } else { "public" },
+        "ranked_by": if part_summary(&state).ranked_by_private() { "private" } else { "public" },
     }))
 }
 

@@ -76,8 +76,19 @@ pub struct Parts {
 }
 
 impl Parts {
-    fn ranked_by_private(&self) -> bool {
+    /// Whether the leaderboard ranks by the private part (published, and not empty).
+    pub fn ranked_by_private(&self) -> bool {
         self.published && self.private_frames > 0
+    }
+
+    /// The scores the leaderboard ranks `s` by: the private part's once published, the
+    /// public part's before.
+    pub fn ranked<'a>(&self, s: &'a Submission) -> Option<&'a serde_json::Value> {
+        if self.ranked_by_private() {
+            s.private_results.as_ref()
+        } else {
+            s.results.as_ref()
+        }
     }
 
     fn sentence(&self) -> String {
@@ -110,11 +121,7 @@ fn percent(results: &serde_json::Value, name: &str) -> String {
 
 /// `/`: each method's latest scored submission, with the scores of the part it is
 /// ranked by.
-pub fn leaderboard(
-    rows: &[(Submission, Option<serde_json::Value>)],
-    benchmark: &Benchmark,
-    parts: &Parts,
-) -> String {
+pub fn leaderboard(rows: &[Submission], benchmark: &Benchmark, parts: &Parts) -> String {
     let mut body = format!(
         "<p>Recall R@p: the share of objects whose box is at least half covered by the proposals \
          when they may cover p of the frame (a method's rectangles in order of falling score; p in whole cells of a 48 x 27 grid). \
@@ -137,8 +144,8 @@ pub fn leaderboard(
             "public"
         }
     );
-    for (rank, (s, ranked)) in rows.iter().enumerate() {
-        let Some(r) = ranked else { continue };
+    for (rank, s) in rows.iter().enumerate() {
+        let Some(r) = parts.ranked(s) else { continue };
         let _ = writeln!(
             body,
             "<tr><td>{}</td><td class=\"name\"><a href=\"/methods/{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td>\

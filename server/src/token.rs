@@ -21,7 +21,16 @@ pub fn generate() -> Result<String, String> {
 
 /// The digest the server stores: SHA-256 of the token, hexadecimal.
 pub fn digest(token: &str) -> String {
-    hex(&sha2::Sha256::digest(token.as_bytes()))
+    sha256_hex(token.as_bytes())
+}
+
+/// SHA-256 of `bytes`, hexadecimal (a token's digest, an uploaded file's hash).
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex(&sha2::Sha256::digest(bytes))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Whether `token` is the one whose digest is `stored`, in time that does not depend on
@@ -29,10 +38,6 @@ pub fn digest(token: &str) -> String {
 pub fn matches(token: &str, stored: &str) -> bool {
     let presented = digest(token);
     presented.len() == stored.len() && bool::from(presented.as_bytes().ct_eq(stored.as_bytes()))
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 #[cfg(test)]
